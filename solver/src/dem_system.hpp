@@ -16,6 +16,10 @@
 //   the half-step velocity, as in LAMMPS' velocity Verlet.
 // - Pair history (tangential spring, bridge flag, LT bridge liquid) is carried
 //   through rebuilds and re-sorting by matching partner ids.
+// - Coupled variants add the gas drag K_i (u_i - v_i) in the fused pass, with
+//   u_i and K_i set by the coupling once per gas step and the half-step
+//   velocity of the sub-step, and sum the velocities the drag saw so that the
+//   gas can be given exactly the impulse the particles received.
 #include <omp.h>
 
 #include <algorithm>
@@ -71,7 +75,7 @@ inline double wrap_position(double x, double L) {
   return x;
 }
 
-template <bool Friction, class Cohesion>
+template <bool Friction, class Cohesion, bool Coupled>
 class DemSystem final : public DemEngine {
   static constexpr uint8_t kContact = 1;
   static constexpr uint8_t kBridge = 2;
@@ -113,6 +117,11 @@ class DemSystem final : public DemEngine {
     id_.resize(n);
     std::iota(id_.begin(), id_.end(), 0);
     if constexpr (kLT) free_liquid_.assign(n, s.liquid.Lambda * m.volume());
+    if constexpr (Coupled) {
+      drag_velocity_.assign(n, Vec3{});
+      velocity_sum_.assign(n, Vec3{});
+      drag_coefficient_.assign(n, 0.0);
+    }
     for (const auto& p : x_)
       if (!all_finite(p)) throw SceneError("initial particle position is not finite");
     rebuild();
@@ -152,7 +161,96 @@ class DemSystem final : public DemEngine {
       v += s_.liquid.law == BridgeLaw::Mikami ? "-mikami" : "-willett";
     }
     if (!Friction) v += "-frictionless";
+    if (Coupled) v += "-coupled";
     return v;
+  }
+
+  bool coupled() const override { return Coupled; }
+
+  CouplingArrays coupling_arrays() override {
+    if constexpr (!Coupled) {
+      throw SolverError("the DEM variant '" + variant() + "' has no gas coupling");
+    } else {
+      forces_valid_ = false;  // the caller may change velocities or drag
+      return CouplingArrays{n_, x_.data(), id_.data(), v_.data(), drag_velocity_.data(), drag_coefficient_.data(),
+                            velocity_sum_.data()};
+    }
+  }
+
+  Vec3 stored_momentum() const override {
+    const double m = 1.0 / inv_mass_;
+    return deterministic_sum<Vec3>(n_, [&](int64_t i) { return v_[i] * m; });
+  }
+
+  StateBlobs save_state() const override {
+    StateBlobs b;
+    b.put("variant", std::vector<char>(variant().begin(), variant().end()));
+    b.put("x", x_);
+    b.put("v", v_);
+    b.put("w", w_);
+    b.put("id", id_);
+    b.put("free_liquid", free_liquid_);
+    b.put("drag_velocity", drag_velocity_);
+    b.put("velocity_sum", velocity_sum_);
+    b.put("drag_coefficient", drag_coefficient_);
+    b.put("offset", offset_);
+    b.put("partner", partner_);
+    b.put("flags", flags_);
+    b.put("spring", spring_);
+    b.put("bridge", bridge_);
+    b.put("ncell", std::vector<int>(ncell_, ncell_ + 3));
+    b.put("inv_cell", std::vector<double>(inv_cell_, inv_cell_ + 3));
+    b.put_value("stride", stride_);
+    b.put_value("cutoff", cutoff_);
+    b.put_value("drift_bound", drift_bound_);
+    b.put_value("time", time_);
+    b.put_value("steps", steps_);
+    b.put_value("rebuilds", rebuilds_);
+    return b;
+  }
+
+  void load_state(const StateBlobs& b) override {
+    std::vector<char> name;
+    b.get("variant", name);
+    if (std::string(name.begin(), name.end()) != variant())
+      throw SolverError("checkpoint is of DEM variant '" + std::string(name.begin(), name.end()) +
+                        "', the scene builds '" + variant() + "'");
+    std::vector<int32_t> ids;
+    b.get("id", ids);
+    if (static_cast<int64_t>(ids.size()) != n_)
+      throw SolverError("checkpoint holds " + std::to_string(ids.size()) + " particles, the scene " +
+                        std::to_string(n_));
+    id_ = ids;
+    b.get("x", x_);
+    b.get("v", v_);
+    b.get("w", w_);
+    b.get("free_liquid", free_liquid_);
+    b.get("drag_velocity", drag_velocity_);
+    b.get("velocity_sum", velocity_sum_);
+    b.get("drag_coefficient", drag_coefficient_);
+    b.get("offset", offset_);
+    b.get("partner", partner_);
+    b.get("flags", flags_);
+    b.get("spring", spring_);
+    b.get("bridge", bridge_);
+    std::vector<int> nc;
+    std::vector<double> ic;
+    b.get("ncell", nc);
+    b.get("inv_cell", ic);
+    for (int k = 0; k < 3; ++k) {
+      ncell_[k] = nc.at(k);
+      inv_cell_[k] = ic.at(k);
+    }
+    stride_ = b.get_value<int32_t>("stride");
+    cutoff_ = b.get_value<double>("cutoff");
+    drift_bound_ = b.get_value<double>("drift_bound");
+    time_ = b.get_value<double>("time");
+    steps_ = b.get_value<int64_t>("steps");
+    rebuilds_ = b.get_value<int64_t>("rebuilds");
+    index_of_id_.resize(static_cast<size_t>(n_));
+    for (int64_t i = 0; i < n_; ++i) index_of_id_[id_[i]] = static_cast<int32_t>(i);
+    peek_flags_.assign(flags_.size(), 0);
+    forces_valid_ = false;
   }
 
   DemDiagnostics diagnostics() const override {
@@ -279,7 +377,11 @@ class DemSystem final : public DemEngine {
   }
 
  private:
-  Vec3 acceleration(int64_t i) const { return f_[i] * inv_mass_ + s_.gravity; }
+  Vec3 acceleration(int64_t i) const {
+    Vec3 a = f_[i] * inv_mass_ + s_.gravity;
+    if constexpr (Coupled) a += (drag_velocity_[i] - v_[i]) * (drag_coefficient_[i] * inv_mass_);
+    return a;
+  }
   Vec3 synced_velocity(int64_t i) const { return v_[i] + acceleration(i) * (0.5 * s_.dt); }
   Vec3 synced_angular_velocity(int64_t i) const {
     if constexpr (Friction) return w_[i] + t_[i] * (0.5 * s_.dt * inv_inertia_);
@@ -389,7 +491,12 @@ class DemSystem final : public DemEngine {
 #pragma omp parallel for schedule(static) reduction(max : vmax2) reduction(| : bad)
     for (int64_t i = 0; i < n_; ++i) {
       const ParticleForce pf = particle_force(i, live);
-      const Vec3 v = v_[i] + (pf.force * inv_mass_ + g) * dt;
+      Vec3 force = pf.force;
+      if constexpr (Coupled) {
+        force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
+        velocity_sum_[i] += v_[i];
+      }
+      const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
       const Vec3 x = wrap(x_[i] + v * dt);
       v_next_[i] = v;
       x_next_[i] = x;
@@ -529,6 +636,11 @@ class DemSystem final : public DemEngine {
     if constexpr (Friction) permute(w_, perm_, vec_scratch_);
     permute(id_, perm_, int_scratch_);
     if constexpr (kLT) permute(free_liquid_, perm_, real_scratch_);
+    if constexpr (Coupled) {
+      permute(drag_velocity_, perm_, vec_scratch_);
+      permute(velocity_sum_, perm_, vec_scratch_);
+      permute(drag_coefficient_, perm_, real_scratch_);
+    }
     index_of_id_.resize(n);
     for (int64_t i = 0; i < n_; ++i) index_of_id_[id_[i]] = static_cast<int32_t>(i);
 
@@ -736,6 +848,11 @@ class DemSystem final : public DemEngine {
   std::vector<Vec3> x_next_, v_next_, w_next_;
   std::vector<int32_t> id_, index_of_id_;
   std::vector<double> free_liquid_, liquid_next_;
+  // Coupled variants: gas velocity at the particle (m/s) and drag coefficient
+  // (kg/s), frozen over a gas step; sum of the half-step velocities the drag
+  // used since the coupling last cleared it.
+  std::vector<Vec3> drag_velocity_, velocity_sum_;
+  std::vector<double> drag_coefficient_;
   // Forces at the current state, evaluated on demand for output.
   mutable std::vector<Vec3> f_, t_;
   mutable std::vector<uint8_t> peek_flags_;

@@ -10,6 +10,7 @@
 
 #include "wetbed/bridge_mikami.hpp"
 #include "wetbed/material.hpp"
+#include "wetbed/state_blobs.hpp"
 #include "wetbed/vec3.hpp"
 
 namespace wetbed {
@@ -69,6 +70,19 @@ struct BridgePair {
   double volume;  // m^3
 };
 
+// Per-particle arrays the gas coupling reads and writes, in the engine's
+// internal (cell-sorted) order. Valid until the next step(); the order changes
+// at neighbour rebuilds.
+struct CouplingArrays {
+  int64_t n = 0;
+  const Vec3* position = nullptr;      // m
+  const int32_t* id = nullptr;         // particle id of each internal index
+  Vec3* velocity = nullptr;            // half-step velocity, m/s; impulses are added here
+  Vec3* drag_velocity = nullptr;       // gas velocity at the particle, m/s
+  double* drag_coefficient = nullptr;  // K in f_d = K (u - v), kg/s
+  Vec3* velocity_sum = nullptr;        // sum of the half-step velocities the drag used
+};
+
 class DemEngine {
  public:
   virtual ~DemEngine() = default;
@@ -93,10 +107,25 @@ class DemEngine {
   // Test hook: overwrite one particle's velocity (by id). Used to check that
   // a poisoned value stops the run with the particle and step named.
   virtual void set_velocity(int64_t id, const Vec3& v) = 0;
+
+  // True for the variants compiled with the gas drag term.
+  virtual bool coupled() const = 0;
+  // Throws SolverError for an uncoupled variant.
+  virtual CouplingArrays coupling_arrays() = 0;
+  // Sum of m v over the stored (half-step) velocities: the momentum the
+  // integrator carries, which the coupling conserves exactly with the gas.
+  virtual Vec3 stored_momentum() const = 0;
+
+  // The whole internal state, bytes as they are, for checkpoints.
+  virtual StateBlobs save_state() const = 0;
+  // Restores a state saved by the same variant with the same particle count.
+  virtual void load_state(const StateBlobs& state) = 0;
 };
 
 // Builds the engine variant matching the settings. Throws SceneError when the
 // box cannot hold the interaction cut-off (minimum image needs L >= 2 r_c).
-std::unique_ptr<DemEngine> make_dem_engine(const DemSettings& settings, const ParticleInit& init);
+// `coupled` compiles in the gas drag term (CouplingArrays).
+std::unique_ptr<DemEngine> make_dem_engine(const DemSettings& settings, const ParticleInit& init,
+                                           bool coupled = false);
 
 }  // namespace wetbed

@@ -1,0 +1,110 @@
+#pragma once
+// Two-way coupled CFD-DEM (physics.md section 3): the DEM engine sub-steps
+// dt_p with the gas frozen, its drag re-evaluated every sub-step from the
+// particle's current velocity; then the gas takes one dt_g step with the
+// sub-step-averaged exchange.
+//
+// One macro step, and why it conserves the mixture momentum exactly:
+//  1. DEM sub-steps: each particle feels m g - V_p G + K_i (u_i - v_i) plus
+//     contacts; K_i and u_i are frozen over the step; the velocities the drag
+//     used are summed.
+//  2. Deposition at the end positions with the trilinear kernel: phi, the drag
+//     coefficient per volume beta, and the averaged drag per volume S.
+//  3. Gas step (GasSolver) with drag implicit through beta.
+//  4. The particles receive, as impulses at the same positions, the pressure
+//     force -V_p grad p' dt_g and K_i du_i dt_g, the counterpart of the gas's
+//     implicit drag correction beta (u^{n+1} - u^n). Gas and particles then
+//     exchange equal and opposite impulses term by term.
+//  5. New K_i (drag law at the interpolated phi and current slip) and u_i.
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "wetbed/dem_engine.hpp"
+#include "wetbed/drag.hpp"
+#include "wetbed/gas.hpp"
+#include "wetbed/interpolation_kernel.hpp"
+
+namespace wetbed {
+
+enum class DragLaw { Beetstra, WenYu };
+
+enum class CouplingMode {
+  TwoWay,   // the gas feels the particles' volume and drag
+  OneWay,   // the gas is not fed the particles (phi or drag); G = rho_g g
+  Held,     // particles fixed in place at rest (homogeneous-suspension check)
+};
+
+struct CfdDemSettings {
+  DemSettings dem;  // gravity is ignored: it comes from `gravity` and G
+  GasSettings gas;  // mean_pressure_gradient is computed from the particles
+  Vec3 gravity{0.0, -9.81, 0.0};
+  DragLaw drag = DragLaw::Beetstra;
+  CouplingMode coupling = CouplingMode::TwoWay;
+  Vec3 initial_gas_velocity;  // m/s, uniform
+};
+
+struct CoupledDiagnostics {
+  DemDiagnostics dem;
+  Vec3 gas_favre;      // Favre-averaged gas velocity, m/s
+  Vec3 particle_mean;  // mean particle velocity, m/s
+  Vec3 slip;           // gas_favre - particle_mean
+  double granular_temperature = 0.0;  // (1/3) <|v - <v>|^2>, m^2/s^2
+  Vec3 gas_momentum;                  // kg m/s
+  Vec3 particle_momentum;             // stored (half-step) particle momentum, kg m/s
+};
+
+class CfdDem {
+ public:
+  CfdDem(const CfdDemSettings& settings, const ParticleInit& init);
+  ~CfdDem();
+
+  // Advances n gas steps (n * substeps particle steps).
+  void step(int64_t gas_steps = 1);
+
+  double time() const;
+  int substeps() const { return substeps_; }
+  DemEngine& dem() { return *dem_; }
+  const DemEngine& dem() const { return *dem_; }
+  GasSolver& gas() { return *gas_; }
+  const GasSolver& gas() const { return *gas_; }
+  const GasStepReport& last_gas_report() const { return last_report_; }
+  CoupledDiagnostics diagnostics() const;
+  double mean_pressure_gradient_y() const { return gas_->settings().mean_pressure_gradient.y; }
+  // Single-particle terminal velocity of the scene's drag law, m/s.
+  double terminal_velocity() const;
+  // Seconds spent in the DEM sub-steps, the gas solve and the coupling.
+  double seconds_dem() const { return sec_dem_; }
+  double seconds_gas() const { return sec_gas_; }
+  double seconds_coupling() const { return sec_coupling_; }
+
+  StateBlobs save_state() const;
+  void load_state(const StateBlobs& state);
+
+ private:
+  void place_particles();
+  void deposit(GasExchange& ex);
+  void kick_and_update_drag(bool kick);
+  template <class Drag>
+  void update_drag_coefficients(bool kick);
+
+  CfdDemSettings s_;
+  int substeps_ = 1;
+  double vp_ = 0.0, mass_ = 0.0;
+  std::unique_ptr<DemEngine> dem_;
+  std::unique_ptr<GasSolver> gas_;
+  GasStepReport last_report_;
+  int64_t gas_steps_ = 0;
+  double held_time_ = 0.0;
+  // Per particle (engine order, refreshed each step) and per bin scratch.
+  std::vector<TrilinearKernel::Place> place_;
+  std::vector<int32_t> bin_start_, bin_order_;
+  GasExchange exchange_;
+  double sec_dem_ = 0.0, sec_gas_ = 0.0, sec_coupling_ = 0.0;
+};
+
+// Sub-steps per gas step: dt_g / dt_p, which must be a whole number.
+int substeps_for(double dt_gas, double dt_particle);
+
+}  // namespace wetbed

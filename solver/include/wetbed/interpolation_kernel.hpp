@@ -1,0 +1,59 @@
+#pragma once
+// The one smooth kernel used both to deposit particle quantities on the gas
+// grid and to interpolate gas fields to the particles (physics.md section 3):
+// trilinear weights between cell centres, periodic. Using the same weights
+// both ways makes the exchange momentum-consistent: what a particle receives
+// is exactly what the cells give.
+#include <cmath>
+#include <cstdint>
+
+#include "wetbed/gas.hpp"
+
+namespace wetbed {
+
+struct TrilinearKernel {
+  // Where a point sits among the cell centres: the lower corner cell (`lo`)
+  // and the fractional offset towards the upper one along each axis.
+  struct Place {
+    int lo[3];
+    double frac[3];
+  };
+
+  static Place place(const Vec3& x, const GasGrid& g) {
+    Place p;
+    const double inv_h = 1.0 / g.h;
+    for (int d = 0; d < 3; ++d) {
+      const double s = x[d] * inv_h - 0.5;
+      double f = std::floor(s);
+      int i = static_cast<int>(f);
+      double frac = s - f;
+      if (frac >= 1.0) frac = 0.0, ++i;  // s just below an integer rounds up
+      i %= g.n[d];
+      if (i < 0) i += g.n[d];
+      p.lo[d] = i;
+      p.frac[d] = frac;
+    }
+    return p;
+  }
+
+  // Weight of corner (a, b, c), each 0 (lower) or 1 (upper).
+  static double weight(const Place& p, int a, int b, int c) {
+    return (a ? p.frac[0] : 1.0 - p.frac[0]) * (b ? p.frac[1] : 1.0 - p.frac[1]) * (c ? p.frac[2] : 1.0 - p.frac[2]);
+  }
+
+  // Cell of corner (a, b, c).
+  static int64_t corner_cell(const Place& p, const GasGrid& g, int a, int b, int c) {
+    const int i = (p.lo[0] + a) % g.n[0], j = (p.lo[1] + b) % g.n[1], k = (p.lo[2] + c) % g.n[2];
+    return g.index(i, j, k);
+  }
+
+  // Calls f(cell, weight) for the eight corners.
+  template <class F>
+  static void for_each_corner(const Place& p, const GasGrid& g, F&& f) {
+    for (int c = 0; c < 2; ++c)
+      for (int b = 0; b < 2; ++b)
+        for (int a = 0; a < 2; ++a) f(corner_cell(p, g, a, b, c), weight(p, a, b, c));
+  }
+};
+
+}  // namespace wetbed

@@ -1,0 +1,52 @@
+#pragma once
+// Named byte images of a solver's internal arrays, for checkpoints. A restart
+// copies the bytes back, so a resumed run continues bitwise as if it had never
+// stopped (same build, same thread count).
+#include <cstring>
+#include <string>
+#include <type_traits>
+#include <utility>
+#include <vector>
+
+#include "wetbed/errors.hpp"
+
+namespace wetbed {
+
+struct StateBlobs {
+  std::vector<std::pair<std::string, std::vector<unsigned char>>> items;
+
+  template <class T>
+  void put(const std::string& name, const std::vector<T>& v) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    std::vector<unsigned char> bytes(v.size() * sizeof(T));
+    if (!bytes.empty()) std::memcpy(bytes.data(), v.data(), bytes.size());
+    items.emplace_back(name, std::move(bytes));
+  }
+  template <class T>
+  void put_value(const std::string& name, const T& x) {
+    put(name, std::vector<T>{x});
+  }
+
+  const std::vector<unsigned char>& bytes(const std::string& name) const {
+    for (const auto& [n, b] : items)
+      if (n == name) return b;
+    throw SolverError("checkpoint has no item '" + name + "'");
+  }
+  template <class T>
+  void get(const std::string& name, std::vector<T>& v) const {
+    static_assert(std::is_trivially_copyable_v<T>);
+    const auto& b = bytes(name);
+    if (b.size() % sizeof(T) != 0) throw SolverError("checkpoint item '" + name + "' has a wrong size");
+    v.resize(b.size() / sizeof(T));
+    if (!b.empty()) std::memcpy(v.data(), b.data(), b.size());
+  }
+  template <class T>
+  T get_value(const std::string& name) const {
+    std::vector<T> v;
+    get(name, v);
+    if (v.size() != 1) throw SolverError("checkpoint item '" + name + "' is not a single value");
+    return v[0];
+  }
+};
+
+}  // namespace wetbed

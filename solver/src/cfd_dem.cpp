@@ -1,0 +1,243 @@
+// CFD-DEM coupling: see cfd_dem.hpp for the macro step and its conservation.
+#include "wetbed/cfd_dem.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+#include "dem_system.hpp"  // deterministic_sum
+#include "wetbed/errors.hpp"
+
+namespace wetbed {
+
+using detail::deterministic_sum;
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+}  // namespace
+
+int substeps_for(double dt_gas, double dt_particle) {
+  const double r = dt_gas / dt_particle;
+  const long k = std::lround(r);
+  if (k < 1 || std::abs(r - static_cast<double>(k)) > 1e-9 * r) {
+    std::ostringstream o;
+    o << "scene key 'dt_g' = " << dt_gas << " s is not a whole multiple of dt_p = " << dt_particle
+      << " s (the particles take dt_g / dt_p sub-steps per gas step)";
+    throw SceneError(o.str());
+  }
+  return static_cast<int>(k);
+}
+
+CfdDem::CfdDem(const CfdDemSettings& settings, const ParticleInit& init) : s_(settings) {
+  const Material& m = s_.dem.material;
+  vp_ = m.volume();
+  mass_ = m.mass();
+  substeps_ = substeps_for(s_.gas.dt, s_.dem.dt);
+  const GasGrid& g = s_.gas.grid;
+  const Vec3 box = g.box();
+  for (int d = 0; d < 3; ++d) {
+    if (std::abs(box[d] - s_.dem.box[d]) > 1e-9 * s_.dem.box[d])
+      throw SceneError("the gas grid does not cover the particle box");
+  }
+  // Mean pressure gradient: G = rho_mix g balances the suspension's weight;
+  // one-way runs balance the gas alone (the particle is then in quiescent gas).
+  const double volume = box.x * box.y * box.z;
+  const double phi_mean = static_cast<double>(init.position.size()) * vp_ / volume;
+  const double rho_mix = phi_mean * m.rho_p + (1.0 - phi_mean) * s_.gas.rho_g;
+  s_.gas.gravity = s_.gravity;
+  s_.gas.mean_pressure_gradient = s_.gravity * (s_.coupling == CouplingMode::OneWay ? s_.gas.rho_g : rho_mix);
+  // The particles feel m g - V_p G: an effective gravity g - G / rho_p.
+  s_.dem.gravity = s_.gravity - s_.gas.mean_pressure_gradient * (1.0 / m.rho_p);
+  dem_ = make_dem_engine(s_.dem, init, /*coupled=*/true);
+
+  exchange_.resize(g.cells());
+  place_particles();
+  GasExchange ex0;
+  ex0.resize(g.cells());
+  deposit(ex0);
+  gas_ = std::make_unique<GasSolver>(s_.gas, ex0.phi, s_.initial_gas_velocity);
+  kick_and_update_drag(/*kick=*/false);
+}
+
+CfdDem::~CfdDem() = default;
+
+double CfdDem::time() const { return static_cast<double>(gas_steps_) * s_.gas.dt; }
+
+double CfdDem::terminal_velocity() const {
+  const GasProperties gp{s_.gas.rho_g, s_.gas.mu_g};
+  const Material& m = s_.dem.material;
+  const double g = norm(s_.gravity);
+  return s_.drag == DragLaw::Beetstra ? wetbed::terminal_velocity<BeetstraDrag>(m.dp, m.rho_p, g, gp)
+                                      : wetbed::terminal_velocity<WenYuDrag>(m.dp, m.rho_p, g, gp);
+}
+
+void CfdDem::step(int64_t gas_steps) {
+  for (int64_t k = 0; k < gas_steps; ++k) {
+    auto t0 = Clock::now();
+    if (s_.coupling != CouplingMode::Held) dem_->step(substeps_);
+    sec_dem_ += seconds_since(t0);
+
+    t0 = Clock::now();
+    place_particles();
+    deposit(exchange_);
+    sec_coupling_ += seconds_since(t0);
+
+    t0 = Clock::now();
+    last_report_ = gas_->step(exchange_);
+    ++gas_steps_;
+    sec_gas_ += seconds_since(t0);
+
+    t0 = Clock::now();
+    kick_and_update_drag(/*kick=*/s_.coupling == CouplingMode::TwoWay);
+    sec_coupling_ += seconds_since(t0);
+  }
+}
+
+// Kernel places of all particles and a counting sort of them by lower-corner
+// cell, so that deposition can gather per cell in a fixed order: no atomics,
+// and the sums do not depend on the thread count.
+void CfdDem::place_particles() {
+  const CouplingArrays a = dem_->coupling_arrays();
+  const GasGrid& g = s_.gas.grid;
+  const size_t n = static_cast<size_t>(a.n);
+  place_.resize(n);
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < a.n; ++i) place_[i] = TrilinearKernel::place(a.position[i], g);
+  const int64_t cells = g.cells();
+  bin_start_.assign(static_cast<size_t>(cells + 1), 0);
+  for (int64_t i = 0; i < a.n; ++i) {
+    const auto& p = place_[i];
+    ++bin_start_[g.index(p.lo[0], p.lo[1], p.lo[2]) + 1];
+  }
+  for (int64_t c = 0; c < cells; ++c) bin_start_[c + 1] += bin_start_[c];
+  bin_order_.resize(n);
+  std::vector<int32_t> fill(bin_start_.begin(), bin_start_.end() - 1);
+  for (int64_t i = 0; i < a.n; ++i) {
+    const auto& p = place_[i];
+    bin_order_[fill[g.index(p.lo[0], p.lo[1], p.lo[2])]++] = static_cast<int32_t>(i);
+  }
+}
+
+// Per cell: phi, beta = sum W K / V_cell, S = sum W f_avg / V_cell with f_avg
+// the particle's sub-step-averaged drag K (u_i - <v_i>).
+void CfdDem::deposit(GasExchange& ex) {
+  const CouplingArrays a = dem_->coupling_arrays();
+  const GasGrid& g = s_.gas.grid;
+  const int64_t cells = g.cells();
+  const double inv_v = 1.0 / g.cell_volume();
+  const bool feeds_gas = s_.coupling != CouplingMode::OneWay;
+  const bool moving = s_.coupling != CouplingMode::Held;
+  const double inv_sub = 1.0 / substeps_;
+  if (!feeds_gas) {
+    std::fill(ex.phi.begin(), ex.phi.end(), 0.0);
+    std::fill(ex.beta.begin(), ex.beta.end(), 0.0);
+    std::fill(ex.force.begin(), ex.force.end(), Vec3{});
+    return;
+  }
+#pragma omp parallel for schedule(static)
+  for (int64_t c = 0; c < cells; ++c) {
+    const int ci = static_cast<int>(c % g.n[0]);
+    const int cj = static_cast<int>((c / g.n[0]) % g.n[1]);
+    const int ck = static_cast<int>(c / (int64_t{g.n[0]} * g.n[1]));
+    double phi = 0.0, beta = 0.0;
+    Vec3 force;
+    for (int oc = 0; oc < 2; ++oc)
+      for (int ob = 0; ob < 2; ++ob)
+        for (int oa = 0; oa < 2; ++oa) {
+          // Particles whose lower corner is this bin have cell c at corner (oa, ob, oc).
+          const int bi = (ci - oa + g.n[0]) % g.n[0], bj = (cj - ob + g.n[1]) % g.n[1],
+                    bk = (ck - oc + g.n[2]) % g.n[2];
+          const int64_t bin = g.index(bi, bj, bk);
+          for (int32_t q = bin_start_[bin]; q < bin_start_[bin + 1]; ++q) {
+            const int32_t i = bin_order_[q];
+            const double w = TrilinearKernel::weight(place_[i], oa, ob, oc);
+            const double K = a.drag_coefficient[i];
+            const Vec3 v_avg = moving ? a.velocity_sum[i] * inv_sub : a.velocity[i];
+            phi += w;
+            beta += w * K;
+            force += (a.drag_velocity[i] - v_avg) * (w * K);
+          }
+        }
+    ex.phi[c] = phi * vp_ * inv_v;
+    ex.beta[c] = beta * inv_v;
+    ex.force[c] = force * inv_v;
+  }
+}
+
+void CfdDem::kick_and_update_drag(bool kick) {
+  if (s_.drag == DragLaw::Beetstra) update_drag_coefficients<BeetstraDrag>(kick);
+  else update_drag_coefficients<WenYuDrag>(kick);
+}
+
+// Impulses of the finished gas step (pressure and the implicit drag
+// correction), then the drag coefficient and gas velocity of the next one.
+template <class Drag>
+void CfdDem::update_drag_coefficients(bool kick) {
+  const CouplingArrays a = dem_->coupling_arrays();
+  const GasGrid& g = s_.gas.grid;
+  const auto& cells = gas_->cell_state();
+  const GasProperties gp{s_.gas.rho_g, s_.gas.mu_g};
+  const double dp = s_.dem.material.dp;
+  const double dt = s_.gas.dt;
+  const bool sees_phi = s_.coupling != CouplingMode::OneWay;
+  const bool held = s_.coupling == CouplingMode::Held;
+  const double inv_m = 1.0 / mass_;
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < a.n; ++i) {
+    Vec3 u, du, gradp;
+    double phi = 0.0;
+    TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) {
+      const GasCellState& cs = cells[c];
+      u += cs.velocity * w;
+      du += cs.velocity_change * w;
+      gradp += cs.pressure_gradient * w;
+      phi += cs.phi * w;
+    });
+    if (kick && !held) a.velocity[i] += (du * a.drag_coefficient[i] - gradp * vp_) * (dt * inv_m);
+    if (!sees_phi) phi = 0.0;
+    const double slip = norm(u - a.velocity[i]);
+    a.drag_coefficient[i] = Drag::coefficient(phi, slip, dp, gp);
+    a.drag_velocity[i] = u;
+    a.velocity_sum[i] = Vec3{};
+  }
+}
+
+CoupledDiagnostics CfdDem::diagnostics() const {
+  CoupledDiagnostics d;
+  d.dem = dem_->diagnostics();
+  const double n = static_cast<double>(dem_->particle_count());
+  d.gas_favre = gas_->favre_velocity();
+  d.gas_momentum = gas_->momentum();
+  d.particle_momentum = dem_->stored_momentum();
+  if (n > 0) {
+    d.particle_mean = d.dem.momentum * (1.0 / (n * mass_));
+    const double mean_v2 = 2.0 * d.dem.kinetic_energy / (n * mass_);
+    d.granular_temperature = std::max(0.0, (mean_v2 - norm2(d.particle_mean)) / 3.0);
+  }
+  d.slip = d.gas_favre - d.particle_mean;
+  return d;
+}
+
+StateBlobs CfdDem::save_state() const {
+  StateBlobs b;
+  for (auto& [name, bytes] : dem_->save_state().items) b.items.emplace_back("dem/" + name, bytes);
+  for (auto& [name, bytes] : gas_->save_state().items) b.items.emplace_back("gas/" + name, bytes);
+  b.put_value("gas_steps", gas_steps_);
+  return b;
+}
+
+void CfdDem::load_state(const StateBlobs& b) {
+  StateBlobs dem, gas;
+  for (const auto& [name, bytes] : b.items) {
+    if (name.rfind("dem/", 0) == 0) dem.items.emplace_back(name.substr(4), bytes);
+    else if (name.rfind("gas/", 0) == 0) gas.items.emplace_back(name.substr(4), bytes);
+  }
+  dem_->load_state(dem);
+  gas_->load_state(gas);
+  gas_steps_ = b.get_value<int64_t>("gas_steps");
+  place_particles();
+}
+
+}  // namespace wetbed

@@ -1,0 +1,424 @@
+// The gas solver: see gas.hpp for the discretisation and docs/gas-model.md
+// for the reasoning behind each choice.
+#include <Eigen/IterativeLinearSolvers>
+#include <Eigen/SparseCore>
+#include <Eigen/SparseCholesky>
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+#include "dem_system.hpp"  // deterministic_sum
+#include "wetbed/errors.hpp"
+#include "wetbed/gas.hpp"
+
+namespace wetbed {
+
+using detail::deterministic_sum;
+
+void GasExchange::resize(int64_t cells) {
+  phi.assign(static_cast<size_t>(cells), 0.0);
+  beta.assign(static_cast<size_t>(cells), 0.0);
+  force.assign(static_cast<size_t>(cells), Vec3{});
+}
+
+// The pressure matrix -div(a_f grad .) on the fixed 7-point pattern. Its
+// values are rewritten every step through precomputed slots, so the pattern
+// and the preconditioner's symbolic analysis are built once.
+struct GasSolver::Pressure {
+  using Matrix = Eigen::SparseMatrix<double, Eigen::RowMajor, int>;
+  Matrix A;
+  std::vector<double*> slot;  // 7 per row: diagonal, then -x, +x, -y, +y, -z, +z (null when unused)
+  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::IncompleteCholesky<double>> cg_ic;
+  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::DiagonalPreconditioner<double>> cg_diag;
+  Eigen::VectorXd rhs, sol;
+};
+
+namespace {
+
+// Neighbour tables: plus[d][c] and minus[d][c] are the periodic neighbours of
+// cell c along d, so that the stencil loops do no index arithmetic.
+struct Neighbours {
+  std::vector<int32_t> plus[3], minus[3];
+};
+
+Neighbours build_neighbours(const GasGrid& g) {
+  Neighbours nbs;
+  const int64_t n = g.cells();
+  for (int d = 0; d < 3; ++d) {
+    nbs.plus[d].resize(static_cast<size_t>(n));
+    nbs.minus[d].resize(static_cast<size_t>(n));
+  }
+  for (int k = 0; k < g.n[2]; ++k)
+    for (int j = 0; j < g.n[1]; ++j)
+      for (int i = 0; i < g.n[0]; ++i) {
+        const int64_t c = g.index(i, j, k);
+        const int q[3] = {i, j, k};
+        for (int d = 0; d < 3; ++d) {
+          int up[3] = {q[0], q[1], q[2]}, dn[3] = {q[0], q[1], q[2]};
+          up[d] = (q[d] + 1) % g.n[d];
+          dn[d] = (q[d] - 1 + g.n[d]) % g.n[d];
+          nbs.plus[d][c] = static_cast<int32_t>(g.index(up[0], up[1], up[2]));
+          nbs.minus[d][c] = static_cast<int32_t>(g.index(dn[0], dn[1], dn[2]));
+        }
+      }
+  return nbs;
+}
+
+[[noreturn]] void report_cell(const GasGrid& g, int64_t c, const char* what, double value, int64_t step) {
+  std::ostringstream msg;
+  msg << "non-finite gas " << what << " in cell (" << c % g.n[0] << ", " << (c / g.n[0]) % g.n[1] << ", "
+      << c / (int64_t{g.n[0]} * g.n[1]) << ") at gas step " << step << " (value " << value << ")";
+  throw SolverError(msg.str());
+}
+
+}  // namespace
+
+GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi0, const Vec3& initial_velocity)
+    : s_(settings), pressure_(std::make_unique<Pressure>()) {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  if (static_cast<int64_t>(phi0.size()) != n) throw SolverError("initial phi field has the wrong size");
+  eps_.resize(static_cast<size_t>(n));
+  for (int64_t c = 0; c < n; ++c) eps_[c] = 1.0 - std::min(phi0[c], s_.phi_max);
+  for (int d = 0; d < 3; ++d) {
+    u_[d].assign(static_cast<size_t>(n), initial_velocity[d]);
+    explicit_prev_[d].assign(static_cast<size_t>(n), 0.0);
+  }
+  p_.assign(static_cast<size_t>(n), 0.0);
+  cells_.resize(static_cast<size_t>(n));
+
+  // Matrix pattern with duplicate neighbours merged (grids of 1 or 2 cells
+  // along an axis), then one value slot per (row, stencil position).
+  const Neighbours nbs = build_neighbours(g);
+  std::vector<Eigen::Triplet<double, int>> trip;
+  trip.reserve(static_cast<size_t>(7 * n));
+  for (int64_t c = 0; c < n; ++c) {
+    trip.emplace_back(static_cast<int>(c), static_cast<int>(c), 1.0);
+    for (int d = 0; d < 3; ++d) {
+      if (g.n[d] == 1) continue;
+      trip.emplace_back(static_cast<int>(c), nbs.minus[d][c], 1.0);
+      trip.emplace_back(static_cast<int>(c), nbs.plus[d][c], 1.0);
+    }
+  }
+  Pressure& P = *pressure_;
+  P.A.resize(static_cast<int>(n), static_cast<int>(n));
+  P.A.setFromTriplets(trip.begin(), trip.end());
+  P.A.makeCompressed();
+  P.slot.assign(static_cast<size_t>(7 * n), nullptr);
+  for (int64_t c = 0; c < n; ++c) {
+    P.slot[7 * c] = &P.A.coeffRef(static_cast<int>(c), static_cast<int>(c));
+    for (int d = 0; d < 3; ++d) {
+      if (g.n[d] == 1) continue;
+      P.slot[7 * c + 1 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.minus[d][c]);
+      P.slot[7 * c + 2 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.plus[d][c]);
+    }
+  }
+  P.sol = Eigen::VectorXd::Zero(static_cast<int>(n));
+  P.rhs = Eigen::VectorXd::Zero(static_cast<int>(n));
+  for (int d = 0; d < 3; ++d) {
+    plus_[d] = nbs.plus[d];
+    minus_[d] = nbs.minus[d];
+  }
+  std::vector<Vec3> old(static_cast<size_t>(n));
+  for (int64_t c = 0; c < n; ++c) old[c] = initial_velocity;
+  refresh_cell_state(old);
+  for (auto& cs : cells_) cs.velocity_change = Vec3{};
+}
+
+GasSolver::~GasSolver() = default;
+
+void GasSolver::set_face_velocity(int d, const std::vector<double>& u) {
+  if (u.size() != u_[d].size()) throw SolverError("face velocity field has the wrong size");
+  u_[d] = u;
+  std::vector<Vec3> old(cells_.size());
+  for (size_t c = 0; c < cells_.size(); ++c) old[c] = cells_[c].velocity;
+  refresh_cell_state(old);
+}
+
+// rho_g times the explicit momentum terms at every face, N/m^3:
+// -rho_g div(eps u u_d) + div(eps tau)_d, with eps at time n.
+void GasSolver::explicit_terms(std::vector<double> (&out)[3]) const {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  const double inv_h = 1.0 / g.h;
+  const double rho = s_.rho_g, mu = s_.mu_g;
+  const auto& P = plus_;
+  const auto& M = minus_;
+  const auto& eps = eps_;
+  // Face mass flux per rho: M_e = eps_f u_e.
+  std::vector<double> mass[3];
+  for (int e = 0; e < 3; ++e) {
+    mass[e].resize(static_cast<size_t>(n));
+#pragma omp parallel for schedule(static)
+    for (int64_t c = 0; c < n; ++c) mass[e][c] = 0.5 * (eps[c] + eps[M[e][c]]) * u_[e][c];
+  }
+  std::vector<double> div(static_cast<size_t>(n));
+#pragma omp parallel for schedule(static)
+  for (int64_t c = 0; c < n; ++c) {
+    double s = 0.0;
+    for (int e = 0; e < 3; ++e) s += u_[e][P[e][c]] - u_[e][c];
+    div[c] = s * inv_h;
+  }
+  for (int d = 0; d < 3; ++d) {
+    const std::vector<double>& ud = u_[d];
+#pragma omp parallel for schedule(static)
+    for (int64_t c = 0; c < n; ++c) {
+      // e == d: fluxes at the cell centres c and c - d.
+      const int64_t cm = M[d][c];
+      const auto centre_adv = [&](int64_t q) {
+        const int64_t qp = P[d][q];
+        return 0.5 * (mass[d][q] + mass[d][qp]) * 0.5 * (ud[q] + ud[qp]);
+      };
+      const auto centre_visc = [&](int64_t q) {
+        return eps[q] * mu * (2.0 * (ud[P[d][q]] - ud[q]) * inv_h - (2.0 / 3.0) * div[q]);
+      };
+      double adv = (centre_adv(c) - centre_adv(cm)) * inv_h;
+      double visc = (centre_visc(c) - centre_visc(cm)) * inv_h;
+      for (int e = 0; e < 3; ++e) {
+        if (e == d) continue;
+        // Edge at the low e side of face (d, q): between faces q and q - e.
+        const auto edge_adv = [&](int64_t q) {
+          return 0.5 * (mass[e][q] + mass[e][M[d][q]]) * 0.5 * (ud[q] + ud[M[e][q]]);
+        };
+        const auto edge_visc = [&](int64_t q) {
+          const int64_t qd = M[d][q], qe = M[e][q], qde = M[e][qd];
+          const double eps_edge = 0.25 * (eps[q] + eps[qd] + eps[qe] + eps[qde]);
+          return eps_edge * mu * ((ud[q] - ud[qe]) + (u_[e][q] - u_[e][qd])) * inv_h;
+        };
+        const int64_t ce = P[e][c];
+        adv += (edge_adv(ce) - edge_adv(c)) * inv_h;
+        visc += (edge_visc(ce) - edge_visc(c)) * inv_h;
+      }
+      out[d][c] = -rho * adv + visc;
+    }
+  }
+}
+
+GasStepReport GasSolver::step(const GasExchange& ex) {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  const double dt = s_.dt, h = g.h, inv_h = 1.0 / h, rho = s_.rho_g;
+  const auto& P = plus_;
+  const auto& M = minus_;
+  GasStepReport report;
+  if (static_cast<int64_t>(ex.phi.size()) != n || static_cast<int64_t>(ex.beta.size()) != n ||
+      static_cast<int64_t>(ex.force.size()) != n)
+    throw SolverError("gas exchange fields have the wrong size");
+
+  // New void fraction, clamped.
+  eps_new_.resize(static_cast<size_t>(n));
+  int64_t clamped = 0;
+#pragma omp parallel for schedule(static) reduction(+ : clamped)
+  for (int64_t c = 0; c < n; ++c) {
+    double phi = ex.phi[c];
+    if (phi > s_.phi_max) {
+      phi = s_.phi_max;
+      ++clamped;
+    }
+    eps_new_[c] = 1.0 - phi;
+  }
+  report.phi_clamped_cells = clamped;
+
+  for (int d = 0; d < 3; ++d) explicit_now_[d].resize(static_cast<size_t>(n));
+  explicit_terms(explicit_now_);
+  const double ab_now = have_prev_ ? 1.5 : 1.0, ab_prev = have_prev_ ? -0.5 : 0.0;
+
+  // Predicted velocity u* and the pressure coefficient a_f = eps_f^2 / A_f.
+  const Vec3 body = s_.gravity * rho - s_.mean_pressure_gradient;  // per unit eps, N/m^3
+  for (int d = 0; d < 3; ++d) {
+    ustar_[d].resize(static_cast<size_t>(n));
+    coef_[d].resize(static_cast<size_t>(n));
+#pragma omp parallel for schedule(static)
+    for (int64_t c = 0; c < n; ++c) {
+      const int64_t cm = M[d][c];
+      const double eps_old = 0.5 * (eps_[c] + eps_[cm]);
+      const double eps_f = 0.5 * (eps_new_[c] + eps_new_[cm]);
+      const double beta_f = s_.implicit_drag ? 0.5 * (ex.beta[c] + ex.beta[cm]) : 0.0;
+      const double force_f = 0.5 * (ex.force[c][d] + ex.force[cm][d]);
+      const double A = rho * eps_f / dt + beta_f;
+      const double rhs = rho * eps_old * u_[d][c] / dt + ab_now * explicit_now_[d][c] +
+                         ab_prev * explicit_prev_[d][c] + eps_f * body[d] - force_f + beta_f * u_[d][c];
+      ustar_[d][c] = rhs / A;
+      coef_[d][c] = eps_f * eps_f / A;
+    }
+  }
+
+  // Right-hand side b = div(eps_f u*) + d(eps)/dt, made compatible (zero mean).
+  Pressure& Pr = *pressure_;
+  double* b = Pr.rhs.data();
+#pragma omp parallel for schedule(static)
+  for (int64_t c = 0; c < n; ++c) {
+    double s = 0.0;
+    for (int d = 0; d < 3; ++d) {
+      const int64_t cp = P[d][c];
+      const double flux_hi = 0.5 * (eps_new_[cp] + eps_new_[c]) * ustar_[d][cp];
+      const double flux_lo = 0.5 * (eps_new_[c] + eps_new_[M[d][c]]) * ustar_[d][c];
+      s += (flux_hi - flux_lo) * inv_h;
+    }
+    b[c] = s + (eps_new_[c] - eps_[c]) / dt;
+  }
+  const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
+  for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
+  const double b_norm = std::sqrt(deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; }));
+
+  // Matrix values: row c of -L is sum_f a_f p_c - a_f p_nb over its faces.
+  // Cell 0 is pinned by doubling its diagonal: the system becomes positive
+  // definite and, the right-hand side being compatible, the solution is the
+  // singular system's with p'_0 = 0.
+  std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
+  const double inv_h2 = inv_h * inv_h;
+  for (int64_t c = 0; c < n; ++c) {
+    double diag = 0.0;
+    for (int d = 0; d < 3; ++d) {
+      if (g.n[d] == 1) continue;
+      const double a_lo = coef_[d][c] * inv_h2, a_hi = coef_[d][P[d][c]] * inv_h2;
+      *Pr.slot[7 * c + 1 + 2 * d] -= a_lo;
+      *Pr.slot[7 * c + 2 + 2 * d] -= a_hi;
+      diag += a_lo + a_hi;
+    }
+    *Pr.slot[7 * c] += diag;
+  }
+  *Pr.slot[0] *= 2.0;
+
+  // Warm start from the previous p'. A right-hand side at round-off level
+  // (1e-10 1/s per cell: flux divergences of order u/h ~ 1e3 1/s carry
+  // round-off near 1e-13) is not iterated on.
+  const double b_floor = 1e-10 * std::sqrt(static_cast<double>(n));
+  if (b_norm > b_floor) {
+    const double tol = std::max(s_.pressure_tol, b_floor / b_norm);
+    for (int64_t c = 0; c < n; ++c) Pr.sol[c] = p_[c] - p_[0];
+    if (s_.preconditioner == PressurePreconditioner::IncompleteCholesky) {
+      Pr.cg_ic.setTolerance(tol);
+      Pr.cg_ic.setMaxIterations(s_.pressure_max_iterations);
+      Pr.cg_ic.compute(Pr.A);
+      Pr.sol = Pr.cg_ic.solveWithGuess(Pr.rhs, Pr.sol);
+      report.pressure_iterations = static_cast<int>(Pr.cg_ic.iterations());
+      report.pressure_residual = Pr.cg_ic.error();
+    } else {
+      Pr.cg_diag.setTolerance(tol);
+      Pr.cg_diag.setMaxIterations(s_.pressure_max_iterations);
+      Pr.cg_diag.compute(Pr.A);
+      Pr.sol = Pr.cg_diag.solveWithGuess(Pr.rhs, Pr.sol);
+      report.pressure_iterations = static_cast<int>(Pr.cg_diag.iterations());
+      report.pressure_residual = Pr.cg_diag.error();
+    }
+    for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c];
+  } else {
+    for (int64_t c = 0; c < n; ++c) p_[c] = 0.0;
+  }
+
+  // Projection, then the continuity check on the new field.
+  std::vector<Vec3> old_cell(static_cast<size_t>(n));
+  for (int64_t c = 0; c < n; ++c) old_cell[c] = cells_[c].velocity;
+  for (int d = 0; d < 3; ++d) {
+#pragma omp parallel for schedule(static)
+    for (int64_t c = 0; c < n; ++c) {
+      const double grad = (p_[c] - p_[M[d][c]]) * inv_h;
+      const double eps_f = 0.5 * (eps_new_[c] + eps_new_[M[d][c]]);
+      u_[d][c] = ustar_[d][c] - coef_[d][c] / eps_f * grad;
+    }
+  }
+  const double r2 = deterministic_sum<double>(n, [&](int64_t c) {
+    double s = 0.0;
+    for (int d = 0; d < 3; ++d) {
+      const int64_t cp = P[d][c];
+      s += (0.5 * (eps_new_[cp] + eps_new_[c]) * u_[d][cp] - 0.5 * (eps_new_[c] + eps_new_[M[d][c]]) * u_[d][c]) *
+           inv_h;
+    }
+    const double r = s + (eps_new_[c] - eps_[c]) / dt - b_mean;
+    return r * r;
+  });
+  report.continuity_residual = b_norm > b_floor ? std::sqrt(r2) / b_norm : 0.0;
+
+  eps_.swap(eps_new_);
+  for (int d = 0; d < 3; ++d) explicit_prev_[d].swap(explicit_now_[d]);
+  have_prev_ = true;
+  ++steps_;
+  for (int d = 0; d < 3; ++d)
+    for (int64_t c = 0; c < n; ++c)
+      if (!std::isfinite(u_[d][c])) report_cell(g, c, d == 0 ? "velocity x" : d == 1 ? "velocity y" : "velocity z",
+                                                u_[d][c], steps_);
+  for (int64_t c = 0; c < n; ++c)
+    if (!std::isfinite(p_[c])) report_cell(g, c, "pressure", p_[c], steps_);
+  refresh_cell_state(old_cell);
+  return report;
+}
+
+void GasSolver::refresh_cell_state(const std::vector<Vec3>& old_cell_velocity) {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  const double inv_2h = 0.5 / g.h;
+  const auto& P = plus_;
+  const auto& M = minus_;
+#pragma omp parallel for schedule(static)
+  for (int64_t c = 0; c < n; ++c) {
+    GasCellState& cs = cells_[c];
+    for (int d = 0; d < 3; ++d) {
+      // The centre value is the mean of the two faces and the centre pressure
+      // gradient the mean of the two face gradients: with phi deposited by the
+      // same kernel, the particles then receive exactly what the faces lose.
+      cs.velocity[d] = 0.5 * (u_[d][c] + u_[d][P[d][c]]);
+      cs.pressure_gradient[d] = (p_[P[d][c]] - p_[M[d][c]]) * inv_2h;
+    }
+    cs.velocity_change = cs.velocity - old_cell_velocity[c];
+    cs.phi = 1.0 - eps_[c];
+  }
+}
+
+Vec3 GasSolver::momentum() const {
+  const int64_t n = s_.grid.cells();
+  const auto& M = minus_;
+  const double scale = s_.rho_g * s_.grid.cell_volume();
+  return deterministic_sum<Vec3>(n, [&](int64_t c) {
+           Vec3 m;
+           for (int d = 0; d < 3; ++d) m[d] = 0.5 * (eps_[c] + eps_[M[d][c]]) * u_[d][c];
+           return m;
+         }) *
+         scale;
+}
+
+Vec3 GasSolver::favre_velocity() const {
+  const int64_t n = s_.grid.cells();
+  const double total_eps = deterministic_sum<double>(n, [&](int64_t c) { return eps_[c]; });
+  return momentum() * (1.0 / (s_.rho_g * s_.grid.cell_volume() * total_eps));
+}
+
+double GasSolver::kinetic_energy() const {
+  const int64_t n = s_.grid.cells();
+  const auto& M = minus_;
+  return 0.5 * s_.rho_g * s_.grid.cell_volume() * deterministic_sum<double>(n, [&](int64_t c) {
+           double e = 0.0;
+           for (int d = 0; d < 3; ++d) e += 0.5 * (eps_[c] + eps_[M[d][c]]) * u_[d][c] * u_[d][c];
+           return e;
+         });
+}
+
+StateBlobs GasSolver::save_state() const {
+  StateBlobs b;
+  b.put("eps", eps_);
+  for (int d = 0; d < 3; ++d) {
+    b.put("u" + std::to_string(d), u_[d]);
+    b.put("explicit_prev" + std::to_string(d), explicit_prev_[d]);
+  }
+  b.put("p", p_);
+  b.put("cells", cells_);
+  b.put_value("have_prev", static_cast<int>(have_prev_));
+  b.put_value("steps", steps_);
+  return b;
+}
+
+void GasSolver::load_state(const StateBlobs& b) {
+  const size_t n = static_cast<size_t>(s_.grid.cells());
+  b.get("eps", eps_);
+  if (eps_.size() != n) throw SolverError("checkpoint gas grid does not match the scene's grid");
+  for (int d = 0; d < 3; ++d) {
+    b.get("u" + std::to_string(d), u_[d]);
+    b.get("explicit_prev" + std::to_string(d), explicit_prev_[d]);
+  }
+  b.get("p", p_);
+  b.get("cells", cells_);
+  have_prev_ = b.get_value<int>("have_prev") != 0;
+  steps_ = b.get_value<int64_t>("steps");
+}
+
+}  // namespace wetbed
