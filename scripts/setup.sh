@@ -13,7 +13,8 @@ packages=(
   libgtest-dev googletest                   # tests
   libtomlplusplus-dev                       # scene and sweep files
   libhdf5-dev hdf5-tools                    # result files (h5dump for inspection)
-  libeigen3-dev                             # pressure solver
+  libeigen3-dev                            # pressure solver
+  libfftw3-dev                              # spectral preconditioner of the pressure solver
   libsqlite3-dev sqlite3                    # server store
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc  # service
 )

@@ -8,7 +8,7 @@ add_library(wetbed_solver STATIC
   src/scene.cpp
 )
 target_include_directories(wetbed_solver PUBLIC include PRIVATE src)
-target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX PRIVATE tomlplusplus::tomlplusplus PkgConfig::HDF5 Eigen3::Eigen)
+target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX PRIVATE tomlplusplus::tomlplusplus PkgConfig::HDF5 PkgConfig::FFTW Eigen3::Eigen)
 # GCC 12 reports false 'maybe-uninitialized' warnings inside its own AVX-512
 # intrinsics when Eigen is inlined with -march=native.
 set_source_files_properties(src/gas_solver.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")

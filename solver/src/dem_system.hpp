@@ -184,7 +184,8 @@ class DemSystem final : public DemEngine {
 
   StateBlobs save_state() const override {
     StateBlobs b;
-    b.put("variant", std::vector<char>(variant().begin(), variant().end()));
+    const std::string name = variant();
+    b.put("variant", std::vector<char>(name.begin(), name.end()));
     b.put("x", x_);
     b.put("v", v_);
     b.put("w", w_);

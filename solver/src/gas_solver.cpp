@@ -4,6 +4,9 @@
 #include <Eigen/SparseCore>
 #include <Eigen/SparseCholesky>
 #include <algorithm>
+#include <complex>
+#include <fftw3.h>
+#include <numbers>
 #include <cmath>
 #include <sstream>
 
@@ -21,6 +24,87 @@ void GasExchange::resize(int64_t cells) {
   force.assign(static_cast<size_t>(cells), Vec3{});
 }
 
+namespace {
+
+// Preconditioner for the pressure equation: the exact inverse of the
+// constant-coefficient periodic operator (the coefficient a_f averaged per
+// axis), applied with FFTs. The true coefficient eps_f^2 / A_f varies only as
+// much as eps and the drag do, so CG needs few iterations whatever the grid
+// size. FFTW plans are made with FFTW_ESTIMATE so the arithmetic, and thus the
+// result, is the same on every run. Implements the interface Eigen's
+// ConjugateGradient expects of a preconditioner.
+class SpectralPreconditioner {
+ public:
+  using StorageIndex = int;
+  enum { ColsAtCompileTime = Eigen::Dynamic, MaxColsAtCompileTime = Eigen::Dynamic };
+
+  SpectralPreconditioner() = default;
+  SpectralPreconditioner(const SpectralPreconditioner&) = delete;
+  SpectralPreconditioner& operator=(const SpectralPreconditioner&) = delete;
+  ~SpectralPreconditioner() {
+    if (forward_) fftw_destroy_plan(forward_);
+    if (backward_) fftw_destroy_plan(backward_);
+  }
+
+  void setup(const int n[3]) {
+    for (int d = 0; d < 3; ++d) n_[d] = n[d];
+    const int nxh = n[0] / 2 + 1;
+    real_.resize(static_cast<size_t>(n[0]) * n[1] * n[2]);
+    spec_.resize(static_cast<size_t>(nxh) * n[1] * n[2]);
+    auto* spec = reinterpret_cast<fftw_complex*>(spec_.data());
+    // Row-major dims (z, y, x): x is the fastest index, as in GasGrid::index.
+    forward_ = fftw_plan_dft_r2c_3d(n[2], n[1], n[0], real_.data(), spec, FFTW_ESTIMATE);
+    backward_ = fftw_plan_dft_c2r_3d(n[2], n[1], n[0], spec, real_.data(), FFTW_ESTIMATE);
+  }
+
+  // Mean coefficient per axis (a / h^2, as in the matrix).
+  void set_coefficients(const double a[3]) {
+    const int nxh = n_[0] / 2 + 1;
+    inv_lambda_.resize(spec_.size());
+    const double two_pi = 2.0 * std::numbers::pi;
+    double lambda_min = INFINITY;
+    for (int k = 0; k < n_[2]; ++k)
+      for (int j = 0; j < n_[1]; ++j)
+        for (int i = 0; i < nxh; ++i) {
+          const double l = a[0] * (2.0 - 2.0 * std::cos(two_pi * i / n_[0])) +
+                           a[1] * (2.0 - 2.0 * std::cos(two_pi * j / n_[1])) +
+                           a[2] * (2.0 - 2.0 * std::cos(two_pi * k / n_[2]));
+          inv_lambda_[(static_cast<size_t>(k) * n_[1] + j) * nxh + i] = l;
+          if (l > 1e-300 * (a[0] + a[1] + a[2])) lambda_min = std::min(lambda_min, l);
+        }
+    // The constant mode (pinned in the matrix) gets the smallest non-zero
+    // eigenvalue, which keeps the preconditioner positive definite.
+    const double scale = 1.0 / static_cast<double>(real_.size());
+    for (double& l : inv_lambda_) l = scale / (l > 0.5 * lambda_min ? l : lambda_min);
+  }
+
+  template <class M>
+  SpectralPreconditioner& analyzePattern(const M&) { return *this; }
+  template <class M>
+  SpectralPreconditioner& factorize(const M&) { return *this; }
+  template <class M>
+  SpectralPreconditioner& compute(const M&) { return *this; }
+  Eigen::ComputationInfo info() const { return Eigen::Success; }
+
+  template <class Rhs>
+  Eigen::VectorXd solve(const Rhs& r) const {
+    std::copy(r.data(), r.data() + r.size(), real_.begin());
+    fftw_execute(forward_);
+    for (size_t q = 0; q < spec_.size(); ++q) spec_[q] *= inv_lambda_[q];
+    fftw_execute(backward_);
+    return Eigen::Map<const Eigen::VectorXd>(real_.data(), static_cast<Eigen::Index>(real_.size()));
+  }
+
+ private:
+  int n_[3] = {1, 1, 1};
+  mutable std::vector<double> real_;
+  mutable std::vector<std::complex<double>> spec_;
+  std::vector<double> inv_lambda_;
+  fftw_plan forward_ = nullptr, backward_ = nullptr;
+};
+
+}  // namespace
+
 // The pressure matrix -div(a_f grad .) on the fixed 7-point pattern. Its
 // values are rewritten every step through precomputed slots, so the pattern
 // and the preconditioner's symbolic analysis are built once.
@@ -30,6 +114,8 @@ struct GasSolver::Pressure {
   std::vector<double*> slot;  // 7 per row: diagonal, then -x, +x, -y, +y, -z, +z (null when unused)
   Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::IncompleteCholesky<double>> cg_ic;
   Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::DiagonalPreconditioner<double>> cg_diag;
+  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, SpectralPreconditioner> cg_spectral;
+  bool analysed = false;
   Eigen::VectorXd rhs, sol;
 };
 
@@ -113,6 +199,7 @@ GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi
       P.slot[7 * c + 2 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.plus[d][c]);
     }
   }
+  P.cg_spectral.preconditioner().setup(g.n);
   P.sol = Eigen::VectorXd::Zero(static_cast<int>(n));
   P.rhs = Eigen::VectorXd::Zero(static_cast<int>(n));
   for (int d = 0; d < 3; ++d) {
@@ -287,20 +374,30 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   if (b_norm > b_floor) {
     const double tol = std::max(s_.pressure_tol, b_floor / b_norm);
     for (int64_t c = 0; c < n; ++c) Pr.sol[c] = p_[c] - p_[0];
-    if (s_.preconditioner == PressurePreconditioner::IncompleteCholesky) {
-      Pr.cg_ic.setTolerance(tol);
-      Pr.cg_ic.setMaxIterations(s_.pressure_max_iterations);
-      Pr.cg_ic.compute(Pr.A);
-      Pr.sol = Pr.cg_ic.solveWithGuess(Pr.rhs, Pr.sol);
-      report.pressure_iterations = static_cast<int>(Pr.cg_ic.iterations());
-      report.pressure_residual = Pr.cg_ic.error();
-    } else {
-      Pr.cg_diag.setTolerance(tol);
-      Pr.cg_diag.setMaxIterations(s_.pressure_max_iterations);
-      Pr.cg_diag.compute(Pr.A);
-      Pr.sol = Pr.cg_diag.solveWithGuess(Pr.rhs, Pr.sol);
-      report.pressure_iterations = static_cast<int>(Pr.cg_diag.iterations());
-      report.pressure_residual = Pr.cg_diag.error();
+    const auto run = [&](auto& cg) {
+      cg.setTolerance(tol);
+      cg.setMaxIterations(s_.pressure_max_iterations);
+      if (!Pr.analysed) cg.analyzePattern(Pr.A);
+      Pr.analysed = true;
+      cg.factorize(Pr.A);
+      Pr.sol = cg.solveWithGuess(Pr.rhs, Pr.sol);
+      report.pressure_iterations = static_cast<int>(cg.iterations());
+      report.pressure_residual = cg.error();
+    };
+    switch (s_.preconditioner) {
+      case PressurePreconditioner::Spectral: {
+        double mean[3];
+        for (int d = 0; d < 3; ++d) {
+          mean[d] = g.n[d] == 1 ? 0.0
+                                : deterministic_sum<double>(n, [&](int64_t c) { return coef_[d][c]; }) /
+                                      static_cast<double>(n) * inv_h2;
+        }
+        Pr.cg_spectral.preconditioner().set_coefficients(mean);
+        run(Pr.cg_spectral);
+        break;
+      }
+      case PressurePreconditioner::IncompleteCholesky: run(Pr.cg_ic); break;
+      case PressurePreconditioner::Diagonal: run(Pr.cg_diag); break;
     }
     for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c];
   } else {

@@ -39,7 +39,9 @@ struct GasGrid {
   int64_t index(int i, int j, int k) const { return (int64_t{k} * n[1] + j) * n[0] + i; }
 };
 
-enum class PressurePreconditioner { IncompleteCholesky, Diagonal };
+// Spectral: FFT inverse of the mean-coefficient operator (the default);
+// the others are kept for comparison in the benchmarks.
+enum class PressurePreconditioner { Spectral, IncompleteCholesky, Diagonal };
 
 struct GasSettings {
   GasGrid grid;
@@ -51,7 +53,7 @@ struct GasSettings {
   double phi_max = 0.64;          // deposited phi is clamped below this (random close packing)
   double pressure_tol = 1e-8;     // relative residual of the pressure equation
   int pressure_max_iterations = 1000;
-  PressurePreconditioner preconditioner = PressurePreconditioner::IncompleteCholesky;
+  PressurePreconditioner preconditioner = PressurePreconditioner::Spectral;
   // false: drag fully explicit (the gas feels only -S_avg). Exists to show
   // in the tests why the implicit treatment is required; never the default.
   bool implicit_drag = true;

@@ -1,0 +1,220 @@
+// Gas-particle coupling (verification.md, gas and coupling table): single
+// particle settling, homogeneous suspension slip, mixture momentum, restart.
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <cmath>
+#include <cstring>
+#include <numbers>
+
+#include "wetbed/cfd_dem.hpp"
+#include "wetbed/drag.hpp"
+#include "wetbed/presets.hpp"
+
+using namespace wetbed;
+
+namespace {
+
+constexpr double kDp = 1.45e-4;
+
+CfdDemSettings cubic_box(int cells_per_axis_x, int cells_y, int cells_z, double cell_over_dp) {
+  CfdDemSettings s;
+  s.gas.grid.n[0] = cells_per_axis_x;
+  s.gas.grid.n[1] = cells_y;
+  s.gas.grid.n[2] = cells_z;
+  s.gas.grid.h = cell_over_dp * kDp;
+  s.dem.box = s.gas.grid.box();
+  s.dem.skin = 0.25 * kDp;
+  return s;
+}
+
+double terminal_velocity_beetstra() {
+  return terminal_velocity<BeetstraDrag>(kDp, 1600.0, 9.81, GasProperties{});
+}
+
+// One particle released at rest; returns the vertical slip (gas Favre mean
+// minus particle velocity) averaged over the last quarter of the run.
+double settle_one_particle(CouplingMode mode, double cell_over_dp, int cells) {
+  CfdDemSettings s = cubic_box(cells, cells, cells, cell_over_dp);
+  s.coupling = mode;
+  // No contacts: the time steps only need to resolve the relaxation time
+  // v_t / g = 0.05 s.
+  s.dem.dt = 1e-5;
+  s.gas.dt = 1e-4;
+  ParticleInit init;
+  init.position = {s.dem.box * 0.5};
+  init.velocity = {Vec3{}};
+  CfdDem sim(s, init);
+  const int steps = 4000;  // 0.4 s, eight particle relaxation times
+  double sum = 0.0;
+  int count = 0;
+  for (int n = 0; n < steps; ++n) {
+    sim.step();
+    if (n >= 3 * steps / 4) {
+      sum += sim.diagnostics().slip.y;
+      ++count;
+    }
+  }
+  return sum / count;
+}
+
+}  // namespace
+
+TEST(Settling, OneWayCoupledReachesTheTerminalVelocityWithinOnePercent) {
+  const double vt = terminal_velocity_beetstra();
+  const double slip = settle_one_particle(CouplingMode::OneWay, 12.0, 4);
+  EXPECT_NEAR(slip / vt, 1.0, 0.01) << "slip " << slip << " v_t " << vt;
+}
+
+TEST(Settling, TwoWayExcessShrinksAsCellsGrow) {
+  const double vt = terminal_velocity_beetstra();
+  // The same box (48 dp) on cells of 3, 6 and 12 dp.
+  const double s3 = settle_one_particle(CouplingMode::TwoWay, 3.0, 16) / vt;
+  const double s6 = settle_one_particle(CouplingMode::TwoWay, 6.0, 8) / vt;
+  const double s12 = settle_one_particle(CouplingMode::TwoWay, 12.0, 4) / vt;
+  RecordProperty("slip_over_vt_3dp", std::to_string(s3));
+  RecordProperty("slip_over_vt_6dp", std::to_string(s6));
+  RecordProperty("slip_over_vt_12dp", std::to_string(s12));
+  std::printf("two-way single particle: slip / v_t = %.4f (3 dp cells), %.4f (6 dp), %.4f (12 dp)\n", s3, s6, s12);
+  // Every grid sees the particle's own wake: slip above v_t. On 3 dp cells the
+  // particle's own deposited phi (about 0.002 at its position) raises the
+  // Beetstra F by a few per cent through its sqrt(phi) term, which offsets
+  // part of the excess, so only the coarsest grid is required to be the
+  // smallest (docs/gas-model.md discusses the numbers).
+  EXPECT_GT(s3, 1.0);
+  EXPECT_GT(s6, 1.0);
+  EXPECT_GT(s12, 1.0);
+  EXPECT_LT(s12, std::min(s3, s6));
+  EXPECT_LT(s12, 1.05);
+}
+
+namespace {
+
+// Particles held on a simple cubic lattice of spacing a = h / 2 (so the
+// deposited phi is uniform), gas starting at rest.
+double held_suspension_slip(double phi) {
+  const double vp = std::numbers::pi / 6 * kDp * kDp * kDp;
+  const double a = std::cbrt(vp / phi);
+  CfdDemSettings s = cubic_box(3, 3, 3, 2.0 * a / kDp);
+  s.coupling = CouplingMode::Held;
+  ParticleInit init;
+  for (int k = 0; k < 6; ++k)
+    for (int j = 0; j < 6; ++j)
+      for (int i = 0; i < 6; ++i) init.position.push_back(Vec3{(i + 0.5) * a, (j + 0.5) * a, (k + 0.5) * a});
+  init.velocity.assign(init.position.size(), Vec3{});
+  CfdDem sim(s, init);
+  sim.step(4000);  // 0.04 s: many gas-drag relaxation times (about 2 ms at phi 0.05)
+  return sim.diagnostics().slip.y;
+}
+
+}  // namespace
+
+TEST(HomogeneousSuspension, SlipReachesTheForceBalanceAtThreeSolidsFractions) {
+  const double expected[3] = {0.3502, 0.2727, 0.2151};
+  const double phis[3] = {0.05, 0.10, 0.15};
+  for (int k = 0; k < 3; ++k) {
+    const double slip = held_suspension_slip(phis[k]);
+    EXPECT_NEAR(slip / expected[k], 1.0, 0.01) << "phi " << phis[k] << ": slip " << slip;
+    // And the exact balance of the drag law itself, to 1e-4.
+    const double balance = homogeneous_slip<BeetstraDrag>(phis[k], kDp, 1600.0, 9.81, GasProperties{});
+    EXPECT_NEAR(slip / balance, 1.0, 1e-4) << "phi " << phis[k];
+  }
+}
+
+namespace {
+
+// A small fluidized box: 6 x 24 x 6 cells of 3.07 dp, phi 0.05 (about 2400
+// particles), gas at the homogeneous slip, particles at rest.
+CfdDemSettings small_fluidized(double phi, ParticleInit& init, uint64_t seed = 7) {
+  CfdDemSettings s = cubic_box(6, 24, 6, 3.07);
+  Random rng(seed);
+  const int64_t n = particle_count_for(phi, s.dem.box, kDp);
+  init.position = random_positions(n, s.dem.box, kDp, rng);
+  init.velocity.assign(static_cast<size_t>(n), Vec3{});
+  s.initial_gas_velocity = {0.0, homogeneous_slip<BeetstraDrag>(phi, kDp, 1600.0, 9.81, GasProperties{}), 0.0};
+  return s;
+}
+
+}  // namespace
+
+TEST(MixtureMomentum, ConservedWhenThePressureGradientBalancesTheWeight) {
+  ParticleInit init;
+  CfdDemSettings s = small_fluidized(0.05, init);
+  s.initial_gas_velocity = Vec3{};  // out of balance: particles fall, the gas is pushed up
+  CfdDem sim(s, init);
+  const auto total = [&] {
+    const CoupledDiagnostics d = sim.diagnostics();
+    return d.gas_momentum + d.particle_momentum;
+  };
+  const Vec3 p0 = total();
+  const double n = static_cast<double>(sim.dem().particle_count());
+  const double mass = s.dem.material.mass();
+  double max_drift = 0.0, scale = 0.0;
+  for (int k = 0; k < 30; ++k) {
+    sim.step(10);
+    const CoupledDiagnostics d = sim.diagnostics();
+    scale = std::max(scale, n * mass * norm(d.particle_mean) + norm(d.gas_momentum));
+    max_drift = std::max(max_drift, norm(total() - p0));
+  }
+  // The particles picked up momentum (so the check is not trivial) ...
+  EXPECT_GT(norm(sim.diagnostics().particle_mean), 1e-3);
+  // ... and the mixture total stayed put to round-off.
+  EXPECT_LT(max_drift, 1e-10 * scale) << "drift " << max_drift << " scale " << scale;
+}
+
+TEST(GasCoupling, ContinuityHeldEveryStepOfAFluidizedRun) {
+  ParticleInit init;
+  CfdDemSettings s = small_fluidized(0.05, init);
+  s.gas.pressure_tol = 1e-9;
+  CfdDem sim(s, init);
+  for (int k = 0; k < 60; ++k) {
+    sim.step();
+    const GasStepReport& r = sim.last_gas_report();
+    ASSERT_LE(r.continuity_residual, 2.0 * s.gas.pressure_tol) << "gas step " << k;
+    ASSERT_EQ(r.phi_clamped_cells, 0);
+  }
+}
+
+namespace {
+
+std::vector<unsigned char> positions_bytes(const CfdDem& sim) {
+  const ParticleSnapshot snap = sim.dem().snapshot();
+  std::vector<unsigned char> out(snap.position.size() * sizeof(Vec3) * 2);
+  std::memcpy(out.data(), snap.position.data(), snap.position.size() * sizeof(Vec3));
+  std::memcpy(out.data() + snap.position.size() * sizeof(Vec3), snap.velocity.data(),
+              snap.velocity.size() * sizeof(Vec3));
+  return out;
+}
+
+}  // namespace
+
+TEST(Restart, ContinuesBitwiseLikeAnUninterruptedRun) {
+  ParticleInit init;
+  const CfdDemSettings s = small_fluidized(0.05, init);
+  CfdDem reference(s, init);
+  reference.step(40);
+  CfdDem first(s, init);
+  first.step(20);
+  const StateBlobs state = first.save_state();
+  CfdDem resumed(s, init);
+  resumed.load_state(state);
+  resumed.step(20);
+  EXPECT_EQ(positions_bytes(resumed), positions_bytes(reference));
+  EXPECT_EQ(resumed.gas().face_velocity(1), reference.gas().face_velocity(1));
+  EXPECT_EQ(resumed.gas().pressure(), reference.gas().pressure());
+  EXPECT_EQ(resumed.time(), reference.time());
+}
+
+TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
+  ParticleInit init;
+  const CfdDemSettings s = small_fluidized(0.05, init);
+  omp_set_num_threads(1);
+  CfdDem one(s, init);
+  one.step(20);
+  omp_set_num_threads(2);
+  CfdDem two(s, init);
+  two.step(20);
+  omp_set_num_threads(1);
+  EXPECT_EQ(positions_bytes(one), positions_bytes(two));
+  EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1));
+}
