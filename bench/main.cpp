@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "wetbed/cfd_dem.hpp"
 #include "wetbed/errors.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/scene.hpp"
@@ -27,6 +28,20 @@ dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       the warm-up (default N = 2000, warm-up 100). Keys printed: particles,
       steps, wall_s, particle_steps_per_s, contacts_per_particle,
       bridges_per_particle, threads, variant, neighbor_rebuilds.
+
+  wetbed-bench fluidized --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
+                   [--warmup N] [--seed S] [--preconditioner spectral|ic|diagonal]
+                   [--no-dem-only]
+
+fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
+      values, dry unless Bo > 0), started as a run starts: particles at rest,
+      gas at the homogeneous slip. N particle steps are timed (default 2000,
+      a whole number of gas steps) after the warm-up (default 200). Then, unless
+      --no-dem-only, the DEM alone is timed on the same particles for the same
+      N steps. Keys printed: particles, cells, steps, wall_s,
+      particle_steps_per_s, fraction_dem, fraction_gas, fraction_coupling,
+      pressure_iterations_mean, dem_only_particle_steps_per_s,
+      coupled_over_dem_only (wall-time ratio), threads, variant.
 )";
 
 double arg_double(const std::string& flag, const std::string& v) {
@@ -91,6 +106,89 @@ int bench_dem(const std::vector<std::string>& args) {
   return 0;
 }
 
+int bench_fluidized(const std::vector<std::string>& args) {
+  double phi = 0.05, Bo = 0.0, Lambda = 0.0;
+  int64_t steps = 2000, warmup = 200, seed = 1;
+  int threads = 0;
+  bool dem_only = true;
+  std::string preconditioner = "spectral";
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    const auto next = [&]() -> std::string {
+      if (i + 1 >= args.size()) throw wetbed::SceneError(a + " needs a value");
+      return args[++i];
+    };
+    if (a == "--phi") phi = arg_double(a, next());
+    else if (a == "--Bo") Bo = arg_double(a, next());
+    else if (a == "--Lambda") Lambda = arg_double(a, next());
+    else if (a == "--steps") steps = static_cast<int64_t>(arg_double(a, next()));
+    else if (a == "--warmup") warmup = static_cast<int64_t>(arg_double(a, next()));
+    else if (a == "--threads") threads = static_cast<int>(arg_double(a, next()));
+    else if (a == "--seed") seed = static_cast<int64_t>(arg_double(a, next()));
+    else if (a == "--preconditioner") preconditioner = next();
+    else if (a == "--no-dem-only") dem_only = false;
+    else if (a == "--help" || a == "-h") {
+      std::cout << kUsage;
+      return 0;
+    } else throw wetbed::SceneError("unknown option '" + a + "'");
+  }
+  if (threads > 0) omp_set_num_threads(threads);
+  const wetbed::Scene scene = wetbed::make_scene(
+      wetbed::Preset::Fluidized, {{"phi", phi}, {"Bo", Bo}, {"Lambda", Lambda}, {"seed", seed}});
+  wetbed::check_time_step(scene);
+  wetbed::CfdDemSettings cs = scene.cfd_dem_settings();
+  if (preconditioner == "ic") cs.gas.preconditioner = wetbed::PressurePreconditioner::IncompleteCholesky;
+  else if (preconditioner == "diagonal") cs.gas.preconditioner = wetbed::PressurePreconditioner::Diagonal;
+  else if (preconditioner != "spectral")
+    throw wetbed::SceneError("--preconditioner expects spectral, ic or diagonal, got '" + preconditioner + "'");
+  const wetbed::GasProperties gp{scene.real("rho_g"), scene.real("mu_g")};
+  cs.initial_gas_velocity = {0.0,
+                             wetbed::homogeneous_slip<wetbed::BeetstraDrag>(phi, scene.real("dp"), scene.real("rho_p"),
+                                                                             scene.real("g"), gp),
+                             0.0};
+  wetbed::CfdDem sim(cs, wetbed::initial_state(scene));
+  const int sub = sim.substeps();
+  if (steps % sub != 0 || warmup % sub != 0)
+    throw wetbed::SceneError("--steps and --warmup must be whole numbers of gas steps (" + std::to_string(sub) +
+                             " particle steps each)");
+  sim.step(warmup / sub);
+  const double dem0 = sim.seconds_dem(), gas0 = sim.seconds_gas(), cpl0 = sim.seconds_coupling();
+  double iterations = 0.0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int64_t k = 0; k < steps / sub; ++k) {
+    sim.step(1);
+    iterations += sim.last_gas_report().pressure_iterations;
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double n = static_cast<double>(sim.dem().particle_count());
+  const double t_dem = sim.seconds_dem() - dem0, t_gas = sim.seconds_gas() - gas0, t_cpl = sim.seconds_coupling() - cpl0;
+  double dem_only_rate = 0.0;
+  if (dem_only) {
+    // The same particles, DEM alone (gravity as the coupled particles feel it).
+    const wetbed::ParticleSnapshot snap = sim.dem().snapshot();
+    wetbed::ParticleInit init{snap.position, snap.velocity, snap.angular_velocity};
+    wetbed::DemSettings ds = cs.dem;
+    ds.gravity = wetbed::Vec3{};
+    auto engine = wetbed::make_dem_engine(ds, init);
+    const auto t1 = std::chrono::steady_clock::now();
+    engine->step(steps);
+    dem_only_rate = n * static_cast<double>(steps) /
+                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+  }
+  const double rate = n * static_cast<double>(steps) / wall;
+  std::printf(
+      "{\"bench\": \"fluidized\", \"phi\": %g, \"Bo\": %g, \"Lambda\": %g, \"particles\": %lld, "
+      "\"cells\": %lld, \"steps\": %lld, \"wall_s\": %.6f, \"particle_steps_per_s\": %.6g, "
+      "\"fraction_dem\": %.4f, \"fraction_gas\": %.4f, \"fraction_coupling\": %.4f, "
+      "\"pressure_iterations_mean\": %.3g, \"preconditioner\": \"%s\", \"dem_only_particle_steps_per_s\": %.6g, "
+      "\"coupled_over_dem_only\": %.4g, \"threads\": %d, \"variant\": \"%s\"}\n",
+      phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
+      static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
+      iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
+      dem_only_rate > 0 ? dem_only_rate / rate : 0.0, omp_get_max_threads(), sim.dem().variant().c_str());
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -103,6 +201,7 @@ int main(int argc, char** argv) {
   args.erase(args.begin());
   try {
     if (cmd == "dem") return bench_dem(args);
+    if (cmd == "fluidized") return bench_fluidized(args);
   } catch (const std::exception& e) {
     std::cerr << "wetbed-bench: " << e.what() << "\n";
     return 2;

@@ -2,6 +2,8 @@ add_library(wetbed_solver STATIC
   src/dem_engine.cpp
   src/gas_solver.cpp
   src/cfd_dem.cpp
+  src/checkpoint.cpp
+  src/run_coupled.cpp
   src/presets.cpp
   src/result_file.cpp
   src/run.cpp

@@ -10,6 +10,11 @@
 #include "wetbed/cfd_dem.hpp"
 #include "wetbed/drag.hpp"
 #include "wetbed/presets.hpp"
+#include "wetbed/run.hpp"
+#include "wetbed/scene.hpp"
+
+#include <unistd.h>
+#include <cstdio>
 
 using namespace wetbed;
 
@@ -217,4 +222,83 @@ TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
   omp_set_num_threads(1);
   EXPECT_EQ(positions_bytes(one), positions_bytes(two));
   EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1));
+}
+
+namespace {
+
+Scene small_fluidized_scene(double t_end) {
+  return make_scene(Preset::Fluidized, {{"cell_size", 3.07 * kDp},
+                                        {"Nx", int64_t{6}},
+                                        {"Ny", int64_t{24}},
+                                        {"Nz", int64_t{6}},
+                                        {"phi", 0.05},
+                                        {"Bo", 25.0},
+                                        {"Lambda", 0.0015},
+                                        {"t_end", t_end},
+                                        {"output_every", int64_t{100}}});
+}
+
+}  // namespace
+
+TEST(Restart, ACheckpointedRunEndsExactlyLikeAnUninterruptedOne) {
+  const Scene scene = small_fluidized_scene(0.005);
+  const RunResult reference = run_scene(scene);
+  const std::string ckpt = ::testing::TempDir() + "wetbed-restart-" + std::to_string(::getpid()) + ".h5";
+  RunOptions first;
+  first.checkpoint_path = ckpt;
+  first.stop_after_gas_steps = 330;  // not on a sample boundary
+  const RunResult stopped = run_scene(scene, first);
+  ASSERT_TRUE(stopped.interrupted);
+  EXPECT_EQ(stopped.summary.text_or("stop_reason", ""), "interrupted");
+  RunOptions second;
+  second.restart_path = ckpt;
+  const RunResult resumed = run_scene(scene, second);
+  ASSERT_FALSE(resumed.interrupted);
+  EXPECT_EQ(resumed.final_state.position, reference.final_state.position);
+  EXPECT_EQ(resumed.final_state.velocity, reference.final_state.velocity);
+  EXPECT_EQ(resumed.timeseries.time, reference.timeseries.time);
+  EXPECT_EQ(resumed.timeseries.slip, reference.timeseries.slip);
+  EXPECT_EQ(resumed.timeseries.bridges, reference.timeseries.bridges);
+  EXPECT_GT(reference.timeseries.bridges.back(), 0);  // the wet pair history went through the checkpoint
+  std::remove(ckpt.c_str());
+}
+
+TEST(Restart, ACheckpointOfAnotherSceneIsRefused) {
+  const std::string ckpt = ::testing::TempDir() + "wetbed-restart-other-" + std::to_string(::getpid()) + ".h5";
+  RunOptions first;
+  first.checkpoint_path = ckpt;
+  first.stop_after_gas_steps = 3;
+  run_scene(small_fluidized_scene(0.001), first);
+  Scene other = small_fluidized_scene(0.001);
+  other.values["Bo"] = 10.0;
+  RunOptions second;
+  second.restart_path = ckpt;
+  try {
+    run_scene(other, second);
+    FAIL() << "expected a SceneError";
+  } catch (const SceneError& e) {
+    EXPECT_NE(std::string(e.what()).find("another scene"), std::string::npos) << e.what();
+  }
+  // A longer t_end is allowed: the run is extended.
+  RunOptions third;
+  third.restart_path = ckpt;
+  EXPECT_NO_THROW(run_scene(small_fluidized_scene(0.0012), third));
+  std::remove(ckpt.c_str());
+}
+
+TEST(FluidizedRun, SummaryAndTimeSeriesAreFiniteAndSensible) {
+  const RunResult r = run_scene(small_fluidized_scene(0.006));
+  const TimeSeries& ts = r.timeseries;
+  ASSERT_EQ(ts.slip.size(), ts.time.size());
+  ASSERT_EQ(ts.pressure_iterations.size(), ts.time.size());
+  EXPECT_NEAR(r.summary.number("v_t"), 0.5062, 5e-4);
+  // Starts at the homogeneous slip (0.3502 / 0.5062 = 0.692), stays finite.
+  EXPECT_NEAR(ts.slip_over_vt.front(), 0.3502 / 0.5062, 2e-3);
+  for (size_t k = 0; k < ts.size(); ++k) {
+    ASSERT_TRUE(std::isfinite(ts.slip_over_vt[k]));
+    ASSERT_TRUE(std::isfinite(ts.granular_temperature[k]));
+    if (k > 0) EXPECT_GT(ts.pressure_iterations[k], 0);
+  }
+  EXPECT_GT(r.summary.number("Z_final"), 0.0);  // wet: bridges formed
+  EXPECT_EQ(r.summary.text_or("physics_variant", ""), "wet-clbv-mikami-coupled");
 }

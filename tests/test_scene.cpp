@@ -98,3 +98,42 @@ TEST(SceneFile, TooSmallBoxForTheCutoffIsRefused) {
     EXPECT_NE(std::string(e.what()).find("box length Lx"), std::string::npos) << e.what();
   }
 }
+
+TEST(SceneFile, FluidizedDefaultsAreTable1) {
+  const Scene s = parse_scene("preset = \"fluidized\"\n");
+  EXPECT_EQ(s.integer("Nx"), 18);
+  EXPECT_EQ(s.integer("Ny"), 72);
+  EXPECT_EQ(s.integer("Nz"), 18);
+  EXPECT_DOUBLE_EQ(s.real("rho_g"), 2.28);
+  EXPECT_DOUBLE_EQ(s.real("mu_g"), 2.5e-5);
+  EXPECT_DOUBLE_EQ(s.real("dt_g"), 1e-5);
+  EXPECT_DOUBLE_EQ(s.real("phi"), 0.05);
+  const CfdDemSettings c = s.cfd_dem_settings();
+  EXPECT_NEAR(c.gas.grid.h / s.real("dp"), 3.065, 1e-3);
+  EXPECT_NEAR(s.terminal_velocity(), 0.506, 5e-4);
+  EXPECT_DOUBLE_EQ(c.gravity.y, -9.81);
+}
+
+TEST(SceneFile, BoxGivenInCells) {
+  const Scene s = parse_scene("preset = \"fluidized\"\ncell_size = 4e-4\nNx = 5\nNy = 20\nNz = 5\n");
+  EXPECT_DOUBLE_EQ(s.real("Lx"), 2e-3);
+  EXPECT_DOUBLE_EQ(s.real("Ly"), 8e-3);
+  expect_contains(error_of("preset = \"fluidized\"\ncell_size = 4e-4\nLx = 0.002\n"),
+                  {"Lx", "cell_size", "not both"});
+}
+
+TEST(SceneFile, GridThatDoesNotTileTheBoxIsRefused) {
+  expect_contains(error_of("preset = \"fluidized\"\nNy = 70\n"), {"cubic", "Ly / Ny", "0.032 / 70", "Lx / Nx"});
+  expect_contains(error_of("preset = \"fluidized\"\nNx = 72\nNy = 288\nNz = 72\n"),
+                  {"smaller than the particle diameter", "Nx <= 55"});
+  expect_contains(error_of("preset = \"fluidized\"\ndt_g = 1.5e-6\n"), {"dt_g", "whole multiple", "dt_p"});
+  expect_contains(error_of("preset = \"fluidized\"\noutput_every = 15\n"), {"output_every", "gas steps"});
+  expect_contains(error_of("preset = \"fluidized\"\ng = 0\n"), {"'g'", "need gravity"});
+  expect_contains(error_of("preset = \"fluidized\"\ndrag_law = \"ergun\"\n"), {"drag_law", "beetstra", "wen-yu"});
+}
+
+TEST(SceneFile, GasKeysDoNotApplyToDemPresets) {
+  expect_contains(error_of("preset = \"homogeneous-cooling\"\nNx = 4\n"),
+                  {"'Nx'", "does not apply to preset homogeneous-cooling"});
+  expect_contains(error_of("preset = \"fluidized\"\ngravity = true\n"), {"'gravity'", "does not apply"});
+}

@@ -122,3 +122,85 @@ TEST(BenchCli, DemPrintsOneJsonLine) {
                         "\"contacts_per_particle\"", "\"bridges_per_particle\""})
     EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
 }
+
+namespace {
+
+const char* kSmallFluidized =
+    "preset = \"fluidized\"\ncell_size = 4.4515e-4\nNx = 6\nNy = 24\nNz = 6\nphi = 0.05\nt_end = 0.002\n"
+    "output_every = 100\n";
+
+std::vector<double> read_doubles(hid_t file, const char* path) {
+  const auto d = dims_of(file, path);
+  size_t n = 1;
+  for (hsize_t x : d) n *= static_cast<size_t>(x);
+  std::vector<double> v(n);
+  hid_t ds = H5Dopen2(file, path, H5P_DEFAULT);
+  H5Dread(ds, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data());
+  H5Dclose(ds);
+  return v;
+}
+
+}  // namespace
+
+TEST(WorkerCli, FluidizedResultFileContract) {
+  const fs::path dir = temp_dir();
+  write(dir / "fl.toml", kSmallFluidized);
+  const fs::path out = dir / "fl.h5";
+  ASSERT_EQ(run(std::string(WETBED_WORKER) + " run " + (dir / "fl.toml").string() + " --out " + out.string()), 0);
+  hid_t f = H5Fopen(out.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(f, 0);
+  const auto n = dims_of(f, "/timeseries/time");
+  ASSERT_EQ(n, (std::vector<hsize_t>{21}));  // t = 0 and every 0.1 ms to 2 ms
+  for (const char* ds : {"/timeseries/slip_over_vt", "/timeseries/granular_temperature",
+                         "/timeseries/max_overlap_over_dp", "/timeseries/pressure_iterations",
+                         "/timeseries/pressure_residual", "/timeseries/continuity_residual"}) {
+    EXPECT_EQ(dims_of(f, ds), n) << ds;
+    EXPECT_TRUE(has_attr(f, ds, "units")) << ds;
+    EXPECT_TRUE(has_attr(f, ds, "description")) << ds;
+  }
+  for (const char* ds : {"/timeseries/slip", "/timeseries/gas_velocity_favre", "/timeseries/particle_velocity_mean"})
+    EXPECT_EQ(dims_of(f, ds), (std::vector<hsize_t>{n[0], 3})) << ds;
+  for (const char* a : {"v_t", "v_t_units", "v_t_description", "slip_over_vt_final", "scene_toml", "seconds_gas"})
+    EXPECT_TRUE(has_attr(f, "/summary", a)) << a;
+  EXPECT_NEAR(read_attr_double(f, "/summary", "v_t"), 0.5062, 5e-4);
+  // slip = gas Favre mean - particle mean, component by component.
+  const auto slip = read_doubles(f, "/timeseries/slip");
+  const auto gas = read_doubles(f, "/timeseries/gas_velocity_favre");
+  const auto part = read_doubles(f, "/timeseries/particle_velocity_mean");
+  for (size_t k = 0; k < slip.size(); ++k) EXPECT_NEAR(slip[k], gas[k] - part[k], 1e-12);
+  H5Fclose(f);
+}
+
+TEST(WorkerCli, InterruptedRunResumesFromItsCheckpointToTheSameResult) {
+  const fs::path dir = temp_dir();
+  write(dir / "fl.toml", kSmallFluidized);
+  const std::string worker = std::string(WETBED_WORKER) + " run " + (dir / "fl.toml").string() + " --threads 2";
+  ASSERT_EQ(run(worker + " --out " + (dir / "ref.h5").string()), 0);
+  const fs::path ckpt = dir / "fl.ckpt";
+  // Stopped as by SIGTERM after 77 gas steps: exit 6, a checkpoint, no result.
+  EXPECT_EQ(run(worker + " --out " + (dir / "res.h5").string() + " --checkpoint " + ckpt.string() +
+                " --stop-after-gas-steps 77"),
+            6);
+  EXPECT_TRUE(fs::exists(ckpt));
+  EXPECT_FALSE(fs::exists(dir / "res.h5"));
+  ASSERT_EQ(run(worker + " --out " + (dir / "res.h5").string() + " --restart " + ckpt.string()), 0);
+  hid_t a = H5Fopen((dir / "ref.h5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  hid_t b = H5Fopen((dir / "res.h5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  for (const char* ds : {"/final/position", "/final/velocity", "/timeseries/slip", "/timeseries/time"})
+    EXPECT_EQ(read_doubles(a, ds), read_doubles(b, ds)) << ds;
+  H5Fclose(a);
+  H5Fclose(b);
+  // A restart file that is not a checkpoint is refused with its name.
+  const std::string msg = run_capture(worker + " --out " + (dir / "x.h5").string() + " --restart " +
+                                      (dir / "fl.toml").string());
+  EXPECT_NE(msg.find("fl.toml"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(dir / "x.h5"));
+}
+
+TEST(BenchCli, FluidizedPrintsOneJsonLineWithTheTimeSplit) {
+  const std::string out = run_capture(std::string(WETBED_BENCH) +
+                                      " fluidized --phi 0.05 --steps 20 --warmup 10 --threads 2 --no-dem-only");
+  for (const char* k : {"\"particles\": 64150", "\"cells\": 23328", "\"fraction_gas\"", "\"fraction_coupling\"",
+                        "\"fraction_dem\"", "\"particle_steps_per_s\""})
+    EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
+}

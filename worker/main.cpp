@@ -2,6 +2,7 @@
 // HDF5 result; later, `serve` leases jobs from a wetbed-server.
 #include <unistd.h>
 
+#include <csignal>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -22,30 +23,55 @@ constexpr int kExitUsage = 2;
 constexpr int kExitScene = 3;
 constexpr int kExitSolver = 4;
 constexpr int kExitIo = 5;
+constexpr int kExitInterrupted = 6;
+
+// Set from signal handlers, polled by the run loop between gas steps.
+volatile std::sig_atomic_t g_checkpoint_requested = 0;
+volatile std::sig_atomic_t g_stop_requested = 0;
+extern "C" void on_usr1(int) { g_checkpoint_requested = 1; }
+extern "C" void on_stop(int) { g_stop_requested = 1; }
 
 const char* kUsage = R"(wetbed-worker: run wetbed scenes
 
 Usage:
   wetbed-worker run SCENE.toml --out RESULT.h5 [--threads N] [--quiet]
+                [--checkpoint FILE] [--checkpoint-every SECONDS] [--restart FILE]
   wetbed-worker keys [PRESET]
   wetbed-worker --help | --version
 
+Presets: binary-collision, homogeneous-cooling (DEM only, no grid),
+sedimentation (one particle in gas), fluidized (the periodic wet or dry
+fluidized bed, CFD-DEM). `wetbed-worker keys PRESET` lists the keys of one.
+
 run     Runs one scene locally (no server) and writes the HDF5 result file:
         /timeseries (time, kinetic_energy, rotational_energy, elastic_energy,
-        momentum, contacts, bridges, liquid_total, max_overlap_over_dp),
-        /final (position, velocity, angular_velocity in particle id order) and
-        /summary attributes (for binary collisions: restitution,
-        contact_time_s, captured). Every item has units and description.
-        Progress goes to stderr. The file is written atomically.
+        momentum, contacts, bridges, liquid_total, max_overlap_over_dp; gas
+        presets add slip, slip_over_vt, gas_velocity_favre,
+        particle_velocity_mean, granular_temperature, pressure_iterations,
+        pressure_residual, continuity_residual), /final (position, velocity,
+        angular_velocity in particle id order) and /summary attributes (for
+        binary collisions: restitution, contact_time_s, captured; for gas
+        presets: v_t, slip_over_vt_final, timings). Every item has units and
+        description. Progress goes to stderr. The file is written atomically.
         --threads N   OpenMP threads (default: all cores). Results are
-                      identical for any N.
+                      identical for any N (tested for 1 and 2).
         --quiet       no progress output
+        Gas presets can checkpoint (the whole state, written atomically):
+        --checkpoint FILE         where checkpoints go (default RESULT.h5.checkpoint)
+        --checkpoint-every S      write one every S seconds of wall time
+        --restart FILE            continue from a checkpoint; the scene must be
+                                  the same except t_end. The result equals an
+                                  uninterrupted run's, bitwise for the same
+                                  thread count.
+        Signals: SIGUSR1 writes a checkpoint at the next gas step; SIGINT or
+        SIGTERM write one and stop (exit code 6).
 keys    Lists every scene key with its units, default range and meaning,
-        for all presets or one (binary-collision, homogeneous-cooling).
+        for all presets or one.
 
 Exit codes: 0 ok, 2 usage error, 3 scene error (bad key or value; the
 message names the key, the value and the allowed range), 4 solver error
-(NaN/Inf: the message names the step, particle and quantity), 5 I/O error.
+(NaN/Inf: the message names the step, particle or cell and quantity), 5 I/O
+error, 6 interrupted (checkpoint written; resume with --restart).
 )";
 
 int usage_error(const std::string& msg) {
@@ -67,12 +93,28 @@ void print_progress(const wetbed::Progress& p, bool tty) {
 }
 
 int cmd_run(const std::vector<std::string>& args) {
-  std::string scene_path, out_path;
+  std::string scene_path, out_path, checkpoint_path, restart_path;
   int threads = 0;
   bool quiet = false;
+  double checkpoint_every = 0.0;
+  int64_t stop_after = -1;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (a == "--out" && i + 1 < args.size()) out_path = args[++i];
+    else if (a == "--checkpoint" && i + 1 < args.size()) checkpoint_path = args[++i];
+    else if (a == "--restart" && i + 1 < args.size()) restart_path = args[++i];
+    else if (a == "--checkpoint-every" && i + 1 < args.size()) {
+      try {
+        checkpoint_every = std::stod(args[++i]);
+      } catch (...) {
+        checkpoint_every = -1.0;
+      }
+      if (!(checkpoint_every > 0.0))
+        return usage_error("--checkpoint-every must be a positive number of seconds, got '" + args[i] + "'");
+    } else if (a == "--stop-after-gas-steps" && i + 1 < args.size()) {
+      // Testing aid: behave as if SIGTERM arrived after N gas steps.
+      stop_after = std::stoll(args[++i]);
+    }
     else if (a == "--threads" && i + 1 < args.size()) {
       try {
         threads = std::stoi(args[++i]);
@@ -114,6 +156,25 @@ int cmd_run(const std::vector<std::string>& args) {
   opt.threads = threads;
   opt.progress_interval_s = tty ? 0.5 : 5.0;
   if (!quiet) opt.progress = [tty](const wetbed::Progress& p) { print_progress(p, tty); };
+  if (wetbed::has_gas(scene.preset)) {
+    opt.checkpoint_path = checkpoint_path.empty() ? out_path + ".checkpoint" : checkpoint_path;
+    opt.checkpoint_interval_s = checkpoint_every;
+    opt.restart_path = restart_path;
+    opt.stop_after_gas_steps = stop_after;
+    opt.checkpoint_requested = [] {
+      const bool r = g_checkpoint_requested != 0;
+      g_checkpoint_requested = 0;
+      return r;
+    };
+    opt.stop_requested = [] { return g_stop_requested != 0; };
+    std::signal(SIGUSR1, on_usr1);
+    std::signal(SIGINT, on_stop);
+    std::signal(SIGTERM, on_stop);
+  } else if (!checkpoint_path.empty() || !restart_path.empty() || checkpoint_every > 0.0) {
+    std::cerr << "wetbed-worker: checkpoints are available for the gas presets (sedimentation, fluidized), not "
+              << wetbed::preset_name(scene.preset) << "\n";
+    return kExitUsage;
+  }
   wetbed::RunResult result;
   try {
     result = wetbed::run_scene(scene, opt);
@@ -123,8 +184,16 @@ int cmd_run(const std::vector<std::string>& args) {
   } catch (const wetbed::SolverError& e) {
     std::cerr << "\nwetbed-worker: solver error: " << e.what() << "\n";
     return kExitSolver;
+  } catch (const std::exception& e) {
+    std::cerr << "\nwetbed-worker: error: " << e.what() << "\n";
+    return kExitIo;
   }
   if (!quiet && tty) std::fprintf(stderr, "\n");
+  if (result.interrupted) {
+    std::cerr << "wetbed-worker: interrupted at t = " << result.summary.number("t_end_s") << " s; checkpoint written to "
+              << opt.checkpoint_path << " (continue with --restart " << opt.checkpoint_path << ")\n";
+    return kExitInterrupted;
+  }
   try {
     wetbed::write_result_file(out_path, result);
   } catch (const std::exception& e) {

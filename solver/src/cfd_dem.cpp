@@ -95,33 +95,23 @@ void CfdDem::step(int64_t gas_steps) {
   }
 }
 
-// Kernel places of all particles and a counting sort of them by lower-corner
-// cell, so that deposition can gather per cell in a fixed order: no atomics,
-// and the sums do not depend on the thread count.
+// Kernel places of all particles at their current positions.
 void CfdDem::place_particles() {
   const CouplingArrays a = dem_->coupling_arrays();
   const GasGrid& g = s_.gas.grid;
-  const size_t n = static_cast<size_t>(a.n);
-  place_.resize(n);
+  place_.resize(static_cast<size_t>(a.n));
 #pragma omp parallel for schedule(static)
   for (int64_t i = 0; i < a.n; ++i) place_[i] = TrilinearKernel::place(a.position[i], g);
-  const int64_t cells = g.cells();
-  bin_start_.assign(static_cast<size_t>(cells + 1), 0);
-  for (int64_t i = 0; i < a.n; ++i) {
-    const auto& p = place_[i];
-    ++bin_start_[g.index(p.lo[0], p.lo[1], p.lo[2]) + 1];
-  }
-  for (int64_t c = 0; c < cells; ++c) bin_start_[c + 1] += bin_start_[c];
-  bin_order_.resize(n);
-  std::vector<int32_t> fill(bin_start_.begin(), bin_start_.end() - 1);
-  for (int64_t i = 0; i < a.n; ++i) {
-    const auto& p = place_[i];
-    bin_order_[fill[g.index(p.lo[0], p.lo[1], p.lo[2])]++] = static_cast<int32_t>(i);
-  }
 }
 
 // Per cell: phi, beta = sum W K / V_cell, S = sum W f_avg / V_cell with f_avg
 // the particle's sub-step-averaged drag K (u_i - <v_i>).
+//
+// The particles, in engine order, are cut into kDepositChunks fixed chunks;
+// each chunk scatters into its own grid (no atomics, cache-resident), and the
+// grids are then summed per cell in chunk order. The chunks do not depend on
+// the thread count, so neither do the sums; more threads than chunks leave
+// the extra threads idle in this loop.
 void CfdDem::deposit(GasExchange& ex) {
   const CouplingArrays a = dem_->coupling_arrays();
   const GasGrid& g = s_.gas.grid;
@@ -136,33 +126,38 @@ void CfdDem::deposit(GasExchange& ex) {
     std::fill(ex.force.begin(), ex.force.end(), Vec3{});
     return;
   }
+  const double phi_per_particle = vp_ * inv_v;
+  const int64_t chunk = (a.n + kDepositChunks - 1) / kDepositChunks;
+  chunk_grid_.resize(static_cast<size_t>(kDepositChunks * cells));
+#pragma omp parallel for schedule(static, 1)
+  for (int q = 0; q < kDepositChunks; ++q) {
+    DepositCell* grid = chunk_grid_.data() + q * cells;
+    std::fill(grid, grid + cells, DepositCell{});
+    const int64_t end = std::min(a.n, (q + 1) * chunk);
+    for (int64_t i = q * chunk; i < end; ++i) {
+      const double kv = a.drag_coefficient[i] * inv_v;
+      const Vec3 v_avg = moving ? a.velocity_sum[i] * inv_sub : a.velocity[i];
+      const Vec3 f = (a.drag_velocity[i] - v_avg) * kv;
+      TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) {
+        DepositCell& d = grid[c];
+        d.phi += w * phi_per_particle;
+        d.beta += w * kv;
+        d.force += f * w;
+      });
+    }
+  }
 #pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < cells; ++c) {
-    const int ci = static_cast<int>(c % g.n[0]);
-    const int cj = static_cast<int>((c / g.n[0]) % g.n[1]);
-    const int ck = static_cast<int>(c / (int64_t{g.n[0]} * g.n[1]));
-    double phi = 0.0, beta = 0.0;
-    Vec3 force;
-    for (int oc = 0; oc < 2; ++oc)
-      for (int ob = 0; ob < 2; ++ob)
-        for (int oa = 0; oa < 2; ++oa) {
-          // Particles whose lower corner is this bin have cell c at corner (oa, ob, oc).
-          const int bi = (ci - oa + g.n[0]) % g.n[0], bj = (cj - ob + g.n[1]) % g.n[1],
-                    bk = (ck - oc + g.n[2]) % g.n[2];
-          const int64_t bin = g.index(bi, bj, bk);
-          for (int32_t q = bin_start_[bin]; q < bin_start_[bin + 1]; ++q) {
-            const int32_t i = bin_order_[q];
-            const double w = TrilinearKernel::weight(place_[i], oa, ob, oc);
-            const double K = a.drag_coefficient[i];
-            const Vec3 v_avg = moving ? a.velocity_sum[i] * inv_sub : a.velocity[i];
-            phi += w;
-            beta += w * K;
-            force += (a.drag_velocity[i] - v_avg) * (w * K);
-          }
-        }
-    ex.phi[c] = phi * vp_ * inv_v;
-    ex.beta[c] = beta * inv_v;
-    ex.force[c] = force * inv_v;
+    DepositCell sum;
+    for (int q = 0; q < kDepositChunks; ++q) {
+      const DepositCell& d = chunk_grid_[q * cells + c];
+      sum.phi += d.phi;
+      sum.beta += d.beta;
+      sum.force += d.force;
+    }
+    ex.phi[c] = sum.phi;
+    ex.beta[c] = sum.beta;
+    ex.force[c] = sum.force;
   }
 }
 

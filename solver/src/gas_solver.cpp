@@ -206,10 +206,7 @@ GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi
     plus_[d] = nbs.plus[d];
     minus_[d] = nbs.minus[d];
   }
-  std::vector<Vec3> old(static_cast<size_t>(n));
-  for (int64_t c = 0; c < n; ++c) old[c] = initial_velocity;
-  refresh_cell_state(old);
-  for (auto& cs : cells_) cs.velocity_change = Vec3{};
+  refresh_cell_state(/*keep_change=*/true);  // velocity_change stays zero
 }
 
 GasSolver::~GasSolver() = default;
@@ -217,14 +214,12 @@ GasSolver::~GasSolver() = default;
 void GasSolver::set_face_velocity(int d, const std::vector<double>& u) {
   if (u.size() != u_[d].size()) throw SolverError("face velocity field has the wrong size");
   u_[d] = u;
-  std::vector<Vec3> old(cells_.size());
-  for (size_t c = 0; c < cells_.size(); ++c) old[c] = cells_[c].velocity;
-  refresh_cell_state(old);
+  refresh_cell_state(/*keep_change=*/true);
 }
 
 // rho_g times the explicit momentum terms at every face, N/m^3:
 // -rho_g div(eps u u_d) + div(eps tau)_d, with eps at time n.
-void GasSolver::explicit_terms(std::vector<double> (&out)[3]) const {
+void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
   const GasGrid& g = s_.grid;
   const int64_t n = g.cells();
   const double inv_h = 1.0 / g.h;
@@ -233,13 +228,14 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) const {
   const auto& M = minus_;
   const auto& eps = eps_;
   // Face mass flux per rho: M_e = eps_f u_e.
-  std::vector<double> mass[3];
+  auto& mass = mass_;
   for (int e = 0; e < 3; ++e) {
     mass[e].resize(static_cast<size_t>(n));
 #pragma omp parallel for schedule(static)
     for (int64_t c = 0; c < n; ++c) mass[e][c] = 0.5 * (eps[c] + eps[M[e][c]]) * u_[e][c];
   }
-  std::vector<double> div(static_cast<size_t>(n));
+  auto& div = div_;
+  div.resize(static_cast<size_t>(n));
 #pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < n; ++c) {
     double s = 0.0;
@@ -345,6 +341,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     b[c] = s + (eps_new_[c] - eps_[c]) / dt;
   }
   const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
+#pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
   const double b_norm = std::sqrt(deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; }));
 
@@ -354,6 +351,8 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   // singular system's with p'_0 = 0.
   std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
   const double inv_h2 = inv_h * inv_h;
+  // Each row writes only its own entries (merged neighbours share a slot of the same row).
+#pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < n; ++c) {
     double diag = 0.0;
     for (int d = 0; d < 3; ++d) {
@@ -373,7 +372,9 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   const double b_floor = 1e-10 * std::sqrt(static_cast<double>(n));
   if (b_norm > b_floor) {
     const double tol = std::max(s_.pressure_tol, b_floor / b_norm);
-    for (int64_t c = 0; c < n; ++c) Pr.sol[c] = p_[c] - p_[0];
+    const double p0 = p_[0];
+#pragma omp parallel for schedule(static)
+    for (int64_t c = 0; c < n; ++c) Pr.sol[c] = p_[c] - p0;
     const auto run = [&](auto& cg) {
       cg.setTolerance(tol);
       cg.setMaxIterations(s_.pressure_max_iterations);
@@ -405,8 +406,6 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   }
 
   // Projection, then the continuity check on the new field.
-  std::vector<Vec3> old_cell(static_cast<size_t>(n));
-  for (int64_t c = 0; c < n; ++c) old_cell[c] = cells_[c].velocity;
   for (int d = 0; d < 3; ++d) {
 #pragma omp parallel for schedule(static)
     for (int64_t c = 0; c < n; ++c) {
@@ -431,17 +430,25 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   for (int d = 0; d < 3; ++d) explicit_prev_[d].swap(explicit_now_[d]);
   have_prev_ = true;
   ++steps_;
-  for (int d = 0; d < 3; ++d)
-    for (int64_t c = 0; c < n; ++c)
-      if (!std::isfinite(u_[d][c])) report_cell(g, c, d == 0 ? "velocity x" : d == 1 ? "velocity y" : "velocity z",
-                                                u_[d][c], steps_);
+  int bad = 0;
+#pragma omp parallel for schedule(static) reduction(| : bad)
   for (int64_t c = 0; c < n; ++c)
-    if (!std::isfinite(p_[c])) report_cell(g, c, "pressure", p_[c], steps_);
-  refresh_cell_state(old_cell);
+    bad |= !std::isfinite(u_[0][c]) || !std::isfinite(u_[1][c]) || !std::isfinite(u_[2][c]) || !std::isfinite(p_[c]);
+  if (bad) {
+    for (int64_t c = 0; c < n; ++c) {
+      for (int d = 0; d < 3; ++d)
+        if (!std::isfinite(u_[d][c]))
+          report_cell(g, c, d == 0 ? "velocity x" : d == 1 ? "velocity y" : "velocity z", u_[d][c], steps_);
+      if (!std::isfinite(p_[c])) report_cell(g, c, "pressure", p_[c], steps_);
+    }
+  }
+  refresh_cell_state(/*keep_change=*/false);
   return report;
 }
 
-void GasSolver::refresh_cell_state(const std::vector<Vec3>& old_cell_velocity) {
+// keep_change: leave velocity_change as it is (a field set from outside is
+// not a step); otherwise it becomes new minus previous cell velocity.
+void GasSolver::refresh_cell_state(bool keep_change) {
   const GasGrid& g = s_.grid;
   const int64_t n = g.cells();
   const double inv_2h = 0.5 / g.h;
@@ -450,6 +457,7 @@ void GasSolver::refresh_cell_state(const std::vector<Vec3>& old_cell_velocity) {
 #pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < n; ++c) {
     GasCellState& cs = cells_[c];
+    const Vec3 old = cs.velocity;
     for (int d = 0; d < 3; ++d) {
       // The centre value is the mean of the two faces and the centre pressure
       // gradient the mean of the two face gradients: with phi deposited by the
@@ -457,7 +465,7 @@ void GasSolver::refresh_cell_state(const std::vector<Vec3>& old_cell_velocity) {
       cs.velocity[d] = 0.5 * (u_[d][c] + u_[d][P[d][c]]);
       cs.pressure_gradient[d] = (p_[P[d][c]] - p_[M[d][c]]) * inv_2h;
     }
-    cs.velocity_change = cs.velocity - old_cell_velocity[c];
+    if (!keep_change) cs.velocity_change = cs.velocity - old;
     cs.phi = 1.0 - eps_[c];
   }
 }

@@ -66,11 +66,15 @@ inline void describe(hid_t obj, const std::string& units, const std::string& des
 template <class T>
 hid_t native_type();
 template <>
+inline hid_t native_type<unsigned char>() { return H5T_NATIVE_UCHAR; }
+template <>
 inline hid_t native_type<double>() { return H5T_NATIVE_DOUBLE; }
 template <>
 inline hid_t native_type<int64_t>() { return H5T_NATIVE_INT64; }
 template <class T>
 hid_t file_type();
+template <>
+inline hid_t file_type<unsigned char>() { return H5T_STD_U8LE; }
 template <>
 inline hid_t file_type<double>() { return H5T_IEEE_F64LE; }
 template <>
@@ -101,5 +105,24 @@ inline void dataset(hid_t g, const std::string& name, const std::vector<Vec3>& v
   static_assert(sizeof(Vec3) == 3 * sizeof(double));
   dataset<double>(g, name, reinterpret_cast<const double*>(v.data()), {v.size(), 3}, units, desc);
 }
+
+inline std::string read_attr_string(hid_t obj, const std::string& name) {
+  Handle a(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose);
+  Handle type(H5Aget_type(a), H5Tclose);
+  const size_t size = H5Tget_size(type);
+  std::string v(size, '\0');
+  Handle mem(H5Tcopy(H5T_C_S1), H5Tclose);
+  H5Tset_size(mem, size);
+  H5Tset_cset(mem, H5Tget_cset(type));
+  if (H5Aread(a, mem, v.data()) < 0) throw SolverError("HDF5: reading attribute " + name + " failed");
+  while (!v.empty() && v.back() == '\0') v.pop_back();
+  return v;
+}
+
+// Writes a file through `fill(file)` under a temporary name, fsyncs it,
+// renames it over `path` and fsyncs the folder: a reader sees the old file or
+// the complete new one, never a partial one, even after a crash.
+void write_atomically(const std::string& path, const std::string& format, void (*fill)(hid_t, const void*),
+                      const void* context);
 
 }  // namespace wetbed::h5

@@ -1,5 +1,6 @@
 #include "wetbed/presets.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <sstream>
@@ -102,6 +103,51 @@ std::vector<Vec3> random_positions(int64_t n, const Vec3& box, double dp, Random
   return pos;
 }
 
+std::vector<Vec3> jittered_lattice(int64_t n, const Vec3& box, double dp, Random& rng) {
+  // Simple cubic sites with spacing about (V / n)^(1/3) per axis; when there
+  // are more sites than particles a random subset stays empty. Each particle
+  // moves by at most half the free gap, so none overlap.
+  const double a0 = std::cbrt(box.x * box.y * box.z / static_cast<double>(n));
+  int m[3];
+  for (int k = 0; k < 3; ++k) m[k] = std::max(1, static_cast<int>(std::floor(box[k] / a0)));
+  while (int64_t{m[0]} * m[1] * m[2] < n) {
+    // Add a layer along the axis with the widest spacing.
+    int k = 0;
+    for (int q = 1; q < 3; ++q)
+      if (box[q] / m[q] > box[k] / m[k]) k = q;
+    ++m[k];
+  }
+  double spacing = INFINITY;
+  for (int k = 0; k < 3; ++k) spacing = std::min(spacing, box[k] / m[k]);
+  if (spacing < dp) {
+    std::ostringstream o;
+    o << "cannot place " << n << " particles on a lattice in the box: the spacing " << spacing
+      << " m is below dp; phi is too high for the lattice initialiser (about 0.5 at most)";
+    throw SceneError(o.str());
+  }
+  const int64_t sites = int64_t{m[0]} * m[1] * m[2];
+  std::vector<int64_t> order(static_cast<size_t>(sites));
+  for (int64_t s = 0; s < sites; ++s) order[static_cast<size_t>(s)] = s;
+  for (int64_t s = sites - 1; s > 0; --s) {  // Fisher-Yates with our own generator
+    const auto r = static_cast<int64_t>(rng.next() % static_cast<uint64_t>(s + 1));
+    std::swap(order[static_cast<size_t>(s)], order[static_cast<size_t>(r)]);
+  }
+  std::sort(order.begin(), order.begin() + n);
+  const double jitter = 0.5 * (spacing - dp) * 0.999;
+  std::vector<Vec3> pos(static_cast<size_t>(n));
+  for (int64_t q = 0; q < n; ++q) {
+    const int64_t s = order[static_cast<size_t>(q)];
+    const int64_t idx[3] = {s % m[0], (s / m[0]) % m[1], s / (int64_t{m[0]} * m[1])};
+    Vec3 p;
+    for (int k = 0; k < 3; ++k) {
+      const double centre = (static_cast<double>(idx[k]) + 0.5) * box[k] / m[k];
+      p[k] = centre + jitter / std::sqrt(3.0) * (2.0 * rng.uniform() - 1.0);
+    }
+    pos[static_cast<size_t>(q)] = p;
+  }
+  return pos;
+}
+
 std::vector<Vec3> random_velocities(int64_t n, double rms, Random& rng) {
   std::vector<Vec3> v(static_cast<size_t>(n));
   Vec3 mean;
@@ -129,6 +175,20 @@ ParticleInit initial_state(const Scene& sc) {
       const double vn = 0.5 * sc.real("normal_speed"), vt = 0.5 * sc.real("tangential_speed");
       init.velocity = {Vec3{vn, vt, 0}, Vec3{-vn, -vt, 0}};
       init.angular_velocity = {sc.vec("spin_a"), sc.vec("spin_b")};
+      break;
+    }
+    case Preset::Sedimentation: {
+      init.position = {box * 0.5};
+      init.velocity = {Vec3{}};
+      break;
+    }
+    case Preset::Fluidized: {
+      // Nearly homogeneous, non-overlapping, at rest (physics.md section 3).
+      Random rng(static_cast<uint64_t>(sc.integer("seed")));
+      const double phi = sc.real("phi");
+      const int64_t n = particle_count_for(phi, box, dp);
+      init.position = phi <= 0.25 ? random_positions(n, box, dp, rng) : jittered_lattice(n, box, dp, rng);
+      init.velocity.assign(static_cast<size_t>(n), Vec3{});
       break;
     }
     case Preset::HomogeneousCooling: {

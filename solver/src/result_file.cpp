@@ -19,6 +19,13 @@ void fsync_path(const std::string& path) {
   if (rc != 0) throw SolverError("fsync of " + path + " failed");
 }
 
+void write_vec_if(hid_t g, const char* name, const std::vector<Vec3>& v, const char* units, const char* desc) {
+  if (!v.empty()) h5::dataset(g, name, v, units, desc);
+}
+void write_if(hid_t g, const char* name, const std::vector<double>& v, const char* units, const char* desc) {
+  if (!v.empty()) h5::dataset(g, name, v, units, desc);
+}
+
 void write_timeseries(hid_t file, const TimeSeries& ts) {
   h5::Handle g = h5::create_group(file, "timeseries");
   h5::describe(g, "", "time series sampled every output_every particle steps");
@@ -31,6 +38,20 @@ void write_timeseries(hid_t file, const TimeSeries& ts) {
   h5::dataset(g, "bridges", ts.bridges, "1", "number of liquid bridges");
   h5::dataset(g, "liquid_total", ts.liquid_total, "m^3", "liquid on particles plus in bridges");
   h5::dataset(g, "max_overlap_over_dp", ts.max_overlap_over_dp, "1", "largest contact overlap over dp");
+  write_vec_if(g, "slip", ts.slip, "m/s", "slip velocity: Favre-averaged gas velocity minus mean particle velocity (N x 3)");
+  write_if(g, "slip_over_vt", ts.slip_over_vt, "1", "vertical (y) slip velocity over the terminal velocity v_t");
+  write_vec_if(g, "gas_velocity_favre", ts.gas_velocity_favre, "m/s",
+               "Favre (mass-weighted) mean gas velocity, sum eps u / sum eps (N x 3)");
+  write_vec_if(g, "particle_velocity_mean", ts.particle_velocity_mean, "m/s", "mean particle velocity (N x 3)");
+  write_if(g, "granular_temperature", ts.granular_temperature, "m^2/s^2",
+           "granular temperature (1/3) <|v - <v>|^2> of the particles");
+  if (!ts.pressure_iterations.empty())
+    h5::dataset(g, "pressure_iterations", ts.pressure_iterations, "1",
+                "conjugate-gradient iterations of the pressure equation at the sampled gas step");
+  write_if(g, "pressure_residual", ts.pressure_residual, "1",
+           "relative residual of the pressure equation at the sampled gas step");
+  write_if(g, "continuity_residual", ts.continuity_residual, "1",
+           "|div(eps u) + d(eps)/dt| over its value before the projection (2-norms), sampled gas step");
 }
 
 void write_final(hid_t file, const ParticleSnapshot& s) {
@@ -56,20 +77,21 @@ void write_summary(hid_t file, const Summary& summary) {
 
 }  // namespace
 
-void write_result_file(const std::string& path, const RunResult& r) {
+void h5::write_atomically(const std::string& path, const std::string& format, void (*fill)(hid_t, const void*),
+                          const void* context) {
   const std::string tmp = path + ".tmp." + std::to_string(::getpid());
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors are reported as exceptions, not HDF5 stack dumps
   const hid_t created = H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
   if (created < 0) throw SolverError("cannot create " + tmp + " (does the folder exist and is it writable?)");
-  {
+  try {
     h5::Handle file(created, H5Fclose);
-    h5::attr_string(file, "format", "wetbed-result");
+    h5::attr_string(file, "format", format);
     h5::attr_string(file, "solver_version", solver_version());
-    h5::attr_string(file, "preset", preset_name(r.scene.preset));
-    write_timeseries(file, r.timeseries);
-    write_final(file, r.final_state);
-    write_summary(file, r.summary);
+    fill(file, context);
     H5Fflush(file, H5F_SCOPE_GLOBAL);
+  } catch (...) {
+    std::remove(tmp.c_str());
+    throw;
   }
   fsync_path(tmp);
   std::error_code ec;
@@ -77,6 +99,22 @@ void write_result_file(const std::string& path, const RunResult& r) {
   if (ec) throw SolverError("cannot rename " + tmp + " to " + path + ": " + ec.message());
   const std::string dir = std::filesystem::path(path).parent_path().string();
   fsync_path(dir.empty() ? "." : dir);
+}
+
+namespace {
+
+void fill_result(hid_t file, const void* context) {
+  const RunResult& r = *static_cast<const RunResult*>(context);
+  h5::attr_string(file, "preset", preset_name(r.scene.preset));
+  write_timeseries(file, r.timeseries);
+  write_final(file, r.final_state);
+  write_summary(file, r.summary);
+}
+
+}  // namespace
+
+void write_result_file(const std::string& path, const RunResult& r) {
+  h5::write_atomically(path, "wetbed-result", fill_result, &r);
 }
 
 }  // namespace wetbed

@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "wetbed/errors.hpp"
+#include "run_common.hpp"
 #include "wetbed/presets.hpp"
 
 namespace wetbed {
@@ -56,6 +57,57 @@ std::string Summary::text_or(const std::string& name, const std::string& fallbac
   return fallback;
 }
 
+void TimeSeries::append_gas(const CoupledDiagnostics& d, const GasStepReport& r, double v_t) {
+  slip.push_back(d.slip);
+  slip_over_vt.push_back(d.slip.y / v_t);
+  gas_velocity_favre.push_back(d.gas_favre);
+  particle_velocity_mean.push_back(d.particle_mean);
+  granular_temperature.push_back(d.granular_temperature);
+  pressure_iterations.push_back(r.pressure_iterations);
+  pressure_residual.push_back(r.pressure_residual);
+  continuity_residual.push_back(r.continuity_residual);
+}
+
+void TimeSeries::save(StateBlobs& b) const {
+  b.put("ts/time", time);
+  b.put("ts/kinetic_energy", kinetic_energy);
+  b.put("ts/rotational_energy", rotational_energy);
+  b.put("ts/elastic_energy", elastic_energy);
+  b.put("ts/momentum", momentum);
+  b.put("ts/contacts", contacts);
+  b.put("ts/bridges", bridges);
+  b.put("ts/liquid_total", liquid_total);
+  b.put("ts/max_overlap_over_dp", max_overlap_over_dp);
+  b.put("ts/slip", slip);
+  b.put("ts/slip_over_vt", slip_over_vt);
+  b.put("ts/gas_velocity_favre", gas_velocity_favre);
+  b.put("ts/particle_velocity_mean", particle_velocity_mean);
+  b.put("ts/granular_temperature", granular_temperature);
+  b.put("ts/pressure_iterations", pressure_iterations);
+  b.put("ts/pressure_residual", pressure_residual);
+  b.put("ts/continuity_residual", continuity_residual);
+}
+
+void TimeSeries::load(const StateBlobs& b) {
+  b.get("ts/time", time);
+  b.get("ts/kinetic_energy", kinetic_energy);
+  b.get("ts/rotational_energy", rotational_energy);
+  b.get("ts/elastic_energy", elastic_energy);
+  b.get("ts/momentum", momentum);
+  b.get("ts/contacts", contacts);
+  b.get("ts/bridges", bridges);
+  b.get("ts/liquid_total", liquid_total);
+  b.get("ts/max_overlap_over_dp", max_overlap_over_dp);
+  b.get("ts/slip", slip);
+  b.get("ts/slip_over_vt", slip_over_vt);
+  b.get("ts/gas_velocity_favre", gas_velocity_favre);
+  b.get("ts/particle_velocity_mean", particle_velocity_mean);
+  b.get("ts/granular_temperature", granular_temperature);
+  b.get("ts/pressure_iterations", pressure_iterations);
+  b.get("ts/pressure_residual", pressure_residual);
+  b.get("ts/continuity_residual", continuity_residual);
+}
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -104,8 +156,20 @@ struct CollisionTracker {
   }
 };
 
+}  // namespace
+
+void record_end_state(Summary& s, const TimeSeries& ts, double n) {
+  s.set("kinetic_energy_initial", ts.kinetic_energy.front(), "J", "translational kinetic energy at t = 0");
+  s.set("kinetic_energy_final", ts.kinetic_energy.back(), "J", "translational kinetic energy at the end");
+  s.set("contacts_final", ts.contacts.back(), "1", "pairs in contact at the end");
+  s.set("bridges_final", ts.bridges.back(), "1", "liquid bridges at the end");
+  s.set("Z_final", n > 0 ? 2.0 * static_cast<double>(ts.bridges.back()) / n : 0.0, "1",
+        "bridges per particle at the end, 2 N_bridges / N_p");
+}
+
 void record_common(Summary& s, const Scene& sc, const DemEngine& e, double wall, const std::string& stop) {
-  s.set("stop_reason", stop, "", "why the run ended: t_end or separated (binary collision)");
+  s.set("stop_reason", stop, "",
+        "why the run ended: t_end, separated (binary collision) or interrupted (checkpoint written)");
   s.set("t_end_s", e.time(), "s", "simulated time reached");
   s.set("wall_seconds", wall, "s", "wall-clock time of the run");
   s.set("particle_steps", e.particle_count() * e.steps_done(), "1", "particles times particle steps");
@@ -121,9 +185,8 @@ void record_common(Summary& s, const Scene& sc, const DemEngine& e, double wall,
   s.set("scene_toml", sc.to_toml(), "", "the full scene as run, defaults filled in");
 }
 
-}  // namespace
-
 RunResult run_scene(const Scene& scene, const RunOptions& opt) {
+  if (has_gas(scene.preset)) return run_coupled_scene(scene, opt);
   check_time_step(scene);
   if (opt.threads > 0) omp_set_num_threads(opt.threads);
   RunResult res;
@@ -170,12 +233,7 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
   record_common(res.summary, scene, *engine, wall, stop);
   const TimeSeries& ts = res.timeseries;
   const double n = static_cast<double>(engine->particle_count());
-  res.summary.set("kinetic_energy_initial", ts.kinetic_energy.front(), "J", "translational kinetic energy at t = 0");
-  res.summary.set("kinetic_energy_final", ts.kinetic_energy.back(), "J", "translational kinetic energy at the end");
-  res.summary.set("contacts_final", ts.contacts.back(), "1", "pairs in contact at the end");
-  res.summary.set("bridges_final", ts.bridges.back(), "1", "liquid bridges at the end");
-  res.summary.set("Z_final", n > 0 ? 2.0 * static_cast<double>(ts.bridges.back()) / n : 0.0, "1",
-                  "bridges per particle at the end, 2 N_bridges / N_p");
+  record_end_state(res.summary, ts, n);
   if (binary) {
     const bool captured = !tracker.separated;
     const double contact_time =

@@ -14,9 +14,14 @@ namespace wetbed {
 namespace {
 
 constexpr double kBig = 1e300;
-const std::vector<Preset> kAll = {Preset::BinaryCollision, Preset::HomogeneousCooling};
+const std::vector<Preset> kAll = {Preset::BinaryCollision, Preset::HomogeneousCooling, Preset::Sedimentation,
+                                  Preset::Fluidized};
 const std::vector<Preset> kBinary = {Preset::BinaryCollision};
 const std::vector<Preset> kCooling = {Preset::HomogeneousCooling};
+const std::vector<Preset> kDemOnly = {Preset::BinaryCollision, Preset::HomogeneousCooling};
+const std::vector<Preset> kGas = {Preset::Sedimentation, Preset::Fluidized};
+const std::vector<Preset> kFluidized = {Preset::Fluidized};
+const std::vector<Preset> kPhi = {Preset::HomogeneousCooling, Preset::Fluidized};
 
 SceneKeySpec real_key(std::string name, std::string units, std::string desc, double lo, double hi,
                       bool lo_open, std::vector<Preset> presets = kAll) {
@@ -64,7 +69,8 @@ SceneKeySpec vec_key(std::string name, std::string units, std::string desc, doub
 
 std::vector<SceneKeySpec> build_schema() {
   std::vector<SceneKeySpec> k;
-  k.push_back(text_key("preset", "which scene to run", {"binary-collision", "homogeneous-cooling"}));
+  k.push_back(text_key("preset", "which scene to run",
+                       {"binary-collision", "homogeneous-cooling", "sedimentation", "fluidized"}));
   // Box (Table 1 names).
   k.push_back(real_key("Lx", "m", "periodic box length along x", 0, 100, true));
   k.push_back(real_key("Ly", "m", "periodic box length along y (vertical)", 0, 100, true));
@@ -80,7 +86,7 @@ std::vector<SceneKeySpec> build_schema() {
   k.push_back(bool_key("friction", "tangential contact forces on (false compiles the frictionless kernel)"));
   k.push_back(real_key("g", "m/s^2", "gravity magnitude (acts along -y when `gravity` is on; also sets gamma from Bo)",
                        0, 1000, false));
-  k.push_back(bool_key("gravity", "apply gravity along -y"));
+  k.push_back(bool_key("gravity", "apply gravity along -y (gas presets always have it)", kDemOnly));
   k.push_back(real_key("dt_p", "s", "particle time step", 0, 1, true));
   k.push_back(bool_key("allow_large_dt", "accept dt_p above 1/10 of the collision time"));
   k.push_back(real_key("neighbor_skin_over_dp", "1", "Verlet skin over dp", 0, 2, true));
@@ -99,6 +105,24 @@ std::vector<SceneKeySpec> build_schema() {
   k.push_back(real_key("t_end", "s", "simulated time to run (hard limit)", 0, 1e6, true));
   k.push_back(int_key("seed", "1", "random seed", 0, 9.2e18));
   k.push_back(int_key("output_every", "steps", "particle steps between time-series samples", 1, 1e9));
+  // Gas and coupling (physics.md section 3; gas presets).
+  k.push_back(int_key("Nx", "cells", "fluid cells along x", 1, 4096, kGas));
+  k.push_back(int_key("Ny", "cells", "fluid cells along y (vertical)", 1, 4096, kGas));
+  k.push_back(int_key("Nz", "cells", "fluid cells along z", 1, 4096, kGas));
+  k.push_back(real_key("cell_size", "m",
+                       "cubic fluid cell edge; when given, the box is Nx x Ny x Nz cells and Lx, Ly, Lz must not be "
+                       "given (0: cells from the box, Lx / Nx)",
+                       0, 1, false, kGas));
+  k.push_back(real_key("rho_g", "kg/m^3", "gas density", 0, 1e4, true, kGas));
+  k.push_back(real_key("mu_g", "Pa s", "gas dynamic viscosity", 0, 10, true, kGas));
+  k.push_back(real_key("dt_g", "s", "fluid time step (a whole multiple of dt_p)", 0, 1, true, kGas));
+  k.push_back(text_key("drag_law", "gas-particle drag law", {"beetstra", "wen-yu"}, kGas));
+  k.push_back(text_key("coupling",
+                       "two-way: the gas feels the particles; one-way: it does not (and G = rho_g g, so a particle "
+                       "settles in quiescent gas)",
+                       {"two-way", "one-way"}, kGas));
+  k.push_back(real_key("pressure_tol", "1", "relative residual of the pressure equation", 0, 1e-2, true, kGas));
+  k.push_back(real_key("phi_max", "1", "deposited solids fraction is clamped below this", 0.3, 0.74, false, kGas));
   // binary-collision.
   k.push_back(real_key("normal_speed", "m/s", "relative approach speed of the pair", 0, 100, false, kBinary));
   k.push_back(real_key("tangential_speed", "m/s", "relative sliding speed of the pair (along y)", 0, 100, false,
@@ -107,7 +131,7 @@ std::vector<SceneKeySpec> build_schema() {
   k.push_back(vec_key("spin_b", "rad/s", "initial angular velocity of particle 1", -1e7, 1e7, kBinary));
   k.push_back(real_key("initial_gap_over_dp", "1", "initial surface gap over dp", 0, 10, true, kBinary));
   // homogeneous-cooling.
-  k.push_back(real_key("phi", "1", "solid volume fraction", 0, 0.6, true, kCooling));
+  k.push_back(real_key("phi", "1", "solid volume fraction (N_p = round(phi V_box / V_p))", 0, 0.6, true, kPhi));
   k.push_back(real_key("rms_velocity", "m/s", "initial rms velocity per component", 0, 100, false, kCooling));
   return k;
 }
@@ -126,12 +150,24 @@ SceneValue default_value(const std::string& key, Preset p) {
       {"spin_a", Vec3{}},     {"spin_b", Vec3{}},         {"initial_gap_over_dp", 0.01},
       {"phi", 0.05},          {"rms_velocity", 0.1},
   };
+  static const std::map<std::string, SceneValue> gas = {
+      {"Nx", int64_t{18}},   {"Ny", int64_t{72}},    {"Nz", int64_t{18}},  {"cell_size", 0.0},
+      {"rho_g", 2.28},       {"mu_g", 2.5e-5},       {"dt_g", 1e-5},       {"drag_law", std::string("beetstra")},
+      {"coupling", std::string("two-way")},          {"pressure_tol", 1e-8}, {"phi_max", 0.64},
+  };
+  const bool sedimentation = p == Preset::Sedimentation;
   if (key == "preset") return std::string(preset_name(p));
+  if (auto it = gas.find(key); it != gas.end()) {
+    // Sedimentation: one particle in a 48 dp cube of 4^3 cells (12 dp each).
+    if (sedimentation && (key == "Nx" || key == "Ny" || key == "Nz")) return int64_t{4};
+    return it->second;
+  }
   // The pair needs room only for itself: a 3 mm cube (about 20 dp).
+  if (sedimentation && (key == "Lx" || key == "Ly" || key == "Lz")) return 48 * 1.45e-4;
   if (key == "Lx" || key == "Lz") return binary ? 0.003 : 0.008;
   if (key == "Ly") return binary ? 0.003 : 0.032;
-  if (key == "t_end") return binary ? 0.004 : 0.01;
-  if (key == "output_every") return binary ? int64_t{1} : int64_t{100};
+  if (key == "t_end") return binary ? 0.004 : sedimentation ? 0.4 : p == Preset::Fluidized ? 0.5 : 0.01;
+  if (key == "output_every") return binary ? int64_t{1} : has_gas(p) ? int64_t{1000} : int64_t{100};
   return common.at(key);
 }
 
@@ -262,8 +298,60 @@ void check_consistency(const Scene& sc) {
   if (Bo > 0.0 && Lambda <= 0.0)
     throw SceneError("scene key 'Lambda' = 0 with Bo = " + format_real(Bo) +
                      ": a wet scene needs liquid, allowed 0 < Lambda <= 0.5 (or set Bo = 0 for a dry scene)");
+  if (has_gas(sc.preset) && sc.real("g") <= 0.0)
+    throw SceneError(std::string("scene key 'g' = 0 with preset ") + preset_name(sc.preset) +
+                     ": the gas presets need gravity (allowed 0 < g <= 1000 m/s^2)");
   if (Bo > 0.0 && sc.real("g") <= 0.0)
     throw SceneError("scene key 'g' = 0 with Bo > 0: Bo = 6 gamma / (dp^2 rho_p g) needs g > 0");
+}
+
+// Gas presets: the box in metres or in cells, cubic cells that tile it, no
+// cell smaller than a particle, dt_g a whole number of particle steps.
+void resolve_grid(Scene& sc, const std::map<std::string, SceneValue>& given) {
+  const char* box_keys[3] = {"Lx", "Ly", "Lz"};
+  const char* cell_keys[3] = {"Nx", "Ny", "Nz"};
+  const double cell = sc.real("cell_size");
+  if (cell > 0.0) {
+    for (const char* k : box_keys)
+      if (given.count(k))
+        throw SceneError(std::string("scene key '") + k +
+                         "' given together with cell_size: give the box either in metres (Lx, Ly, Lz) or in cells "
+                         "(cell_size with Nx, Ny, Nz), not both");
+    for (int d = 0; d < 3; ++d) sc.values[box_keys[d]] = static_cast<double>(sc.integer(cell_keys[d])) * cell;
+  }
+  const double h = sc.real("Lx") / static_cast<double>(sc.integer("Nx"));
+  for (int d = 1; d < 3; ++d) {
+    const double hd = sc.real(box_keys[d]) / static_cast<double>(sc.integer(cell_keys[d]));
+    if (std::abs(hd - h) > 1e-9 * h) {
+      std::ostringstream o;
+      o << "fluid cells must be cubic: " << box_keys[d] << " / " << cell_keys[d] << " = " << sc.real(box_keys[d])
+        << " / " << sc.integer(cell_keys[d]) << " = " << hd << " m but Lx / Nx = " << sc.real("Lx") << " / "
+        << sc.integer("Nx") << " = " << h << " m; choose Nx, Ny, Nz that divide the box in equal cubes (or give "
+        << "cell_size and let the box follow)";
+      throw SceneError(o.str());
+    }
+  }
+  if (h < sc.real("dp")) {
+    std::ostringstream o;
+    o << "fluid cell edge " << h << " m is smaller than the particle diameter dp = " << sc.real("dp")
+      << " m; volume averaging needs cells of at least one particle (use fewer cells, Nx <= "
+      << static_cast<int64_t>(std::floor(sc.real("Lx") / sc.real("dp"))) << ")";
+    throw SceneError(o.str());
+  }
+  const double ratio = sc.real("dt_g") / sc.real("dt_p");
+  if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || std::round(ratio) < 1.0) {
+    std::ostringstream o;
+    o << "scene key 'dt_g' = " << sc.real("dt_g") << " s is not a whole multiple of dt_p = " << sc.real("dt_p")
+      << " s (the particles take dt_g / dt_p sub-steps per gas step)";
+    throw SceneError(o.str());
+  }
+  const int64_t sub = std::llround(ratio);
+  if (sc.integer("output_every") % sub != 0) {
+    std::ostringstream o;
+    o << "scene key 'output_every' = " << sc.integer("output_every")
+      << " particle steps is not a whole number of gas steps (dt_g / dt_p = " << sub << ")";
+    throw SceneError(o.str());
+  }
 }
 
 Scene finish(Preset p, std::map<std::string, SceneValue> given) {
@@ -275,6 +363,7 @@ Scene finish(Preset p, std::map<std::string, SceneValue> given) {
     sc.values[s.name] = it != given.end() ? it->second : default_value(s.name, p);
   }
   check_consistency(sc);
+  if (has_gas(p)) resolve_grid(sc, given);
   return sc;
 }
 
@@ -284,9 +373,13 @@ const char* preset_name(Preset p) {
   switch (p) {
     case Preset::BinaryCollision: return "binary-collision";
     case Preset::HomogeneousCooling: return "homogeneous-cooling";
+    case Preset::Sedimentation: return "sedimentation";
+    case Preset::Fluidized: return "fluidized";
   }
   return "?";
 }
+
+bool has_gas(Preset p) { return p == Preset::Sedimentation || p == Preset::Fluidized; }
 
 std::vector<Preset> all_presets() { return kAll; }
 
@@ -334,7 +427,7 @@ DemSettings Scene::dem_settings() const {
   DemSettings s;
   s.box = {real("Lx"), real("Ly"), real("Lz")};
   s.material = material();
-  s.gravity = flag("gravity") ? Vec3{0.0, -real("g"), 0.0} : Vec3{};
+  s.gravity = has_gas(preset) || flag("gravity") ? Vec3{0.0, -real("g"), 0.0} : Vec3{};
   s.dt = real("dt_p");
   s.skin = real("neighbor_skin_over_dp") * s.material.dp;
   s.friction = flag("friction");
@@ -348,6 +441,35 @@ DemSettings Scene::dem_settings() const {
     s.liquid.model = text("liquid_model") == "clbv" ? LiquidModel::ConstantVolume : LiquidModel::Transfer;
   }
   return s;
+}
+
+CfdDemSettings Scene::cfd_dem_settings() const {
+  if (!has_gas(preset)) throw SceneError(std::string("preset ") + preset_name(preset) + " has no gas phase");
+  CfdDemSettings c;
+  c.dem = dem_settings();
+  c.gravity = c.dem.gravity;
+  GasSettings& g = c.gas;
+  g.grid.n[0] = static_cast<int>(integer("Nx"));
+  g.grid.n[1] = static_cast<int>(integer("Ny"));
+  g.grid.n[2] = static_cast<int>(integer("Nz"));
+  g.grid.h = real("Lx") / static_cast<double>(integer("Nx"));
+  // The particle box is the grid's, so that both wrap at the same place.
+  c.dem.box = g.grid.box();
+  g.rho_g = real("rho_g");
+  g.mu_g = real("mu_g");
+  g.dt = real("dt_g");
+  g.pressure_tol = real("pressure_tol");
+  g.phi_max = real("phi_max");
+  c.drag = text("drag_law") == "beetstra" ? DragLaw::Beetstra : DragLaw::WenYu;
+  c.coupling = text("coupling") == "two-way" ? CouplingMode::TwoWay : CouplingMode::OneWay;
+  return c;
+}
+
+double Scene::terminal_velocity() const {
+  const GasProperties gp{real("rho_g"), real("mu_g")};
+  return text("drag_law") == "beetstra"
+             ? wetbed::terminal_velocity<BeetstraDrag>(real("dp"), real("rho_p"), real("g"), gp)
+             : wetbed::terminal_velocity<WenYuDrag>(real("dp"), real("rho_p"), real("g"), gp);
 }
 
 std::string Scene::to_toml() const {

@@ -64,6 +64,7 @@ class CfdDem {
   void step(int64_t gas_steps = 1);
 
   double time() const;
+  int64_t gas_steps() const { return gas_steps_; }
   int substeps() const { return substeps_; }
   DemEngine& dem() { return *dem_; }
   const DemEngine& dem() const { return *dem_; }
@@ -97,9 +98,14 @@ class CfdDem {
   GasStepReport last_report_;
   int64_t gas_steps_ = 0;
   double held_time_ = 0.0;
-  // Per particle (engine order, refreshed each step) and per bin scratch.
+  // Per particle (engine order, refreshed each step) and deposition scratch.
   std::vector<TrilinearKernel::Place> place_;
-  std::vector<int32_t> bin_start_, bin_order_;
+  struct DepositCell {
+    double phi = 0.0, beta = 0.0;
+    Vec3 force;
+  };
+  static constexpr int kDepositChunks = 8;
+  std::vector<DepositCell> chunk_grid_;
   GasExchange exchange_;
   double sec_dem_ = 0.0, sec_gas_ = 0.0, sec_coupling_ = 0.0;
 };

@@ -24,8 +24,14 @@ struct BeetstraDrag {
     const double e = 1.0 - phi;
     const double stokes = 10.0 * phi / (e * e) + e * e * (1.0 + 1.5 * std::sqrt(phi));
     if (Re < 1e-12) return stokes;
-    const double inertial = 0.413 * Re / (24.0 * e * e) * (1.0 / e + 3.0 * phi * e + 8.4 * std::pow(Re, -0.343)) /
-                            (1.0 + std::pow(10.0, 3.0 * phi) * std::pow(Re, -(1.0 + 4.0 * phi) / 2.0));
+    // The powers through one log and two exps (cheaper than three pow calls;
+    // this runs for every particle every gas step):
+    // Re^-0.343 and 10^(3 phi) Re^(-(1 + 4 phi)/2) = exp(3 phi ln 10 - (1 + 4 phi)/2 ln Re).
+    const double ln_re = std::log(Re);
+    const double re_pow = std::exp(-0.343 * ln_re);
+    const double denominator_term = std::exp(3.0 * phi * std::numbers::ln10 - 0.5 * (1.0 + 4.0 * phi) * ln_re);
+    const double inertial =
+        0.413 * Re / (24.0 * e * e) * (1.0 / e + 3.0 * phi * e + 8.4 * re_pow) / (1.0 + denominator_term);
     return stokes + inertial;
   }
   static double reynolds(double phi, double slip_speed, double dp, const GasProperties& gas) {

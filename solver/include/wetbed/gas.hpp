@@ -115,8 +115,8 @@ class GasSolver {
 
  private:
   struct Pressure;
-  void refresh_cell_state(const std::vector<Vec3>& old_cell_velocity);
-  void explicit_terms(std::vector<double> (&out)[3]) const;
+  void refresh_cell_state(bool keep_change);
+  void explicit_terms(std::vector<double> (&out)[3]);
 
   GasSettings s_;
   std::vector<double> eps_;
@@ -129,7 +129,7 @@ class GasSolver {
   std::vector<int32_t> plus_[3], minus_[3];  // periodic neighbours along each axis
   std::unique_ptr<Pressure> pressure_;
   // scratch
-  std::vector<double> eps_new_, explicit_now_[3], ustar_[3], coef_[3];
+  std::vector<double> eps_new_, explicit_now_[3], ustar_[3], coef_[3], mass_[3], div_;
 };
 
 }  // namespace wetbed

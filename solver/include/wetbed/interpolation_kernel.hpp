@@ -15,7 +15,7 @@ struct TrilinearKernel {
   // Where a point sits among the cell centres: the lower corner cell (`lo`)
   // and the fractional offset towards the upper one along each axis.
   struct Place {
-    int lo[3];
+    int lo[3], hi[3];  // the two cell layers along each axis (hi wraps; equal to lo on a 1-cell axis)
     double frac[3];
   };
 
@@ -31,6 +31,7 @@ struct TrilinearKernel {
       i %= g.n[d];
       if (i < 0) i += g.n[d];
       p.lo[d] = i;
+      p.hi[d] = i + 1 == g.n[d] ? 0 : i + 1;
       p.frac[d] = frac;
     }
     return p;
@@ -43,16 +44,22 @@ struct TrilinearKernel {
 
   // Cell of corner (a, b, c).
   static int64_t corner_cell(const Place& p, const GasGrid& g, int a, int b, int c) {
-    const int i = (p.lo[0] + a) % g.n[0], j = (p.lo[1] + b) % g.n[1], k = (p.lo[2] + c) % g.n[2];
-    return g.index(i, j, k);
+    return g.index(a ? p.hi[0] : p.lo[0], b ? p.hi[1] : p.lo[1], c ? p.hi[2] : p.lo[2]);
   }
 
-  // Calls f(cell, weight) for the eight corners.
+  // Calls f(cell, weight) for the eight corners, in a fixed order.
   template <class F>
   static void for_each_corner(const Place& p, const GasGrid& g, F&& f) {
+    const int64_t nx = g.n[0], nxy = int64_t{g.n[0]} * g.n[1];
+    const int64_t xs[2] = {p.lo[0], p.hi[0]}, ys[2] = {p.lo[1] * nx, p.hi[1] * nx}, zs[2] = {p.lo[2] * nxy, p.hi[2] * nxy};
+    const double wx[2] = {1.0 - p.frac[0], p.frac[0]}, wy[2] = {1.0 - p.frac[1], p.frac[1]},
+                 wz[2] = {1.0 - p.frac[2], p.frac[2]};
     for (int c = 0; c < 2; ++c)
-      for (int b = 0; b < 2; ++b)
-        for (int a = 0; a < 2; ++a) f(corner_cell(p, g, a, b, c), weight(p, a, b, c));
+      for (int b = 0; b < 2; ++b) {
+        const double wyz = wy[b] * wz[c];
+        const int64_t base = zs[c] + ys[b];
+        for (int a = 0; a < 2; ++a) f(base + xs[a], wx[a] * wyz);
+      }
   }
 };
 

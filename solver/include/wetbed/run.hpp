@@ -6,6 +6,7 @@
 #include <variant>
 #include <vector>
 
+#include "wetbed/cfd_dem.hpp"
 #include "wetbed/dem_engine.hpp"
 #include "wetbed/scene.hpp"
 
@@ -21,9 +22,22 @@ struct TimeSeries {
   std::vector<int64_t> bridges;
   std::vector<double> liquid_total;       // m^3, free + bridges
   std::vector<double> max_overlap_over_dp;
+  // Gas presets only (empty otherwise).
+  std::vector<Vec3> slip;                    // m/s, Favre gas mean minus particle mean
+  std::vector<double> slip_over_vt;          // vertical slip over v_t
+  std::vector<Vec3> gas_velocity_favre;      // m/s
+  std::vector<Vec3> particle_velocity_mean;  // m/s
+  std::vector<double> granular_temperature;  // m^2/s^2
+  std::vector<int64_t> pressure_iterations;  // CG iterations of the last gas step
+  std::vector<double> pressure_residual;     // relative residual of the last gas step
+  std::vector<double> continuity_residual;   // relative continuity defect of the last gas step
 
   void append(double t, const DemDiagnostics& d, double dp);
+  void append_gas(const CoupledDiagnostics& d, const GasStepReport& r, double v_t);
   size_t size() const { return time.size(); }
+  // Byte images of every column, for checkpoints.
+  void save(StateBlobs& out) const;
+  void load(const StateBlobs& in);
 };
 
 // One summary attribute with its units and meaning (the result file is
@@ -56,6 +70,18 @@ struct RunOptions {
   int threads = 0;  // 0: OpenMP default
   std::function<void(const Progress&)> progress;  // called about every progress_interval_s
   double progress_interval_s = 1.0;
+  // Checkpoints (gas presets): written atomically to checkpoint_path every
+  // checkpoint_interval_s of wall time (0: never on a timer), whenever
+  // checkpoint_requested() returns true, and when stop_requested() does (the
+  // run then ends with stop_reason "interrupted").
+  std::string checkpoint_path;
+  double checkpoint_interval_s = 0.0;
+  std::function<bool()> checkpoint_requested;
+  std::function<bool()> stop_requested;
+  // Continue from this checkpoint instead of the initial state.
+  std::string restart_path;
+  // Test hook: stop (as if interrupted) after this many gas steps in this process.
+  int64_t stop_after_gas_steps = -1;
 };
 
 struct RunResult {
@@ -63,9 +89,12 @@ struct RunResult {
   TimeSeries timeseries;
   ParticleSnapshot final_state;
   Summary summary;
+  bool interrupted = false;  // stopped on request; the checkpoint holds the state
 };
 
 RunResult run_scene(const Scene& scene, const RunOptions& options = {});
+// The gas presets' loop (run_scene dispatches to it).
+RunResult run_coupled_scene(const Scene& scene, const RunOptions& options);
 
 std::string solver_version();
 

@@ -12,12 +12,16 @@
 #include <variant>
 #include <vector>
 
+#include "wetbed/cfd_dem.hpp"
 #include "wetbed/dem_engine.hpp"
 #include "wetbed/vec3.hpp"
 
 namespace wetbed {
 
-enum class Preset { BinaryCollision, HomogeneousCooling };
+enum class Preset { BinaryCollision, HomogeneousCooling, Sedimentation, Fluidized };
+
+// Presets with a gas phase (CFD-DEM); the others are DEM only and allocate no grid.
+bool has_gas(Preset p);
 
 const char* preset_name(Preset p);
 std::vector<Preset> all_presets();
@@ -60,6 +64,9 @@ struct Scene {
   double surface_tension() const;  // gamma = Bo dp^2 rho_p g / 6, N/m
   Material material() const;
   DemSettings dem_settings() const;
+  // Gas presets only: grid, gas, drag and coupling settings.
+  CfdDemSettings cfd_dem_settings() const;
+  double terminal_velocity() const;  // single-particle v_t of the scene's drag law, m/s
 
   // Canonical TOML of the scene as run: every applicable key, sorted, numbers
   // printed with 17 significant digits.

@@ -1,0 +1,21 @@
+#pragma once
+// Checkpoint files (HDF5): the whole state of a coupled run (particles, pair
+// history, gas fields, time series so far, counters) as byte images, with the
+// scene it belongs to. Written atomically (temporary name, fsync, rename).
+#include <string>
+
+#include "wetbed/state_blobs.hpp"
+
+namespace wetbed {
+
+struct Checkpoint {
+  std::string scene_toml;      // canonical scene text of the run
+  std::string solver_version;  // of the writer; a restart needs the same
+  StateBlobs state;
+};
+
+void write_checkpoint(const std::string& path, const std::string& scene_toml, const StateBlobs& state);
+// Throws SolverError naming the file when it is missing or not a checkpoint.
+Checkpoint read_checkpoint(const std::string& path);
+
+}  // namespace wetbed

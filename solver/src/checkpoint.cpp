@@ -1,0 +1,77 @@
+#include "wetbed/checkpoint.hpp"
+
+#include <filesystem>
+#include <sstream>
+
+#include "h5.hpp"
+#include "wetbed/run.hpp"
+
+namespace wetbed {
+namespace {
+
+struct CheckpointContent {
+  const std::string* scene_toml;
+  const StateBlobs* state;
+};
+
+// Dataset names cannot hold '/', which our item names use as a separator.
+std::string dataset_name(std::string s) {
+  for (char& c : s)
+    if (c == '/') c = ':';
+  return s;
+}
+
+void fill_checkpoint(hid_t file, const void* context) {
+  const auto& c = *static_cast<const CheckpointContent*>(context);
+  h5::attr_string(file, "scene_toml", *c.scene_toml);
+  h5::Handle g = h5::create_group(file, "state");
+  h5::describe(g, "", "byte images of the solver's internal arrays; restart reads them back unchanged");
+  std::string names;
+  for (const auto& [name, bytes] : c.state->items) {
+    names += name + "\n";
+    h5::dataset<unsigned char>(g, dataset_name(name), bytes.data(), {bytes.size()}, "bytes", name);
+  }
+  h5::attr_string(g, "items", names);
+}
+
+}  // namespace
+
+void write_checkpoint(const std::string& path, const std::string& scene_toml, const StateBlobs& state) {
+  const CheckpointContent c{&scene_toml, &state};
+  h5::write_atomically(path, "wetbed-checkpoint", fill_checkpoint, &c);
+}
+
+Checkpoint read_checkpoint(const std::string& path) {
+  if (!std::filesystem::exists(path)) throw SolverError(path + ": checkpoint file not found");
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  const hid_t opened = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (opened < 0) throw SolverError(path + ": not an HDF5 file");
+  h5::Handle file(opened, H5Fclose);
+  Checkpoint cp;
+  try {
+    if (h5::read_attr_string(file, "format") != "wetbed-checkpoint")
+      throw SolverError(path + ": not a wetbed checkpoint (format attribute differs)");
+    cp.scene_toml = h5::read_attr_string(file, "scene_toml");
+    cp.solver_version = h5::read_attr_string(file, "solver_version");
+    h5::Handle g(H5Gopen2(file, "state", H5P_DEFAULT), H5Gclose);
+    std::istringstream names(h5::read_attr_string(g, "items"));
+    std::string name;
+    while (std::getline(names, name)) {
+      if (name.empty()) continue;
+      h5::Handle ds(H5Dopen2(g, dataset_name(name).c_str(), H5P_DEFAULT), H5Dclose);
+      h5::Handle space(H5Dget_space(ds), H5Sclose);
+      hsize_t n = 0;
+      H5Sget_simple_extent_dims(space, &n, nullptr);
+      std::vector<unsigned char> bytes(static_cast<size_t>(n));
+      if (n > 0 && H5Dread(ds, H5T_NATIVE_UCHAR, H5S_ALL, H5S_ALL, H5P_DEFAULT, bytes.data()) < 0)
+        throw SolverError(path + ": cannot read checkpoint item " + name);
+      cp.state.items.emplace_back(name, std::move(bytes));
+    }
+  } catch (const SolverError& e) {
+    const std::string what = e.what();
+    throw SolverError(what.rfind(path, 0) == 0 ? what : path + ": damaged checkpoint (" + what + ")");
+  }
+  return cp;
+}
+
+}  // namespace wetbed
