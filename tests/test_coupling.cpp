@@ -68,6 +68,7 @@ double settle_one_particle(CouplingMode mode, double cell_over_dp, int cells) {
 TEST(Settling, OneWayCoupledReachesTheTerminalVelocityWithinOnePercent) {
   const double vt = terminal_velocity_beetstra();
   const double slip = settle_one_particle(CouplingMode::OneWay, 12.0, 4);
+  std::printf("one-way settling: slip %.5f m/s, v_t %.5f m/s, ratio %.5f\n", slip, vt, slip / vt);
   EXPECT_NEAR(slip / vt, 1.0, 0.01) << "slip " << slip << " v_t " << vt;
 }
 
@@ -119,6 +120,7 @@ TEST(HomogeneousSuspension, SlipReachesTheForceBalanceAtThreeSolidsFractions) {
   const double phis[3] = {0.05, 0.10, 0.15};
   for (int k = 0; k < 3; ++k) {
     const double slip = held_suspension_slip(phis[k]);
+    std::printf("held suspension phi %.2f: slip %.5f m/s (force balance %.4f)\n", phis[k], slip, expected[k]);
     EXPECT_NEAR(slip / expected[k], 1.0, 0.01) << "phi " << phis[k] << ": slip " << slip;
     // And the exact balance of the drag law itself, to 1e-4.
     const double balance = homogeneous_slip<BeetstraDrag>(phis[k], kDp, 1600.0, 9.81, GasProperties{});

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 
 #include "wetbed/drag.hpp"
@@ -80,6 +81,7 @@ TEST(TaylorGreen, EnergyDecayRateWithinOnePercentOnAFineGrid) {
   const double t = steps * s.dt;
   const double rate = -std::log(gas.kinetic_energy() / e0) / t;
   const double exact = 4.0 * tg.nu() * tg.k() * tg.k();  // energy decays at twice the velocity rate
+  std::printf("Taylor-Green 48^2: energy decay rate %.6g 1/s, exact %.6g, ratio %.5f\n", rate, exact, rate / exact);
   EXPECT_NEAR(rate / exact, 1.0, 0.01) << "rate " << rate << " 1/s, exact " << exact;
 }
 
@@ -101,6 +103,8 @@ TEST(TaylorGreen, SecondOrderInSpace) {
   }
   const double order1 = std::log2(errors[0] / errors[1]);
   const double order2 = std::log2(errors[1] / errors[2]);
+  std::printf("Taylor-Green errors %.3e %.3e %.3e (12, 24, 48 cells): orders %.3f %.3f\n", errors[0], errors[1],
+              errors[2], order1, order2);
   EXPECT_GT(order1, 1.8) << errors[0] << " " << errors[1];
   EXPECT_GT(order2, 1.8) << errors[1] << " " << errors[2];
   EXPECT_LT(errors[2], 1e-3);

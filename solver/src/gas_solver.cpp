@@ -42,8 +42,8 @@ class SpectralPreconditioner {
   SpectralPreconditioner(const SpectralPreconditioner&) = delete;
   SpectralPreconditioner& operator=(const SpectralPreconditioner&) = delete;
   ~SpectralPreconditioner() {
-    if (forward_) fftw_destroy_plan(forward_);
-    if (backward_) fftw_destroy_plan(backward_);
+    if (forward_) fftwf_destroy_plan(forward_);
+    if (backward_) fftwf_destroy_plan(backward_);
   }
 
   void setup(const int n[3]) {
@@ -51,15 +51,16 @@ class SpectralPreconditioner {
     const int nxh = n[0] / 2 + 1;
     real_.resize(static_cast<size_t>(n[0]) * n[1] * n[2]);
     spec_.resize(static_cast<size_t>(nxh) * n[1] * n[2]);
-    auto* spec = reinterpret_cast<fftw_complex*>(spec_.data());
+    auto* spec = reinterpret_cast<fftwf_complex*>(spec_.data());
     // Row-major dims (z, y, x): x is the fastest index, as in GasGrid::index.
-    forward_ = fftw_plan_dft_r2c_3d(n[2], n[1], n[0], real_.data(), spec, FFTW_ESTIMATE);
-    backward_ = fftw_plan_dft_c2r_3d(n[2], n[1], n[0], spec, real_.data(), FFTW_ESTIMATE);
+    forward_ = fftwf_plan_dft_r2c_3d(n[2], n[1], n[0], real_.data(), spec, FFTW_ESTIMATE);
+    backward_ = fftwf_plan_dft_c2r_3d(n[2], n[1], n[0], spec, real_.data(), FFTW_ESTIMATE);
   }
 
   // Mean coefficient per axis (a / h^2, as in the matrix).
   void set_coefficients(const double a[3]) {
     const int nxh = n_[0] / 2 + 1;
+    std::vector<double> lambda(spec_.size());
     inv_lambda_.resize(spec_.size());
     const double two_pi = 2.0 * std::numbers::pi;
     double lambda_min = INFINITY;
@@ -69,13 +70,14 @@ class SpectralPreconditioner {
           const double l = a[0] * (2.0 - 2.0 * std::cos(two_pi * i / n_[0])) +
                            a[1] * (2.0 - 2.0 * std::cos(two_pi * j / n_[1])) +
                            a[2] * (2.0 - 2.0 * std::cos(two_pi * k / n_[2]));
-          inv_lambda_[(static_cast<size_t>(k) * n_[1] + j) * nxh + i] = l;
+          lambda[(static_cast<size_t>(k) * n_[1] + j) * nxh + i] = l;
           if (l > 1e-300 * (a[0] + a[1] + a[2])) lambda_min = std::min(lambda_min, l);
         }
     // The constant mode (pinned in the matrix) gets the smallest non-zero
     // eigenvalue, which keeps the preconditioner positive definite.
     const double scale = 1.0 / static_cast<double>(real_.size());
-    for (double& l : inv_lambda_) l = scale / (l > 0.5 * lambda_min ? l : lambda_min);
+    for (size_t q = 0; q < lambda.size(); ++q)
+      inv_lambda_[q] = static_cast<float>(scale / (lambda[q] > 0.5 * lambda_min ? lambda[q] : lambda_min));
   }
 
   template <class M>
@@ -89,18 +91,20 @@ class SpectralPreconditioner {
   template <class Rhs>
   Eigen::VectorXd solve(const Rhs& r) const {
     std::copy(r.data(), r.data() + r.size(), real_.begin());
-    fftw_execute(forward_);
+    fftwf_execute(forward_);
     for (size_t q = 0; q < spec_.size(); ++q) spec_[q] *= inv_lambda_[q];
-    fftw_execute(backward_);
-    return Eigen::Map<const Eigen::VectorXd>(real_.data(), static_cast<Eigen::Index>(real_.size()));
+    fftwf_execute(backward_);
+    Eigen::VectorXd z(static_cast<Eigen::Index>(real_.size()));
+    std::copy(real_.begin(), real_.end(), z.data());
+    return z;
   }
 
  private:
   int n_[3] = {1, 1, 1};
-  mutable std::vector<double> real_;
-  mutable std::vector<std::complex<double>> spec_;
-  std::vector<double> inv_lambda_;
-  fftw_plan forward_ = nullptr, backward_ = nullptr;
+  mutable std::vector<float> real_;
+  mutable std::vector<std::complex<float>> spec_;
+  std::vector<float> inv_lambda_;
+  fftwf_plan forward_ = nullptr, backward_ = nullptr;
 };
 
 }  // namespace
