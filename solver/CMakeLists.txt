@@ -4,6 +4,10 @@ add_library(wetbed_solver STATIC
   src/cfd_dem.cpp
   src/checkpoint.cpp
   src/run_coupled.cpp
+  src/filtered_drag.cpp
+  src/sha256.cpp
+  src/steady_state.cpp
+  src/agglomerates.cpp
   src/presets.cpp
   src/result_file.cpp
   src/run.cpp

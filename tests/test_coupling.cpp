@@ -237,7 +237,10 @@ Scene small_fluidized_scene(double t_end) {
                                         {"Bo", 25.0},
                                         {"Lambda", 0.0015},
                                         {"t_end", t_end},
-                                        {"output_every", int64_t{100}}});
+                                        {"output_every", int64_t{100}},
+                                        {"filter_every", 0.001},
+                                        {"agglomerate_every", 0.001},
+                                        {"snapshot_every", 0.002}});
 }
 
 }  // namespace
@@ -262,6 +265,13 @@ TEST(Restart, ACheckpointedRunEndsExactlyLikeAnUninterruptedOne) {
   EXPECT_EQ(resumed.timeseries.slip, reference.timeseries.slip);
   EXPECT_EQ(resumed.timeseries.bridges, reference.timeseries.bridges);
   EXPECT_GT(reference.timeseries.bridges.back(), 0);  // the wet pair history went through the checkpoint
+  // The analysis samples went through it too.
+  ASSERT_TRUE(resumed.has_filtered_drag);
+  EXPECT_EQ(resumed.filtered_drag.beta, reference.filtered_drag.beta);
+  EXPECT_EQ(resumed.filtered_drag.count, reference.filtered_drag.count);
+  EXPECT_EQ(resumed.summary.number("agglomerate_mean_size"), reference.summary.number("agglomerate_mean_size"));
+  ASSERT_EQ(resumed.snapshots.size(), reference.snapshots.size());
+  EXPECT_EQ(resumed.snapshots.front().position, reference.snapshots.front().position);
   std::remove(ckpt.c_str());
 }
 

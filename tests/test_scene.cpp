@@ -137,3 +137,17 @@ TEST(SceneFile, GasKeysDoNotApplyToDemPresets) {
                   {"'Nx'", "does not apply to preset homogeneous-cooling"});
   expect_contains(error_of("preset = \"fluidized\"\ngravity = true\n"), {"'gravity'", "does not apply"});
 }
+
+TEST(SceneFile, DrySystemWithWetFilteredDrag) {
+  const Scene s = parse_scene(
+      "preset = \"fluidized\"\nBo = 25\nLambda = 0.0015\ndrag_correction = \"wet-filtered\"\nc_wet = 0.8\n"
+      "bridges = false\n");
+  EXPECT_FALSE(s.wet());  // no bridge code compiled in
+  EXPECT_FALSE(s.dem_settings().liquid.wet);
+  EXPECT_DOUBLE_EQ(s.cfd_dem_settings().drag_correction, 0.8);
+  EXPECT_DOUBLE_EQ(parse_scene("preset = \"fluidized\"\ndrag_correction = \"dry-filtered\"\n").cfd_dem_settings().drag_correction,
+                   1.0);
+  EXPECT_DOUBLE_EQ(parse_scene("preset = \"fluidized\"\n").cfd_dem_settings().drag_correction, 0.0);
+  expect_contains(error_of("preset = \"fluidized\"\nfilter_cells = \"3 4\"\n"), {"filter_cells", "odd"});
+  expect_contains(error_of("preset = \"fluidized\"\nfilter_cells = \"3 x\"\n"), {"filter_cells", "'x'"});
+}

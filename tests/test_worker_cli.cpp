@@ -204,3 +204,43 @@ TEST(BenchCli, FluidizedPrintsOneJsonLineWithTheTimeSplit) {
                         "\"fraction_dem\"", "\"particle_steps_per_s\""})
     EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
 }
+
+TEST(WorkerCli, AnalysisContractFilteredDragSnapshotsAndXdmf) {
+  const fs::path dir = temp_dir();
+  write(dir / "wet.toml",
+        "preset = \"fluidized\"\ncell_size = 4.4515e-4\nNx = 6\nNy = 24\nNz = 6\nphi = 0.05\nBo = 25\n"
+        "Lambda = 0.0015\nt_end = 0.004\noutput_every = 100\nfilter_every = 0.001\nsnapshot_every = 0.002\n");
+  const fs::path out = dir / "wet.h5";
+  ASSERT_EQ(run(std::string(WETBED_WORKER) + " run " + (dir / "wet.toml").string() + " --out " + out.string()), 0);
+  hid_t f = H5Fopen(out.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(f, 0);
+  for (const char* a : {"slip_over_vt_mean", "slip_over_vt_std", "slip_over_vt_sem", "steady_start_s", "t_end_s",
+                        "stop_reason", "Z_mean", "Z_std", "agglomerate_mean_size", "agglomerate_weighted_size",
+                        "domain_limited", "v_t", "wall_seconds", "particle_steps", "solver_version", "scene_toml",
+                        "scene_hash"}) {
+    EXPECT_TRUE(has_attr(f, "/summary", a)) << a;
+    EXPECT_TRUE(has_attr(f, "/summary", (std::string(a) + "_units").c_str())) << a;
+    EXPECT_TRUE(has_attr(f, "/summary", (std::string(a) + "_description").c_str())) << a;
+  }
+  // The default filters that fit a 6-cell grid: 3 and 5.
+  EXPECT_EQ(dims_of(f, "/filtered_drag/filter_cells"), (std::vector<hsize_t>{2}));
+  const auto edges = dims_of(f, "/filtered_drag/phi_bins");
+  ASSERT_EQ(edges.size(), 1u);
+  for (const char* ds : {"/filtered_drag/beta", "/filtered_drag/beta_over_micro", "/filtered_drag/count"}) {
+    EXPECT_EQ(dims_of(f, ds), (std::vector<hsize_t>{2, edges[0] - 1})) << ds;
+    EXPECT_TRUE(has_attr(f, ds, "units")) << ds;
+    EXPECT_TRUE(has_attr(f, ds, "description")) << ds;
+  }
+  EXPECT_EQ(dims_of(f, "/filtered_drag/beta_over_micro_inf"), (std::vector<hsize_t>{edges[0] - 1}));
+  for (const char* ds : {"/snapshots/0000/position", "/snapshots/0001/position", "/snapshots/0001/bridge_count",
+                         "/snapshots/0001/bridge_a", "/snapshots/0001/phi", "/snapshots/0001/gas_velocity",
+                         "/snapshots/0001/pressure"})
+    EXPECT_FALSE(dims_of(f, ds).empty()) << ds;
+  EXPECT_EQ(dims_of(f, "/snapshots/0000/phi"), (std::vector<hsize_t>{6, 24, 6}));
+  H5Fclose(f);
+  std::ifstream xmf(dir / "wet.xmf");
+  const std::string text((std::istreambuf_iterator<char>(xmf)), {});
+  EXPECT_NE(text.find("<Xdmf"), std::string::npos);
+  EXPECT_NE(text.find("wet.h5:/snapshots/0001/position"), std::string::npos);
+  EXPECT_NE(text.find("3DCoRectMesh"), std::string::npos);
+}

@@ -162,13 +162,19 @@ void CfdDem::deposit(GasExchange& ex) {
 }
 
 void CfdDem::kick_and_update_drag(bool kick) {
-  if (s_.drag == DragLaw::Beetstra) update_drag_coefficients<BeetstraDrag>(kick);
-  else update_drag_coefficients<WenYuDrag>(kick);
+  const bool corrected = s_.drag_correction > 0.0;
+  if (s_.drag == DragLaw::Beetstra) {
+    if (corrected) update_drag_coefficients<BeetstraDrag, true>(kick);
+    else update_drag_coefficients<BeetstraDrag, false>(kick);
+  } else {
+    if (corrected) update_drag_coefficients<WenYuDrag, true>(kick);
+    else update_drag_coefficients<WenYuDrag, false>(kick);
+  }
 }
 
 // Impulses of the finished gas step (pressure and the implicit drag
 // correction), then the drag coefficient and gas velocity of the next one.
-template <class Drag>
+template <class Drag, bool Corrected>
 void CfdDem::update_drag_coefficients(bool kick) {
   const CouplingArrays a = dem_->coupling_arrays();
   const GasGrid& g = s_.gas.grid;
@@ -193,7 +199,9 @@ void CfdDem::update_drag_coefficients(bool kick) {
     if (kick && !held) a.velocity[i] += (du * a.drag_coefficient[i] - gradp * vp_) * (dt * inv_m);
     if (!sees_phi) phi = 0.0;
     const double slip = norm(u - a.velocity[i]);
-    a.drag_coefficient[i] = Drag::coefficient(phi, slip, dp, gp);
+    double K = Drag::coefficient(phi, slip, dp, gp);
+    if constexpr (Corrected) K *= s_.drag_correction * dry_filtered_drag_correction(phi);
+    a.drag_coefficient[i] = K;
     a.drag_velocity[i] = u;
     a.velocity_sum[i] = Vec3{};
   }

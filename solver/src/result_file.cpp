@@ -5,6 +5,8 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 
 #include "h5.hpp"
 
@@ -63,6 +65,104 @@ void write_final(hid_t file, const ParticleSnapshot& s) {
   if (!s.free_liquid.empty()) h5::dataset(g, "free_liquid", s.free_liquid, "m^3", "free liquid on each particle (LT)");
 }
 
+void write_filtered_drag(hid_t file, const FilteredDragTable& t) {
+  h5::Handle g = h5::create_group(file, "filtered_drag");
+  h5::describe(g, "", "filtered drag analysis over the steady window (physics.md section 4); 0 where count is 0");
+  const hsize_t nf = t.filter_cells.size(), nb = t.phi_bins.size() - 1;
+  std::vector<int64_t> k(t.filter_cells.begin(), t.filter_cells.end());
+  h5::dataset(g, "filter_cells", k, "cells", "filter width k (k x k x k cells, periodic box filter)");
+  h5::dataset(g, "filter_size_over_dp", t.filter_size_over_dp, "1", "filter width k h over dp");
+  h5::dataset(g, "phi_bins", t.phi_bins, "1", "filtered phi bin edges (bins + 1)");
+  h5::dataset<double>(g, "beta", t.beta.data(), {nf, nb}, "kg/(m^3 s)",
+                      "ensemble filtered drag coefficient <beta> = <phi> <K> / V_p (filters x bins)");
+  h5::dataset<double>(g, "beta_over_micro", t.beta_over_micro.data(), {nf, nb}, "1",
+                      "<beta> over the microscopic law at the filtered phi and slip (filters x bins)");
+  h5::dataset<int64_t>(g, "count", t.count.data(), {nf, nb}, "1", "particle samples (filters x bins)");
+  h5::dataset<int64_t>(g, "near_zero_slip", t.near_zero_slip.data(), {nf, nb}, "1",
+                       "samples with |filtered slip_y| below 1e-6 m/s, kept in the ratio-of-sums estimate");
+  h5::dataset(g, "beta_over_micro_inf", t.beta_over_micro_inf, "1",
+              "linear fit of beta_over_micro in 1 / filter size, extrapolated to infinite filter size (bins); 0 "
+              "with fewer than two filters holding data");
+  h5::attr_int(g, "snapshots", t.snapshots);
+}
+
+void write_snapshots(hid_t file, const std::vector<Snapshot>& snaps) {
+  h5::Handle root = h5::create_group(file, "snapshots");
+  h5::describe(root, "", "snapshots on request (snapshot_every): particles, bridges and gas fields; see the .xmf file");
+  for (size_t k = 0; k < snaps.size(); ++k) {
+    const Snapshot& s = snaps[k];
+    char name[16];
+    std::snprintf(name, sizeof name, "%04zu", k);
+    h5::Handle g = h5::create_group(root, name);
+    h5::attr_double(g, "time", s.time);
+    h5::describe(g, "s", "snapshot at simulated time `time`");
+    h5::dataset(g, "position", s.position, "m", "particle centres by id (N x 3)");
+    h5::dataset(g, "velocity", s.velocity, "m/s", "particle velocities by id (N x 3)");
+    std::vector<int64_t> ids(s.position.size());
+    for (size_t i = 0; i < ids.size(); ++i) ids[i] = static_cast<int64_t>(i);
+    h5::dataset(g, "id", ids, "1", "particle id");
+    h5::dataset(g, "bridge_count", s.bridge_count, "1", "liquid bridges of each particle");
+    h5::dataset(g, "bridge_a", s.bridge_a, "1", "first particle id of each bridge");
+    h5::dataset(g, "bridge_b", s.bridge_b, "1", "second particle id of each bridge");
+    h5::dataset(g, "bridge_volume", s.bridge_volume, "m^3", "liquid volume of each bridge");
+    const hsize_t nz = static_cast<hsize_t>(s.cells[2]), ny = static_cast<hsize_t>(s.cells[1]),
+                  nx = static_cast<hsize_t>(s.cells[0]);
+    h5::dataset<double>(g, "phi", s.phi.data(), {nz, ny, nx}, "1", "solids fraction per cell (z, y, x)");
+    h5::dataset<double>(g, "gas_velocity", reinterpret_cast<const double*>(s.gas_velocity.data()), {nz, ny, nx, 3},
+                        "m/s", "gas velocity at cell centres (z, y, x, 3)");
+    h5::dataset<double>(g, "pressure", s.pressure.data(), {nz, ny, nx}, "Pa",
+                        "periodic part p' of the gas pressure (p = G.x + p') per cell (z, y, x)");
+    h5::attr_double(g, "cell_size", s.cell_size);
+  }
+}
+
+// ParaView reads HDF5 through an XDMF description: one temporal collection
+// with, per snapshot, the particles as a polyvertex grid and the cells as a
+// 3-D CoRectMesh of cell centres.
+std::string xdmf_text(const std::string& h5_name, const std::vector<Snapshot>& snaps) {
+  std::ostringstream x;
+  x << "<?xml version=\"1.0\" ?>\n<Xdmf Version=\"3.0\">\n<Domain>\n"
+    << "<Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
+  for (size_t k = 0; k < snaps.size(); ++k) {
+    const Snapshot& s = snaps[k];
+    char name[16];
+    std::snprintf(name, sizeof name, "%04zu", k);
+    const std::string p = h5_name + ":/snapshots/" + name + "/";
+    const size_t n = s.position.size();
+    x << "<Grid Name=\"particles" << name << "\"><Time Value=\"" << s.time << "\"/>\n"
+      << "<Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" << n << "\"/>\n"
+      << "<Geometry GeometryType=\"XYZ\"><DataItem Dimensions=\"" << n
+      << " 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << p << "position</DataItem></Geometry>\n"
+      << "<Attribute Name=\"velocity\" AttributeType=\"Vector\" Center=\"Node\"><DataItem Dimensions=\"" << n
+      << " 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << p << "velocity</DataItem></Attribute>\n"
+      << "<Attribute Name=\"bridge_count\" Center=\"Node\"><DataItem Dimensions=\"" << n
+      << "\" NumberType=\"Int\" Precision=\"8\" Format=\"HDF\">" << p << "bridge_count</DataItem></Attribute>\n"
+      << "</Grid>\n";
+  }
+  x << "</Grid>\n<Grid Name=\"gas\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
+  for (size_t k = 0; k < snaps.size(); ++k) {
+    const Snapshot& s = snaps[k];
+    char name[16];
+    std::snprintf(name, sizeof name, "%04zu", k);
+    const std::string p = h5_name + ":/snapshots/" + name + "/";
+    const std::string dims =
+        std::to_string(s.cells[2]) + " " + std::to_string(s.cells[1]) + " " + std::to_string(s.cells[0]);
+    x << "<Grid Name=\"gas" << name << "\"><Time Value=\"" << s.time << "\"/>\n"
+      << "<Topology TopologyType=\"3DCoRectMesh\" Dimensions=\"" << dims << "\"/>\n"
+      << "<Geometry GeometryType=\"ORIGIN_DXDYDZ\"><DataItem Dimensions=\"3\" Format=\"XML\">" << 0.5 * s.cell_size
+      << " " << 0.5 * s.cell_size << " " << 0.5 * s.cell_size << "</DataItem><DataItem Dimensions=\"3\" Format=\"XML\">"
+      << s.cell_size << " " << s.cell_size << " " << s.cell_size << "</DataItem></Geometry>\n";
+    for (const char* f : {"phi", "pressure"})
+      x << "<Attribute Name=\"" << f << "\" Center=\"Node\"><DataItem Dimensions=\"" << dims
+        << "\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << p << f << "</DataItem></Attribute>\n";
+    x << "<Attribute Name=\"gas_velocity\" AttributeType=\"Vector\" Center=\"Node\"><DataItem Dimensions=\"" << dims
+      << " 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << p << "gas_velocity</DataItem></Attribute>\n"
+      << "</Grid>\n";
+  }
+  x << "</Grid>\n</Domain>\n</Xdmf>\n";
+  return x.str();
+}
+
 void write_summary(hid_t file, const Summary& summary) {
   h5::Handle g = h5::create_group(file, "summary");
   h5::describe(g, "", "scalar results of the run; each attribute X has X_units and X_description beside it");
@@ -109,12 +209,29 @@ void fill_result(hid_t file, const void* context) {
   write_timeseries(file, r.timeseries);
   write_final(file, r.final_state);
   write_summary(file, r.summary);
+  if (r.has_filtered_drag) write_filtered_drag(file, r.filtered_drag);
+  if (!r.snapshots.empty()) write_snapshots(file, r.snapshots);
 }
 
 }  // namespace
 
 void write_result_file(const std::string& path, const RunResult& r) {
   h5::write_atomically(path, "wetbed-result", fill_result, &r);
+  if (r.snapshots.empty()) return;
+  // The XDMF sidecar beside it (RESULT.xmf), also written atomically.
+  const std::filesystem::path h5_path(path);
+  const std::filesystem::path xmf = std::filesystem::path(path).replace_extension(".xmf");
+  const std::string tmp = xmf.string() + ".tmp." + std::to_string(::getpid());
+  {
+    std::ofstream out(tmp);
+    out << xdmf_text(h5_path.filename().string(), r.snapshots);
+    out.flush();
+    if (!out) throw SolverError("cannot write " + tmp);
+  }
+  fsync_path(tmp);
+  std::error_code ec;
+  std::filesystem::rename(tmp, xmf, ec);
+  if (ec) throw SolverError("cannot rename " + tmp + " to " + xmf.string() + ": " + ec.message());
 }
 
 }  // namespace wetbed

@@ -6,7 +6,10 @@
 #include <cmath>
 
 #include "run_common.hpp"
+#include "wetbed/agglomerates.hpp"
 #include "wetbed/checkpoint.hpp"
+#include "wetbed/sha256.hpp"
+#include "wetbed/steady_state.hpp"
 #include "wetbed/errors.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/run.hpp"
@@ -50,6 +53,122 @@ void sample(TimeSeries& ts, const CfdDem& sim, double dp, double v_t) {
   ts.append_gas(d, sim.last_gas_report(), v_t);
 }
 
+// Gas steps between events every `seconds` of simulated time (0: never).
+int64_t period_in_gas_steps(double seconds, double dt_g) {
+  return seconds > 0.0 ? std::max<int64_t>(1, std::llround(seconds / dt_g)) : 0;
+}
+
+struct AgglomerateSample {
+  double time;
+  AgglomerateStats stats;
+};
+
+Snapshot take_snapshot(const CfdDem& sim) {
+  Snapshot s;
+  s.time = sim.time();
+  const ParticleSnapshot p = sim.dem().snapshot();
+  s.position = p.position;
+  s.velocity = p.velocity;
+  s.bridge_count.assign(p.position.size(), 0);
+  for (const BridgePair& b : sim.dem().bridge_list()) {
+    s.bridge_a.push_back(b.a);
+    s.bridge_b.push_back(b.b);
+    s.bridge_volume.push_back(b.volume);
+    ++s.bridge_count[static_cast<size_t>(b.a)];
+    ++s.bridge_count[static_cast<size_t>(b.b)];
+  }
+  const GasGrid& g = sim.gas().grid();
+  for (int d = 0; d < 3; ++d) s.cells[d] = g.n[d];
+  s.cell_size = g.h;
+  for (const GasCellState& c : sim.gas().cell_state()) {
+    s.phi.push_back(c.phi);
+    s.gas_velocity.push_back(c.velocity);
+  }
+  s.pressure = sim.gas().pressure();
+  return s;
+}
+
+// Checkpoint images of the analysis samples taken so far.
+void save_samples(StateBlobs& b, const std::vector<FilteredDragSample>& fd, const std::vector<AgglomerateSample>& ag,
+                  const std::vector<Snapshot>& snaps) {
+  b.put("an/agglomerates", ag);
+  b.put_value("an/filtered_count", static_cast<int64_t>(fd.size()));
+  for (size_t k = 0; k < fd.size(); ++k) {
+    const std::string p = "an/fd" + std::to_string(k) + "/";
+    b.put_value(p + "time", fd[k].time);
+    b.put(p + "numerator", fd[k].numerator);
+    b.put(p + "slip", fd[k].slip);
+    b.put(p + "micro", fd[k].micro);
+    b.put(p + "phi", fd[k].phi);
+    b.put(p + "count", fd[k].count);
+    b.put(p + "near_zero", fd[k].near_zero);
+  }
+  b.put_value("an/snapshot_count", static_cast<int64_t>(snaps.size()));
+  for (size_t k = 0; k < snaps.size(); ++k) {
+    const Snapshot& s = snaps[k];
+    const std::string p = "an/snap" + std::to_string(k) + "/";
+    b.put_value(p + "time", s.time);
+    b.put(p + "position", s.position);
+    b.put(p + "velocity", s.velocity);
+    b.put(p + "bridge_count", s.bridge_count);
+    b.put(p + "bridge_a", s.bridge_a);
+    b.put(p + "bridge_b", s.bridge_b);
+    b.put(p + "bridge_volume", s.bridge_volume);
+    b.put(p + "cells", std::vector<int>(s.cells, s.cells + 3));
+    b.put_value(p + "cell_size", s.cell_size);
+    b.put(p + "phi", s.phi);
+    b.put(p + "gas_velocity", s.gas_velocity);
+    b.put(p + "pressure", s.pressure);
+  }
+}
+
+void load_samples(const StateBlobs& b, std::vector<FilteredDragSample>& fd, std::vector<AgglomerateSample>& ag,
+                  std::vector<Snapshot>& snaps) {
+  b.get("an/agglomerates", ag);
+  fd.resize(static_cast<size_t>(b.get_value<int64_t>("an/filtered_count")));
+  for (size_t k = 0; k < fd.size(); ++k) {
+    const std::string p = "an/fd" + std::to_string(k) + "/";
+    fd[k].time = b.get_value<double>(p + "time");
+    b.get(p + "numerator", fd[k].numerator);
+    b.get(p + "slip", fd[k].slip);
+    b.get(p + "micro", fd[k].micro);
+    b.get(p + "phi", fd[k].phi);
+    b.get(p + "count", fd[k].count);
+    b.get(p + "near_zero", fd[k].near_zero);
+  }
+  snaps.resize(static_cast<size_t>(b.get_value<int64_t>("an/snapshot_count")));
+  for (size_t k = 0; k < snaps.size(); ++k) {
+    Snapshot& s = snaps[k];
+    const std::string p = "an/snap" + std::to_string(k) + "/";
+    s.time = b.get_value<double>(p + "time");
+    b.get(p + "position", s.position);
+    b.get(p + "velocity", s.velocity);
+    b.get(p + "bridge_count", s.bridge_count);
+    b.get(p + "bridge_a", s.bridge_a);
+    b.get(p + "bridge_b", s.bridge_b);
+    b.get(p + "bridge_volume", s.bridge_volume);
+    std::vector<int> cells;
+    b.get(p + "cells", cells);
+    for (int d = 0; d < 3; ++d) s.cells[d] = cells.at(static_cast<size_t>(d));
+    s.cell_size = b.get_value<double>(p + "cell_size");
+    b.get(p + "phi", s.phi);
+    b.get(p + "gas_velocity", s.gas_velocity);
+    b.get(p + "pressure", s.pressure);
+  }
+}
+
+// Mean and sample standard deviation of x over [from, end).
+std::pair<double, double> mean_std(const std::vector<double>& x, size_t from) {
+  const size_t n = x.size() > from ? x.size() - from : 0;
+  if (n == 0) return {0.0, 0.0};
+  double m = 0.0;
+  for (size_t k = from; k < x.size(); ++k) m += x[k];
+  m /= static_cast<double>(n);
+  double v = 0.0;
+  for (size_t k = from; k < x.size(); ++k) v += (x[k] - m) * (x[k] - m);
+  return {m, n > 1 ? std::sqrt(v / static_cast<double>(n - 1)) : 0.0};
+}
+
 }  // namespace
 
 RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
@@ -67,6 +186,27 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   const int64_t total = std::llround(t_end / cs.gas.dt);
   const int64_t every = scene.integer("output_every") / sim.substeps();
   const std::string scene_toml = scene.to_toml();
+  const double sem_tol = scene.real("sem_tol");
+  FilteredDragSettings fd_settings;
+  fd_settings.filter_cells = scene.filter_cells();
+  fd_settings.bin_width = scene.real("filter_phi_bin");
+  FilteredDragLaw fd_law{cs.drag, GasProperties{cs.gas.rho_g, cs.gas.mu_g}, dp};
+  const bool filtering = !fd_settings.filter_cells.empty() && sim.dem().particle_count() > 0 &&
+                         cs.coupling == CouplingMode::TwoWay;
+  const int64_t filter_period = filtering ? period_in_gas_steps(scene.real("filter_every"), cs.gas.dt) : 0;
+  const double relaxation_time = v_t / scene.real("g");
+  const int64_t agglomerate_period = period_in_gas_steps(
+      scene.real("agglomerate_every") > 0.0 ? scene.real("agglomerate_every") : relaxation_time, cs.gas.dt);
+  const int64_t snapshot_period = period_in_gas_steps(scene.real("snapshot_every"), cs.gas.dt);
+  std::vector<FilteredDragSample> fd_samples;
+  std::vector<AgglomerateSample> agglomerate_samples;
+  std::vector<Snapshot> snapshots;
+  const Vec3 box_m = cs.gas.grid.box();
+  const auto sample_agglomerates = [&] {
+    const ParticleSnapshot p = sim.dem().snapshot();
+    agglomerate_samples.push_back(
+        {sim.time(), analyse_agglomerates(sim.dem().particle_count(), sim.dem().bridge_list(), p.position, box_m)});
+  };
 
   if (!opt.restart_path.empty()) {
     const Checkpoint cp = read_checkpoint(opt.restart_path);
@@ -77,6 +217,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
                         solver_version() + "; restart with the same version");
     sim.load_state(cp.state);
     res.timeseries.load(cp.state);
+    load_samples(cp.state, fd_samples, agglomerate_samples, snapshots);
   } else {
     sample(res.timeseries, sim, dp, v_t);
   }
@@ -85,6 +226,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
     if (opt.checkpoint_path.empty()) return;
     StateBlobs b = sim.save_state();
     res.timeseries.save(b);
+    save_samples(b, fd_samples, agglomerate_samples, snapshots);
     write_checkpoint(opt.checkpoint_path, scene_toml, b);
   };
   auto last_report = Clock::now(), last_checkpoint = Clock::now();
@@ -96,7 +238,24 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   while (sim.gas_steps() < total) {
     sim.step(1);
     ++steps_here;
-    if (sim.gas_steps() % every == 0 || sim.gas_steps() == total) sample(res.timeseries, sim, dp, v_t);
+    const int64_t gs = sim.gas_steps();
+    bool steady_enough = false;
+    if (gs % every == 0 || gs == total) {
+      sample(res.timeseries, sim, dp, v_t);
+      if (sem_tol > 0.0) {
+        const SteadyStats st = analyse_steady_state(res.timeseries.time, res.timeseries.slip_over_vt);
+        steady_enough = st.steady && st.sem < sem_tol;
+      }
+    }
+    if (filter_period > 0 && gs % filter_period == 0)
+      fd_samples.push_back(sample_filtered_drag(filtered_drag_particles(sim), cs.gas.grid, sim.gas().cell_state(),
+                                                fd_law, fd_settings, sim.time()));
+    if (agglomerate_period > 0 && gs % agglomerate_period == 0) sample_agglomerates();
+    if (snapshot_period > 0 && gs % snapshot_period == 0) snapshots.push_back(take_snapshot(sim));
+    if (steady_enough) {
+      stop = "sem_tol";
+      break;
+    }
     const auto now = Clock::now();
     if (opt.progress && std::chrono::duration<double>(now - last_report).count() >= opt.progress_interval_s) {
       last_report = now;
@@ -141,6 +300,52 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   s.set("seconds_dem", sim.seconds_dem(), "s", "wall time in the DEM sub-steps (this process)");
   s.set("seconds_gas", sim.seconds_gas(), "s", "wall time in the gas solver (this process)");
   s.set("seconds_coupling", sim.seconds_coupling(), "s", "wall time in deposition and interpolation (this process)");
+  // Steady state of the slip history; Z, agglomerates and the filtered drag
+  // over the steady window (over the second half of the run when no steady
+  // window was found; `steady` says which).
+  const SteadyStats st = analyse_steady_state(ts.time, ts.slip_over_vt);
+  size_t from = st.steady ? st.start_index : ts.size() / 2;
+  const double window_start = ts.time.empty() ? 0.0 : ts.time[from];
+  s.set("steady", int64_t{st.steady ? 1 : 0}, "1",
+        "1 when the end of the start-up transient was detected (MSER-5) with enough samples after it");
+  s.set("steady_start_s", window_start, "s",
+        "start of the averaging window: the detected end of the transient (or half the run when not steady)");
+  const auto [slip_mean, slip_std] = mean_std(ts.slip_over_vt, from);
+  s.set("slip_over_vt_mean", slip_mean, "1", "mean vertical slip over v_t in the averaging window");
+  s.set("slip_over_vt_std", slip_std, "1",
+        "temporal standard deviation of slip / v_t in the window (the study's error bars)");
+  s.set("slip_over_vt_sem", st.steady ? st.sem : 0.0, "1",
+        "standard error of the mean slip / v_t, autocorrelation accounted for by batch means (0 when not steady)");
+  s.set("sem_batches", st.batches, "1", "batch means behind slip_over_vt_sem");
+  std::vector<double> Z(ts.bridges.size());
+  for (size_t k = 0; k < Z.size(); ++k) Z[k] = n > 0 ? 2.0 * static_cast<double>(ts.bridges[k]) / n : 0.0;
+  const auto [z_mean, z_std] = mean_std(Z, from);
+  s.set("Z_mean", z_mean, "1", "bridges per particle 2 N_b / N_p, mean over the window");
+  s.set("Z_std", z_std, "1", "temporal standard deviation of Z over the window");
+  double agg_mean = 0.0, agg_weighted = 0.0;
+  int64_t agg_samples = 0, limited = 0;
+  for (const auto& a : agglomerate_samples) {
+    if (a.time < window_start) continue;
+    ++agg_samples;
+    agg_mean += a.stats.mean_size;
+    agg_weighted += a.stats.weighted_size;
+    limited |= a.stats.domain_limited ? 1 : 0;
+  }
+  s.set("agglomerate_mean_size", agg_samples ? agg_mean / agg_samples : 0.0, "1",
+        "mean agglomerate size sum n_i / m (bridged particles only), averaged over the window's samples");
+  s.set("agglomerate_weighted_size", agg_samples ? agg_weighted / agg_samples : 0.0, "1",
+        "weighted agglomerate size sum n_i^2 / sum n_i, averaged over the window's samples");
+  s.set("agglomerate_samples", agg_samples, "1", "agglomerate samples in the window (spaced agglomerate_every)");
+  s.set("domain_limited", limited, "1",
+        "1 when an agglomerate spanned the periodic box (connected to its own image) in the window");
+  s.set("scene_hash", sha256_hex(scene_toml + "solver_version = \"" + solver_version() + "\"\n"), "",
+        "SHA-256 of the canonical scene text plus the solver version");
+  if (filtering) {
+    res.has_filtered_drag = true;
+    res.filtered_drag = reduce_filtered_drag(fd_samples, window_start, fd_settings, cs.gas.grid, dp);
+    s.set("filtered_drag_snapshots", res.filtered_drag.snapshots, "1", "filtered-drag samples in the window");
+  }
+  res.snapshots = std::move(snapshots);
   double iters = 0.0;
   for (int64_t it : ts.pressure_iterations) iters += static_cast<double>(it);
   s.set("pressure_iterations_mean", ts.pressure_iterations.empty() ? 0.0 : iters / ts.pressure_iterations.size(), "1",

@@ -123,6 +123,29 @@ std::vector<SceneKeySpec> build_schema() {
                        {"two-way", "one-way"}, kGas));
   k.push_back(real_key("pressure_tol", "1", "relative residual of the pressure equation", 0, 1e-2, true, kGas));
   k.push_back(real_key("phi_max", "1", "deposited solids fraction is clamped below this", 0.3, 0.74, false, kGas));
+  // Coarse-grid drag correction (physics.md section 4).
+  k.push_back(text_key("drag_correction",
+                       "none; dry-filtered: drag times H_dry(phi) = 1 - 1.2 phi - 6.6 phi^2 + 17 phi^3 (the study's "
+                       "9.2 dp filter); wet-filtered: times c_wet H_dry",
+                       {"none", "dry-filtered", "wet-filtered"}, kGas));
+  k.push_back(real_key("c_wet", "1", "wet correction factor: H_wet = c_wet H_dry", 0, 10, true, kGas));
+  k.push_back(bool_key("bridges",
+                       "liquid bridges on (false with Bo, Lambda and wet-filtered: the study's dry system with wet "
+                       "filtered drag)",
+                       kGas));
+  // Analysis (physics.md section 4).
+  k.push_back(real_key("sem_tol", "1",
+                       "stop once steady and the standard error of the mean slip / v_t is below this (0: run to t_end)",
+                       0, 1, false, kGas));
+  k.push_back(text_key("filter_cells", "filter sizes k (odd cells, space separated) of the filtered drag analysis; "
+                       "empty: no filtering", {}, kGas));
+  k.push_back(real_key("filter_phi_bin", "1", "filtered phi bin width", 0, 0.7, true, kGas));
+  k.push_back(real_key("filter_every", "s", "simulated time between filtered-drag samples", 0, 1e6, true, kGas));
+  k.push_back(real_key("agglomerate_every", "s",
+                       "simulated time between agglomerate samples (0: the relaxation time v_t / g)", 0, 1e6, false,
+                       kGas));
+  k.push_back(real_key("snapshot_every", "s",
+                       "simulated time between snapshots (particles, bridges, fields; 0: none)", 0, 1e6, false, kGas));
   // binary-collision.
   k.push_back(real_key("normal_speed", "m/s", "relative approach speed of the pair", 0, 100, false, kBinary));
   k.push_back(real_key("tangential_speed", "m/s", "relative sliding speed of the pair (along y)", 0, 100, false,
@@ -154,6 +177,9 @@ SceneValue default_value(const std::string& key, Preset p) {
       {"Nx", int64_t{18}},   {"Ny", int64_t{72}},    {"Nz", int64_t{18}},  {"cell_size", 0.0},
       {"rho_g", 2.28},       {"mu_g", 2.5e-5},       {"dt_g", 1e-5},       {"drag_law", std::string("beetstra")},
       {"coupling", std::string("two-way")},          {"pressure_tol", 1e-8}, {"phi_max", 0.64},
+      {"drag_correction", std::string("none")},      {"c_wet", 1.0},       {"bridges", true},
+      {"sem_tol", 0.0},      {"filter_cells", std::string("3 5 7 9")},     {"filter_phi_bin", 0.025},
+      {"filter_every", 0.01}, {"agglomerate_every", 0.0},                  {"snapshot_every", 0.0},
   };
   const bool sedimentation = p == Preset::Sedimentation;
   if (key == "preset") return std::string(preset_name(p));
@@ -198,6 +224,7 @@ std::string format_value(const SceneValue& v, int digits = 17) {
 
 std::string range_text(const SceneKeySpec& s) {
   std::ostringstream o;
+  if (s.kind == ValueKind::Text && s.choices.empty()) return "a string";
   if (s.kind == ValueKind::Text) {
     o << "one of";
     for (const auto& c : s.choices) o << " \"" << c << "\"";
@@ -265,7 +292,7 @@ SceneValue check_value(const SceneKeySpec& s, const SceneValue& raw, const std::
     case ValueKind::Text: {
       const auto* t = std::get_if<std::string>(&raw);
       if (!t) throw type_error("a string");
-      if (std::find(s.choices.begin(), s.choices.end(), *t) == s.choices.end())
+      if (!s.choices.empty() && std::find(s.choices.begin(), s.choices.end(), *t) == s.choices.end())
         throw SceneError(at + "scene key '" + s.name + "' = \"" + *t + "\" is not allowed: " + range_text(s));
       return raw;
     }
@@ -354,6 +381,25 @@ void resolve_grid(Scene& sc, const std::map<std::string, SceneValue>& given) {
   }
 }
 
+// Filter sizes must be odd and fit the grid. The default list keeps only the
+// sizes that fit (a small test grid simply gets fewer filters); a given list
+// is checked as given.
+void check_filters(Scene& sc, bool given) {
+  const int64_t nmin = std::min({sc.integer("Nx"), sc.integer("Ny"), sc.integer("Nz")});
+  if (!given) {
+    std::string kept;
+    for (int k : sc.filter_cells())
+      if (k <= nmin) kept += (kept.empty() ? "" : " ") + std::to_string(k);
+    sc.values["filter_cells"] = kept;
+  }
+  const std::vector<int> ks = sc.filter_cells();
+  for (int k : ks)
+    if (k < 1 || k % 2 == 0 || k > nmin)
+      throw SceneError("scene key 'filter_cells' = \"" + sc.text("filter_cells") + "\": filter size " +
+                       std::to_string(k) + " is not allowed: odd sizes 1 <= k <= " + std::to_string(nmin) +
+                       " (the smallest grid dimension)");
+}
+
 Scene finish(Preset p, std::map<std::string, SceneValue> given) {
   Scene sc;
   sc.preset = p;
@@ -363,7 +409,10 @@ Scene finish(Preset p, std::map<std::string, SceneValue> given) {
     sc.values[s.name] = it != given.end() ? it->second : default_value(s.name, p);
   }
   check_consistency(sc);
-  if (has_gas(p)) resolve_grid(sc, given);
+  if (has_gas(p)) {
+    resolve_grid(sc, given);
+    check_filters(sc, given.count("filter_cells") != 0);
+  }
   return sc;
 }
 
@@ -404,7 +453,29 @@ bool Scene::flag(const std::string& key) const { return std::get<bool>(values.at
 const std::string& Scene::text(const std::string& key) const { return std::get<std::string>(values.at(key)); }
 Vec3 Scene::vec(const std::string& key) const { return std::get<Vec3>(values.at(key)); }
 
-bool Scene::wet() const { return real("Bo") > 0.0 && real("Lambda") > 0.0; }
+bool Scene::wet() const {
+  if (has("bridges") && !flag("bridges")) return false;
+  return real("Bo") > 0.0 && real("Lambda") > 0.0;
+}
+
+std::vector<int> Scene::filter_cells() const {
+  std::vector<int> out;
+  if (!has("filter_cells")) return out;
+  std::istringstream in(text("filter_cells"));
+  std::string tok;
+  while (in >> tok) {
+    try {
+      size_t pos = 0;
+      const int k = std::stoi(tok, &pos);
+      if (pos != tok.size()) throw std::invalid_argument(tok);
+      out.push_back(k);
+    } catch (const std::exception&) {
+      throw SceneError("scene key 'filter_cells' = \"" + text("filter_cells") + "\": '" + tok +
+                       "' is not an integer (give odd cell counts separated by spaces, e.g. \"3 5 7 9\")");
+    }
+  }
+  return out;
+}
 
 double Scene::surface_tension() const {
   const double dp = real("dp");
@@ -462,6 +533,8 @@ CfdDemSettings Scene::cfd_dem_settings() const {
   g.phi_max = real("phi_max");
   c.drag = text("drag_law") == "beetstra" ? DragLaw::Beetstra : DragLaw::WenYu;
   c.coupling = text("coupling") == "two-way" ? CouplingMode::TwoWay : CouplingMode::OneWay;
+  const std::string& corr = text("drag_correction");
+  c.drag_correction = corr == "none" ? 0.0 : corr == "dry-filtered" ? 1.0 : real("c_wet");
   return c;
 }
 

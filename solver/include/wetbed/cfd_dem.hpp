@@ -43,7 +43,19 @@ struct CfdDemSettings {
   DragLaw drag = DragLaw::Beetstra;
   CouplingMode coupling = CouplingMode::TwoWay;
   Vec3 initial_gas_velocity;  // m/s, uniform
+  // Coarse-grid correction: 0 = none, otherwise the drag is multiplied by
+  // drag_correction * H_dry(phi) (1 for dry-filtered, c_wet for wet-filtered).
+  double drag_correction = 0.0;
 };
+
+// The study's dry filtered-drag correction for a 9.2 dp filter (physics.md
+// section 4), H_dry = 1 - 1.2 phi - 6.6 phi^2 + 17 phi^3, fitted for phi in
+// [0.05, 0.5]: below 0.05 the polynomial continues smoothly to H(0) = 1, above
+// 0.5 phi is held at 0.5.
+inline double dry_filtered_drag_correction(double phi) {
+  const double p = phi > 0.5 ? 0.5 : phi;
+  return 1.0 - 1.2 * p - 6.6 * p * p + 17.0 * p * p * p;
+}
 
 struct CoupledDiagnostics {
   DemDiagnostics dem;
@@ -87,7 +99,7 @@ class CfdDem {
   void place_particles();
   void deposit(GasExchange& ex);
   void kick_and_update_drag(bool kick);
-  template <class Drag>
+  template <class Drag, bool Corrected>
   void update_drag_coefficients(bool kick);
 
   CfdDemSettings s_;

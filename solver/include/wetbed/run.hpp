@@ -8,6 +8,7 @@
 
 #include "wetbed/cfd_dem.hpp"
 #include "wetbed/dem_engine.hpp"
+#include "wetbed/filtered_drag.hpp"
 #include "wetbed/scene.hpp"
 
 namespace wetbed {
@@ -84,11 +85,28 @@ struct RunOptions {
   int64_t stop_after_gas_steps = -1;
 };
 
+// One snapshot of a coupled run (physics.md section 4, "Snapshots").
+struct Snapshot {
+  double time = 0.0;                   // s
+  std::vector<Vec3> position, velocity;  // by particle id
+  std::vector<int64_t> bridge_count;   // bridges per particle
+  std::vector<int64_t> bridge_a, bridge_b;  // bridge list (ids, a < b)
+  std::vector<double> bridge_volume;   // m^3
+  int cells[3] = {0, 0, 0};
+  double cell_size = 0.0;              // m
+  std::vector<double> phi;             // per cell
+  std::vector<Vec3> gas_velocity;      // per cell (centre), m/s
+  std::vector<double> pressure;        // periodic part p', Pa
+};
+
 struct RunResult {
   Scene scene;
   TimeSeries timeseries;
   ParticleSnapshot final_state;
   Summary summary;
+  bool has_filtered_drag = false;
+  FilteredDragTable filtered_drag;
+  std::vector<Snapshot> snapshots;
   bool interrupted = false;  // stopped on request; the checkpoint holds the state
 };
 

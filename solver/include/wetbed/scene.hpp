@@ -66,7 +66,8 @@ struct Scene {
   DemSettings dem_settings() const;
   // Gas presets only: grid, gas, drag and coupling settings.
   CfdDemSettings cfd_dem_settings() const;
-  double terminal_velocity() const;  // single-particle v_t of the scene's drag law, m/s
+  double terminal_velocity() const;
+  std::vector<int> filter_cells() const;  // parsed `filter_cells` (gas presets; empty: no filtering)  // single-particle v_t of the scene's drag law, m/s
 
   // Canonical TOML of the scene as run: every applicable key, sorted, numbers
   // printed with 17 significant digits.
