@@ -309,7 +309,9 @@ TEST(FluidizedRun, SummaryAndTimeSeriesAreFiniteAndSensible) {
   for (size_t k = 0; k < ts.size(); ++k) {
     ASSERT_TRUE(std::isfinite(ts.slip_over_vt[k]));
     ASSERT_TRUE(std::isfinite(ts.granular_temperature[k]));
-    if (k > 0) EXPECT_GT(ts.pressure_iterations[k], 0);
+    if (k > 0) {
+      EXPECT_GT(ts.pressure_iterations[k], 0);
+    }
   }
   EXPECT_GT(r.summary.number("Z_final"), 0.0);  // wet: bridges formed
   EXPECT_EQ(r.summary.text_or("physics_variant", ""), "wet-clbv-mikami-coupled");

@@ -1,0 +1,104 @@
+#pragma once
+// Sweep files: a base scene plus axes, expanded into one validated scene per
+// job. The server parses and expands what a client submits (service.md,
+// "Flow" 1), so every rule is checked here, never trusted from the client.
+//
+//   name = "bond-scan"
+//   max_attempts = 3             # optional, 1..100
+//   priority = 0                 # optional, -1000..1000
+//   [scene]                      # any scene key; preset required
+//   preset = "fluidized"
+//   [sweep]
+//   mode = "cartesian"           # "zip" | "list" ([[sweep.points]])
+//   Bo = [0, 5, 10, 25]          # or { linspace = [a, b, n] } / { logspace = [a, b, n] }
+//   replicates = 1
+//
+// Expansion order: points in mode order (cartesian: first axis outermost),
+// and each point's replicates next to each other: index = point * replicates + r.
+#include <cstdint>
+#include <map>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "wetbed/scene.hpp"
+
+namespace wetbed {
+
+// A sweep file or spec that cannot be accepted; the message names the file,
+// line and key (and, for an invalid expanded scene, the point and the
+// solver's message).
+class SweepError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The expansion would exceed the caller's job limit (the server answers
+// RESOURCE_EXHAUSTED rather than INVALID_ARGUMENT).
+class SweepTooLarge : public SweepError {
+ public:
+  using SweepError::SweepError;
+};
+
+struct SweepAxis {
+  std::string key;
+  std::vector<SceneValue> values;
+};
+
+struct SweepSpec {
+  std::string name;
+  int64_t max_attempts = 3;
+  int64_t priority = 0;
+  Preset preset = Preset::Fluidized;
+  std::map<std::string, SceneValue> base;  // [scene] values as given (without preset)
+  std::string mode = "cartesian";
+  std::vector<SweepAxis> axes;  // list mode: one axis per key, values per point
+  int64_t replicates = 1;
+
+  // Where things came from, for messages: `source` names the file, `lines`
+  // maps dotted keys ("max_attempts", "scene", "scene.phi", "sweep",
+  // "sweep.Bo", "sweep.points.2") to their line. Empty for a spec built in
+  // code; messages then carry no line.
+  std::string source = "sweep";
+  std::map<std::string, int64_t> lines;
+};
+
+struct SweepJob {
+  int64_t index = 0;                        // 0-based position in the expansion
+  std::map<std::string, SceneValue> point;  // swept values (axis key -> value), plus "seed" when replicates > 1
+  int64_t replicate = 0;                    // 0..replicates-1
+  Scene scene;                              // validated, defaults filled
+  std::string scene_toml;                   // scene.to_toml()
+  std::string scene_hash;                   // scene_hash_of(scene_toml)
+};
+
+// Limits of the sweep-level fields (inclusive).
+inline constexpr int64_t kMaxAttemptsMin = 1, kMaxAttemptsMax = 100;
+inline constexpr int64_t kPriorityMin = -1000, kPriorityMax = 1000;
+inline constexpr int64_t kReplicatesMin = 1, kReplicatesMax = 1000;
+inline constexpr int64_t kSpaceCountMax = 100000;  // n of linspace / logspace
+inline constexpr size_t kNameMaxBytes = 200;
+
+// Parses and checks a sweep file (structure, types, key names, ranges of the
+// sweep fields). Scene values are checked when expanding. Throws SweepError.
+SweepSpec parse_sweep(const std::string& toml_text, const std::string& source = "sweep");
+SweepSpec load_sweep_file(const std::string& path);
+
+// The number of jobs the spec expands to, computed without expanding
+// (saturates at INT64_MAX). Throws SweepError for a spec that is not well formed.
+int64_t sweep_job_count(const SweepSpec& spec);
+
+// Every job with its validated scene. Throws SweepTooLarge when the count
+// exceeds max_jobs (checked first), SweepError for an invalid spec or a point
+// whose scene the solver refuses.
+std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs = 10000);
+
+// Replicate r's seed from the point's seed: r = 0 keeps it; otherwise
+// 1 + splitmix64(seed + r) mod (9.2e18 - 1), so within the scene key's range.
+int64_t replicate_seed(int64_t point_seed, int64_t replicate);
+
+// The summary's scene_hash for a canonical scene text: SHA-256 of the text
+// plus the solver version line.
+std::string scene_hash_of(const std::string& scene_toml);
+
+}  // namespace wetbed

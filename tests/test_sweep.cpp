@@ -1,0 +1,381 @@
+// Sweep files: parsing, expansion order, spaced values, replicate seeds, the
+// job limit, and errors that name the line, the key and (for a refused
+// scene) the point and the solver's message.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <limits>
+#include <set>
+
+#include "sweep.hpp"
+#include "wetbed/run.hpp"
+#include "wetbed/sha256.hpp"
+
+using namespace wetbed;
+
+namespace {
+
+const char* kExample = R"(name = "bond-scan"
+max_attempts = 3
+priority = 0
+[scene]
+preset = "fluidized"
+phi = 0.05
+Lambda = 0.0015
+[sweep]
+mode = "cartesian"
+Bo = [0, 5, 10, 25]
+replicates = 1
+)";
+
+// A fluidized sweep with the given [sweep] body (line 6 is its first line).
+std::string fluidized(const std::string& sweep_body, const std::string& scene_extra = "") {
+  return "name = \"t\"\n[scene]\npreset = \"fluidized\"\nLambda = 0.0015\n" + scene_extra + "[sweep]\n" + sweep_body;
+}
+
+std::vector<SweepJob> expand(const std::string& toml, int64_t max_jobs = 10000) {
+  return expand_sweep(parse_sweep(toml, "s.toml"), max_jobs);
+}
+
+// The message of the SweepError that parsing or expanding throws ("" if none).
+std::string error_of(const std::string& toml) {
+  try {
+    expand(toml);
+  } catch (const SweepError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+void expect_contains(const std::string& msg, std::initializer_list<const char*> parts) {
+  ASSERT_FALSE(msg.empty()) << "expected a SweepError";
+  for (const char* p : parts) EXPECT_NE(msg.find(p), std::string::npos) << "'" << p << "' not in: " << msg;
+}
+
+std::vector<double> reals(const std::vector<SweepJob>& jobs, const std::string& key) {
+  std::vector<double> out;
+  for (const auto& j : jobs) out.push_back(j.scene.real(key));
+  return out;
+}
+
+}  // namespace
+
+TEST(SweepFile, ExampleExpandsToFourBondNumbersInOrder) {
+  const SweepSpec spec = parse_sweep(kExample, "sweep.toml");
+  EXPECT_EQ(spec.name, "bond-scan");
+  EXPECT_EQ(spec.max_attempts, 3);
+  EXPECT_EQ(spec.priority, 0);
+  EXPECT_EQ(spec.preset, Preset::Fluidized);
+  EXPECT_EQ(spec.base.size(), 2u);
+  EXPECT_EQ(sweep_job_count(spec), 4);
+  const auto jobs = expand_sweep(spec);
+  ASSERT_EQ(jobs.size(), 4u);
+  EXPECT_EQ(reals(jobs, "Bo"), (std::vector<double>{0, 5, 10, 25}));
+  std::set<std::string> hashes;
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    const SweepJob& j = jobs[i];
+    EXPECT_EQ(j.index, static_cast<int64_t>(i));
+    EXPECT_EQ(j.replicate, 0);
+    EXPECT_EQ(j.scene.preset, Preset::Fluidized);
+    EXPECT_EQ(j.scene.real("phi"), 0.05);
+    EXPECT_EQ(j.scene.real("Lambda"), 0.0015);
+    EXPECT_EQ(j.scene.integer("Nx"), 18);  // a default filled in
+    ASSERT_EQ(j.point.size(), 1u);
+    EXPECT_EQ(std::get<double>(j.point.at("Bo")), j.scene.real("Bo"));
+    EXPECT_EQ(j.scene_toml, j.scene.to_toml());
+    EXPECT_EQ(j.scene_hash.size(), 64u);
+    hashes.insert(j.scene_hash);
+  }
+  EXPECT_EQ(hashes.size(), 4u);
+}
+
+TEST(SweepFile, SameFileGivesSameHashes) {
+  const auto a = expand(kExample), b = expand(kExample);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].scene_toml, b[i].scene_toml);
+    EXPECT_EQ(a[i].scene_hash, b[i].scene_hash);
+  }
+}
+
+TEST(SweepFile, JobSceneTextParsesBackToTheSameScene) {
+  for (const SweepJob& j : expand(kExample)) {
+    const Scene back = parse_scene(j.scene_toml, "job.toml");
+    EXPECT_EQ(back.preset, j.scene.preset);
+    EXPECT_EQ(back.values, j.scene.values);
+  }
+}
+
+TEST(SweepFile, HashIsTheSolverVersionedSceneHash) {
+  const auto jobs = expand(kExample);
+  EXPECT_EQ(jobs[1].scene_hash,
+            sha256_hex(jobs[1].scene_toml + "solver_version = \"" + solver_version() + "\"\n"));
+}
+
+// The hash the server stores must be the one a worker's result file carries.
+TEST(SweepFile, HashMatchesTheSummaryOfARealRun) {
+  const auto jobs = expand("name = \"t\"\n[scene]\npreset = \"sedimentation\"\nt_end = 5e-5\noutput_every = 10\n");
+  ASSERT_EQ(jobs.size(), 1u);
+  RunOptions opt;
+  opt.threads = 1;
+  const RunResult r = run_scene(jobs[0].scene, opt);
+  EXPECT_EQ(r.summary.text_or("scene_hash", ""), jobs[0].scene_hash);
+}
+
+TEST(SweepFile, NoSweepTableIsTheBaseScene) {
+  const auto jobs = expand("name = \"t\"\n[scene]\npreset = \"homogeneous-cooling\"\nphi = 0.1\n");
+  ASSERT_EQ(jobs.size(), 1u);
+  EXPECT_TRUE(jobs[0].point.empty());
+  EXPECT_EQ(jobs[0].scene.real("phi"), 0.1);
+  EXPECT_EQ(jobs[0].scene.integer("seed"), 1);
+  const SweepSpec spec = parse_sweep("name = \"t\"\n[scene]\npreset = \"fluidized\"\n");
+  EXPECT_EQ(spec.max_attempts, 3);  // defaults
+  EXPECT_EQ(spec.priority, 0);
+  EXPECT_EQ(spec.replicates, 1);
+}
+
+TEST(SweepFile, CartesianNestsAxesInFileOrder) {
+  // 'phi' sorts after 'drag_correction' but is written first: it is outermost.
+  const auto jobs = expand(fluidized("phi = [0.05, 0.1]\ndrag_correction = [\"none\", \"dry-filtered\", \"wet-filtered\"]\n"));
+  ASSERT_EQ(jobs.size(), 6u);
+  const std::vector<std::pair<double, std::string>> want = {{0.05, "none"}, {0.05, "dry-filtered"},
+                                                            {0.05, "wet-filtered"}, {0.1, "none"},
+                                                            {0.1, "dry-filtered"}, {0.1, "wet-filtered"}};
+  for (size_t i = 0; i < want.size(); ++i) {
+    EXPECT_EQ(jobs[i].scene.real("phi"), want[i].first) << i;
+    EXPECT_EQ(jobs[i].scene.text("drag_correction"), want[i].second) << i;
+    EXPECT_EQ(jobs[i].point.size(), 2u);
+  }
+}
+
+TEST(SweepFile, ZipTakesAxesElementWise) {
+  const auto jobs = expand(fluidized("mode = \"zip\"\nphi = [0.05, 0.1, 0.2]\nBo = [0, 5, 10]\nbridges = [true, false, true]\n"));
+  ASSERT_EQ(jobs.size(), 3u);
+  EXPECT_EQ(reals(jobs, "phi"), (std::vector<double>{0.05, 0.1, 0.2}));
+  EXPECT_EQ(reals(jobs, "Bo"), (std::vector<double>{0, 5, 10}));
+  EXPECT_FALSE(jobs[1].scene.flag("bridges"));
+  EXPECT_TRUE(jobs[2].scene.flag("bridges"));
+}
+
+TEST(SweepFile, ListGivesOnePointPerTable) {
+  const auto jobs = expand(fluidized(
+      "mode = \"list\"\n[[sweep.points]]\nBo = 5\ndrag_law = \"wen-yu\"\n[[sweep.points]]\ndrag_law = \"beetstra\"\nBo = 25\n"
+      "[[sweep.points]]\nBo = 0\ndrag_law = \"wen-yu\"\n"));
+  ASSERT_EQ(jobs.size(), 3u);
+  EXPECT_EQ(reals(jobs, "Bo"), (std::vector<double>{5, 25, 0}));
+  EXPECT_EQ(jobs[0].scene.text("drag_law"), "wen-yu");
+  EXPECT_EQ(jobs[1].scene.text("drag_law"), "beetstra");
+  EXPECT_EQ(jobs[2].scene.text("drag_law"), "wen-yu");
+  EXPECT_EQ(jobs[1].point.size(), 2u);
+}
+
+TEST(SweepFile, LinspaceAndLogspaceAreExact) {
+  const SweepSpec spec = parse_sweep(fluidized("Bo = { linspace = [0, 1, 5] }\nLambda = { logspace = [-3, -1, 3] }\n"));
+  ASSERT_EQ(spec.axes.size(), 2u);
+  std::vector<double> bo, lambda;
+  for (const auto& v : spec.axes[0].values) bo.push_back(std::get<double>(v));
+  for (const auto& v : spec.axes[1].values) lambda.push_back(std::get<double>(v));
+  EXPECT_EQ(bo, (std::vector<double>{0, 0.25, 0.5, 0.75, 1}));
+  EXPECT_EQ(lambda, (std::vector<double>{1e-3, 1e-2, 1e-1}));
+  const auto jobs = expand_sweep(spec);
+  ASSERT_EQ(jobs.size(), 15u);
+  EXPECT_EQ(jobs[14].scene.real("Bo"), 1.0);
+  EXPECT_EQ(jobs[14].scene.real("Lambda"), 0.1);
+  // n = 1 is the start point; a linspace may feed an integer key.
+  const auto one = expand(fluidized("phi = { linspace = [0.2, 0.4, 1] }\n"));
+  ASSERT_EQ(one.size(), 1u);
+  EXPECT_EQ(one[0].scene.real("phi"), 0.2);
+  const auto ints = expand(fluidized("output_every = { linspace = [1000, 3000, 3] }\n"));
+  ASSERT_EQ(ints.size(), 3u);
+  EXPECT_EQ(ints[2].scene.integer("output_every"), 3000);
+}
+
+TEST(SweepReplicates, SeedsAreDistinctDeterministicAndKeepTheBase) {
+  const std::string text = fluidized("Bo = [0, 5]\nreplicates = 4\n", "seed = 7\n");
+  const auto jobs = expand(text);
+  ASSERT_EQ(jobs.size(), 8u);
+  std::set<int64_t> seeds;
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    const SweepJob& j = jobs[i];
+    EXPECT_EQ(j.index, static_cast<int64_t>(i));
+    EXPECT_EQ(j.replicate, static_cast<int64_t>(i % 4));
+    EXPECT_EQ(j.scene.real("Bo"), i < 4 ? 0.0 : 5.0);  // replicates of a point are adjacent
+    const int64_t seed = j.scene.integer("seed");
+    EXPECT_EQ(std::get<int64_t>(j.point.at("seed")), seed);
+    EXPECT_EQ(seed, replicate_seed(7, j.replicate));
+    EXPECT_GT(seed, 0);
+    EXPECT_LT(seed, int64_t{9'200'000'000'000'000'000});
+    if (j.replicate == 0) {
+      EXPECT_EQ(seed, 7);
+    }
+    seeds.insert(seed);
+  }
+  EXPECT_EQ(seeds.size(), 4u);  // both points share their replicate seeds
+  const auto again = expand(text);
+  for (size_t i = 0; i < jobs.size(); ++i) EXPECT_EQ(again[i].scene_hash, jobs[i].scene_hash);
+  // Pinned (checked against an independent splitmix64): a changed rule would
+  // silently give every stored sweep's replicates other seeds.
+  EXPECT_EQ(replicate_seed(1, 1), int64_t{1705525725756348112});
+  EXPECT_EQ(replicate_seed(1, 2), int64_t{2092789425003139054});
+  EXPECT_EQ(replicate_seed(7, 1), int64_t{2209396526365357624});
+}
+
+TEST(SweepReplicates, DefaultBaseSeedIsOne) {
+  const auto jobs = expand(fluidized("replicates = 3\n"));
+  ASSERT_EQ(jobs.size(), 3u);
+  EXPECT_EQ(jobs[0].scene.integer("seed"), 1);
+  EXPECT_EQ(jobs[1].scene.integer("seed"), replicate_seed(1, 1));
+  EXPECT_EQ(jobs[2].scene.integer("seed"), replicate_seed(1, 2));
+  EXPECT_NE(jobs[1].scene_hash, jobs[0].scene_hash);
+}
+
+TEST(SweepReplicates, SeedAxisSeedsEachPointsReplicates) {
+  const auto jobs = expand(fluidized("seed = [10, 20]\nreplicates = 2\n"));
+  ASSERT_EQ(jobs.size(), 4u);
+  EXPECT_EQ(jobs[0].scene.integer("seed"), 10);
+  EXPECT_EQ(jobs[1].scene.integer("seed"), replicate_seed(10, 1));
+  EXPECT_EQ(jobs[2].scene.integer("seed"), 20);
+  EXPECT_EQ(jobs[3].scene.integer("seed"), replicate_seed(20, 1));
+  EXPECT_NE(jobs[1].scene.integer("seed"), jobs[3].scene.integer("seed"));
+}
+
+TEST(SweepErrors, TomlSyntax) {
+  expect_contains(error_of("name = \"t\"\n[scene\npreset = \"fluidized\"\n"), {"s.toml:2", "TOML syntax error"});
+}
+
+TEST(SweepErrors, UnknownTopLevelKey) {
+  expect_contains(error_of("name = \"t\"\nseeds = 3\n[scene]\npreset = \"fluidized\"\n"),
+                  {"s.toml:2", "unknown top-level key 'seeds'", "max_attempts"});
+}
+
+TEST(SweepErrors, MissingNameOrScene) {
+  expect_contains(error_of("[scene]\npreset = \"fluidized\"\n"), {"'name' is missing"});
+  expect_contains(error_of("name = \"t\"\n"), {"[scene] is missing"});
+  expect_contains(error_of("name = \"\"\n[scene]\npreset = \"fluidized\"\n"), {"s.toml:1", "'name' is empty"});
+}
+
+TEST(SweepErrors, UnknownSceneKeyInSceneAndAsAxis) {
+  expect_contains(error_of(fluidized("", "phii = 0.1\n")),
+                  {"s.toml:5", "unknown scene key 'phii' in [scene]", "preset fluidized accepts:", "Bo, Lambda, theta"});
+  expect_contains(error_of(fluidized("Boo = [1, 2]\n")),
+                  {"s.toml:6", "unknown scene key 'Boo' as a sweep axis", "accepts:"});
+}
+
+TEST(SweepErrors, KeyThatDoesNotApplyToThePreset) {
+  expect_contains(error_of(fluidized("normal_speed = [0.1, 0.2]\n")),
+                  {"s.toml:6", "'normal_speed'", "does not apply to preset fluidized", "it accepts:"});
+  expect_contains(error_of(fluidized("", "rms_velocity = 0.1\n")), {"s.toml:5", "'rms_velocity'", "does not apply"});
+  expect_contains(error_of(fluidized("preset = [\"fluidized\", \"sedimentation\"]\n")),
+                  {"s.toml:6", "sweep axis 'preset' is not allowed"});
+}
+
+TEST(SweepErrors, OutOfRangeAxisValueNamesPointAndRange) {
+  expect_contains(error_of(fluidized("Bo = [0, 5, -1]\n")),
+                  {"s.toml:6", "sweep point 2 (Bo = -1)", "scene key 'Bo' = -1 is out of range", "0 <= Bo <="});
+  expect_contains(error_of(fluidized("phi = [0.05, 0.1]\nLambda = [0.001, 0.7]\n")),
+                  {"s.toml:7", "sweep point 1 (phi = 0.05, Lambda = 0.7)", "0 <= Lambda <= 0.5"});
+  // A cross-key rule of the solver, for one point only.
+  expect_contains(error_of("name = \"t\"\n[scene]\npreset = \"fluidized\"\n[sweep]\nBo = [0, 5]\n"),
+                  {"s.toml:4", "sweep point 1 (Bo = 5)", "'Lambda' = 0", "wet scene needs liquid"});
+  // The worker's time-step check too: it would refuse the job at run time.
+  // The message names dt_p, no given key, so the [sweep] table is blamed.
+  expect_contains(error_of(fluidized("kn = [2.05, 2050]\n")),
+                  {"s.toml:5", "sweep point 1 (kn = 2050)", "stability limit"});
+}
+
+TEST(SweepErrors, WrongTypeOfSceneValueNamesItsLine) {
+  expect_contains(error_of(fluidized("", "phi = \"high\"\n")), {"s.toml:5", "base scene", "'phi'", "wrong type"});
+  expect_contains(error_of(fluidized("Nx = [18, 18.5]\n")), {"s.toml:6", "sweep point 1", "'Nx'", "an integer"});
+  expect_contains(error_of(fluidized("Bo = [0, { a = 1 }]\n")), {"s.toml:6", "sweep axis 'Bo' value 1", "unsupported"});
+}
+
+TEST(SweepErrors, EmptyAxis) { expect_contains(error_of(fluidized("Bo = []\n")), {"s.toml:6: sweep axis 'Bo' is empty"}); }
+
+TEST(SweepErrors, ScalarAxis) {
+  expect_contains(error_of(fluidized("Bo = 5\n")), {"s.toml:6", "sweep axis 'Bo'", "belongs in [scene]"});
+}
+
+TEST(SweepErrors, ZipLengthMismatchNamesBothAxes) {
+  expect_contains(error_of(fluidized("mode = \"zip\"\nBo = [0, 5, 10, 25]\nphi = [0.05, 0.1, 0.2]\n")),
+                  {"s.toml:8", "zip axes must have equal lengths", "'Bo' has 4 values", "'phi' has 3"});
+}
+
+TEST(SweepErrors, BadSpacedValues) {
+  expect_contains(error_of(fluidized("Bo = { linspace = [0, 1, 0] }\n")),
+                  {"s.toml:6", "sweep axis 'Bo'", "linspace n = 0 is out of range", "1 <= n"});
+  expect_contains(error_of(fluidized("Bo = { linspace = [0, \"one\", 3] }\n")),
+                  {"s.toml:6", "linspace = [a, b, n] needs numbers"});
+  expect_contains(error_of(fluidized("Bo = { linspace = [0, 1, 2.5] }\n")), {"s.toml:6", "an integer n"});
+  expect_contains(error_of(fluidized("Bo = { logspace = [0, 1] }\n")), {"s.toml:6", "logspace = [a, b, n]"});
+  expect_contains(error_of(fluidized("Bo = { range = [0, 1, 2] }\n")), {"s.toml:6", "{ linspace = [a, b, n] }"});
+}
+
+TEST(SweepErrors, MissingOrBadPreset) {
+  expect_contains(error_of("name = \"t\"\n[scene]\nphi = 0.1\n"),
+                  {"s.toml:2", "[scene] key 'preset' is missing", "\"fluidized\""});
+  expect_contains(error_of("name = \"t\"\n[scene]\npreset = \"fluidised\"\n"),
+                  {"s.toml:3", "'preset' = \"fluidised\" is not allowed", "\"fluidized\""});
+}
+
+TEST(SweepErrors, SweepFieldsTypesAndRanges) {
+  expect_contains(error_of("name = \"t\"\nmax_attempts = \"3\"\n[scene]\npreset = \"fluidized\"\n"),
+                  {"s.toml:2", "'max_attempts'", "wrong type", "an integer"});
+  expect_contains(error_of("name = \"t\"\nmax_attempts = 0\n[scene]\npreset = \"fluidized\"\n"),
+                  {"s.toml:2", "'max_attempts' = 0 is out of range", "1 <= max_attempts <= 100"});
+  expect_contains(error_of("name = \"t\"\npriority = 5000\n[scene]\npreset = \"fluidized\"\n"),
+                  {"s.toml:2", "-1000 <= priority <= 1000"});
+  expect_contains(error_of(fluidized("replicates = 0\n")), {"s.toml:6", "1 <= replicates <= 1000"});
+  expect_contains(error_of(fluidized("mode = \"product\"\n")), {"s.toml:6", "'sweep.mode' = \"product\""});
+  expect_contains(error_of("name = 5\n[scene]\npreset = \"fluidized\"\n"), {"s.toml:1", "'name'", "a string"});
+}
+
+TEST(SweepErrors, ListModeRules) {
+  expect_contains(error_of(fluidized("mode = \"list\"\nBo = [0, 5]\n[[sweep.points]]\nphi = 0.1\n")),
+                  {"s.toml:7", "sweep axis 'Bo' is not allowed with mode = \"list\""});
+  expect_contains(error_of(fluidized("mode = \"list\"\n[[sweep.points]]\nBo = 5\n[[sweep.points]]\nphi = 0.1\n")),
+                  {"s.toml:9", "sweep point 1", "gives phi but point 0 gives Bo"});
+  expect_contains(error_of(fluidized("[[sweep.points]]\nBo = 5\n")), {"s.toml:6", "needs mode = \"list\""});
+  expect_contains(error_of(fluidized("mode = \"list\"\n")), {"needs [[sweep.points]]"});
+  expect_contains(error_of(fluidized("mode = \"list\"\n[[sweep.points]]\nBo = 5\n[[sweep.points]]\nBo = -5\n")),
+                  {"s.toml:9", "sweep point 1 (Bo = -5)", "out of range"});
+}
+
+TEST(SweepErrors, HandBuiltSpecIsCheckedToo) {
+  SweepSpec spec;
+  spec.name = "x";
+  spec.mode = "zip";
+  spec.axes = {{"Bo", {0.0, 5.0}}, {"Lambda", {0.001}}};
+  EXPECT_THROW(sweep_job_count(spec), SweepError);
+  spec.axes = {{"normal_speed", {0.1}}};
+  EXPECT_THROW(expand_sweep(spec), SweepError);
+  spec.axes = {{"phi", {0.1}}, {"phi", {0.2}}};
+  EXPECT_THROW(expand_sweep(spec), SweepError);
+  spec.axes = {{"phi", {0.1, 0.2}}};
+  EXPECT_EQ(expand_sweep(spec).size(), 2u);
+}
+
+TEST(SweepLimit, HugeCartesianIsRefusedBeforeExpanding) {
+  const std::string text = fluidized("Bo = { linspace = [0, 25, 1000] }\nphi = { linspace = [0.01, 0.3, 1000] }\n");
+  const auto t0 = std::chrono::steady_clock::now();
+  const SweepSpec spec = parse_sweep(text, "s.toml");
+  EXPECT_EQ(sweep_job_count(spec), 1000000);
+  try {
+    expand_sweep(spec, 10000);
+    ADD_FAILURE() << "expected SweepTooLarge";
+  } catch (const SweepTooLarge& e) {
+    expect_contains(e.what(), {"s.toml:5", "1000000 jobs", "1000 x 1000", "limit of 10000"});
+  }
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_LT(s, 0.5);
+  // The limit is inclusive, and replicates count.
+  EXPECT_EQ(expand(fluidized("Bo = [0, 5]\nreplicates = 2\n"), 4).size(), 4u);
+  EXPECT_THROW(expand(fluidized("Bo = [0, 5]\nreplicates = 2\n"), 3), SweepTooLarge);
+}
+
+TEST(SweepLimit, CountSaturatesInsteadOfOverflowing) {
+  std::string body;
+  for (const char* k : {"Bo", "phi", "mu_pp", "kt"}) body += std::string(k) + " = { linspace = [0.1, 0.2, 100000] }\n";
+  const SweepSpec spec = parse_sweep(fluidized(body));
+  EXPECT_EQ(sweep_job_count(spec), std::numeric_limits<int64_t>::max());
+  EXPECT_THROW(expand_sweep(spec), SweepTooLarge);
+}
