@@ -128,13 +128,21 @@ void CfdDem::deposit(GasExchange& ex) {
   }
   const double phi_per_particle = vp_ * inv_v;
   const int64_t chunk = (a.n + kDepositChunks - 1) / kDepositChunks;
+  const int64_t layer = int64_t{g.n[0]} * g.n[1];
+  const int nz = g.n[2];
   chunk_grid_.resize(static_cast<size_t>(kDepositChunks * cells));
+  chunk_layers_.assign(static_cast<size_t>(kDepositChunks * nz), 0);
+  // Particles are in the engine's cell order (z slowest), so a chunk touches
+  // only the z-layers of its slab: only those are cleared and summed.
 #pragma omp parallel for schedule(static, 1)
   for (int q = 0; q < kDepositChunks; ++q) {
     DepositCell* grid = chunk_grid_.data() + q * cells;
-    std::fill(grid, grid + cells, DepositCell{});
-    const int64_t end = std::min(a.n, (q + 1) * chunk);
-    for (int64_t i = q * chunk; i < end; ++i) {
+    unsigned char* touched = chunk_layers_.data() + q * nz;
+    const int64_t begin = q * chunk, end = std::min(a.n, (q + 1) * chunk);
+    for (int64_t i = begin; i < end; ++i) touched[place_[i].lo[2]] = touched[place_[i].hi[2]] = 1;
+    for (int z = 0; z < nz; ++z)
+      if (touched[z]) std::fill(grid + z * layer, grid + (z + 1) * layer, DepositCell{});
+    for (int64_t i = begin; i < end; ++i) {
       const double kv = a.drag_coefficient[i] * inv_v;
       const Vec3 v_avg = moving ? a.velocity_sum[i] * inv_sub : a.velocity[i];
       const Vec3 f = (a.drag_velocity[i] - v_avg) * kv;
@@ -148,8 +156,10 @@ void CfdDem::deposit(GasExchange& ex) {
   }
 #pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < cells; ++c) {
+    const int z = static_cast<int>(c / layer);
     DepositCell sum;
     for (int q = 0; q < kDepositChunks; ++q) {
+      if (!chunk_layers_[q * nz + z]) continue;
       const DepositCell& d = chunk_grid_[q * cells + c];
       sum.phi += d.phi;
       sum.beta += d.beta;

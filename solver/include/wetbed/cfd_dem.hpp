@@ -118,6 +118,7 @@ class CfdDem {
   };
   static constexpr int kDepositChunks = 8;
   std::vector<DepositCell> chunk_grid_;
+  std::vector<unsigned char> chunk_layers_;  // chunk x z-layer: touched this step
   GasExchange exchange_;
   double sec_dem_ = 0.0, sec_gas_ = 0.0, sec_coupling_ = 0.0;
 };
