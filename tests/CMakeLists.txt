@@ -1,5 +1,6 @@
 include(GoogleTest)
 
+# wetbed_test(NAME [LABEL]): one GoogleTest binary, its tests registered with ctest.
 function(wetbed_test name)
   add_executable(${name} ${name}.cpp)
   target_link_libraries(${name} PRIVATE wetbed_solver GTest::gtest_main PkgConfig::HDF5)
@@ -7,8 +8,15 @@ function(wetbed_test name)
     WETBED_WORKER="$<TARGET_FILE:wetbed-worker>"
     WETBED_BENCH="$<TARGET_FILE:wetbed-bench>")
   # ctest runs tests in parallel; one OpenMP thread each avoids oversubscribing
-  # the cores (tests that compare thread counts set their own).
-  gtest_discover_tests(${name} PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;OMP_WAIT_POLICY=passive" DISCOVERY_TIMEOUT 30)
+  # the cores (tests that compare thread counts set their own). A single
+  # variable only: gtest_discover_tests splits a ';' list into separate
+  # property arguments.
+  set(labels unit)
+  if(ARGC GREATER 1)
+    set(labels ${ARGV1})
+  endif()
+  gtest_discover_tests(${name} PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1" LABELS "${labels}"
+                       DISCOVERY_TIMEOUT 30)
 endfunction()
 
 wetbed_test(test_force_laws)
@@ -25,3 +33,5 @@ wetbed_test(test_agglomerates)
 wetbed_test(test_steady_state)
 wetbed_test(test_sweep)
 target_link_libraries(test_sweep PRIVATE wetbed_sweep)
+# Hard cases (physics.md section 6): quick enough for the default suite; `ctest -L hard` runs them alone.
+wetbed_test(test_hard_cases hard)

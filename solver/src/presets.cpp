@@ -103,29 +103,63 @@ std::vector<Vec3> random_positions(int64_t n, const Vec3& box, double dp, Random
   return pos;
 }
 
-std::vector<Vec3> jittered_lattice(int64_t n, const Vec3& box, double dp, Random& rng) {
-  // Simple cubic sites with spacing about (V / n)^(1/3) per axis; when there
-  // are more sites than particles a random subset stays empty. Each particle
-  // moves by at most half the free gap, so none overlap.
-  const double a0 = std::cbrt(box.x * box.y * box.z / static_cast<double>(n));
+namespace {
+
+// Sites of a lattice with `basis` points per unit cell (fractional
+// coordinates), m[k] unit cells along each axis, commensurate with the box.
+struct Lattice {
   int m[3];
-  for (int k = 0; k < 3; ++k) m[k] = std::max(1, static_cast<int>(std::floor(box[k] / a0)));
-  while (int64_t{m[0]} * m[1] * m[2] < n) {
-    // Add a layer along the axis with the widest spacing.
-    int k = 0;
-    for (int q = 1; q < 3; ++q)
-      if (box[q] / m[q] > box[k] / m[k]) k = q;
-    ++m[k];
+  std::vector<Vec3> basis;
+  int64_t sites() const { return int64_t{m[0]} * m[1] * m[2] * static_cast<int64_t>(basis.size()); }
+  // Smallest distance between two sites.
+  double nearest(const Vec3& box) const {
+    double d = INFINITY;
+    const Vec3 b{box.x / m[0], box.y / m[1], box.z / m[2]};
+    for (int k = 0; k < 3; ++k) d = std::min(d, b[k]);  // the same basis point one cell over
+    for (size_t p = 0; p < basis.size(); ++p)
+      for (size_t q = p + 1; q < basis.size(); ++q) {
+        Vec3 o = basis[p] - basis[q];
+        for (int k = 0; k < 3; ++k) o[k] = std::abs(o[k]) > 0.5 ? 1.0 - std::abs(o[k]) : std::abs(o[k]);
+        d = std::min(d, norm(Vec3{o.x * b.x, o.y * b.y, o.z * b.z}));
+      }
+    return d;
   }
-  double spacing = INFINITY;
-  for (int k = 0; k < 3; ++k) spacing = std::min(spacing, box[k] / m[k]);
+};
+
+// The fewest unit cells (per axis about box / spacing) holding n sites.
+Lattice fit_lattice(int64_t n, const Vec3& box, std::vector<Vec3> basis) {
+  Lattice l;
+  l.basis = std::move(basis);
+  const double per_cell = static_cast<double>(l.basis.size());
+  const double a0 = std::cbrt(box.x * box.y * box.z * per_cell / static_cast<double>(n));
+  for (int k = 0; k < 3; ++k) l.m[k] = std::max(1, static_cast<int>(std::floor(box[k] / a0)));
+  while (l.sites() < n) {
+    int k = 0;  // add a layer along the axis with the widest spacing
+    for (int q = 1; q < 3; ++q)
+      if (box[q] / l.m[q] > box[k] / l.m[k]) k = q;
+    ++l.m[k];
+  }
+  return l;
+}
+
+}  // namespace
+
+std::vector<Vec3> jittered_lattice(int64_t n, const Vec3& box, double dp, Random& rng) {
+  // Simple cubic sites when they are far enough apart, face-centred cubic
+  // otherwise (it reaches phi 0.74); a random subset of sites stays empty.
+  // Each particle moves by at most half the free gap, so none overlap.
+  Lattice lat = fit_lattice(n, box, {Vec3{0.5, 0.5, 0.5}});
+  if (lat.nearest(box) < dp * 1.001)
+    lat = fit_lattice(n, box, {Vec3{0.25, 0.25, 0.25}, Vec3{0.75, 0.75, 0.25}, Vec3{0.75, 0.25, 0.75},
+                               Vec3{0.25, 0.75, 0.75}});
+  const double spacing = lat.nearest(box);
   if (spacing < dp) {
     std::ostringstream o;
-    o << "cannot place " << n << " particles on a lattice in the box: the spacing " << spacing
-      << " m is below dp; phi is too high for the lattice initialiser (about 0.5 at most)";
+    o << "cannot place " << n << " particles on a lattice in the box: the closest sites are " << spacing
+      << " m apart, below dp; phi is too high for the box (an FCC lattice reaches about 0.7 in large boxes)";
     throw SceneError(o.str());
   }
-  const int64_t sites = int64_t{m[0]} * m[1] * m[2];
+  const int64_t sites = lat.sites();
   std::vector<int64_t> order(static_cast<size_t>(sites));
   for (int64_t s = 0; s < sites; ++s) order[static_cast<size_t>(s)] = s;
   for (int64_t s = sites - 1; s > 0; --s) {  // Fisher-Yates with our own generator
@@ -134,13 +168,16 @@ std::vector<Vec3> jittered_lattice(int64_t n, const Vec3& box, double dp, Random
   }
   std::sort(order.begin(), order.begin() + n);
   const double jitter = 0.5 * (spacing - dp) * 0.999;
+  const int64_t nb = static_cast<int64_t>(lat.basis.size());
   std::vector<Vec3> pos(static_cast<size_t>(n));
   for (int64_t q = 0; q < n; ++q) {
     const int64_t s = order[static_cast<size_t>(q)];
-    const int64_t idx[3] = {s % m[0], (s / m[0]) % m[1], s / (int64_t{m[0]} * m[1])};
+    const int64_t cellno = s / nb;
+    const Vec3& f = lat.basis[static_cast<size_t>(s % nb)];
+    const int64_t idx[3] = {cellno % lat.m[0], (cellno / lat.m[0]) % lat.m[1], cellno / (int64_t{lat.m[0]} * lat.m[1])};
     Vec3 p;
     for (int k = 0; k < 3; ++k) {
-      const double centre = (static_cast<double>(idx[k]) + 0.5) * box[k] / m[k];
+      const double centre = (static_cast<double>(idx[k]) + f[k]) * box[k] / lat.m[k];
       p[k] = centre + jitter / std::sqrt(3.0) * (2.0 * rng.uniform() - 1.0);
     }
     pos[static_cast<size_t>(q)] = p;

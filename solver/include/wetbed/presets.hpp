@@ -29,9 +29,10 @@ int64_t particle_count_for(double phi, const Vec3& box, double dp);
 // grid). Throws SceneError when the packing is too dense to place them.
 std::vector<Vec3> random_positions(int64_t n, const Vec3& box, double dp, Random& rng);
 
-// Simple cubic lattice sites, a random subset when there are more sites than
+// Lattice sites (simple cubic, or face-centred cubic when simple cubic sites
+// would be closer than dp), a random subset when there are more sites than
 // particles, each jittered without overlap: for phi where random insertion
-// cannot reach (up to about 0.5).
+// cannot reach.
 std::vector<Vec3> jittered_lattice(int64_t n, const Vec3& box, double dp, Random& rng);
 
 // Gaussian velocities with the given rms per component and zero mean.
