@@ -35,3 +35,9 @@ wetbed_test(test_sweep)
 target_link_libraries(test_sweep PRIVATE wetbed_sweep)
 # Hard cases (physics.md section 6): quick enough for the default suite; `ctest -L hard` runs them alone.
 wetbed_test(test_hard_cases hard)
+wetbed_test(test_store)
+# The test also opens the database file directly (schema version, WAL, a second writer).
+find_package(SQLite3 REQUIRED)
+target_link_libraries(test_store PRIVATE wetbed_store SQLite::SQLite3)
+wetbed_test(test_proto)
+target_link_libraries(test_proto PRIVATE wetbed_proto)

@@ -230,7 +230,7 @@ int cmd_keys(const std::vector<std::string>& args) {
       std::cout << " (";
       for (size_t i = 0; i < spec.choices.size(); ++i) std::cout << (i ? "|" : "") << spec.choices[i];
       std::cout << ")";
-    } else if (spec.kind != wetbed::ValueKind::Bool) {
+    } else if (spec.kind != wetbed::ValueKind::Bool && spec.kind != wetbed::ValueKind::Text) {
       std::cout << " (" << spec.min << (spec.min_open ? " < x <= " : " <= x <= ") << spec.max << ")";
     }
     std::cout << "  default " << wetbed::scene_default_text(spec.name, shown) << "  presets: " << presets << "\n";

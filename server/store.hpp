@@ -1,0 +1,310 @@
+#pragma once
+// The server's persistent job store: sweeps, jobs, leases, attempts and
+// results in SQLite (service.md, "Storage"). No gRPC in here; the gRPC layer
+// maps the exceptions below to status codes.
+//
+// The database is DATA_DIR/wetbed.sqlite, opened in WAL mode with
+// synchronous=FULL (a commit is on disk before the call returns, so nothing
+// acknowledged is lost if the process dies), a busy timeout and foreign keys.
+// Every call that changes state is one BEGIN IMMEDIATE ... COMMIT transaction
+// (rolled back on any error); reads run in one read transaction (one
+// snapshot). The schema is versioned with PRAGMA user_version; migrations are
+// applied in order, each in its own transaction.
+//
+// Times are milliseconds since the epoch passed in by the caller (the clock
+// stays outside, so tests control it). A lease is valid while now < expiry:
+// a lease whose expiry has passed is stale for heartbeat / complete / fail /
+// release even before expire_leases() has requeued its job, so the outcome
+// does not depend on when the reaper runs. The server calls expire_leases()
+// periodically (and before a long-poll lease).
+//
+// Job states and transitions:
+//   QUEUED    --lease_job-->                  LEASED   (attempts + 1, a new attempt row)
+//   LEASED    --complete_job-->               SUCCEEDED
+//   LEASED    --fail_job(retryable), attempts < max_attempts--> QUEUED
+//   LEASED    --fail_job otherwise-->         FAILED (the worker's reason)
+//   LEASED    --release_job-->                QUEUED   (attempts - 1: a give-back does not count)
+//   LEASED    --expire_leases, attempts < max_attempts--> QUEUED
+//   LEASED    --expire_leases otherwise-->    FAILED ("lease expired N times (max_attempts M)")
+//   QUEUED    --cancel_job / cancel_sweep-->  CANCELLED
+//   LEASED    --cancel_job / cancel_sweep-->  LEASED with cancel_requested: heartbeats answer
+//             cancelled; the worker's fail / release (or the lease's expiry) then -> CANCELLED;
+//             a completion that still arrives is accepted (SUCCEEDED: the work is done)
+//   FAILED | CANCELLED --retry_job-->         QUEUED   (attempts reset to 0: a fresh budget;
+//             the attempt history is kept)
+//
+// `JobRecord::attempts` counts the attempts that count against max_attempts;
+// `AttemptRecord::number` numbers every lease of a job (1, 2, ...), released
+// ones included.
+//
+// A Store is safe to use from several threads (its calls are serialized on
+// one connection); several Stores (connections, processes) on one file are
+// safe too (SQLite locking; a writer waits up to the busy timeout).
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace wetbed {
+
+// ---- errors --------------------------------------------------------------
+
+// Any store failure; thrown as is for a database error (gRPC: INTERNAL, or
+// UNAVAILABLE when `busy()`: the database stayed locked past the busy timeout).
+class StoreError : public std::runtime_error {
+ public:
+  explicit StoreError(const std::string& what, int sqlite_code = 0)
+      : std::runtime_error(what), code_(sqlite_code) {}
+  int sqlite_code() const { return code_; }
+  bool busy() const;
+
+ private:
+  int code_;
+};
+
+// No sweep / job with that id (gRPC: NOT_FOUND).
+class NotFound : public StoreError {
+ public:
+  using StoreError::StoreError;
+};
+
+// The lease id is unknown, expired, ended or superseded (gRPC: FAILED_PRECONDITION).
+// The job is unchanged.
+class StaleLease : public StoreError {
+ public:
+  using StoreError::StoreError;
+};
+
+// The operation does not apply to the job's state, e.g. retrying a job that
+// succeeded (gRPC: FAILED_PRECONDITION).
+class WrongState : public StoreError {
+ public:
+  using StoreError::StoreError;
+};
+
+// A malformed argument: a page token not from this list, a negative page
+// size, a request id reused for a different sweep file (gRPC: INVALID_ARGUMENT).
+class InvalidArgument : public StoreError {
+ public:
+  using StoreError::StoreError;
+};
+
+// ---- records -------------------------------------------------------------
+
+enum class JobState { Queued, Leased, Succeeded, Failed, Cancelled };
+
+// "QUEUED", "LEASED", "SUCCEEDED", "FAILED", "CANCELLED" (as stored).
+const char* job_state_name(JobState s);
+std::optional<JobState> parse_job_state(std::string_view name);
+bool is_terminal(JobState s);  // SUCCEEDED, FAILED, CANCELLED
+
+struct StateCounts {
+  int64_t queued = 0, leased = 0, succeeded = 0, failed = 0, cancelled = 0;
+  int64_t total() const { return queued + leased + succeeded + failed + cancelled; }
+  int64_t of(JobState s) const;
+  bool operator==(const StateCounts&) const = default;
+};
+
+struct SweepRecord {
+  int64_t id = 0;
+  std::string name;         // the sweep file's `name`
+  std::string request_id;   // "" when none was given
+  std::string source_name;  // the file name the client gave, for messages
+  std::string sweep_toml;   // the sweep file as submitted
+  std::string preset;
+  int64_t priority = 0;
+  int64_t max_attempts = 0;
+  int64_t job_count = 0;
+  int64_t created_at_ms = 0;
+  bool cancelled = false;  // cancel_sweep was called
+  StateCounts counts;      // jobs by state, at the time of the read
+};
+
+// What a worker last reported (heartbeat).
+struct Progress {
+  double sim_time = 0.0;  // simulated time reached, s
+  double t_end = 0.0;     // simulated time to reach, s (0: unknown)
+  double fraction = 0.0;  // 0..1
+  std::optional<double> slip;      // current slip estimate, m/s
+  std::optional<double> slip_sem;  // its standard error, m/s
+};
+
+struct JobRecord {
+  int64_t id = 0;
+  int64_t sweep_id = 0;
+  int64_t index = 0;       // position in the sweep's expansion
+  std::string point_json;  // the swept values, {"Bo": 5.0, "seed": 7} (keys sorted)
+  int64_t replicate = 0;
+  std::optional<int64_t> seed;  // the scene's seed, for presets that have one
+  std::string scene_toml;       // canonical scene text, defaults filled
+  std::string scene_hash;
+  int64_t priority = 0;  // the sweep's
+  JobState state = JobState::Queued;
+  int64_t attempts = 0;  // counted attempts so far
+  int64_t max_attempts = 0;  // the sweep's
+  std::string lease_id;  // the current lease ("" unless LEASED)
+  std::optional<int64_t> lease_expires_at_ms;
+  std::string worker;    // the current or last worker
+  bool cancel_requested = false;  // cancelled while leased; the worker is told
+  std::optional<Progress> progress;  // since the current / last lease
+  std::optional<int64_t> progress_at_ms;
+  std::string failure_reason;  // FAILED: why; QUEUED after a failure: the last failure
+  std::string result_path;     // SUCCEEDED: the result file, relative to the data folder
+  int64_t result_size = 0;
+  std::string result_sha256;
+  std::string summary_json;
+  std::string checkpoint_path;  // reserved for checkpointed restarts
+  std::string checkpoint_sha256;
+  int64_t created_at_ms = 0;
+  int64_t updated_at_ms = 0;
+  std::optional<int64_t> finished_at_ms;  // when it reached a terminal state
+};
+
+// Who runs a job (the lease request).
+struct WorkerInfo {
+  std::string worker;  // worker name / id
+  std::string host;
+  std::string slurm_job_id;                       // "" outside Slurm
+  std::optional<int64_t> slurm_array_task_id;     // array jobs only
+};
+
+struct AttemptRecord {
+  int64_t id = 0;
+  int64_t job_id = 0;
+  int64_t number = 0;  // 1, 2, ... per job
+  WorkerInfo worker;
+  std::string lease_id;
+  int64_t started_at_ms = 0;
+  std::optional<int64_t> ended_at_ms;
+  // "" while running; "succeeded", "failed", "released", "lease expired", "cancelled"
+  std::string outcome;
+  std::string message;  // the worker's failure reason, when there is one
+  double sim_time_covered = 0.0;  // the last reported simulated time, s
+};
+
+struct SubmitResult {
+  int64_t sweep_id = 0;
+  int64_t job_count = 0;
+  bool existing = false;  // true: the request id was seen before; nothing was created
+};
+
+struct Lease {
+  std::string lease_id;  // 32 hex digits (128 random bits)
+  int64_t expires_at_ms = 0;
+  int64_t attempt_number = 0;
+  JobRecord job;  // as leased (state LEASED)
+};
+
+struct HeartbeatReply {
+  bool cancelled = false;  // stop: the job or its sweep was cancelled
+  int64_t expires_at_ms = 0;
+};
+
+struct CancelResult {
+  int64_t cancelled = 0;  // jobs now CANCELLED (were queued)
+  int64_t requested = 0;  // leased jobs flagged: their worker is told at the next heartbeat
+};
+
+template <class T>
+struct Page {
+  std::vector<T> items;
+  std::string next_page_token;  // "" on the last page
+};
+
+// ---- the store -----------------------------------------------------------
+
+inline constexpr int64_t kSchemaVersion = 1;
+inline constexpr int64_t kDefaultPageSize = 50;
+inline constexpr int64_t kMaxPageSize = 1000;  // larger sizes are reduced to this
+inline constexpr int kBusyTimeoutMs = 5000;
+
+class Store {
+ public:
+  // Opens (creating the folder and the database if needed) DIR/wetbed.sqlite
+  // and migrates it to kSchemaVersion. Throws StoreError, also for a database
+  // whose schema is newer than this code knows.
+  static Store open(const std::filesystem::path& data_dir);
+
+  Store(Store&&) noexcept;
+  Store& operator=(Store&&) noexcept;
+  ~Store();
+
+  const std::filesystem::path& database_path() const;
+  int64_t schema_version() const;
+
+  // Parses and expands the sweep file (server/sweep.hpp; SweepError and
+  // SweepTooLarge propagate and nothing is stored), then stores the sweep and
+  // all its jobs (QUEUED) in one transaction. A non-empty request id seen
+  // before returns the first answer (existing = true) and creates nothing; the
+  // same id with a different sweep file is refused (InvalidArgument).
+  SubmitResult submit_sweep(const std::string& request_id, const std::string& sweep_toml,
+                            const std::string& source_name, int64_t max_jobs, int64_t now_ms);
+
+  // Reads. NotFound for an unknown id. Lists are in id / index order; a page
+  // token continues after the last item returned, so a list read page by page
+  // gives every item once even while other sweeps are added. page_size 0 means
+  // kDefaultPageSize; negative page sizes and foreign tokens: InvalidArgument.
+  SweepRecord get_sweep(int64_t sweep_id);
+  StateCounts count_jobs(int64_t sweep_id);
+  Page<SweepRecord> list_sweeps(int64_t page_size, const std::string& page_token);
+  Page<JobRecord> list_jobs(int64_t sweep_id, std::optional<JobState> state, int64_t page_size,
+                            const std::string& page_token);
+  JobRecord get_job(int64_t job_id);
+  std::vector<AttemptRecord> list_attempts(int64_t job_id);
+
+  // The queued job of the highest priority, oldest first (ties: sweep id, then
+  // job index), leased to the worker until now + lease_ms. nullopt when no job
+  // is queued.
+  std::optional<Lease> lease_job(const WorkerInfo& worker, int64_t now_ms, int64_t lease_ms);
+
+  // Extends the lease to now + lease_ms and stores the progress. StaleLease
+  // when the lease is not the job's current, unexpired lease.
+  HeartbeatReply heartbeat(const std::string& lease_id, const Progress& progress, int64_t now_ms,
+                           int64_t lease_ms);
+
+  // Records the result: SUCCEEDED, the attempt "succeeded". Only with the
+  // current lease, so only once (the lease ends here); StaleLease otherwise,
+  // the job unchanged.
+  JobRecord complete_job(const std::string& lease_id, const std::string& result_path, int64_t result_size,
+                         const std::string& result_sha256, const std::string& summary_json, int64_t now_ms);
+
+  // The worker could not run the job: retryable and attempts < max_attempts
+  // -> QUEUED (reason kept as the last failure), otherwise FAILED with the
+  // reason. A cancel-requested job becomes CANCELLED. StaleLease as above.
+  JobRecord fail_job(const std::string& lease_id, const std::string& reason, bool retryable, int64_t now_ms);
+
+  // The worker gives the job back unfinished (e.g. SIGTERM): QUEUED, the
+  // attempt "released", and it does not count against max_attempts. A
+  // cancel-requested job becomes CANCELLED. StaleLease as above.
+  JobRecord release_job(const std::string& lease_id, int64_t now_ms);
+
+  // Every LEASED job whose lease expired (expiry <= now): the attempt "lease
+  // expired"; requeued while attempts < max_attempts, else FAILED ("lease
+  // expired N times (max_attempts M)"); CANCELLED if a cancel was requested.
+  // Returns how many leases expired.
+  int64_t expire_leases(int64_t now_ms);
+
+  // Queued jobs -> CANCELLED at once; leased jobs flagged (see above); jobs in
+  // a terminal state are left alone. NotFound for an unknown id. Cancelling
+  // again is harmless.
+  CancelResult cancel_sweep(int64_t sweep_id, int64_t now_ms);
+  CancelResult cancel_job(int64_t job_id, int64_t now_ms);
+
+  // FAILED or CANCELLED -> QUEUED with attempts reset to 0 and the failure
+  // cleared (the attempt history stays). WrongState for other states.
+  JobRecord retry_job(int64_t job_id, int64_t now_ms);
+
+ private:
+  struct Impl;
+  explicit Store(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// A new lease id: 32 lowercase hex digits from the OS's random source.
+std::string new_lease_id();
+
+}  // namespace wetbed

@@ -1,0 +1,738 @@
+// The server's job store (server/store.hpp): submission and idempotency,
+// lease order, heartbeats, completion with the current lease only, expiry and
+// max_attempts, failure, give-back, cancellation, retry, pagination, and
+// durability across a reopen, a killed process and a second connection.
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <filesystem>
+#include <set>
+#include <thread>
+
+#include "store.hpp"
+#include "sweep.hpp"
+
+using namespace wetbed;
+namespace fs = std::filesystem;
+
+namespace {
+
+// A cheap sweep: binary-collision scenes validate in microseconds.
+std::string sweep_toml(const std::string& speeds = "[0.1, 0.2, 0.3]", int64_t priority = 0, int64_t max_attempts = 3,
+                       const std::string& name = "t") {
+  return "name = \"" + name + "\"\npriority = " + std::to_string(priority) +
+         "\nmax_attempts = " + std::to_string(max_attempts) +
+         "\n[scene]\npreset = \"binary-collision\"\n[sweep]\nnormal_speed = " + speeds + "\n";
+}
+
+const WorkerInfo kWorkerA{"worker-a", "host-a", "4242", 7};
+const WorkerInfo kWorkerB{"worker-b", "host-b", "", std::nullopt};
+constexpr int64_t kT0 = 1'700'000'000'000;  // ms since the epoch
+constexpr int64_t kLeaseMs = 30'000;
+
+class StoreTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::path(::testing::TempDir()) /
+           ("wetbed-store-" + std::string(info->name()) + "-" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  Store open() { return Store::open(dir_); }
+
+  // Submits a sweep without a request id; its id.
+  static int64_t submit(Store& s, const std::string& toml, int64_t now = kT0) {
+    return s.submit_sweep("", toml, "s.toml", 10000, now).sweep_id;
+  }
+
+  static std::vector<JobRecord> all_jobs(Store& s, int64_t sweep_id) {
+    return s.list_jobs(sweep_id, std::nullopt, kMaxPageSize, "").items;
+  }
+
+  fs::path dir_;
+};
+
+template <class F>
+std::string stale_message(F&& f) {
+  try {
+    f();
+  } catch (const StaleLease& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+// ---- submission ------------------------------------------------------------------
+
+TEST_F(StoreTest, SubmitStoresTheSweepAndOneQueuedJobPerPoint) {
+  Store s = open();
+  const SubmitResult r = s.submit_sweep("req-1", sweep_toml("[0.1, 0.2, 0.3]", 4, 2, "speeds"), "speeds.toml", 100, kT0);
+  EXPECT_FALSE(r.existing);
+  EXPECT_EQ(r.job_count, 3);
+
+  const SweepRecord sw = s.get_sweep(r.sweep_id);
+  EXPECT_EQ(sw.name, "speeds");
+  EXPECT_EQ(sw.request_id, "req-1");
+  EXPECT_EQ(sw.source_name, "speeds.toml");
+  EXPECT_EQ(sw.preset, "binary-collision");
+  EXPECT_EQ(sw.priority, 4);
+  EXPECT_EQ(sw.max_attempts, 2);
+  EXPECT_EQ(sw.job_count, 3);
+  EXPECT_EQ(sw.created_at_ms, kT0);
+  EXPECT_FALSE(sw.cancelled);
+  EXPECT_EQ(sw.sweep_toml, sweep_toml("[0.1, 0.2, 0.3]", 4, 2, "speeds"));
+  EXPECT_EQ(sw.counts, (StateCounts{3, 0, 0, 0, 0}));
+  EXPECT_EQ(s.count_jobs(r.sweep_id).queued, 3);
+
+  // The jobs are what expand_sweep makes of the file, in index order.
+  const auto expected = expand_sweep(parse_sweep(sw.sweep_toml));
+  const auto jobs = all_jobs(s, r.sweep_id);
+  ASSERT_EQ(jobs.size(), 3u);
+  const char* points[] = {R"({"normal_speed":0.1})", R"({"normal_speed":0.2})", R"({"normal_speed":0.3})"};
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    const JobRecord& j = jobs[i];
+    EXPECT_EQ(j.sweep_id, r.sweep_id);
+    EXPECT_EQ(j.index, static_cast<int64_t>(i));
+    EXPECT_EQ(j.state, JobState::Queued);
+    EXPECT_EQ(j.attempts, 0);
+    EXPECT_EQ(j.max_attempts, 2);
+    EXPECT_EQ(j.priority, 4);
+    EXPECT_EQ(j.point_json, points[i]);
+    EXPECT_EQ(j.replicate, 0);
+    EXPECT_EQ(j.scene_toml, expected[i].scene_toml);
+    EXPECT_EQ(j.scene_hash, expected[i].scene_hash);
+    EXPECT_TRUE(j.lease_id.empty());
+    EXPECT_FALSE(j.progress.has_value());
+    EXPECT_EQ(j.created_at_ms, kT0);
+    EXPECT_EQ(s.get_job(j.id).scene_hash, j.scene_hash);
+  }
+  EXPECT_THROW(s.get_sweep(r.sweep_id + 1), NotFound);
+  EXPECT_THROW(s.get_job(jobs.back().id + 1), NotFound);
+  EXPECT_THROW(s.list_jobs(r.sweep_id + 1, std::nullopt, 0, ""), NotFound);
+}
+
+TEST_F(StoreTest, ARepeatedRequestIdReturnsTheFirstAnswerAndCreatesNothing) {
+  Store s = open();
+  const SubmitResult first = s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0);
+  const SubmitResult again = s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0 + 5);
+  EXPECT_TRUE(again.existing);
+  EXPECT_EQ(again.sweep_id, first.sweep_id);
+  EXPECT_EQ(again.job_count, 3);
+  // The same id with another file is a client bug, not a retry.
+  EXPECT_THROW(s.submit_sweep("req-1", sweep_toml("[0.5]"), "s.toml", 100, kT0), InvalidArgument);
+  EXPECT_EQ(s.list_sweeps(0, "").items.size(), 1u);
+  EXPECT_EQ(all_jobs(s, first.sweep_id).size(), 3u);
+  // Another id, or none, is a new sweep.
+  EXPECT_NE(s.submit_sweep("req-2", sweep_toml(), "s.toml", 100, kT0).sweep_id, first.sweep_id);
+  EXPECT_FALSE(s.submit_sweep("", sweep_toml(), "s.toml", 100, kT0).existing);
+  EXPECT_FALSE(s.submit_sweep("", sweep_toml(), "s.toml", 100, kT0).existing);
+  EXPECT_EQ(s.list_sweeps(0, "").items.size(), 4u);
+}
+
+TEST_F(StoreTest, AnInvalidSweepStoresNothing) {
+  Store s = open();
+  EXPECT_THROW(s.submit_sweep("req-1", "name = \n", "bad.toml", 100, kT0), SweepError);
+  EXPECT_THROW(s.submit_sweep("req-1", sweep_toml("[0.1, -1e9]"), "bad.toml", 100, kT0), SweepError);
+  EXPECT_THROW(s.submit_sweep("req-1", sweep_toml("[0.1, 0.2, 0.3]"), "big.toml", 2, kT0), SweepTooLarge);
+  try {
+    s.submit_sweep("req-1", "name = \"x\"\n[scene]\npreset = \"binary-collision\"\nphi = 0.1\n", "bad.toml", 100, kT0);
+    ADD_FAILURE() << "expected a SweepError";
+  } catch (const SweepError& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.toml"), std::string::npos) << e.what();
+  }
+  EXPECT_TRUE(s.list_sweeps(0, "").items.empty());
+  EXPECT_FALSE(s.lease_job(kWorkerA, kT0, kLeaseMs).has_value());
+  // The refused request id was not used up.
+  EXPECT_FALSE(s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0).existing);
+}
+
+// ---- leasing ---------------------------------------------------------------------
+
+TEST_F(StoreTest, LeasesGoByPriorityThenSweepThenIndex) {
+  Store s = open();
+  const int64_t low1 = submit(s, sweep_toml("[0.1, 0.2]", 0));
+  const int64_t high = submit(s, sweep_toml("[0.1, 0.2, 0.3]", 5));
+  const int64_t low2 = submit(s, sweep_toml("[0.1]", 0));
+  const int64_t negative = submit(s, sweep_toml("[0.1]", -3));
+  std::vector<std::pair<int64_t, int64_t>> order;  // (sweep, index)
+  for (int i = 0; i < 7; ++i) {
+    const auto l = s.lease_job(kWorkerA, kT0 + i, kLeaseMs);
+    ASSERT_TRUE(l.has_value()) << i;
+    order.emplace_back(l->job.sweep_id, l->job.index);
+  }
+  const std::vector<std::pair<int64_t, int64_t>> expected = {
+      {high, 0}, {high, 1}, {high, 2}, {low1, 0}, {low1, 1}, {low2, 0}, {negative, 0}};
+  EXPECT_EQ(order, expected);
+  EXPECT_FALSE(s.lease_job(kWorkerA, kT0 + 10, kLeaseMs).has_value());
+}
+
+TEST_F(StoreTest, LeaseHeartbeatCompleteRecordsEverything) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml());
+  const auto lease = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(lease.has_value());
+  EXPECT_EQ(lease->lease_id.size(), 32u);
+  EXPECT_EQ(lease->lease_id.find_first_not_of("0123456789abcdef"), std::string::npos);
+  EXPECT_EQ(lease->expires_at_ms, kT0 + kLeaseMs);
+  EXPECT_EQ(lease->attempt_number, 1);
+  EXPECT_EQ(lease->job.state, JobState::Leased);
+  EXPECT_EQ(lease->job.attempts, 1);
+  EXPECT_EQ(lease->job.lease_id, lease->lease_id);
+  EXPECT_EQ(lease->job.worker, "worker-a");
+  EXPECT_EQ(lease->job.index, 0);
+  EXPECT_EQ(s.count_jobs(sweep), (StateCounts{2, 1, 0, 0, 0}));
+
+  // Heartbeats carry progress and push the expiry out: still valid past the first expiry.
+  const Progress p1{0.5, 2.0, 0.25, 0.31, 0.02};
+  HeartbeatReply hb = s.heartbeat(lease->lease_id, p1, kT0 + 20'000, kLeaseMs);
+  EXPECT_FALSE(hb.cancelled);
+  EXPECT_EQ(hb.expires_at_ms, kT0 + 20'000 + kLeaseMs);
+  const Progress p2{1.0, 2.0, 0.5, std::nullopt, std::nullopt};
+  hb = s.heartbeat(lease->lease_id, p2, kT0 + 40'000, kLeaseMs);
+  EXPECT_EQ(hb.expires_at_ms, kT0 + 40'000 + kLeaseMs);
+  EXPECT_EQ(s.expire_leases(kT0 + 45'000), 0);
+  JobRecord j = s.get_job(lease->job.id);
+  ASSERT_TRUE(j.progress.has_value());
+  EXPECT_EQ(j.progress->sim_time, 1.0);
+  EXPECT_EQ(j.progress->t_end, 2.0);
+  EXPECT_EQ(j.progress->fraction, 0.5);
+  EXPECT_FALSE(j.progress->slip.has_value());
+  EXPECT_EQ(j.progress_at_ms, kT0 + 40'000);
+  EXPECT_EQ(j.lease_expires_at_ms, kT0 + 40'000 + kLeaseMs);
+
+  j = s.complete_job(lease->lease_id, "results/1.h5", 12345, std::string(64, 'a'), R"({"restitution":0.9})",
+                     kT0 + 50'000);
+  EXPECT_EQ(j.state, JobState::Succeeded);
+  EXPECT_EQ(j.result_path, "results/1.h5");
+  EXPECT_EQ(j.result_size, 12345);
+  EXPECT_EQ(j.result_sha256, std::string(64, 'a'));
+  EXPECT_EQ(j.summary_json, R"({"restitution":0.9})");
+  EXPECT_EQ(j.finished_at_ms, kT0 + 50'000);
+  EXPECT_TRUE(j.lease_id.empty());
+  EXPECT_EQ(s.get_job(j.id).result_sha256, std::string(64, 'a'));
+  EXPECT_EQ(s.count_jobs(sweep), (StateCounts{2, 0, 1, 0, 0}));
+
+  const auto attempts = s.list_attempts(j.id);
+  ASSERT_EQ(attempts.size(), 1u);
+  const AttemptRecord& a = attempts[0];
+  EXPECT_EQ(a.number, 1);
+  EXPECT_EQ(a.worker.worker, "worker-a");
+  EXPECT_EQ(a.worker.host, "host-a");
+  EXPECT_EQ(a.worker.slurm_job_id, "4242");
+  EXPECT_EQ(a.worker.slurm_array_task_id, 7);
+  EXPECT_EQ(a.lease_id, lease->lease_id);
+  EXPECT_EQ(a.started_at_ms, kT0);
+  EXPECT_EQ(a.ended_at_ms, kT0 + 50'000);
+  EXPECT_EQ(a.outcome, "succeeded");
+  EXPECT_EQ(a.sim_time_covered, 1.0);
+}
+
+TEST_F(StoreTest, ACompletionTwiceIsRefusedAndTheFirstResultStays) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1]"));
+  const auto lease = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(lease.has_value());
+  s.complete_job(lease->lease_id, "first.h5", 1, "aa", "{}", kT0 + 1);
+  const std::string msg = stale_message([&] { s.complete_job(lease->lease_id, "second.h5", 2, "bb", "{}", kT0 + 2); });
+  EXPECT_NE(msg.find("no longer current: succeeded"), std::string::npos) << msg;
+  EXPECT_THROW(s.heartbeat(lease->lease_id, {}, kT0 + 3, kLeaseMs), StaleLease);
+  EXPECT_THROW(s.fail_job(lease->lease_id, "x", true, kT0 + 3), StaleLease);
+  EXPECT_THROW(s.release_job(lease->lease_id, kT0 + 3), StaleLease);
+  const JobRecord j = s.get_job(lease->job.id);
+  EXPECT_EQ(j.state, JobState::Succeeded);
+  EXPECT_EQ(j.result_path, "first.h5");
+  EXPECT_EQ(j.result_sha256, "aa");
+  EXPECT_EQ(s.list_attempts(j.id).size(), 1u);
+  EXPECT_EQ(stale_message([&] { s.heartbeat("0123", {}, kT0, kLeaseMs); }), "unknown lease '0123'");
+}
+
+TEST_F(StoreTest, AStaleLeaseIsRefusedAndOnlyTheNewLeaseCompletes) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1]"));
+  const auto old_lease = s.lease_job(kWorkerA, kT0, 1000);
+  ASSERT_TRUE(old_lease.has_value());
+  // Past its expiry the lease is stale even before the reaper ran.
+  EXPECT_NE(stale_message([&] { s.heartbeat(old_lease->lease_id, {}, kT0 + 1000, 1000); }).find("expired"),
+            std::string::npos);
+  EXPECT_EQ(s.get_job(old_lease->job.id).state, JobState::Leased);
+  EXPECT_EQ(s.expire_leases(kT0 + 1000), 1);
+  EXPECT_EQ(s.get_job(old_lease->job.id).state, JobState::Queued);
+  EXPECT_EQ(s.get_job(old_lease->job.id).failure_reason, "lease expired");
+
+  const auto new_lease = s.lease_job(kWorkerB, kT0 + 2000, kLeaseMs);
+  ASSERT_TRUE(new_lease.has_value());
+  EXPECT_EQ(new_lease->job.id, old_lease->job.id);
+  EXPECT_NE(new_lease->lease_id, old_lease->lease_id);
+  EXPECT_EQ(new_lease->attempt_number, 2);
+  EXPECT_EQ(new_lease->job.attempts, 2);
+
+  // The old worker comes back: refused, the job untouched.
+  EXPECT_THROW(s.heartbeat(old_lease->lease_id, {9, 9, 1, 0, 0}, kT0 + 2500, kLeaseMs), StaleLease);
+  EXPECT_THROW(s.complete_job(old_lease->lease_id, "old.h5", 1, "old", "{}", kT0 + 2500), StaleLease);
+  EXPECT_THROW(s.fail_job(old_lease->lease_id, "old", false, kT0 + 2500), StaleLease);
+  JobRecord j = s.get_job(new_lease->job.id);
+  EXPECT_EQ(j.state, JobState::Leased);
+  EXPECT_EQ(j.lease_id, new_lease->lease_id);
+  EXPECT_EQ(j.worker, "worker-b");
+  EXPECT_FALSE(j.progress.has_value());
+
+  EXPECT_FALSE(s.heartbeat(new_lease->lease_id, {}, kT0 + 3000, kLeaseMs).cancelled);
+  j = s.complete_job(new_lease->lease_id, "new.h5", 2, "new", "{}", kT0 + 4000);
+  EXPECT_EQ(j.state, JobState::Succeeded);
+  EXPECT_EQ(j.result_path, "new.h5");
+  EXPECT_THROW(s.complete_job(old_lease->lease_id, "old.h5", 1, "old", "{}", kT0 + 5000), StaleLease);
+  EXPECT_EQ(s.get_job(j.id).result_sha256, "new");
+
+  const auto attempts = s.list_attempts(j.id);
+  ASSERT_EQ(attempts.size(), 2u);
+  EXPECT_EQ(attempts[0].outcome, "lease expired");
+  EXPECT_EQ(attempts[0].worker.worker, "worker-a");
+  EXPECT_EQ(attempts[0].ended_at_ms, kT0 + 1000);
+  EXPECT_EQ(attempts[1].outcome, "succeeded");
+  EXPECT_EQ(attempts[1].worker.worker, "worker-b");
+  EXPECT_FALSE(attempts[1].worker.slurm_array_task_id.has_value());
+}
+
+TEST_F(StoreTest, ExpiringUntilMaxAttemptsFailsTheJobWithTheReason) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1]", 0, 3));
+  int64_t now = kT0;
+  for (int attempt = 1; attempt <= 3; ++attempt) {
+    const auto l = s.lease_job(kWorkerA, now, 1000);
+    ASSERT_TRUE(l.has_value()) << attempt;
+    EXPECT_EQ(l->job.attempts, attempt);
+    EXPECT_EQ(s.expire_leases(now + 999), 0);  // not yet
+    now += 1000;
+    EXPECT_EQ(s.expire_leases(now), 1);
+    EXPECT_EQ(s.expire_leases(now), 0);  // once
+  }
+  const JobRecord j = all_jobs(s, sweep).at(0);
+  EXPECT_EQ(j.state, JobState::Failed);
+  EXPECT_EQ(j.failure_reason, "lease expired 3 times (max_attempts 3)");
+  EXPECT_EQ(j.finished_at_ms, now);
+  EXPECT_FALSE(s.lease_job(kWorkerA, now, 1000).has_value());
+  EXPECT_EQ(s.count_jobs(sweep), (StateCounts{0, 0, 0, 1, 0}));
+  const auto attempts = s.list_attempts(j.id);
+  ASSERT_EQ(attempts.size(), 3u);
+  for (const auto& a : attempts) EXPECT_EQ(a.outcome, "lease expired");
+}
+
+TEST_F(StoreTest, RetryableFailuresRequeueUntilMaxAttemptsOthersFailAtOnce) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1, 0.2]", 0, 2));
+  // Job 0: retryable, twice.
+  auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  const int64_t job0 = l->job.id;
+  JobRecord j = s.fail_job(l->lease_id, "node lost", true, kT0 + 1);
+  EXPECT_EQ(j.state, JobState::Queued);
+  EXPECT_EQ(j.attempts, 1);
+  EXPECT_EQ(j.failure_reason, "node lost");
+  EXPECT_TRUE(j.lease_id.empty());
+  l = s.lease_job(kWorkerA, kT0 + 2, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.id, job0);  // back in its place: first again
+  j = s.fail_job(l->lease_id, "node lost", true, kT0 + 3);
+  EXPECT_EQ(j.state, JobState::Failed);
+  EXPECT_EQ(j.failure_reason, "node lost (attempt 2 of max_attempts 2)");
+  // Job 1: a solver error is not retried.
+  l = s.lease_job(kWorkerA, kT0 + 4, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.index, 1);
+  j = s.fail_job(l->lease_id, "NaN in velocity of particle 3 at step 17", false, kT0 + 5);
+  EXPECT_EQ(j.state, JobState::Failed);
+  EXPECT_EQ(j.attempts, 1);
+  EXPECT_EQ(j.failure_reason, "NaN in velocity of particle 3 at step 17");
+  EXPECT_EQ(s.list_attempts(j.id).at(0).message, "NaN in velocity of particle 3 at step 17");
+  EXPECT_EQ(s.list_attempts(j.id).at(0).outcome, "failed");
+  EXPECT_EQ(s.count_jobs(sweep), (StateCounts{0, 0, 0, 2, 0}));
+  EXPECT_FALSE(s.lease_job(kWorkerA, kT0 + 6, kLeaseMs).has_value());
+}
+
+TEST_F(StoreTest, AGiveBackDoesNotCountAgainstMaxAttempts) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1]", 0, 1));
+  int64_t job = 0;
+  for (int i = 1; i <= 3; ++i) {
+    const auto l = s.lease_job(kWorkerA, kT0 + i, kLeaseMs);
+    ASSERT_TRUE(l.has_value()) << i;
+    EXPECT_EQ(l->attempt_number, i);
+    EXPECT_EQ(l->job.attempts, 1);
+    const JobRecord j = s.release_job(l->lease_id, kT0 + i);
+    EXPECT_EQ(j.state, JobState::Queued);
+    EXPECT_EQ(j.attempts, 0);
+    job = j.id;
+  }
+  // The one counted attempt is still there: its expiry fails the job.
+  const auto l = s.lease_job(kWorkerA, kT0 + 10, 100);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(s.expire_leases(kT0 + 110), 1);
+  const JobRecord j = s.get_job(job);
+  EXPECT_EQ(j.state, JobState::Failed);
+  EXPECT_EQ(j.failure_reason, "lease expired 1 time (max_attempts 1)");
+  const auto attempts = s.list_attempts(job);
+  ASSERT_EQ(attempts.size(), 4u);
+  EXPECT_EQ(attempts[0].outcome, "released");
+  EXPECT_EQ(attempts[2].outcome, "released");
+  EXPECT_EQ(attempts[3].outcome, "lease expired");
+}
+
+// ---- cancel and retry -------------------------------------------------------------
+
+TEST_F(StoreTest, CancellingAQueuedJobIsImmediateALeasedOneReachesItsWorker) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1, 0.2, 0.3]"));
+  const auto jobs = all_jobs(s, sweep);
+  // Queued: cancelled at once, never leased.
+  EXPECT_EQ(s.cancel_job(jobs[0].id, kT0 + 1).cancelled, 1);
+  EXPECT_EQ(s.get_job(jobs[0].id).state, JobState::Cancelled);
+  auto l = s.lease_job(kWorkerA, kT0 + 2, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.id, jobs[1].id);
+  // Leased: flagged; the heartbeat says so; the worker's report ends it.
+  const CancelResult c = s.cancel_job(jobs[1].id, kT0 + 3);
+  EXPECT_EQ(c.cancelled, 0);
+  EXPECT_EQ(c.requested, 1);
+  EXPECT_EQ(s.get_job(jobs[1].id).state, JobState::Leased);
+  EXPECT_TRUE(s.get_job(jobs[1].id).cancel_requested);
+  EXPECT_TRUE(s.heartbeat(l->lease_id, {}, kT0 + 4, kLeaseMs).cancelled);
+  JobRecord j = s.fail_job(l->lease_id, "cancelled by the server", true, kT0 + 5);
+  EXPECT_EQ(j.state, JobState::Cancelled);
+  EXPECT_EQ(s.list_attempts(j.id).at(0).outcome, "cancelled");
+  // Terminal jobs are left alone.
+  EXPECT_EQ(s.cancel_job(jobs[1].id, kT0 + 6).cancelled + s.cancel_job(jobs[1].id, kT0 + 6).requested, 0);
+  EXPECT_THROW(s.cancel_job(jobs.back().id + 100, kT0), NotFound);
+  // The third job is still queued and leasable.
+  l = s.lease_job(kWorkerA, kT0 + 7, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.id, jobs[2].id);
+  EXPECT_EQ(s.count_jobs(sweep), (StateCounts{0, 1, 0, 0, 2}));
+}
+
+TEST_F(StoreTest, CancellingASweepCancelsQueuedJobsAndTellsLeasedOnes) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1, 0.2, 0.3, 0.4]"));
+  const int64_t other = submit(s, sweep_toml("[0.1]"));
+  const auto a = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  const auto b = s.lease_job(kWorkerB, kT0, 1000);
+  ASSERT_TRUE(a && b);
+  const CancelResult c = s.cancel_sweep(sweep, kT0 + 10);
+  EXPECT_EQ(c.cancelled, 2);
+  EXPECT_EQ(c.requested, 2);
+  EXPECT_TRUE(s.get_sweep(sweep).cancelled);
+  EXPECT_EQ(s.count_jobs(sweep), (StateCounts{0, 2, 0, 0, 2}));
+  EXPECT_TRUE(s.heartbeat(a->lease_id, {}, kT0 + 20, kLeaseMs).cancelled);
+  EXPECT_EQ(s.release_job(a->lease_id, kT0 + 30).state, JobState::Cancelled);
+  // A cancelled job whose worker vanished: its expiry cancels it, no requeue.
+  EXPECT_EQ(s.expire_leases(kT0 + 1000), 1);
+  EXPECT_EQ(s.get_job(b->job.id).state, JobState::Cancelled);
+  EXPECT_EQ(s.count_jobs(sweep), (StateCounts{0, 0, 0, 0, 4}));
+  // Only the other sweep is left to lease.
+  const auto next = s.lease_job(kWorkerA, kT0 + 2000, kLeaseMs);
+  ASSERT_TRUE(next.has_value());
+  EXPECT_EQ(next->job.sweep_id, other);
+  EXPECT_FALSE(s.lease_job(kWorkerA, kT0 + 2000, kLeaseMs).has_value());
+  const CancelResult again = s.cancel_sweep(sweep, kT0 + 3000);
+  EXPECT_EQ(again.cancelled + again.requested, 0);
+  EXPECT_THROW(s.cancel_sweep(other + 1, kT0), NotFound);
+}
+
+TEST_F(StoreTest, RetryRequeuesFailedAndCancelledJobsWithAFreshBudget) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1, 0.2, 0.3]", 0, 1));
+  const auto jobs = all_jobs(s, sweep);
+  auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  s.fail_job(l->lease_id, "bad", false, kT0 + 1);
+  s.cancel_job(jobs[1].id, kT0 + 2);
+  JobRecord j = s.retry_job(jobs[0].id, kT0 + 3);
+  EXPECT_EQ(j.state, JobState::Queued);
+  EXPECT_EQ(j.attempts, 0);
+  EXPECT_TRUE(j.failure_reason.empty());
+  EXPECT_FALSE(j.finished_at_ms.has_value());
+  EXPECT_EQ(s.retry_job(jobs[1].id, kT0 + 3).state, JobState::Queued);
+  EXPECT_THROW(s.retry_job(jobs[2].id, kT0 + 3), WrongState);  // queued
+  EXPECT_THROW(s.retry_job(jobs[2].id + 100, kT0 + 3), NotFound);
+  l = s.lease_job(kWorkerA, kT0 + 4, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.id, jobs[0].id);
+  EXPECT_EQ(l->attempt_number, 2);  // the history is kept
+  EXPECT_THROW(s.retry_job(jobs[0].id, kT0 + 5), WrongState);  // leased
+  s.complete_job(l->lease_id, "r.h5", 1, "x", "{}", kT0 + 5);
+  EXPECT_THROW(s.retry_job(jobs[0].id, kT0 + 6), WrongState);  // succeeded
+  EXPECT_EQ(s.get_job(jobs[0].id).state, JobState::Succeeded);
+}
+
+// ---- lists -------------------------------------------------------------------------
+
+TEST_F(StoreTest, PagesCoverEveryItemExactlyOnce) {
+  Store s = open();
+  std::vector<int64_t> sweeps;
+  for (int i = 0; i < 7; ++i) sweeps.push_back(submit(s, sweep_toml("[0.1]")));
+
+  std::vector<int64_t> seen;
+  std::string token;
+  int pages = 0;
+  do {
+    const Page<SweepRecord> page = s.list_sweeps(3, token);
+    EXPECT_LE(page.items.size(), 3u);
+    for (const auto& sw : page.items) {
+      seen.push_back(sw.id);
+      EXPECT_EQ(sw.counts.queued, 1);
+    }
+    token = page.next_page_token;
+    // A sweep added while paging comes after the ones already listed.
+    if (pages == 0) sweeps.push_back(submit(s, sweep_toml("[0.1]")));
+    ++pages;
+  } while (!token.empty() && pages < 10);
+  EXPECT_EQ(seen, sweeps);
+  EXPECT_EQ(pages, 3);
+  EXPECT_EQ(s.list_sweeps(0, "").items.size(), 8u);  // 0: the default size
+  EXPECT_TRUE(s.list_sweeps(8, "").next_page_token.empty());
+
+  // Jobs: 40 of them, and a state filter.
+  const int64_t big = submit(s, sweep_toml("{ linspace = [0.1, 0.5, 40] }"));
+  // Lease the 8 one-job sweeps and the first 3 jobs of the big one.
+  for (int i = 0; i < 11; ++i) ASSERT_TRUE(s.lease_job(kWorkerA, kT0, kLeaseMs).has_value());
+  const std::vector<std::pair<std::optional<JobState>, size_t>> cases = {
+      {std::nullopt, 40}, {JobState::Queued, 37}, {JobState::Leased, 3}, {JobState::Succeeded, 0}};
+  for (const auto& [state, count] : cases) {
+    std::set<int64_t> ids;
+    std::vector<int64_t> indices;
+    token.clear();
+    int n = 0;
+    do {
+      const Page<JobRecord> page = s.list_jobs(big, state, 7, token);
+      for (const auto& j : page.items) {
+        EXPECT_TRUE(ids.insert(j.id).second) << "job " << j.id << " listed twice";
+        indices.push_back(j.index);
+        if (state) {
+          EXPECT_EQ(j.state, *state);
+        }
+      }
+      token = page.next_page_token;
+    } while (!token.empty() && ++n < 20);
+    EXPECT_EQ(ids.size(), count) << (state ? job_state_name(*state) : "all");
+    EXPECT_TRUE(std::is_sorted(indices.begin(), indices.end()));
+  }
+  // Tokens are checked: only the list (and filter) that issued one takes it.
+  const std::string jobs_token = s.list_jobs(big, std::nullopt, 7, "").next_page_token;
+  const std::string sweeps_token = s.list_sweeps(2, "").next_page_token;
+  ASSERT_FALSE(jobs_token.empty());
+  EXPECT_EQ(s.list_jobs(big, std::nullopt, 7, jobs_token).items.at(0).index, 7);
+  EXPECT_THROW(s.list_jobs(big, JobState::Queued, 7, jobs_token), InvalidArgument);
+  EXPECT_THROW(s.list_jobs(big, std::nullopt, 7, sweeps_token), InvalidArgument);
+  EXPECT_THROW(s.list_sweeps(2, jobs_token), InvalidArgument);
+  EXPECT_THROW(s.list_sweeps(2, "zz"), InvalidArgument);
+  EXPECT_THROW(s.list_sweeps(2, "abc"), InvalidArgument);
+  EXPECT_THROW(s.list_sweeps(-1, ""), InvalidArgument);
+}
+
+// ---- durability ----------------------------------------------------------------------
+
+TEST_F(StoreTest, ReopeningTheStoreKeepsEverything) {
+  int64_t sweep = 0;
+  std::string running_lease;
+  std::vector<JobRecord> before;
+  {
+    Store s = open();
+    sweep = s.submit_sweep("req-1", sweep_toml("[0.1, 0.2, 0.3]"), "s.toml", 100, kT0).sweep_id;
+    const auto a = s.lease_job(kWorkerA, kT0, kLeaseMs);
+    const auto b = s.lease_job(kWorkerA, kT0, kLeaseMs);
+    const auto c = s.lease_job(kWorkerB, kT0, kLeaseMs);
+    ASSERT_TRUE(a && b && c);
+    s.heartbeat(a->lease_id, {0.5, 1.0, 0.5, 0.2, 0.01}, kT0 + 10, kLeaseMs);
+    s.complete_job(a->lease_id, "a.h5", 10, "sha-a", R"({"x":1})", kT0 + 20);
+    s.fail_job(b->lease_id, "bad", false, kT0 + 30);
+    s.heartbeat(c->lease_id, {0.25, 1.0, 0.25, std::nullopt, std::nullopt}, kT0 + 40, kLeaseMs);
+    running_lease = c->lease_id;
+    before = all_jobs(s, sweep);
+  }  // closed
+  Store s = open();
+  EXPECT_EQ(s.schema_version(), kSchemaVersion);
+  const SweepRecord sw = s.get_sweep(sweep);
+  EXPECT_EQ(sw.request_id, "req-1");
+  EXPECT_EQ(sw.counts, (StateCounts{0, 1, 1, 1, 0}));
+  const auto after = all_jobs(s, sweep);
+  ASSERT_EQ(after.size(), before.size());
+  for (size_t i = 0; i < after.size(); ++i) {
+    EXPECT_EQ(after[i].state, before[i].state);
+    EXPECT_EQ(after[i].attempts, before[i].attempts);
+    EXPECT_EQ(after[i].lease_id, before[i].lease_id);
+    EXPECT_EQ(after[i].lease_expires_at_ms, before[i].lease_expires_at_ms);
+    EXPECT_EQ(after[i].result_path, before[i].result_path);
+    EXPECT_EQ(after[i].result_sha256, before[i].result_sha256);
+    EXPECT_EQ(after[i].summary_json, before[i].summary_json);
+    EXPECT_EQ(after[i].failure_reason, before[i].failure_reason);
+    EXPECT_EQ(after[i].scene_toml, before[i].scene_toml);
+    EXPECT_EQ(after[i].progress.has_value(), before[i].progress.has_value());
+    EXPECT_EQ(s.list_attempts(after[i].id).size(), 1u);
+  }
+  EXPECT_EQ(after[0].result_sha256, "sha-a");
+  EXPECT_EQ(after[1].failure_reason, "bad");
+  EXPECT_EQ(after[2].progress->sim_time, 0.25);
+  // The idempotency record and the running lease survive too.
+  EXPECT_TRUE(s.submit_sweep("req-1", sweep_toml("[0.1, 0.2, 0.3]"), "s.toml", 100, kT0).existing);
+  EXPECT_FALSE(s.heartbeat(running_lease, {}, kT0 + 50, kLeaseMs).cancelled);
+  EXPECT_EQ(s.complete_job(running_lease, "c.h5", 3, "sha-c", "{}", kT0 + 60).state, JobState::Succeeded);
+}
+
+TEST_F(StoreTest, AKilledProcessLosesNothingItAcknowledged) {
+  { Store s = open(); }  // create it here, so the child only writes
+  const pid_t child = ::fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    // Every call below has returned (been acknowledged) before the kill.
+    try {
+      Store s = Store::open(dir_);
+      s.submit_sweep("req-k", sweep_toml("[0.1, 0.2]"), "s.toml", 100, kT0);
+      const auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+      if (l) s.complete_job(l->lease_id, "k.h5", 5, "sha-k", "{}", kT0 + 1);
+    } catch (...) {
+      ::_exit(3);
+    }
+    // Reopened so that a connection is open at the kill (no clean close).
+    Store* open_at_kill = new Store(Store::open(dir_));
+    open_at_kill->lease_job(kWorkerB, kT0 + 2, kLeaseMs);
+    ::kill(::getpid(), SIGKILL);
+    ::_exit(4);
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL) << "child status " << status;
+  Store s = open();
+  const auto sweeps = s.list_sweeps(0, "").items;
+  ASSERT_EQ(sweeps.size(), 1u);
+  EXPECT_EQ(sweeps[0].request_id, "req-k");
+  EXPECT_EQ(sweeps[0].counts, (StateCounts{0, 1, 1, 0, 0}));
+  const auto jobs = all_jobs(s, sweeps[0].id);
+  EXPECT_EQ(jobs.at(0).result_sha256, "sha-k");
+  EXPECT_EQ(jobs.at(1).worker, "worker-b");
+}
+
+TEST_F(StoreTest, TheSchemaIsVersionedAndTheDatabaseInWalMode) {
+  { Store s = open(); EXPECT_EQ(s.schema_version(), kSchemaVersion); }
+  const std::string path = (dir_ / "wetbed.sqlite").string();
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  const auto one = [&](const char* sql) {
+    sqlite3_stmt* st = nullptr;
+    EXPECT_EQ(sqlite3_prepare_v2(db, sql, -1, &st, nullptr), SQLITE_OK) << sql;
+    std::string v;
+    if (sqlite3_step(st) == SQLITE_ROW) v = reinterpret_cast<const char*>(sqlite3_column_text(st, 0));
+    sqlite3_finalize(st);
+    return v;
+  };
+  EXPECT_EQ(one("PRAGMA user_version"), std::to_string(kSchemaVersion));
+  EXPECT_EQ(one("PRAGMA journal_mode"), "wal");  // WAL is a property of the file
+  EXPECT_EQ(one("SELECT group_concat(name, ',') FROM (SELECT name FROM sqlite_master WHERE type = 'table' "
+                "AND name NOT LIKE 'sqlite_%' ORDER BY name)"),
+            "attempts,jobs,sweeps");
+  // A database from a newer server is refused, not migrated down or misread.
+  ASSERT_EQ(sqlite3_exec(db, "PRAGMA user_version = 99", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(db);
+  try {
+    open();
+    ADD_FAILURE() << "a newer schema was accepted";
+  } catch (const StoreError& e) {
+    EXPECT_NE(std::string(e.what()).find("schema version 99 is newer"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(StoreTest, ASecondConnectionReadsWhileAnotherWrites) {
+  Store a = open();
+  const int64_t sweep = submit(a, sweep_toml());
+  Store b = open();
+  EXPECT_EQ(b.get_sweep(sweep).counts.queued, 3);
+  const auto l = a.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(b.get_job(l->job.id).state, JobState::Leased);  // committed writes are seen
+  // A write transaction held open elsewhere: readers go on (WAL) and see the last commit.
+  sqlite3* raw = nullptr;
+  ASSERT_EQ(sqlite3_open(a.database_path().c_str(), &raw), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(raw, "BEGIN IMMEDIATE; UPDATE sweeps SET name = 'changed';", nullptr, nullptr, nullptr),
+            SQLITE_OK);
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(b.get_sweep(sweep).name, "t");
+  EXPECT_EQ(a.list_jobs(sweep, JobState::Queued, 0, "").items.size(), 2u);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(1));  // did not wait for the lock
+  ASSERT_EQ(sqlite3_exec(raw, "ROLLBACK", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(raw);
+  EXPECT_EQ(b.get_sweep(sweep).name, "t");
+}
+
+TEST_F(StoreTest, AWriterWaitsForAnotherConnectionsTransaction) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1]"));
+  sqlite3* raw = nullptr;
+  ASSERT_EQ(sqlite3_open(s.database_path().c_str(), &raw), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(raw, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK);
+  std::thread holder([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    sqlite3_exec(raw, "COMMIT", nullptr, nullptr, nullptr);
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  std::optional<Lease> l;
+  EXPECT_NO_THROW(l = s.lease_job(kWorkerA, kT0, kLeaseMs));  // waits (busy timeout), then succeeds
+  const auto waited = std::chrono::steady_clock::now() - t0;
+  holder.join();
+  sqlite3_close(raw);
+  EXPECT_TRUE(l.has_value());
+  EXPECT_GE(waited, std::chrono::milliseconds(200));
+}
+
+TEST_F(StoreTest, TwoThreadsWithTheirOwnConnectionsNeverLeaseTheSameJob) {
+  constexpr int kJobs = 60;
+  int64_t sweep = 0;
+  {
+    Store s = open();
+    sweep = submit(s, sweep_toml("{ linspace = [0.1, 0.5, " + std::to_string(kJobs) + "] }"));
+  }
+  std::vector<int64_t> got[2];
+  std::atomic<int> errors{0};
+  std::atomic<bool> go{false};
+  const auto lease_all = [&](int t) {
+    try {
+      Store s = Store::open(dir_);
+      const WorkerInfo w{"w" + std::to_string(t), "h", "", std::nullopt};
+      while (!go) std::this_thread::yield();
+      while (auto l = s.lease_job(w, kT0, kLeaseMs)) got[t].push_back(l->job.id);
+    } catch (const std::exception& e) {
+      ++errors;
+      ADD_FAILURE() << "thread " << t << ": " << e.what();
+    }
+  };
+  std::thread t0(lease_all, 0), t1(lease_all, 1);
+  go = true;
+  t0.join();
+  t1.join();
+  EXPECT_EQ(errors, 0);
+  std::set<int64_t> all(got[0].begin(), got[0].end());
+  all.insert(got[1].begin(), got[1].end());
+  EXPECT_EQ(all.size(), got[0].size() + got[1].size()) << "a job was leased twice";
+  EXPECT_EQ(all.size(), static_cast<size_t>(kJobs));
+  Store s = open();
+  EXPECT_EQ(s.count_jobs(sweep).leased, kJobs);
+  for (const auto& j : all_jobs(s, sweep)) EXPECT_EQ(s.list_attempts(j.id).size(), 1u);
+}
+
+TEST(StoreLeaseId, IsRandomHex) {
+  std::set<std::string> ids;
+  for (int i = 0; i < 100; ++i) {
+    const std::string id = new_lease_id();
+    EXPECT_EQ(id.size(), 32u);
+    EXPECT_EQ(id.find_first_not_of("0123456789abcdef"), std::string::npos) << id;
+    ids.insert(id);
+  }
+  EXPECT_EQ(ids.size(), 100u);
+}
