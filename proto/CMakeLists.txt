@@ -34,9 +34,14 @@ else()
 endif()
 
 set(WETBED_PROTO_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen)
+# wetbed_proto: the API. grpc/health/v1/health.proto (a copy of the standard
+# health protocol) goes into its own library, wetbed_health_proto, for clients
+# and tests only: the server's health service is libgrpc++'s own.
 set(WETBED_PROTO_FILES wetbed/v1/wetbed.proto)
+set(WETBED_HEALTH_PROTO_FILES grpc/health/v1/health.proto)
 set(WETBED_PROTO_SOURCES)
-foreach(proto ${WETBED_PROTO_FILES})
+set(WETBED_HEALTH_PROTO_SOURCES)
+foreach(proto ${WETBED_PROTO_FILES} ${WETBED_HEALTH_PROTO_FILES})
   string(REGEX REPLACE "\\.proto$" "" base ${proto})
   set(outputs
       ${WETBED_PROTO_GEN_DIR}/${base}.pb.cc ${WETBED_PROTO_GEN_DIR}/${base}.pb.h
@@ -55,7 +60,11 @@ foreach(proto ${WETBED_PROTO_FILES})
     DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${proto}
     COMMENT "Generating C++ code from proto/${proto}"
     VERBATIM)
-  list(APPEND WETBED_PROTO_SOURCES ${outputs})
+  if(proto IN_LIST WETBED_HEALTH_PROTO_FILES)
+    list(APPEND WETBED_HEALTH_PROTO_SOURCES ${outputs})
+  else()
+    list(APPEND WETBED_PROTO_SOURCES ${outputs})
+  endif()
 endforeach()
 
 add_library(wetbed_proto STATIC ${WETBED_PROTO_SOURCES})
@@ -65,6 +74,11 @@ add_library(wetbed_proto STATIC ${WETBED_PROTO_SOURCES})
 # of the code that includes them.
 target_include_directories(wetbed_proto SYSTEM PUBLIC ${WETBED_PROTO_GEN_DIR})
 target_link_libraries(wetbed_proto PUBLIC ${WETBED_PROTO_LIBS})
+
+# Stubs for grpc.health.v1.Health (include "grpc/health/v1/health.grpc.pb.h").
+add_library(wetbed_health_proto STATIC ${WETBED_HEALTH_PROTO_SOURCES})
+target_include_directories(wetbed_health_proto SYSTEM PUBLIC ${WETBED_PROTO_GEN_DIR})
+target_link_libraries(wetbed_health_proto PUBLIC ${WETBED_PROTO_LIBS})
 
 # Server reflection (grpc.reflection.v1alpha) for the server only: link
 # wetbed_grpc_reflection and call grpc::reflection::InitProtoReflectionServerBuilderPlugin().

@@ -17,6 +17,7 @@ packages=(
   libfftw3-dev                              # spectral preconditioner of the pressure solver
   libsqlite3-dev sqlite3                    # server store
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc  # service
+  gnuplot-nox                               # wetbed plot
 )
 
 missing=()

@@ -9,3 +9,15 @@ find_package(SQLite3 REQUIRED)
 add_library(wetbed_store STATIC store.cpp)
 target_include_directories(wetbed_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(wetbed_store PUBLIC wetbed_sweep PRIVATE SQLite::SQLite3)
+
+# The gRPC server: the services of proto/ over the store, bearer tokens,
+# result files (wetbed_server_core), and the executable wetbed-server.
+add_library(wetbed_server_core STATIC services.cpp convert.cpp tokens.cpp sha256_stream.cpp)
+target_include_directories(wetbed_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(wetbed_server_core PUBLIC wetbed_store wetbed_proto)
+
+add_executable(wetbed-server server_main.cpp)
+target_link_libraries(wetbed-server PRIVATE wetbed_server_core wetbed_grpc_reflection)
+if(WETBED_HAVE_GRPC_REFLECTION)
+  target_compile_definitions(wetbed-server PRIVATE WETBED_HAVE_GRPC_REFLECTION)
+endif()

@@ -755,17 +755,20 @@ StateCounts Store::count_jobs(int64_t sweep_id) {
   });
 }
 
-Page<SweepRecord> Store::list_sweeps(int64_t page_size, const std::string& page_token) {
+Page<SweepRecord> Store::list_sweeps(int64_t page_size, const std::string& page_token, bool newest_first) {
   const int64_t limit = page_limit(page_size);
-  const int64_t after = read_token(page_token, "sweeps").value_or(0);
+  const char* const list = newest_first ? "sweeps-newest" : "sweeps";
+  const int64_t after = read_token(page_token, list).value_or(newest_first ? INT64_MAX : 0);
   return impl_->read([&](sqlite3* db) {
     Page<SweepRecord> page;
-    Stmt q(db, (std::string(kSweepColumns) + "WHERE id > ? ORDER BY id LIMIT ?").c_str());
+    Stmt q(db, (std::string(kSweepColumns) +
+                (newest_first ? "WHERE id < ? ORDER BY id DESC LIMIT ?" : "WHERE id > ? ORDER BY id LIMIT ?"))
+                   .c_str());
     q.bind(after, limit + 1);
     while (q.step()) page.items.push_back(read_sweep(q));
     if (static_cast<int64_t>(page.items.size()) > limit) {
       page.items.pop_back();
-      page.next_page_token = make_token("sweeps", page.items.back().id);
+      page.next_page_token = make_token(list, page.items.back().id);
     }
     for (SweepRecord& s : page.items) s.counts = counts_of(db, s.id);
     return page;
@@ -799,6 +802,19 @@ Page<JobRecord> Store::list_jobs(int64_t sweep_id, std::optional<JobState> state
 
 JobRecord Store::get_job(int64_t job_id) {
   return impl_->read([&](sqlite3* db) { return job_by_id(db, job_id); });
+}
+
+JobRecord Store::get_job_at(int64_t sweep_id, int64_t index) {
+  return impl_->read([&](sqlite3* db) {
+    const SweepRecord s = sweep_by_id(db, sweep_id);  // NotFound
+    Stmt q(db, (std::string(kJobColumns) + "WHERE j.sweep_id = ? AND j.job_index = ?").c_str());
+    q.bind(sweep_id, index);
+    if (!q.step())
+      throw NotFound("sweep " + std::to_string(sweep_id) + " has no job " + std::to_string(index) + " (it has " +
+                     std::to_string(s.job_count) + (s.job_count == 1 ? " job" : " jobs") + ", 0.." +
+                     std::to_string(s.job_count - 1) + ")");
+    return read_job(q);
+  });
 }
 
 std::vector<AttemptRecord> Store::list_attempts(int64_t job_id) {

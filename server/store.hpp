@@ -250,10 +250,15 @@ class Store {
   // kDefaultPageSize; negative page sizes and foreign tokens: InvalidArgument.
   SweepRecord get_sweep(int64_t sweep_id);
   StateCounts count_jobs(int64_t sweep_id);
-  Page<SweepRecord> list_sweeps(int64_t page_size, const std::string& page_token);
+  // newest_first lists by descending id (the API's order); its tokens are
+  // not accepted by the oldest-first list and vice versa.
+  Page<SweepRecord> list_sweeps(int64_t page_size, const std::string& page_token, bool newest_first = false);
   Page<JobRecord> list_jobs(int64_t sweep_id, std::optional<JobState> state, int64_t page_size,
                             const std::string& page_token);
   JobRecord get_job(int64_t job_id);
+  // The job at `index` of the sweep's expansion (the API's "sweeps/{sweep}/jobs/{index}").
+  // NotFound names the sweep or the index and the sweep's job count.
+  JobRecord get_job_at(int64_t sweep_id, int64_t index);
   std::vector<AttemptRecord> list_attempts(int64_t job_id);
 
   // The queued job of the highest priority, oldest first (ties: sweep id, then

@@ -151,3 +151,13 @@ TEST(SceneFile, DrySystemWithWetFilteredDrag) {
   expect_contains(error_of("preset = \"fluidized\"\nfilter_cells = \"3 4\"\n"), {"filter_cells", "odd"});
   expect_contains(error_of("preset = \"fluidized\"\nfilter_cells = \"3 x\"\n"), {"filter_cells", "'x'"});
 }
+
+TEST(SceneFile, CanonicalTextOfAGasSceneParsesBackToTheSameScene) {
+  // The canonical text carries both the box and cell_size; it must round-trip.
+  const Scene s = parse_scene("preset = \"fluidized\"\ncell_size = 4.4515e-4\nNx = 4\nNy = 16\nNz = 4\nBo = 5\n"
+                              "Lambda = 0.0061\n");
+  const Scene back = parse_scene(s.to_toml(), "canonical");
+  EXPECT_EQ(back.to_toml(), s.to_toml());
+  EXPECT_EQ(parse_scene(parse_scene("preset = \"fluidized\"\n").to_toml()).to_toml(),
+            parse_scene("preset = \"fluidized\"\n").to_toml());
+}

@@ -538,6 +538,43 @@ TEST_F(StoreTest, PagesCoverEveryItemExactlyOnce) {
   EXPECT_THROW(s.list_sweeps(-1, ""), InvalidArgument);
 }
 
+TEST_F(StoreTest, NewestFirstPagesGoBackwardsAndKeepTheirOwnTokens) {
+  Store s = open();
+  std::vector<int64_t> sweeps;
+  for (int i = 0; i < 5; ++i) sweeps.push_back(submit(s, sweep_toml("[0.1]")));
+  std::vector<int64_t> seen;
+  std::string token;
+  int pages = 0;
+  do {
+    const Page<SweepRecord> page = s.list_sweeps(2, token, true);
+    for (const auto& sw : page.items) seen.push_back(sw.id);
+    token = page.next_page_token;
+  } while (!token.empty() && ++pages < 10);
+  std::reverse(sweeps.begin(), sweeps.end());
+  EXPECT_EQ(seen, sweeps);
+  const std::string newest_token = s.list_sweeps(2, "", true).next_page_token;
+  const std::string oldest_token = s.list_sweeps(2, "").next_page_token;
+  EXPECT_THROW(s.list_sweeps(2, newest_token), InvalidArgument);
+  EXPECT_THROW(s.list_sweeps(2, oldest_token, true), InvalidArgument);
+}
+
+TEST_F(StoreTest, AJobIsFoundByItsSweepAndIndex) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1]"));
+  const int64_t sweep = submit(s, sweep_toml("[0.1, 0.2, 0.3]"));
+  const JobRecord j = s.get_job_at(sweep, 2);
+  EXPECT_EQ(j.sweep_id, sweep);
+  EXPECT_EQ(j.index, 2);
+  EXPECT_EQ(j.id, all_jobs(s, sweep).at(2).id);
+  try {
+    s.get_job_at(sweep, 3);
+    ADD_FAILURE() << "expected NotFound";
+  } catch (const NotFound& e) {
+    EXPECT_NE(std::string(e.what()).find("has no job 3 (it has 3 jobs, 0..2)"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(s.get_job_at(sweep + 10, 0), NotFound);
+}
+
 // ---- durability ----------------------------------------------------------------------
 
 TEST_F(StoreTest, ReopeningTheStoreKeepsEverything) {

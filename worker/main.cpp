@@ -14,6 +14,7 @@
 #include "wetbed/result_file.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
+#include "serve.hpp"
 
 namespace {
 
@@ -36,6 +37,7 @@ const char* kUsage = R"(wetbed-worker: run wetbed scenes
 Usage:
   wetbed-worker run SCENE.toml --out RESULT.h5 [--threads N] [--quiet]
                 [--checkpoint FILE] [--checkpoint-every SECONDS] [--restart FILE]
+  wetbed-worker serve [--server ADDR] [--token-file FILE] [--threads N] ...
   wetbed-worker keys [PRESET]
   wetbed-worker --help | --version
 
@@ -65,6 +67,8 @@ run     Runs one scene locally (no server) and writes the HDF5 result file:
                                   thread count.
         Signals: SIGUSR1 writes a checkpoint at the next gas step; SIGINT or
         SIGTERM write one and stop (exit code 6).
+serve   Leases jobs from a wetbed-server, runs them, heartbeats progress and
+        uploads the results (`wetbed-worker serve --help`).
 keys    Lists every scene key with its units, default range and meaning,
         for all presets or one.
 
@@ -254,6 +258,7 @@ int main(int argc, char** argv) {
     return kExitOk;
   }
   if (cmd == "run") return cmd_run(args);
+  if (cmd == "serve") return wetbed::worker::cmd_serve(args);
   if (cmd == "keys") return cmd_keys(args);
   return usage_error("unknown command '" + cmd + "'");
 }

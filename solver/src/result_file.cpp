@@ -91,7 +91,7 @@ void write_snapshots(hid_t file, const std::vector<Snapshot>& snaps) {
   h5::describe(root, "", "snapshots on request (snapshot_every): particles, bridges and gas fields; see the .xmf file");
   for (size_t k = 0; k < snaps.size(); ++k) {
     const Snapshot& s = snaps[k];
-    char name[16];
+    char name[24];
     std::snprintf(name, sizeof name, "%04zu", k);
     h5::Handle g = h5::create_group(root, name);
     h5::attr_double(g, "time", s.time);
@@ -125,7 +125,7 @@ std::string xdmf_text(const std::string& h5_name, const std::vector<Snapshot>& s
     << "<Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
   for (size_t k = 0; k < snaps.size(); ++k) {
     const Snapshot& s = snaps[k];
-    char name[16];
+    char name[24];
     std::snprintf(name, sizeof name, "%04zu", k);
     const std::string p = h5_name + ":/snapshots/" + name + "/";
     const size_t n = s.position.size();
@@ -142,7 +142,7 @@ std::string xdmf_text(const std::string& h5_name, const std::vector<Snapshot>& s
   x << "</Grid>\n<Grid Name=\"gas\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
   for (size_t k = 0; k < snaps.size(); ++k) {
     const Snapshot& s = snaps[k];
-    char name[16];
+    char name[24];
     std::snprintf(name, sizeof name, "%04zu", k);
     const std::string p = h5_name + ":/snapshots/" + name + "/";
     const std::string dims =

@@ -226,6 +226,13 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
       opt.progress({engine->time(), t_end, engine->steps_done(),
                     std::chrono::duration<double>(Clock::now() - t0).count(), engine->particle_count()});
     }
+    // DEM-only scenes have no checkpoint; a stop request (cancel, SIGTERM
+    // in a worker) just ends the run early.
+    if (opt.stop_requested && opt.stop_requested()) {
+      stop = "interrupted";
+      res.interrupted = true;
+      break;
+    }
   }
   const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
   if (opt.progress) opt.progress({engine->time(), t_end, engine->steps_done(), wall, engine->particle_count()});

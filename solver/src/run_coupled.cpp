@@ -233,7 +233,16 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   std::string stop = "t_end";
   int64_t steps_here = 0;
   const auto progress = [&](double wall) {
-    opt.progress({sim.time(), t_end, sim.dem().steps_done(), wall, sim.dem().particle_count()});
+    Progress p{sim.time(), t_end, sim.dem().steps_done(), wall, sim.dem().particle_count()};
+    const TimeSeries& ts = res.timeseries;
+    if (!ts.slip_over_vt.empty()) {
+      p.has_slip = true;
+      p.slip_over_vt = ts.slip_over_vt.back();
+      const SteadyStats st = analyse_steady_state(ts.time, ts.slip_over_vt);
+      p.steady = st.steady;
+      if (st.steady) p.slip_over_vt_sem = st.sem;
+    }
+    opt.progress(p);
   };
   while (sim.gas_steps() < total) {
     sim.step(1);

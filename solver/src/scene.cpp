@@ -339,12 +339,19 @@ void resolve_grid(Scene& sc, const std::map<std::string, SceneValue>& given) {
   const char* cell_keys[3] = {"Nx", "Ny", "Nz"};
   const double cell = sc.real("cell_size");
   if (cell > 0.0) {
-    for (const char* k : box_keys)
-      if (given.count(k))
-        throw SceneError(std::string("scene key '") + k +
-                         "' given together with cell_size: give the box either in metres (Lx, Ly, Lz) or in cells "
-                         "(cell_size with Nx, Ny, Nz), not both");
-    for (int d = 0; d < 3; ++d) sc.values[box_keys[d]] = static_cast<double>(sc.integer(cell_keys[d])) * cell;
+    // A box given as well must agree (the canonical scene text carries both,
+    // so it has to parse back); otherwise the box follows the cells.
+    for (int d = 0; d < 3; ++d) {
+      const double from_cells = static_cast<double>(sc.integer(cell_keys[d])) * cell;
+      if (given.count(box_keys[d]) && std::abs(sc.real(box_keys[d]) - from_cells) > 1e-12 * from_cells) {
+        std::ostringstream o;
+        o << "scene key '" << box_keys[d] << "' = " << sc.real(box_keys[d]) << " m given together with cell_size: "
+          << cell_keys[d] << " x cell_size = " << from_cells
+          << " m; give the box either in metres (Lx, Ly, Lz) or in cells (cell_size with Nx, Ny, Nz), not both";
+        throw SceneError(o.str());
+      }
+      sc.values[box_keys[d]] = from_cells;
+    }
   }
   const double h = sc.real("Lx") / static_cast<double>(sc.integer("Nx"));
   for (int d = 1; d < 3; ++d) {

@@ -65,6 +65,11 @@ struct Progress {
   int64_t steps = 0;
   double wall_seconds = 0.0;
   int64_t particles = 0;
+  // Gas presets: the latest slip / v_t and, once steady, its standard error.
+  bool has_slip = false;
+  double slip_over_vt = 0.0;
+  bool steady = false;
+  double slip_over_vt_sem = 0.0;
 };
 
 struct RunOptions {

@@ -1,0 +1,500 @@
+#include "convert.hpp"
+
+#include <google/protobuf/descriptor.h>
+#include <google/protobuf/util/json_util.h>
+#include <google/protobuf/util/time_util.h>
+
+#include <algorithm>
+#include <cctype>
+#include <charconv>
+#include <cstdio>
+#include <cmath>
+#include <variant>
+
+namespace wetbed::server {
+
+void invalid_argument(const std::string& message) { throw RpcError(grpc::StatusCode::INVALID_ARGUMENT, message); }
+
+// ---- resource names ------------------------------------------------------
+
+std::string sweep_name(int64_t sweep_id) { return "sweeps/" + std::to_string(sweep_id); }
+std::string job_name(int64_t sweep_id, int64_t index) {
+  return sweep_name(sweep_id) + "/jobs/" + std::to_string(index);
+}
+
+namespace {
+
+// A canonical decimal: digits only, no leading zero unless it is "0", fits int64.
+bool parse_decimal(std::string_view s, int64_t& out) {
+  if (s.empty() || s.size() > 19) return false;
+  if (s.size() > 1 && s[0] == '0') return false;
+  for (char c : s)
+    if (c < '0' || c > '9') return false;
+  const auto r = std::from_chars(s.data(), s.data() + s.size(), out);
+  return r.ec == std::errc() && r.ptr == s.data() + s.size();
+}
+
+std::string quoted(const std::string& s) {
+  constexpr size_t kMax = 120;
+  return "'" + (s.size() > kMax ? s.substr(0, kMax) + "..." : s) + "'";
+}
+
+}  // namespace
+
+int64_t parse_sweep_name(const std::string& name, const std::string& field) {
+  if (name.empty()) invalid_argument(field + " is required: a sweep name \"sweeps/{sweep}\"");
+  const std::string_view prefix = "sweeps/";
+  int64_t id = 0;
+  if (name.compare(0, prefix.size(), prefix) != 0 || !parse_decimal(std::string_view(name).substr(prefix.size()), id) ||
+      id < 1)
+    invalid_argument(field + " " + quoted(name) +
+                     " is not a sweep name: expected \"sweeps/{sweep}\" with {sweep} a decimal id >= 1");
+  return id;
+}
+
+JobName parse_job_name(const std::string& name, const std::string& field) {
+  if (name.empty()) invalid_argument(field + " is required: a job name \"sweeps/{sweep}/jobs/{job}\"");
+  const auto bad = [&] {
+    invalid_argument(field + " " + quoted(name) +
+                     " is not a job name: expected \"sweeps/{sweep}/jobs/{job}\" with {sweep} a decimal id >= 1 "
+                     "and {job} the job's decimal index >= 0");
+  };
+  const std::string_view v(name);
+  const std::string_view prefix = "sweeps/";
+  if (v.substr(0, prefix.size()) != prefix) bad();
+  const size_t slash = v.find('/', prefix.size());
+  if (slash == std::string_view::npos) bad();
+  const std::string_view jobs = "/jobs/";
+  if (v.substr(slash, jobs.size()) != jobs) bad();
+  JobName out;
+  if (!parse_decimal(v.substr(prefix.size(), slash - prefix.size()), out.sweep_id) || out.sweep_id < 1) bad();
+  if (!parse_decimal(v.substr(slash + jobs.size()), out.index)) bad();
+  return out;
+}
+
+// ---- messages ------------------------------------------------------------
+
+void set_time(google::protobuf::Timestamp* ts, int64_t ms) {
+  *ts = google::protobuf::util::TimeUtil::MillisecondsToTimestamp(ms);
+}
+
+namespace {
+
+// A reader for the flat JSON objects the store writes (point_json): string
+// keys; values true/false, integers, reals, strings, [x, y, z].
+class PointReader {
+ public:
+  explicit PointReader(const std::string& s) : s_(s) {}
+
+  google::protobuf::Map<std::string, pb::SweepValue> read() {
+    google::protobuf::Map<std::string, pb::SweepValue> out;
+    expect('{');
+    if (peek() == '}') {
+      ++i_;
+      return out;
+    }
+    for (;;) {
+      const std::string key = string();
+      expect(':');
+      out[key] = value();
+      const char c = next();
+      if (c == '}') break;
+      if (c != ',') fail("',' or '}' expected");
+    }
+    return out;
+  }
+
+ private:
+  [[noreturn]] void fail(const std::string& what) {
+    throw std::runtime_error("stored point JSON " + s_ + ": " + what + " at " + std::to_string(i_));
+  }
+  void ws() {
+    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\n' || s_[i_] == '\t' || s_[i_] == '\r')) ++i_;
+  }
+  char peek() {
+    ws();
+    if (i_ >= s_.size()) fail("unexpected end");
+    return s_[i_];
+  }
+  char next() {
+    const char c = peek();
+    ++i_;
+    return c;
+  }
+  void expect(char c) {
+    if (next() != c) fail(std::string("'") + c + "' expected");
+  }
+  std::string string() {
+    expect('"');
+    std::string out;
+    while (i_ < s_.size() && s_[i_] != '"') {
+      char c = s_[i_++];
+      if (c == '\\') {
+        if (i_ >= s_.size()) fail("bad escape");
+        c = s_[i_++];
+        if (c == 'u') {
+          if (i_ + 4 > s_.size()) fail("bad \\u escape");
+          unsigned v = 0;
+          const auto r = std::from_chars(s_.data() + i_, s_.data() + i_ + 4, v, 16);
+          if (r.ptr != s_.data() + i_ + 4) fail("bad \\u escape");
+          i_ += 4;
+          if (v >= 0x80) fail("\\u escape beyond ASCII");
+          c = static_cast<char>(v);
+        } else if (c == 'n') {
+          c = '\n';
+        } else if (c == 't') {
+          c = '\t';
+        }
+      }
+      out += c;
+    }
+    if (i_ >= s_.size()) fail("unterminated string");
+    ++i_;
+    return out;
+  }
+  // A number: an integer unless it has '.', 'e' or 'E'.
+  pb::SweepValue number() {
+    ws();
+    const size_t b = i_;
+    while (i_ < s_.size() && (std::isdigit(static_cast<unsigned char>(s_[i_])) || s_[i_] == '-' || s_[i_] == '+' ||
+                              s_[i_] == '.' || s_[i_] == 'e' || s_[i_] == 'E'))
+      ++i_;
+    const std::string t = s_.substr(b, i_ - b);
+    pb::SweepValue v;
+    if (t.find_first_of(".eE") == std::string::npos) {
+      int64_t x = 0;
+      const auto r = std::from_chars(t.data(), t.data() + t.size(), x);
+      if (r.ec != std::errc() || r.ptr != t.data() + t.size()) fail("bad integer");
+      v.set_int64_value(x);
+    } else {
+      double x = 0;
+      const auto r = std::from_chars(t.data(), t.data() + t.size(), x);
+      if (r.ec != std::errc() || r.ptr != t.data() + t.size()) fail("bad number");
+      v.set_double_value(x);
+    }
+    return v;
+  }
+  double real() {
+    if (s_.compare(i_, 4, "null") == 0) {
+      i_ += 4;
+      return std::nan("");
+    }
+    const pb::SweepValue v = number();
+    return v.kind_case() == pb::SweepValue::kInt64Value ? static_cast<double>(v.int64_value()) : v.double_value();
+  }
+  pb::SweepValue value() {
+    const char c = peek();
+    pb::SweepValue v;
+    if (c == '"') {
+      v.set_string_value(string());
+    } else if (s_.compare(i_, 4, "true") == 0) {
+      i_ += 4;
+      v.set_bool_value(true);
+    } else if (s_.compare(i_, 5, "false") == 0) {
+      i_ += 5;
+      v.set_bool_value(false);
+    } else if (s_.compare(i_, 4, "null") == 0) {
+      i_ += 4;
+      v.set_double_value(std::nan(""));
+    } else if (c == '[') {
+      ++i_;
+      double x[3];
+      for (int k = 0; k < 3; ++k) {
+        if (k) expect(',');
+        ws();
+        x[k] = real();
+      }
+      expect(']');
+      v.mutable_vector_value()->set_x(x[0]);
+      v.mutable_vector_value()->set_y(x[1]);
+      v.mutable_vector_value()->set_z(x[2]);
+    } else {
+      v = number();
+    }
+    return v;
+  }
+
+  const std::string& s_;
+  size_t i_ = 0;
+};
+
+pb::SweepValue sweep_value(const SceneValue& v) {
+  pb::SweepValue out;
+  struct V {
+    pb::SweepValue& o;
+    void operator()(bool b) const { o.set_bool_value(b); }
+    void operator()(int64_t i) const { o.set_int64_value(i); }
+    void operator()(double d) const { o.set_double_value(d); }
+    void operator()(const std::string& s) const { o.set_string_value(s); }
+    void operator()(const Vec3& a) const {
+      o.mutable_vector_value()->set_x(a[0]);
+      o.mutable_vector_value()->set_y(a[1]);
+      o.mutable_vector_value()->set_z(a[2]);
+    }
+  };
+  std::visit(V{out}, v);
+  return out;
+}
+
+// A scene enum's value for its text by the proto's rule (prefix dropped,
+// lower-case, '_' -> '-'); nullptr if none matches.
+const google::protobuf::EnumValueDescriptor* enum_value_for(const google::protobuf::EnumDescriptor* e,
+                                                            const std::string& text) {
+  std::string prefix;
+  for (int i = 0; i < e->value_count(); ++i) {
+    const std::string& n = e->value(i)->name();
+    const std::string suffix = "UNSPECIFIED";
+    if (e->value(i)->number() == 0 && n.size() >= suffix.size() &&
+        n.compare(n.size() - suffix.size(), suffix.size(), suffix) == 0)
+      prefix = n.substr(0, n.size() - suffix.size());
+  }
+  std::string name = prefix;
+  for (char c : text) name += c == '-' ? '_' : static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+  return e->FindValueByName(name);
+}
+
+// Sets the Scene field named `key` to `v` where the types agree (a real key
+// also takes an integer, as in TOML); false if there is no such field or the
+// types do not fit.
+bool set_scene_field(pb::Scene* scene, const std::string& key, const SceneValue& v) {
+  using google::protobuf::FieldDescriptor;
+  const FieldDescriptor* f = scene->GetDescriptor()->FindFieldByName(key);
+  if (!f || f->is_repeated()) return false;
+  const google::protobuf::Reflection* r = scene->GetReflection();
+  switch (f->cpp_type()) {
+    case FieldDescriptor::CPPTYPE_DOUBLE:
+      if (const auto* d = std::get_if<double>(&v)) r->SetDouble(scene, f, *d);
+      else if (const auto* i = std::get_if<int64_t>(&v)) r->SetDouble(scene, f, static_cast<double>(*i));
+      else return false;
+      return true;
+    case FieldDescriptor::CPPTYPE_INT64:
+      if (const auto* i = std::get_if<int64_t>(&v)) r->SetInt64(scene, f, *i);
+      else return false;
+      return true;
+    case FieldDescriptor::CPPTYPE_BOOL:
+      if (const auto* b = std::get_if<bool>(&v)) r->SetBool(scene, f, *b);
+      else return false;
+      return true;
+    case FieldDescriptor::CPPTYPE_STRING:
+      if (const auto* s = std::get_if<std::string>(&v)) r->SetString(scene, f, *s);
+      else return false;
+      return true;
+    case FieldDescriptor::CPPTYPE_ENUM: {
+      const auto* s = std::get_if<std::string>(&v);
+      if (!s) return false;
+      const auto* ev = enum_value_for(f->enum_type(), *s);
+      if (!ev) return false;
+      r->SetEnum(scene, f, ev);
+      return true;
+    }
+    case FieldDescriptor::CPPTYPE_MESSAGE: {
+      const auto* a = std::get_if<Vec3>(&v);
+      if (!a || f->message_type() != pb::Vec3::descriptor()) return false;
+      auto* m = static_cast<pb::Vec3*>(r->MutableMessage(scene, f));
+      m->set_x((*a)[0]);
+      m->set_y((*a)[1]);
+      m->set_z((*a)[2]);
+      return true;
+    }
+    default:
+      return false;
+  }
+}
+
+}  // namespace
+
+google::protobuf::Map<std::string, pb::SweepValue> point_values(const std::string& point_json) {
+  if (point_json.empty()) return {};
+  return PointReader(point_json).read();
+}
+
+void fill_spec(const SweepSpec& spec, pb::SweepSpec* out) {
+  out->set_name(spec.name);
+  out->set_max_attempts(spec.max_attempts);
+  out->set_priority(spec.priority);
+  out->set_replicates(spec.replicates);
+  pb::Scene* base = out->mutable_base();
+  if (const auto* ev = enum_value_for(pb::Preset_descriptor(), preset_name(spec.preset)))
+    base->set_preset(static_cast<pb::Preset>(ev->number()));
+  for (const auto& [key, value] : spec.base) set_scene_field(base, key, value);
+  if (spec.mode == "zip") out->set_mode(pb::SweepSpec::ZIP);
+  else if (spec.mode == "list") out->set_mode(pb::SweepSpec::LIST);
+  else out->set_mode(pb::SweepSpec::CARTESIAN);
+  if (spec.mode == "list") {
+    size_t n = 0;
+    for (const SweepAxis& a : spec.axes) n = std::max(n, a.values.size());
+    for (size_t p = 0; p < n; ++p) {
+      pb::SweepPoint* point = out->add_points();
+      for (const SweepAxis& a : spec.axes)
+        if (p < a.values.size()) (*point->mutable_values())[a.key] = sweep_value(a.values[p]);
+    }
+  } else {
+    for (const SweepAxis& a : spec.axes) {
+      pb::SweepAxis* axis = out->add_axes();
+      axis->set_key(a.key);
+      for (const SceneValue& v : a.values) *axis->add_values() = sweep_value(v);
+    }
+  }
+}
+
+pb::Sweep::State sweep_state(const SweepRecord& s) {
+  const StateCounts& c = s.counts;
+  if (s.cancelled) return pb::Sweep::CANCELLED;
+  if (c.total() == 0 || c.queued == c.total()) return pb::Sweep::QUEUED;
+  if (c.succeeded + c.failed + c.cancelled == c.total()) {
+    if (c.failed > 0) return pb::Sweep::FAILED;
+    if (c.cancelled > 0) return pb::Sweep::CANCELLED;
+    return pb::Sweep::SUCCEEDED;
+  }
+  return pb::Sweep::RUNNING;
+}
+
+pb::Sweep to_sweep(const SweepRecord& s, int64_t running) {
+  pb::Sweep out;
+  out.set_name(sweep_name(s.id));
+  out.set_display_name(s.name);
+  out.set_state(sweep_state(s));
+  pb::JobCounts* c = out.mutable_job_counts();
+  c->set_queued(s.counts.queued);
+  c->set_leased(s.counts.leased - running);
+  c->set_running(running);
+  c->set_succeeded(s.counts.succeeded);
+  c->set_failed(s.counts.failed);
+  c->set_cancelled(s.counts.cancelled);
+  c->set_total(s.counts.total());
+  set_time(out.mutable_create_time(), s.created_at_ms);
+  out.set_sweep_toml(s.sweep_toml);
+  out.set_max_attempts(s.max_attempts);
+  out.set_priority(s.priority);
+  out.set_request_id(s.request_id);
+  try {
+    const SweepSpec spec = parse_sweep(s.sweep_toml, s.source_name.empty() ? "sweep" : s.source_name);
+    fill_spec(spec, out.mutable_spec());
+    for (const SweepAxis& a : spec.axes) out.add_axis_keys(a.key);
+  } catch (const SweepError&) {
+    // Stored sweeps were accepted by this parser; a newer parser that
+    // refuses an old file leaves spec and axis_keys empty.
+  }
+  return out;
+}
+
+pb::Job::State job_state(const JobRecord& j) {
+  switch (j.state) {
+    case JobState::Queued: return pb::Job::QUEUED;
+    case JobState::Leased: return j.progress ? pb::Job::RUNNING : pb::Job::LEASED;
+    case JobState::Succeeded: return pb::Job::SUCCEEDED;
+    case JobState::Failed: return pb::Job::FAILED;
+    case JobState::Cancelled: return pb::Job::CANCELLED;
+  }
+  return pb::Job::STATE_UNSPECIFIED;
+}
+
+namespace {
+
+pb::AttemptOutcome outcome_of(const std::string& s) {
+  if (s == "succeeded") return pb::ATTEMPT_OUTCOME_SUCCEEDED;
+  if (s == "failed") return pb::ATTEMPT_OUTCOME_FAILED;
+  if (s == "lease expired") return pb::ATTEMPT_OUTCOME_LEASE_EXPIRED;
+  if (s == "released") return pb::ATTEMPT_OUTCOME_RELEASED;
+  if (s == "cancelled") return pb::ATTEMPT_OUTCOME_CANCELLED;
+  return pb::ATTEMPT_OUTCOME_UNSPECIFIED;
+}
+
+}  // namespace
+
+pb::Job to_job(const JobRecord& j, pb::JobView view, const std::vector<AttemptRecord>& attempts) {
+  pb::Job out;
+  out.set_name(job_name(j.sweep_id, j.index));
+  out.set_index(j.index);
+  *out.mutable_point() = point_values(j.point_json);
+  out.set_replicate(j.replicate);
+  out.set_seed(j.seed.value_or(0));
+  if (view == pb::JOB_VIEW_FULL) out.set_scene_toml(j.scene_toml);
+  out.set_scene_hash(j.scene_hash);
+  out.set_state(job_state(j));
+  out.set_attempt_count(j.attempts);
+  out.set_max_attempts(j.max_attempts);
+  if (j.progress) {
+    pb::Progress* p = out.mutable_progress();
+    p->set_simulated_time_s(j.progress->sim_time);
+    p->set_t_end_s(j.progress->t_end);
+    p->set_fraction(j.progress->fraction);
+    if (j.progress->slip) p->set_slip_over_vt(*j.progress->slip);
+    if (j.progress->slip_sem) p->set_slip_over_vt_sem(*j.progress->slip_sem);
+    if (j.progress_at_ms) set_time(p->mutable_update_time(), *j.progress_at_ms);
+  }
+  if (j.state == JobState::Succeeded) {
+    pb::ResultSummary* r = out.mutable_result();
+    if (!j.summary_json.empty()) *r = summary_from_json(j.summary_json);
+    r->set_file_size_bytes(j.result_size);
+    r->set_file_sha256(j.result_sha256);
+  }
+  if (j.state == JobState::Failed) out.set_failure_reason(j.failure_reason);
+  if (j.state == JobState::Cancelled)
+    out.set_failure_reason(j.failure_reason.empty() ? "cancelled by the user" : j.failure_reason);
+  if (view == pb::JOB_VIEW_FULL) {
+    for (const AttemptRecord& a : attempts) {
+      pb::Attempt* o = out.add_attempts();
+      o->set_number(a.number);
+      o->set_worker_id(a.worker.worker);
+      o->set_host(a.worker.host);
+      if (!a.worker.slurm_job_id.empty()) o->set_slurm_job_id(a.worker.slurm_job_id);
+      if (a.worker.slurm_array_task_id) o->set_slurm_array_task_id(std::to_string(*a.worker.slurm_array_task_id));
+      set_time(o->mutable_start_time(), a.started_at_ms);
+      if (a.ended_at_ms) set_time(o->mutable_end_time(), *a.ended_at_ms);
+      o->set_outcome(outcome_of(a.outcome));
+      o->set_end_simulated_time_s(a.sim_time_covered);
+      o->set_message(a.message);
+    }
+  }
+  set_time(out.mutable_create_time(), j.created_at_ms);
+  set_time(out.mutable_update_time(), j.updated_at_ms);
+  return out;
+}
+
+Progress from_progress(const pb::Progress& p, const std::string& field) {
+  const auto text = [](double v) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.17g", v);
+    return std::string(buf);
+  };
+  const auto nonnegative = [&](const char* name, double v) {
+    if (!std::isfinite(v) || v < 0)
+      invalid_argument(field + "." + name + " = " + text(v) + " is out of range: it must be finite and >= 0");
+  };
+  nonnegative("simulated_time_s", p.simulated_time_s());
+  nonnegative("t_end_s", p.t_end_s());
+  nonnegative("wall_seconds", p.wall_seconds());
+  if (!(p.fraction() >= 0.0 && p.fraction() <= 1.0))
+    invalid_argument(field + ".fraction = " + text(p.fraction()) + " is out of range: 0 <= fraction <= 1");
+  Progress out;
+  out.sim_time = p.simulated_time_s();
+  out.t_end = p.t_end_s();
+  out.fraction = p.fraction();
+  // The running estimates are optional: one that is not a finite number (no
+  // estimate yet) is dropped rather than failing the heartbeat.
+  if (p.has_slip_over_vt() && std::isfinite(p.slip_over_vt())) out.slip = p.slip_over_vt();
+  if (p.has_slip_over_vt_sem() && std::isfinite(p.slip_over_vt_sem()) && p.slip_over_vt_sem() >= 0)
+    out.slip_sem = p.slip_over_vt_sem();
+  return out;
+}
+
+std::string summary_to_json(const pb::ResultSummary& s) {
+  google::protobuf::util::JsonPrintOptions opts;
+  opts.preserve_proto_field_names = true;
+  std::string out;
+  const auto st = google::protobuf::util::MessageToJsonString(s, &out, opts);
+  if (!st.ok()) throw std::runtime_error("cannot write the result summary as JSON: " + std::string(st.message()));
+  return out;
+}
+
+pb::ResultSummary summary_from_json(const std::string& json) {
+  pb::ResultSummary s;
+  google::protobuf::util::JsonParseOptions opts;
+  opts.ignore_unknown_fields = true;
+  const auto st = google::protobuf::util::JsonStringToMessage(json, &s, opts);
+  if (!st.ok()) throw std::runtime_error("stored result summary is not valid: " + std::string(st.message()));
+  return s;
+}
+
+}  // namespace wetbed::server

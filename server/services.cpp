@@ -1,0 +1,815 @@
+#include "services.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <charconv>
+#include <chrono>
+#include <cstring>
+#include <iostream>
+#include <set>
+#include <thread>
+#include <vector>
+
+#include "convert.hpp"
+#include "sha256_stream.hpp"
+#include "sweep.hpp"
+#include "tokens.hpp"
+
+namespace fs = std::filesystem;
+
+namespace wetbed::server {
+
+int64_t now_ms() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+namespace {
+
+constexpr size_t kChunkBytes = size_t(1) << 20;   // download chunks
+constexpr size_t kMaxRequestIdBytes = 200;
+constexpr size_t kMaxSourceNameBytes = 200;
+constexpr size_t kMaxReasonBytes = 4000;
+constexpr int32_t kDefaultPageSize = 100;  // the API's default (the store's is smaller)
+
+[[noreturn]] void fail(grpc::StatusCode code, const std::string& message) { throw RpcError(code, message); }
+[[noreturn]] void failed_precondition(const std::string& message) {
+  fail(grpc::StatusCode::FAILED_PRECONDITION, message);
+}
+
+std::string sys_error(const std::string& what, const fs::path& p) {
+  return "cannot " + what + " " + p.string() + ": " + std::strerror(errno);
+}
+
+// ---- files ------------------------------------------------------------------
+
+void fsync_dir(const fs::path& dir) {
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) throw std::runtime_error(sys_error("open folder", dir));
+  const int rc = ::fsync(fd);
+  const int err = errno;
+  ::close(fd);
+  if (rc != 0) {
+    errno = err;
+    throw std::runtime_error(sys_error("fsync folder", dir));
+  }
+}
+
+// Creates `dir` (below `root`, which exists) with every missing parent, each
+// new folder made durable by fsyncing its parent.
+void ensure_dir(const fs::path& root, const fs::path& relative) {
+  fs::path at = root;
+  for (const fs::path& part : relative) {
+    const fs::path next = at / part;
+    if (::mkdir(next.c_str(), 0755) == 0) {
+      fsync_dir(at);
+    } else if (errno != EEXIST) {
+      throw std::runtime_error(sys_error("create folder", next));
+    }
+    at = next;
+  }
+}
+
+// Removes a file when it goes out of scope unless released.
+class RemoveOnExit {
+ public:
+  explicit RemoveOnExit(fs::path p) : p_(std::move(p)) {}
+  RemoveOnExit(const RemoveOnExit&) = delete;
+  RemoveOnExit& operator=(const RemoveOnExit&) = delete;
+  ~RemoveOnExit() {
+    if (!p_.empty()) ::unlink(p_.c_str());
+  }
+  void release() { p_.clear(); }
+
+ private:
+  fs::path p_;
+};
+
+class Fd {
+ public:
+  explicit Fd(int fd) : fd_(fd) {}
+  Fd(const Fd&) = delete;
+  Fd& operator=(const Fd&) = delete;
+  ~Fd() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  int get() const { return fd_; }
+  int release() {
+    const int f = fd_;
+    fd_ = -1;
+    return f;
+  }
+
+ private:
+  int fd_;
+};
+
+fs::path results_rel(int64_t sweep_id) { return fs::path("results") / std::to_string(sweep_id); }
+fs::path final_rel(const JobName& j) { return results_rel(j.sweep_id) / (std::to_string(j.index) + ".h5"); }
+std::string staged_prefix(const JobName& j) { return std::to_string(j.index) + ".lease-"; }
+fs::path staged_rel(const JobName& j, const std::string& lease_id) {
+  return results_rel(j.sweep_id) / (staged_prefix(j) + lease_id + ".h5");
+}
+
+// A lease id as the store makes them (hex); anything else cannot be current
+// and must not reach a file name.
+bool is_lease_id(const std::string& s) {
+  if (s.empty() || s.size() > 64) return false;
+  for (char c : s)
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  return true;
+}
+
+// Removes the staged uploads of a job (all, or all but `keep`'s).
+void remove_staged(const fs::path& data_dir, const JobName& j, const std::string& only_lease = "") {
+  if (!only_lease.empty()) {
+    if (is_lease_id(only_lease)) ::unlink((data_dir / staged_rel(j, only_lease)).c_str());
+    return;
+  }
+  std::error_code ec;
+  const std::string prefix = staged_prefix(j);
+  for (const auto& e : fs::directory_iterator(data_dir / results_rel(j.sweep_id), ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.compare(0, prefix.size(), prefix) == 0) fs::remove(e.path(), ec);
+  }
+}
+
+// ---- auth and errors -----------------------------------------------------------
+
+const char* role_name(Role r) { return r == Role::Client ? "client" : "worker"; }
+const char* service_of(Role r) { return r == Role::Client ? "wetbed.v1.SweepService" : "wetbed.v1.WorkerService"; }
+
+grpc::Status authorize(grpc::ServerContext* ctx, const Config& cfg, Role need, const char* method) {
+  const auto& md = ctx->client_metadata();
+  const auto it = md.find("authorization");
+  if (it == md.end())
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
+                        std::string("missing metadata 'authorization: Bearer <token>' (") + role_name(need) +
+                            " token, DATA_DIR/" + role_name(need) + ".token)");
+  const std::string_view value(it->second.data(), it->second.size());
+  const std::optional<Role> role = role_of(value, cfg.client_token, cfg.worker_token);
+  if (!role)
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
+                        "invalid bearer token: the 'authorization' metadata must be 'Bearer <token>' with this "
+                        "server's client or worker token");
+  if (*role != need)
+    return grpc::Status(grpc::StatusCode::PERMISSION_DENIED,
+                        std::string("the ") + role_name(*role) + " token cannot call " + service_of(need) + "/" +
+                            method + ": " + service_of(need) + " needs the " + role_name(need) + " token");
+  return grpc::Status::OK;
+}
+
+grpc::Status status_of_current_exception(const char* method) {
+  try {
+    throw;
+  } catch (const RpcError& e) {
+    return grpc::Status(e.code(), e.what());
+  } catch (const SweepTooLarge& e) {
+    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, e.what());
+  } catch (const SweepError& e) {
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
+  } catch (const NotFound& e) {
+    return grpc::Status(grpc::StatusCode::NOT_FOUND, e.what());
+  } catch (const StaleLease& e) {
+    return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, e.what());
+  } catch (const WrongState& e) {
+    return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, e.what());
+  } catch (const InvalidArgument& e) {
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
+  } catch (const StoreError& e) {
+    std::cerr << "wetbed-server: " << method << ": " << e.what() << std::endl;
+    return grpc::Status(e.busy() ? grpc::StatusCode::UNAVAILABLE : grpc::StatusCode::INTERNAL, e.what());
+  } catch (const std::exception& e) {
+    std::cerr << "wetbed-server: " << method << ": " << e.what() << std::endl;
+    return grpc::Status(grpc::StatusCode::INTERNAL, e.what());
+  } catch (...) {
+    std::cerr << "wetbed-server: " << method << ": unknown error" << std::endl;
+    return grpc::Status(grpc::StatusCode::INTERNAL, "unknown error");
+  }
+}
+
+// The token check, then the body; any exception becomes the status.
+template <class F>
+grpc::Status handle(Core& core, grpc::ServerContext* ctx, Role need, const char* method, F&& body) {
+  const Core::CallCounter counted(core);  // counted first, then the flag: see Core::stop
+  if (core.stopping()) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "wetbed-server is shutting down");
+  const grpc::Status auth = authorize(ctx, core.config(), need, method);
+  if (!auth.ok()) return auth;
+  try {
+    body();
+    return grpc::Status::OK;
+  } catch (...) {
+    return status_of_current_exception(method);
+  }
+}
+
+// ---- lookups ---------------------------------------------------------------------
+
+SweepRecord find_sweep(Store& store, int64_t sweep_id) {
+  try {
+    return store.get_sweep(sweep_id);
+  } catch (const NotFound&) {
+    fail(grpc::StatusCode::NOT_FOUND, sweep_name(sweep_id) + " not found");
+  }
+}
+
+JobRecord find_job(Store& store, const JobName& j) {
+  try {
+    return store.get_job_at(j.sweep_id, j.index);
+  } catch (const NotFound& e) {
+    fail(grpc::StatusCode::NOT_FOUND, job_name(j.sweep_id, j.index) + " not found: " + e.what());
+  }
+}
+
+// How many of the sweep's LEASED jobs have reported progress (Job.State RUNNING).
+int64_t count_running(Store& store, int64_t sweep_id) {
+  int64_t n = 0;
+  std::string token;
+  do {
+    const Page<JobRecord> page = store.list_jobs(sweep_id, JobState::Leased, kMaxPageSize, token);
+    for (const JobRecord& j : page.items) n += j.progress ? 1 : 0;
+    token = page.next_page_token;
+  } while (!token.empty());
+  return n;
+}
+
+pb::Sweep sweep_message(Store& store, int64_t sweep_id) {
+  const SweepRecord s = find_sweep(store, sweep_id);
+  return to_sweep(s, s.counts.leased > 0 ? count_running(store, sweep_id) : 0);
+}
+
+pb::Job job_message(Store& store, const JobRecord& j, pb::JobView view) {
+  return to_job(j, view, view == pb::JOB_VIEW_FULL ? store.list_attempts(j.id) : std::vector<AttemptRecord>{});
+}
+
+void require_lease_id(const std::string& lease_id, const std::string& field) {
+  if (lease_id.empty()) invalid_argument(field + " is required: the lease id LeaseJob gave");
+}
+
+// FAILED_PRECONDITION unless `lease_id` is the job's current, unexpired lease.
+void check_lease(const JobRecord& job, const std::string& lease_id, int64_t now) {
+  const std::string name = job_name(job.sweep_id, job.index);
+  if (job.state != JobState::Leased)
+    failed_precondition("lease '" + lease_id + "' is not current: " + name + " is " +
+                        pb::Job::State_Name(job_state(job)) + " (the lease ended, expired or was superseded)");
+  if (job.lease_id != lease_id)
+    failed_precondition("lease '" + lease_id + "' is not the current lease of " + name +
+                        " (it expired or ended and the job was leased again, or it belongs to another job)");
+  if (job.lease_expires_at_ms && *job.lease_expires_at_ms <= now)
+    failed_precondition("lease '" + lease_id + "' of " + name + " expired " +
+                        std::to_string(now - *job.lease_expires_at_ms) + " ms ago");
+}
+
+void fill_lease_times(const Config& cfg, int64_t expires_ms, google::protobuf::Timestamp* expire,
+                      int32_t* interval) {
+  set_time(expire, expires_ms);
+  *interval = static_cast<int32_t>(std::max<int64_t>(1, cfg.lease_ms / 3000));
+}
+
+std::string limited(const std::string& s, size_t max) { return s.size() > max ? s.substr(0, max) + "..." : s; }
+
+}  // namespace
+
+// ---- Core -----------------------------------------------------------------------
+
+Core::Core(Config config, Store store) : config_(std::move(config)), store_(std::move(store)) {
+  // Temporary files of uploads cut off by a crash.
+  std::error_code ec;
+  const fs::path results = config_.data_dir / "results";
+  if (fs::is_directory(results, ec))
+    for (auto it = fs::recursive_directory_iterator(results, ec); !ec && it != fs::recursive_directory_iterator();
+         it.increment(ec))
+      if (it->is_regular_file(ec) && it->path().filename().string().find(".tmp.") != std::string::npos) {
+        std::error_code rm;
+        fs::remove(it->path(), rm);
+      }
+}
+
+int64_t Core::expire_leases() {
+  std::lock_guard lock(lease_mu_);
+  return store_.expire_leases(now_ms());
+}
+
+void Core::record_upload(const std::string& lease_id, const Upload& u) {
+  std::lock_guard lock(uploads_mu_);
+  uploads_[lease_id] = u;
+}
+
+bool Core::find_upload(const std::string& lease_id, Upload& out) {
+  std::lock_guard lock(uploads_mu_);
+  const auto it = uploads_.find(lease_id);
+  if (it == uploads_.end()) return false;
+  out = it->second;
+  return true;
+}
+
+void Core::forget_uploads(int64_t sweep_id, int64_t index) {
+  std::lock_guard lock(uploads_mu_);
+  for (auto it = uploads_.begin(); it != uploads_.end();)
+    it = it->second.sweep_id == sweep_id && it->second.index == index ? uploads_.erase(it) : std::next(it);
+}
+
+// ---- SweepService ------------------------------------------------------------------
+
+grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::SubmitSweepRequest* req,
+                                           pb::SubmitSweepResponse* resp) {
+  return handle(core_, ctx, Role::Client, "SubmitSweep", [&] {
+    const Config& cfg = core_.config();
+    if (req->request_id().size() > kMaxRequestIdBytes)
+      invalid_argument("request_id is " + std::to_string(req->request_id().size()) + " bytes; at most " +
+                       std::to_string(kMaxRequestIdBytes) + " are allowed");
+    if (req->source_name().size() > kMaxSourceNameBytes)
+      invalid_argument("source_name is " + std::to_string(req->source_name().size()) + " bytes; at most " +
+                       std::to_string(kMaxSourceNameBytes) + " are allowed");
+    switch (req->source_case()) {
+      case pb::SubmitSweepRequest::kSweepToml: break;
+      case pb::SubmitSweepRequest::kSpec:
+        // Not yet: the typed SweepSpec would need its own validation path
+        // (or a conversion to sweep-file text); clients send the file.
+        fail(grpc::StatusCode::UNIMPLEMENTED,
+             "SubmitSweep with a typed spec is not implemented yet: send the sweep file's text in sweep_toml");
+      case pb::SubmitSweepRequest::SOURCE_NOT_SET:
+        invalid_argument("one of spec or sweep_toml is required");
+    }
+    const std::string& toml = req->sweep_toml();
+    if (static_cast<int64_t>(toml.size()) > cfg.max_sweep_toml_bytes)
+      fail(grpc::StatusCode::RESOURCE_EXHAUSTED, "sweep_toml is " + std::to_string(toml.size()) +
+                                                     " bytes; the server accepts at most " +
+                                                     std::to_string(cfg.max_sweep_toml_bytes));
+    const std::string source = req->source_name().empty() ? "sweep" : req->source_name();
+    if (req->validate_only()) {
+      const SweepSpec spec = parse_sweep(toml, source);
+      const std::vector<SweepJob> jobs = expand_sweep(spec, cfg.max_jobs_per_sweep);
+      pb::Sweep* s = resp->mutable_sweep();
+      s->set_display_name(spec.name);
+      s->set_state(pb::Sweep::QUEUED);
+      s->mutable_job_counts()->set_queued(static_cast<int64_t>(jobs.size()));
+      s->mutable_job_counts()->set_total(static_cast<int64_t>(jobs.size()));
+      fill_spec(spec, s->mutable_spec());
+      for (const SweepAxis& a : spec.axes) s->add_axis_keys(a.key);
+      s->set_sweep_toml(toml);
+      s->set_max_attempts(spec.max_attempts);
+      s->set_priority(spec.priority);
+      s->set_request_id(req->request_id());
+      return;
+    }
+    const SubmitResult r = core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms());
+    *resp->mutable_sweep() = sweep_message(core_.store(), r.sweep_id);
+    resp->set_duplicate_request(r.existing);
+  });
+}
+
+grpc::Status SweepServiceImpl::GetSweep(grpc::ServerContext* ctx, const pb::GetSweepRequest* req, pb::Sweep* resp) {
+  return handle(core_, ctx, Role::Client, "GetSweep",
+                [&] { *resp = sweep_message(core_.store(), parse_sweep_name(req->name(), "name")); });
+}
+
+grpc::Status SweepServiceImpl::ListSweeps(grpc::ServerContext* ctx, const pb::ListSweepsRequest* req,
+                                          pb::ListSweepsResponse* resp) {
+  return handle(core_, ctx, Role::Client, "ListSweeps", [&] {
+    if (req->page_size() < 0)
+      invalid_argument("page_size = " + std::to_string(req->page_size()) + " is out of range: page_size >= 0 (0: " +
+                       std::to_string(kDefaultPageSize) + ")");
+    std::set<int> states;
+    for (int i = 0; i < req->states_size(); ++i) {
+      if (req->states(i) == pb::Sweep::STATE_UNSPECIFIED)
+        invalid_argument("states[" + std::to_string(i) + "] is STATE_UNSPECIFIED, which is not a sweep state");
+      states.insert(req->states(i));
+    }
+    const auto wanted = [&](const SweepRecord& s) { return states.empty() || states.count(sweep_state(s)) > 0; };
+    Store& store = core_.store();
+    const int64_t size = req->page_size() == 0 ? kDefaultPageSize : req->page_size();
+    // Newest first. With a state filter a page holds the matching sweeps of
+    // one page of the list, so it may be shorter than page_size.
+    const Page<SweepRecord> page = store.list_sweeps(size, req->page_token(), true);
+    for (const SweepRecord& s : page.items)
+      if (wanted(s)) *resp->add_sweeps() = to_sweep(s, s.counts.leased > 0 ? count_running(store, s.id) : 0);
+    resp->set_next_page_token(page.next_page_token);
+    int64_t total = 0;
+    std::string token;
+    do {
+      const Page<SweepRecord> all = store.list_sweeps(kMaxPageSize, token, true);
+      for (const SweepRecord& s : all.items) total += wanted(s) ? 1 : 0;
+      token = all.next_page_token;
+    } while (!token.empty());
+    resp->set_total_size(total);
+  });
+}
+
+grpc::Status SweepServiceImpl::ListJobs(grpc::ServerContext* ctx, const pb::ListJobsRequest* req,
+                                        pb::ListJobsResponse* resp) {
+  return handle(core_, ctx, Role::Client, "ListJobs", [&] {
+    const int64_t sweep_id = parse_sweep_name(req->parent(), "parent");
+    if (req->page_size() < 0)
+      invalid_argument("page_size = " + std::to_string(req->page_size()) + " is out of range: page_size >= 0 (0: " +
+                       std::to_string(kDefaultPageSize) + ")");
+    std::set<int> states;
+    std::set<JobState> store_states;
+    for (int i = 0; i < req->states_size(); ++i) {
+      const auto s = req->states(i);
+      switch (s) {
+        case pb::Job::QUEUED: store_states.insert(JobState::Queued); break;
+        case pb::Job::LEASED:
+        case pb::Job::RUNNING: store_states.insert(JobState::Leased); break;
+        case pb::Job::SUCCEEDED: store_states.insert(JobState::Succeeded); break;
+        case pb::Job::FAILED: store_states.insert(JobState::Failed); break;
+        case pb::Job::CANCELLED: store_states.insert(JobState::Cancelled); break;
+        default:
+          invalid_argument("states[" + std::to_string(i) + "] = " + std::to_string(s) + " is not a job state");
+      }
+      states.insert(s);
+    }
+    const pb::JobView view = req->view() == pb::JOB_VIEW_UNSPECIFIED ? pb::JOB_VIEW_BASIC : req->view();
+    Store& store = core_.store();
+    const SweepRecord sweep = find_sweep(store, sweep_id);
+    // One store state filters in the store; several filter here (a page may
+    // then be shorter than page_size).
+    const std::optional<JobState> filter =
+        store_states.size() == 1 ? std::optional<JobState>(*store_states.begin()) : std::nullopt;
+    const int64_t size = req->page_size() == 0 ? kDefaultPageSize : req->page_size();
+    const Page<JobRecord> page = store.list_jobs(sweep_id, filter, size, req->page_token());
+    for (const JobRecord& j : page.items)
+      if (states.empty() || states.count(job_state(j))) *resp->add_jobs() = job_message(store, j, view);
+    resp->set_next_page_token(page.next_page_token);
+    const StateCounts& c = sweep.counts;
+    if (states.empty()) {
+      resp->set_total_size(c.total());
+    } else {
+      const int64_t running = (states.count(pb::Job::LEASED) || states.count(pb::Job::RUNNING))
+                                  ? count_running(store, sweep_id)
+                                  : 0;
+      int64_t total = 0;
+      for (int s : states) {
+        switch (s) {
+          case pb::Job::QUEUED: total += c.queued; break;
+          case pb::Job::LEASED: total += c.leased - running; break;
+          case pb::Job::RUNNING: total += running; break;
+          case pb::Job::SUCCEEDED: total += c.succeeded; break;
+          case pb::Job::FAILED: total += c.failed; break;
+          case pb::Job::CANCELLED: total += c.cancelled; break;
+          default: break;
+        }
+      }
+      resp->set_total_size(total);
+    }
+  });
+}
+
+grpc::Status SweepServiceImpl::GetJob(grpc::ServerContext* ctx, const pb::GetJobRequest* req, pb::Job* resp) {
+  return handle(core_, ctx, Role::Client, "GetJob", [&] {
+    const JobName n = parse_job_name(req->name(), "name");
+    const pb::JobView view = req->view() == pb::JOB_VIEW_UNSPECIFIED ? pb::JOB_VIEW_FULL : req->view();
+    *resp = job_message(core_.store(), find_job(core_.store(), n), view);
+  });
+}
+
+// CancelSweep / CancelJob: the request's reason is not stored yet (the store
+// has no field for it); a cancelled job's failure_reason reads "cancelled by
+// the user".
+grpc::Status SweepServiceImpl::CancelSweep(grpc::ServerContext* ctx, const pb::CancelSweepRequest* req,
+                                           pb::Sweep* resp) {
+  return handle(core_, ctx, Role::Client, "CancelSweep", [&] {
+    const int64_t id = parse_sweep_name(req->name(), "name");
+    find_sweep(core_.store(), id);  // NOT_FOUND with the name
+    core_.store().cancel_sweep(id, now_ms());
+    *resp = sweep_message(core_.store(), id);
+  });
+}
+
+grpc::Status SweepServiceImpl::CancelJob(grpc::ServerContext* ctx, const pb::CancelJobRequest* req, pb::Job* resp) {
+  return handle(core_, ctx, Role::Client, "CancelJob", [&] {
+    const JobName n = parse_job_name(req->name(), "name");
+    Store& store = core_.store();
+    const JobRecord j = find_job(store, n);
+    if (is_terminal(j.state))
+      failed_precondition(job_name(n.sweep_id, n.index) + " is already " + job_state_name(j.state) +
+                          ": only QUEUED, LEASED or RUNNING jobs can be cancelled");
+    store.cancel_job(j.id, now_ms());
+    *resp = job_message(store, store.get_job(j.id), pb::JOB_VIEW_FULL);
+  });
+}
+
+grpc::Status SweepServiceImpl::RetryJob(grpc::ServerContext* ctx, const pb::RetryJobRequest* req, pb::Job* resp) {
+  return handle(core_, ctx, Role::Client, "RetryJob", [&] {
+    const JobName n = parse_job_name(req->name(), "name");
+    Store& store = core_.store();
+    const JobRecord j = find_job(store, n);
+    if (j.state != JobState::Failed && j.state != JobState::Cancelled)
+      failed_precondition(job_name(n.sweep_id, n.index) + " is " + pb::Job::State_Name(job_state(j)) +
+                          ": only FAILED or CANCELLED jobs can be retried");
+    *resp = job_message(store, store.retry_job(j.id, now_ms()), pb::JOB_VIEW_FULL);
+  });
+}
+
+grpc::Status SweepServiceImpl::DownloadResult(grpc::ServerContext* ctx, const pb::DownloadResultRequest* req,
+                                              grpc::ServerWriter<pb::DownloadResultResponse>* writer) {
+  return handle(core_, ctx, Role::Client, "DownloadResult", [&] {
+    const JobName n = parse_job_name(req->name(), "name");
+    const std::string name = job_name(n.sweep_id, n.index);
+    const JobRecord j = find_job(core_.store(), n);
+    if (j.state != JobState::Succeeded)
+      failed_precondition(name + " is " + pb::Job::State_Name(job_state(j)) +
+                          ": it has no result file (only SUCCEEDED jobs have one)");
+    if (req->offset() < 0 || req->offset() > j.result_size)
+      invalid_argument("offset = " + std::to_string(req->offset()) + " is out of range: 0 <= offset <= " +
+                       std::to_string(j.result_size) + " (the file's size)");
+    const fs::path path = core_.config().data_dir / j.result_path;
+    Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
+    if (fd.get() < 0) fail(grpc::StatusCode::DATA_LOSS, "the result file of " + name + " is missing: " + sys_error("open", path));
+    struct stat st {};
+    if (::fstat(fd.get(), &st) != 0 || st.st_size != j.result_size)
+      fail(grpc::StatusCode::DATA_LOSS, "the result file of " + name + " (" + path.string() + ") is " +
+                                            std::to_string(st.st_size) + " bytes; " +
+                                            std::to_string(j.result_size) + " were recorded");
+    int64_t offset = req->offset();
+    std::string buf(kChunkBytes, '\0');
+    bool first = true;
+    while (first || offset < j.result_size) {
+      if (ctx->IsCancelled()) fail(grpc::StatusCode::CANCELLED, "the download was cancelled");
+      const size_t want = static_cast<size_t>(std::min<int64_t>(kChunkBytes, j.result_size - offset));
+      size_t got = 0;
+      while (got < want) {
+        const ssize_t r = ::pread(fd.get(), buf.data() + got, want - got, offset + static_cast<int64_t>(got));
+        if (r < 0 && errno == EINTR) continue;
+        if (r <= 0) fail(grpc::StatusCode::DATA_LOSS, "the result file of " + name + " cannot be read: " +
+                                                          (r < 0 ? std::strerror(errno) : "it is shorter than recorded"));
+        got += static_cast<size_t>(r);
+      }
+      pb::DownloadResultResponse msg;
+      msg.set_offset(offset);
+      msg.set_data(buf.data(), got);
+      if (first) {
+        msg.set_total_size_bytes(j.result_size);
+        msg.set_sha256(j.result_sha256);
+        first = false;
+      }
+      if (!writer->Write(msg)) return;  // the client went away
+      offset += static_cast<int64_t>(got);
+    }
+  });
+}
+
+// ---- WorkerService -------------------------------------------------------------------
+
+grpc::Status WorkerServiceImpl::LeaseJob(grpc::ServerContext* ctx, const pb::LeaseJobRequest* req,
+                                         pb::LeaseJobResponse* resp) {
+  return handle(core_, ctx, Role::Worker, "LeaseJob", [&] {
+    const Config& cfg = core_.config();
+    if (req->wait_seconds() < 0 || req->wait_seconds() > 60)
+      invalid_argument("wait_seconds = " + std::to_string(req->wait_seconds()) +
+                       " is out of range: 0 <= wait_seconds <= 60");
+    WorkerInfo w;
+    w.worker = req->worker().worker_id().empty() ? "peer " + ctx->peer() : limited(req->worker().worker_id(), 200);
+    w.host = limited(req->worker().host(), 255);
+    if (req->worker().has_slurm_job_id()) w.slurm_job_id = limited(req->worker().slurm_job_id(), 64);
+    if (req->worker().has_slurm_array_task_id()) {
+      const std::string& t = req->worker().slurm_array_task_id();
+      int64_t v = 0;
+      const auto r = std::from_chars(t.data(), t.data() + t.size(), v);
+      if (t.empty() || r.ec != std::errc() || r.ptr != t.data() + t.size())
+        invalid_argument("worker.slurm_array_task_id = '" + limited(t, 40) + "' is not an integer");
+      w.slurm_array_task_id = v;
+    }
+    const auto deadline = std::chrono::steady_clock::now() +
+                          std::chrono::seconds(std::min(req->wait_seconds(), cfg.max_wait_seconds));
+    Store& store = core_.store();
+    for (;;) {
+      std::optional<Lease> lease;
+      {
+        std::lock_guard lock(core_.lease_mutex());
+        const int64_t now = now_ms();
+        store.expire_leases(now);
+        lease = store.lease_job(w, now, cfg.lease_ms);
+      }
+      if (lease) {
+        pb::Lease* l = resp->mutable_lease();
+        l->set_lease_id(lease->lease_id);
+        l->set_job(job_name(lease->job.sweep_id, lease->job.index));
+        int32_t interval = 0;
+        fill_lease_times(cfg, lease->expires_at_ms, l->mutable_expire_time(), &interval);
+        l->set_heartbeat_interval_seconds(interval);
+        l->set_attempt_number(lease->attempt_number);
+        *resp->mutable_job() = job_message(store, lease->job, pb::JOB_VIEW_FULL);
+        return;
+      }
+      const auto left = deadline - std::chrono::steady_clock::now();
+      if (left <= std::chrono::milliseconds(0) || core_.stopping() || ctx->IsCancelled()) return;  // no job
+      std::this_thread::sleep_for(
+          std::min<std::chrono::steady_clock::duration>(left, std::chrono::milliseconds(cfg.poll_ms)));
+    }
+  });
+}
+
+grpc::Status WorkerServiceImpl::Heartbeat(grpc::ServerContext* ctx, const pb::HeartbeatRequest* req,
+                                          pb::HeartbeatResponse* resp) {
+  return handle(core_, ctx, Role::Worker, "Heartbeat", [&] {
+    const JobName n = parse_job_name(req->job(), "job");
+    require_lease_id(req->lease_id(), "lease_id");
+    const Progress progress = from_progress(req->progress(), "progress");
+    const Config& cfg = core_.config();
+    const int64_t now = now_ms();
+    check_lease(find_job(core_.store(), n), req->lease_id(), now);
+    const HeartbeatReply r = core_.store().heartbeat(req->lease_id(), progress, now, cfg.lease_ms);
+    resp->set_cancelled(r.cancelled);
+    int32_t interval = 0;
+    fill_lease_times(cfg, r.expires_at_ms, resp->mutable_lease_expire_time(), &interval);
+    resp->set_heartbeat_interval_seconds(interval);
+  });
+}
+
+grpc::Status WorkerServiceImpl::UploadResult(grpc::ServerContext* ctx, grpc::ServerReader<pb::UploadResultRequest>* reader,
+                                             pb::UploadResultResponse* resp) {
+  return handle(core_, ctx, Role::Worker, "UploadResult", [&] {
+    const Config& cfg = core_.config();
+    pb::UploadResultRequest msg;
+    if (!reader->Read(&msg)) invalid_argument("the upload stream is empty: its first message must carry the header");
+    if (!msg.has_header()) invalid_argument("header is required in the upload's first message");
+    const pb::UploadHeader h = msg.header();
+    const JobName n = parse_job_name(h.job(), "header.job");
+    require_lease_id(h.lease_id(), "header.lease_id");
+    if (h.size_bytes() < 0)
+      invalid_argument("header.size_bytes = " + std::to_string(h.size_bytes()) + " is out of range: size_bytes >= 0");
+    if (!is_sha256_hex(h.sha256()))
+      invalid_argument("header.sha256 = '" + limited(h.sha256(), 80) + "' is not 64 lowercase hex digits");
+    if (h.size_bytes() > cfg.max_upload_bytes)
+      fail(grpc::StatusCode::RESOURCE_EXHAUSTED,
+           "header.size_bytes = " + std::to_string(h.size_bytes()) + " is above the server's upload limit of " +
+               std::to_string(cfg.max_upload_bytes) + " bytes (--max-upload-bytes)");
+    Store& store = core_.store();
+    check_lease(find_job(store, n), h.lease_id(), now_ms());  // before writing anything
+    if (!is_lease_id(h.lease_id()))  // cannot happen for a current lease; keeps odd text out of file names
+      failed_precondition("lease '" + limited(h.lease_id(), 80) + "' is not a lease of this server");
+
+    ensure_dir(cfg.data_dir, results_rel(n.sweep_id));
+    const fs::path staged = cfg.data_dir / staged_rel(n, h.lease_id());
+    const fs::path tmp = staged.string() + ".tmp." + new_lease_id();
+    Fd fd(::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644));
+    if (fd.get() < 0) throw std::runtime_error(sys_error("create", tmp));
+    RemoveOnExit remove_tmp(tmp);
+    Sha256Stream hash;
+    int64_t received = 0;
+    int64_t count = 0;
+    do {
+      if (count > 0 && msg.has_header())
+        invalid_argument("header is allowed in the first message only (message " + std::to_string(count) + " has one)");
+      if (msg.offset() != received)
+        invalid_argument("offset = " + std::to_string(msg.offset()) + " of message " + std::to_string(count) +
+                         " is not contiguous: " + std::to_string(received) + " bytes were received before it");
+      const std::string& data = msg.data();
+      if (received + static_cast<int64_t>(data.size()) > h.size_bytes())
+        invalid_argument("the upload has more bytes than header.size_bytes = " + std::to_string(h.size_bytes()));
+      size_t done = 0;
+      while (done < data.size()) {
+        const ssize_t w = ::write(fd.get(), data.data() + done, data.size() - done);
+        if (w < 0 && errno == EINTR) continue;
+        if (w < 0 && (errno == ENOSPC || errno == EDQUOT))
+          fail(grpc::StatusCode::RESOURCE_EXHAUSTED, sys_error("write", tmp));
+        if (w < 0) throw std::runtime_error(sys_error("write", tmp));
+        done += static_cast<size_t>(w);
+      }
+      hash.update(data.data(), data.size());
+      received += static_cast<int64_t>(data.size());
+      ++count;
+    } while (reader->Read(&msg));
+    if (ctx->IsCancelled()) fail(grpc::StatusCode::CANCELLED, "the upload was cancelled");
+    if (received != h.size_bytes())
+      invalid_argument("the upload ended after " + std::to_string(received) + " bytes; header.size_bytes is " +
+                       std::to_string(h.size_bytes()));
+    const std::string digest = hash.hex_digest();
+    if (digest != h.sha256())
+      invalid_argument("the SHA-256 of the uploaded bytes is " + digest + "; header.sha256 is " + h.sha256());
+    if (::fsync(fd.get()) != 0) throw std::runtime_error(sys_error("fsync", tmp));
+    if (::close(fd.release()) != 0) throw std::runtime_error(sys_error("close", tmp));
+    check_lease(find_job(store, n), h.lease_id(), now_ms());  // it may have expired while streaming
+    if (::rename(tmp.c_str(), staged.c_str()) != 0) throw std::runtime_error(sys_error("rename", tmp));
+    remove_tmp.release();
+    fsync_dir(staged.parent_path());
+    core_.record_upload(h.lease_id(), {n.sweep_id, n.index, received, digest});
+    resp->set_size_bytes(received);
+    resp->set_sha256(digest);
+  });
+}
+
+grpc::Status WorkerServiceImpl::UploadCheckpoint(grpc::ServerContext* ctx,
+                                                 grpc::ServerReader<pb::UploadCheckpointRequest>*,
+                                                 pb::UploadCheckpointResponse*) {
+  return handle(core_, ctx, Role::Worker, "UploadCheckpoint", [&] {
+    fail(grpc::StatusCode::UNIMPLEMENTED, "UploadCheckpoint is not implemented yet (issue 7)");
+  });
+}
+
+grpc::Status WorkerServiceImpl::DownloadCheckpoint(grpc::ServerContext* ctx, const pb::DownloadCheckpointRequest*,
+                                                   grpc::ServerWriter<pb::DownloadCheckpointResponse>*) {
+  return handle(core_, ctx, Role::Worker, "DownloadCheckpoint", [&] {
+    fail(grpc::StatusCode::UNIMPLEMENTED, "DownloadCheckpoint is not implemented yet (issue 7)");
+  });
+}
+
+grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::CompleteJobRequest* req,
+                                            pb::Job* resp) {
+  return handle(core_, ctx, Role::Worker, "CompleteJob", [&] {
+    const Config& cfg = core_.config();
+    const JobName n = parse_job_name(req->job(), "job");
+    const std::string name = job_name(n.sweep_id, n.index);
+    const std::string& lease_id = req->lease_id();
+    require_lease_id(lease_id, "lease_id");
+    std::optional<Progress> progress;
+    if (req->has_progress()) progress = from_progress(req->progress(), "progress");
+    Store& store = core_.store();
+    try {
+      check_lease(find_job(store, n), lease_id, now_ms());
+    } catch (const RpcError&) {
+      remove_staged(cfg.data_dir, n, lease_id);  // a stale lease's upload is never used
+      throw;
+    }
+    const fs::path staged = cfg.data_dir / staged_rel(n, lease_id);
+    struct stat st {};
+    if (::stat(staged.c_str(), &st) != 0)
+      failed_precondition("no result file was uploaded for " + name + " with lease '" + lease_id +
+                          "': call UploadResult before CompleteJob");
+    Core::Upload up;
+    if (!core_.find_upload(lease_id, up) || up.size != st.st_size) {  // e.g. uploaded before a restart
+      up = {n.sweep_id, n.index, static_cast<int64_t>(st.st_size), sha256_file_hex(staged.string())};
+    }
+    pb::ResultSummary summary = req->summary();
+    if (summary.file_size_bytes() != 0 && summary.file_size_bytes() != up.size)
+      failed_precondition("summary.file_size_bytes = " + std::to_string(summary.file_size_bytes()) +
+                          " does not match the uploaded file of " + name + " (" + std::to_string(up.size) + " bytes)");
+    if (!summary.file_sha256().empty() && summary.file_sha256() != up.sha256)
+      failed_precondition("summary.file_sha256 = " + limited(summary.file_sha256(), 80) +
+                          " does not match the uploaded file of " + name + " (" + up.sha256 + ")");
+    summary.set_file_size_bytes(up.size);
+    summary.set_file_sha256(up.sha256);
+    const std::string summary_json = summary_to_json(summary);
+
+    JobRecord done;
+    {
+      std::lock_guard lock(core_.lease_mutex());
+      const int64_t now = now_ms();
+      try {
+        check_lease(find_job(store, n), lease_id, now);
+      } catch (const RpcError&) {
+        remove_staged(cfg.data_dir, n, lease_id);
+        throw;
+      }
+      if (progress) store.heartbeat(lease_id, *progress, now, cfg.lease_ms);
+      const fs::path final_path = cfg.data_dir / final_rel(n);
+      if (::rename(staged.c_str(), final_path.c_str()) != 0) throw std::runtime_error(sys_error("rename", staged));
+      fsync_dir(final_path.parent_path());
+      done = store.complete_job(lease_id, final_rel(n).string(), up.size, up.sha256, summary_json, now);
+    }
+    remove_staged(cfg.data_dir, n);  // uploads of earlier, stale leases
+    core_.forget_uploads(n.sweep_id, n.index);
+    *resp = job_message(store, done, pb::JOB_VIEW_FULL);
+  });
+}
+
+grpc::Status WorkerServiceImpl::FailJob(grpc::ServerContext* ctx, const pb::FailJobRequest* req, pb::Job* resp) {
+  return handle(core_, ctx, Role::Worker, "FailJob", [&] {
+    const Config& cfg = core_.config();
+    const JobName n = parse_job_name(req->job(), "job");
+    require_lease_id(req->lease_id(), "lease_id");
+    std::optional<Progress> progress;
+    if (req->has_progress()) progress = from_progress(req->progress(), "progress");
+    const std::string reason = req->reason().empty() ? "the worker gave no reason" : limited(req->reason(), kMaxReasonBytes);
+    Store& store = core_.store();
+    JobRecord j;
+    {
+      std::lock_guard lock(core_.lease_mutex());
+      const int64_t now = now_ms();
+      check_lease(find_job(store, n), req->lease_id(), now);
+      if (progress) store.heartbeat(req->lease_id(), *progress, now, cfg.lease_ms);
+      j = store.fail_job(req->lease_id(), reason, req->retryable(), now);
+    }
+    remove_staged(cfg.data_dir, n, req->lease_id());
+    *resp = job_message(store, j, pb::JOB_VIEW_FULL);
+  });
+}
+
+// The request's reason is not stored yet (the store's release has no message).
+grpc::Status WorkerServiceImpl::ReleaseJob(grpc::ServerContext* ctx, const pb::ReleaseJobRequest* req, pb::Job* resp) {
+  return handle(core_, ctx, Role::Worker, "ReleaseJob", [&] {
+    const Config& cfg = core_.config();
+    const JobName n = parse_job_name(req->job(), "job");
+    require_lease_id(req->lease_id(), "lease_id");
+    std::optional<Progress> progress;
+    if (req->has_progress()) progress = from_progress(req->progress(), "progress");
+    Store& store = core_.store();
+    JobRecord j;
+    {
+      std::lock_guard lock(core_.lease_mutex());
+      const int64_t now = now_ms();
+      check_lease(find_job(store, n), req->lease_id(), now);
+      if (progress) store.heartbeat(req->lease_id(), *progress, now, cfg.lease_ms);
+      j = store.release_job(req->lease_id(), now);
+    }
+    remove_staged(cfg.data_dir, n, req->lease_id());
+    *resp = job_message(store, j, pb::JOB_VIEW_FULL);
+  });
+}
+
+}  // namespace wetbed::server

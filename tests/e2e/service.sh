@@ -1,0 +1,135 @@
+#!/usr/bin/env bash
+# End-to-end test of the service with real processes on loopback:
+# server + workers + client. Usage: service.sh BIN_DIR
+# Cases: submit -> lease -> run -> upload -> results and download match;
+# a worker killed with SIGKILL mid-job -> its lease expires -> another worker
+# completes the job, exactly one result; the server killed with SIGKILL and
+# restarted -> the sweep and its results are still there; idempotent
+# resubmission; a malformed sweep is refused with line and key.
+set -euo pipefail
+BIN=$(cd "$1" && pwd)
+WORK=$(mktemp -d /tmp/wetbed-e2e.XXXXXX)
+PIDS=()
+cleanup() {
+  for p in "${PIDS[@]}"; do kill -9 "$p" 2>/dev/null || true; done
+  rm -rf "$WORK"
+}
+trap cleanup EXIT
+[ -n "${E2E_KEEP:-}" ] && trap - EXIT
+fail() { echo "E2E FAIL: $*" >&2; exit 1; }
+
+PORT=$((20000 + RANDOM % 20000))
+ADDR=127.0.0.1:$PORT
+DATA=$WORK/data
+mkdir -p "$DATA"
+
+start_server() {
+  "$BIN/wetbed-server" --data-dir "$DATA" --listen "$ADDR" --lease-seconds 3 > "$WORK/server.log" 2>&1 &
+  SERVER=$!
+  PIDS+=("$SERVER")
+  for _ in $(seq 1 100); do
+    grep -q "listening" "$WORK/server.log" 2>/dev/null && return 0
+    sleep 0.1
+  done
+  cat "$WORK/server.log" >&2
+  fail "server did not start"
+}
+
+start_server
+export WETBED_SERVER=$ADDR
+export WETBED_TOKEN=$(cat "$DATA/client.token")
+[ "$(stat -c %a "$DATA/client.token")" = 600 ] || fail "client.token is not mode 0600"
+CLIENT="$BIN/wetbed"
+
+# --- submit, run, results, download ---------------------------------------
+cat > "$WORK/pairs.toml" <<'TOML'
+name = "pairs"
+[scene]
+preset = "binary-collision"
+[sweep]
+normal_speed = [0.1, 0.2]
+TOML
+OUT=$("$CLIENT" submit "$WORK/pairs.toml")
+SWEEP=$(echo "$OUT" | awk '{print $1}')
+[ "$SWEEP" = "sweeps/1" ] || fail "unexpected sweep name: $OUT"
+AGAIN=$("$CLIENT" submit "$WORK/pairs.toml")
+echo "$AGAIN" | grep -q "sweeps/1 (already submitted)" || fail "resubmission not idempotent: $AGAIN"
+
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --idle-exit 3 > "$WORK/worker1.log" 2>&1 &
+W1=$!
+PIDS+=("$W1")
+timeout 120 "$CLIENT" watch "$SWEEP" --interval 0.5 > "$WORK/watch.log" || fail "watch did not end cleanly: $(tail -5 "$WORK/watch.log")"
+"$CLIENT" results "$SWEEP" --format csv > "$WORK/results.csv"
+[ "$(grep -c SUCCEEDED "$WORK/results.csv")" = 2 ] || fail "results: $(cat "$WORK/results.csv")"
+head -1 "$WORK/results.csv" | grep -q "restitution" || fail "results lack restitution: $(head -1 "$WORK/results.csv")"
+"$CLIENT" download "$SWEEP" -o "$WORK/dl" > "$WORK/dl.log"
+[ "$(ls "$WORK/dl" | grep -c '\.h5$')" = 2 ] || fail "download: $(cat "$WORK/dl.log")"
+wait "$W1" || true
+"$CLIENT" plot "$SWEEP" --x normal_speed --y restitution -o "$WORK/plot.png" > /dev/null || fail "plot"
+[ "$(head -c 4 "$WORK/plot.png" | od -An -c | tr -d ' ')" = "211PNG" ] || fail "plot is not a PNG"
+
+# --- malformed input is refused and changes nothing -----------------------
+printf 'name = "bad"\n[scene]\npreset = "binary-collision"\nmu_pp = 20\n' > "$WORK/bad.toml"
+set +e
+MSG=$("$CLIENT" submit "$WORK/bad.toml" 2>&1); RC=$?
+set -e
+[ "$RC" = 3 ] || fail "bad sweep: exit $RC ($MSG)"
+echo "$MSG" | grep -q "mu_pp" || fail "bad sweep message lacks the key: $MSG"
+[ "$("$CLIENT" status | wc -l)" = 1 ] || fail "a refused sweep was stored"
+set +e
+WETBED_TOKEN=wrong "$CLIENT" status > /dev/null 2>&1; RC=$?
+set -e
+[ "$RC" = 5 ] || fail "wrong token: exit $RC"
+
+# --- a worker killed mid-job: the lease expires, another worker finishes --
+cat > "$WORK/slow.toml" <<'TOML'
+name = "slow"
+[scene]
+preset = "fluidized"
+cell_size = 4.4515e-4
+Nx = 4
+Ny = 16
+Nz = 4
+t_end = 0.3
+output_every = 100
+TOML
+SLOW=$("$CLIENT" submit "$WORK/slow.toml" | awk '{print $1}')
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker2.log" 2>&1 &
+W2=$!
+PIDS+=("$W2")
+for _ in $(seq 1 100); do
+  "$CLIENT" status "$SLOW" | grep -q "LEASED\|RUNNING" && break
+  sleep 0.1
+done
+sleep 1
+kill -9 "$W2" || fail "the first worker finished before it could be killed (make the slow scene longer)"
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker3.log" 2>&1 &
+W3=$!
+PIDS+=("$W3")
+timeout 180 "$CLIENT" watch "$SLOW" --interval 0.5 > "$WORK/watch2.log" || fail "slow sweep did not finish: $(tail -5 "$WORK/watch2.log")"
+"$CLIENT" status "$SLOW/jobs/0" > "$WORK/job.log"
+grep -q "SUCCEEDED" "$WORK/job.log" || fail "slow job: $(cat "$WORK/job.log")"
+[ "$(grep -c "attempt " "$WORK/job.log")" = 2 ] || fail "expected two attempts: $(cat "$WORK/job.log")"
+[ "$(ls "$DATA"/results/*/* 2>/dev/null | wc -l)" -ge 3 ] || fail "result files: $(ls -R "$DATA/results")"
+
+# --- cancel reaches a running worker ---------------------------------------
+CANC=$("$CLIENT" submit --request-id cancel-case "$WORK/slow.toml" | awk '{print $1}')
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker4.log" 2>&1 &
+W4=$!
+PIDS+=("$W4")
+for _ in $(seq 1 100); do
+  "$CLIENT" status "$CANC" | grep -q "LEASED\|RUNNING" && break
+  sleep 0.1
+done
+"$CLIENT" cancel "$CANC/jobs/0" > /dev/null || fail "cancel"
+timeout 30 bash -c "while kill -0 $W4 2>/dev/null; do sleep 0.2; done" || fail "the worker did not stop after cancel"
+"$CLIENT" status "$CANC/jobs/0" | grep -q CANCELLED || fail "cancelled job: $("$CLIENT" status "$CANC/jobs/0")"
+
+# --- the server killed and restarted: everything acknowledged is still there
+kill -9 "$SERVER"
+sleep 0.2
+start_server
+"$CLIENT" status "$SWEEP" | grep -q "2 succeeded" || fail "after restart: $("$CLIENT" status "$SWEEP")"
+rm -rf "$WORK/dl2"
+"$CLIENT" download "$SLOW" -o "$WORK/dl2" > /dev/null || fail "download after restart"
+echo "e2e service: all cases passed"

@@ -1,0 +1,906 @@
+// wetbed-server end to end over loopback: the real binary started in a temp
+// data folder, spoken to with the generated stubs and the tokens it wrote.
+// Submission and idempotency, refused sweeps that store nothing, tokens and
+// roles, a worker's flow by hand (lease, heartbeat, upload, complete,
+// download), a stale lease refused, the long poll, a SIGKILL and restart, the
+// health service and a clean SIGTERM.
+#include <fcntl.h>
+#include <grpcpp/generic/generic_stub.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "convert.hpp"
+#include "grpc/health/v1/health.grpc.pb.h"
+#include "sha256_stream.hpp"
+#include "tokens.hpp"
+#include "wetbed/sha256.hpp"
+#include "wetbed/v1/wetbed.grpc.pb.h"
+
+namespace fs = std::filesystem;
+namespace pb = wetbed::v1;
+using Clock = std::chrono::steady_clock;
+
+extern char** environ;
+
+namespace {
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// A data folder of its own for each test, removed at the end.
+class TempDir {
+ public:
+  TempDir() {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    path_ = fs::path(::testing::TempDir()) /
+            ("wetbed-server-" + std::string(info->name()) + "-" + std::to_string(::getpid()));
+    fs::remove_all(path_);
+    fs::create_directories(path_);
+  }
+  ~TempDir() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+  }
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+// The server binary as a child process; stopped (SIGTERM, then SIGKILL) when
+// it goes out of scope, whatever happened.
+class ServerProcess {
+ public:
+  ServerProcess(const fs::path& data_dir, const std::vector<std::string>& extra = {})
+      : data_dir_(data_dir), log_(data_dir.parent_path() / (data_dir.filename().string() + ".log")) {
+    std::vector<std::string> args = {WETBED_SERVER, "--data-dir", data_dir.string(), "--listen", "127.0.0.1:0"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    std::ofstream(log_, std::ios::trunc).flush();
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 1, log_.c_str(), O_WRONLY | O_APPEND, 0644);
+    posix_spawn_file_actions_addopen(&fa, 2, log_.c_str(), O_WRONLY | O_APPEND, 0644);
+    const int rc = posix_spawn(&pid_, WETBED_SERVER, &fa, nullptr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&fa);
+    if (rc != 0) {
+      pid_ = -1;
+      return;
+    }
+    // Ready: "wetbed-server listening on 127.0.0.1:PORT (data DIR)".
+    const std::string marker = "wetbed-server listening on ";
+    const auto deadline = Clock::now() + std::chrono::seconds(15);
+    while (Clock::now() < deadline) {
+      const std::string log = slurp(log_);
+      const size_t at = log.find(marker);
+      if (at != std::string::npos && log.find(" (data ", at) != std::string::npos) {
+        const size_t b = at + marker.size();
+        address_ = log.substr(b, log.find(' ', b) - b);
+        return;
+      }
+      int status = 0;
+      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+  }
+  ServerProcess(const ServerProcess&) = delete;
+  ServerProcess& operator=(const ServerProcess&) = delete;
+  ~ServerProcess() {
+    if (pid_ > 0) terminate();
+  }
+
+  bool ready() const { return pid_ > 0 && !address_.empty(); }
+  const std::string& address() const { return address_; }
+  std::string log() const { return slurp(log_); }
+
+  // SIGTERM; the exit status (-1 if it had to be killed after 10 s).
+  int terminate() {
+    if (pid_ <= 0) return -1;
+    ::kill(pid_, SIGTERM);
+    const auto deadline = Clock::now() + std::chrono::seconds(10);
+    int status = 0;
+    while (Clock::now() < deadline) {
+      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    kill9();
+    return -1;
+  }
+  void kill9() {
+    if (pid_ <= 0) return;
+    ::kill(pid_, SIGKILL);
+    int status = 0;
+    ::waitpid(pid_, &status, 0);
+    pid_ = -1;
+  }
+
+ private:
+  fs::path data_dir_, log_;
+  pid_t pid_ = -1;
+  std::string address_;
+};
+
+// Stubs for one running server, with its tokens.
+struct Client {
+  explicit Client(const ServerProcess& server, const fs::path& data_dir)
+      : channel(grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials())),
+        sweeps(pb::SweepService::NewStub(channel)),
+        workers(pb::WorkerService::NewStub(channel)),
+        client_token(slurp(data_dir / "client.token")),
+        worker_token(slurp(data_dir / "worker.token")) {}
+
+  // A context with "authorization: Bearer TOKEN" (none if token is nullopt).
+  static std::unique_ptr<grpc::ClientContext> ctx(const std::optional<std::string>& token, int deadline_s = 20) {
+    auto c = std::make_unique<grpc::ClientContext>();
+    if (token) c->AddMetadata("authorization", "Bearer " + *token);
+    c->set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(deadline_s));
+    return c;
+  }
+  std::unique_ptr<grpc::ClientContext> as_client() const { return ctx(client_token); }
+  std::unique_ptr<grpc::ClientContext> as_worker() const { return ctx(worker_token); }
+
+  grpc::Status submit(const std::string& toml, pb::SubmitSweepResponse* out, const std::string& request_id = "") {
+    pb::SubmitSweepRequest req;
+    req.set_sweep_toml(toml);
+    req.set_source_name("tiny.toml");
+    req.set_request_id(request_id);
+    return sweeps->SubmitSweep(as_client().get(), req, out);
+  }
+  pb::Sweep submit_ok(const std::string& toml, const std::string& request_id = "") {
+    pb::SubmitSweepResponse resp;
+    const grpc::Status st = submit(toml, &resp, request_id);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    return resp.sweep();
+  }
+  int64_t sweep_count() {
+    pb::ListSweepsRequest req;
+    pb::ListSweepsResponse resp;
+    const grpc::Status st = sweeps->ListSweeps(as_client().get(), req, &resp);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    EXPECT_EQ(resp.total_size(), resp.sweeps_size());
+    return resp.sweeps_size();
+  }
+  pb::Job get_job(const std::string& name) {
+    pb::GetJobRequest req;
+    req.set_name(name);
+    pb::Job job;
+    const grpc::Status st = sweeps->GetJob(as_client().get(), req, &job);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    return job;
+  }
+  grpc::Status lease(pb::LeaseJobResponse* out, int wait_seconds = 0, const std::string& worker = "worker-a") {
+    pb::LeaseJobRequest req;
+    req.mutable_worker()->set_worker_id(worker);
+    req.mutable_worker()->set_host("test-host");
+    req.set_wait_seconds(wait_seconds);
+    return workers->LeaseJob(as_worker().get(), req, out);
+  }
+  // Streams `bytes` in chunks of `chunk`; the header's size / sha256 can be overridden.
+  grpc::Status upload(const std::string& lease_id, const std::string& job, const std::string& bytes,
+                      pb::UploadResultResponse* out, size_t chunk = 1500, std::optional<std::string> sha = {},
+                      std::optional<int64_t> size = {}) {
+    auto c = as_worker();
+    auto writer = workers->UploadResult(c.get(), out);
+    pb::UploadResultRequest first;
+    first.mutable_header()->set_lease_id(lease_id);
+    first.mutable_header()->set_job(job);
+    first.mutable_header()->set_size_bytes(size.value_or(static_cast<int64_t>(bytes.size())));
+    first.mutable_header()->set_sha256(sha.value_or(wetbed::sha256_hex(bytes)));
+    size_t at = 0;
+    bool ok = true;
+    do {
+      pb::UploadResultRequest msg = at == 0 ? first : pb::UploadResultRequest();
+      const size_t n = std::min(chunk, bytes.size() - at);
+      msg.set_offset(static_cast<int64_t>(at));
+      msg.set_data(bytes.substr(at, n));
+      ok = writer->Write(msg);
+      at += n;
+    } while (ok && at < bytes.size());
+    writer->WritesDone();
+    return writer->Finish();
+  }
+  grpc::Status complete(const std::string& lease_id, const std::string& job, const std::string& bytes, pb::Job* out) {
+    pb::CompleteJobRequest req;
+    req.set_lease_id(lease_id);
+    req.set_job(job);
+    (*req.mutable_summary()->mutable_numbers())["restitution"] = 0.875;
+    (*req.mutable_summary()->mutable_texts())["scene_hash"] = "abc";
+    (*req.mutable_summary()->mutable_units())["restitution"] = "1";
+    req.mutable_summary()->set_file_size_bytes(static_cast<int64_t>(bytes.size()));
+    req.mutable_summary()->set_file_sha256(wetbed::sha256_hex(bytes));
+    return workers->CompleteJob(as_worker().get(), req, out);
+  }
+  // The whole result file, from `offset`; the first message's size and sha256.
+  grpc::Status download(const std::string& job, std::string* bytes, int64_t* total, std::string* sha,
+                        int64_t offset = 0) {
+    pb::DownloadResultRequest req;
+    req.set_name(job);
+    req.set_offset(offset);
+    auto c = as_client();
+    auto reader = sweeps->DownloadResult(c.get(), req);
+    pb::DownloadResultResponse msg;
+    bool first = true;
+    bytes->clear();
+    while (reader->Read(&msg)) {
+      if (first) {
+        *total = msg.total_size_bytes();
+        *sha = msg.sha256();
+        first = false;
+      }
+      EXPECT_EQ(msg.offset(), offset + static_cast<int64_t>(bytes->size()));
+      *bytes += msg.data();
+    }
+    return reader->Finish();
+  }
+
+  std::shared_ptr<grpc::Channel> channel;
+  std::unique_ptr<pb::SweepService::Stub> sweeps;
+  std::unique_ptr<pb::WorkerService::Stub> workers;
+  std::string client_token, worker_token;
+};
+
+const char* kTiny = R"(name = "tiny"
+[scene]
+preset = "binary-collision"
+[sweep]
+normal_speed = [0.1, 0.2]
+)";
+
+// A few KB that do not repeat with a period of 64 bytes.
+std::string fake_result(char seed, size_t n = 5000) {
+  std::string s(n, '\0');
+  uint32_t x = static_cast<unsigned char>(seed) * 2654435761u + 1;
+  for (auto& c : s) {
+    x = x * 1664525u + 1013904223u;
+    c = static_cast<char>(x >> 24);
+  }
+  return s;
+}
+
+void expect_status(const grpc::Status& st, grpc::StatusCode code, std::initializer_list<const char*> parts = {}) {
+  EXPECT_EQ(st.error_code(), code) << "message: " << st.error_message();
+  for (const char* p : parts)
+    EXPECT_NE(st.error_message().find(p), std::string::npos) << "'" << p << "' not in: " << st.error_message();
+}
+
+#define START_SERVER(server, dir, ...)                              \
+  ServerProcess server(dir, ##__VA_ARGS__);                         \
+  ASSERT_TRUE(server.ready()) << "server did not start:\n" << server.log()
+
+}  // namespace
+
+TEST(Server, SubmitListsJobsAndARepeatedRequestIdReturnsTheSameSweep) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  pb::SubmitSweepResponse first;
+  ASSERT_TRUE(c.submit(kTiny, &first, "req-1").ok());
+  const pb::Sweep& s = first.sweep();
+  EXPECT_EQ(s.name(), "sweeps/1");
+  EXPECT_EQ(s.display_name(), "tiny");
+  EXPECT_EQ(s.state(), pb::Sweep::QUEUED);
+  EXPECT_EQ(s.job_counts().total(), 2);
+  EXPECT_EQ(s.job_counts().queued(), 2);
+  EXPECT_EQ(s.request_id(), "req-1");
+  ASSERT_EQ(s.axis_keys_size(), 1);
+  EXPECT_EQ(s.axis_keys(0), "normal_speed");
+  EXPECT_EQ(s.spec().base().preset(), pb::PRESET_BINARY_COLLISION);
+  ASSERT_EQ(s.spec().axes_size(), 1);
+  EXPECT_EQ(s.spec().axes(0).values(1).double_value(), 0.2);
+  EXPECT_FALSE(first.duplicate_request());
+
+  pb::ListJobsRequest lreq;
+  lreq.set_parent(s.name());
+  pb::ListJobsResponse jobs;
+  ASSERT_TRUE(c.sweeps->ListJobs(c.as_client().get(), lreq, &jobs).ok());
+  ASSERT_EQ(jobs.jobs_size(), 2);
+  EXPECT_EQ(jobs.total_size(), 2);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_EQ(jobs.jobs(i).name(), "sweeps/1/jobs/" + std::to_string(i));
+    EXPECT_EQ(jobs.jobs(i).state(), pb::Job::QUEUED);
+    EXPECT_EQ(jobs.jobs(i).point().at("normal_speed").double_value(), i == 0 ? 0.1 : 0.2);
+    EXPECT_EQ(jobs.jobs(i).scene_hash().size(), 64u);
+    EXPECT_TRUE(jobs.jobs(i).scene_toml().empty());  // BASIC view
+  }
+  EXPECT_NE(c.get_job("sweeps/1/jobs/1").scene_toml().find("normal_speed = 0.2"), std::string::npos);
+
+  pb::SubmitSweepResponse again;
+  ASSERT_TRUE(c.submit(kTiny, &again, "req-1").ok());
+  EXPECT_EQ(again.sweep().name(), s.name());
+  EXPECT_TRUE(again.duplicate_request());
+  EXPECT_EQ(c.sweep_count(), 1);
+  // Without a request id every submission is new.
+  EXPECT_EQ(c.submit_ok(kTiny).name(), "sweeps/2");
+  EXPECT_EQ(c.sweep_count(), 2);
+  // Newest first.
+  pb::ListSweepsRequest sreq;
+  pb::ListSweepsResponse list;
+  ASSERT_TRUE(c.sweeps->ListSweeps(c.as_client().get(), sreq, &list).ok());
+  ASSERT_EQ(list.sweeps_size(), 2);
+  EXPECT_EQ(list.sweeps(0).name(), "sweeps/2");
+}
+
+TEST(Server, BadSweepsAndNamesAreRefusedWithTheirLineAndKeyAndStoreNothing) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  c.submit_ok(kTiny);
+  const int64_t before = c.sweep_count();
+  const std::string head = "name = \"bad\"\n[scene]\npreset = \"binary-collision\"\n";
+  struct Case {
+    std::string toml;
+    std::vector<const char*> parts;
+  };
+  const std::vector<Case> cases = {
+      {head + "[sweep]\nnormal_speedd = [0.1, 0.2]\n", {"tiny.toml:5", "normal_speedd"}},
+      {head + "[sweep]\nnormal_speed = [0.1, -1]\n", {"tiny.toml:5", "normal_speed", "out of range", "0 <= normal_speed"}},
+      {head + "[sweep]\nnormal_speed = []\n", {"tiny.toml:5", "sweep axis 'normal_speed' is empty"}},
+      {head + "[sweep\nnormal_speed = [0.1]\n", {"tiny.toml:4", "TOML syntax error"}},
+      {head + "phi = 0.1\n", {"tiny.toml:4", "'phi'", "does not apply"}},
+  };
+  for (const Case& k : cases) {
+    pb::SubmitSweepResponse resp;
+    const grpc::Status st = c.submit(k.toml, &resp, "bad-request");
+    SCOPED_TRACE(k.toml);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << st.error_message();
+    for (const char* p : k.parts)
+      EXPECT_NE(st.error_message().find(p), std::string::npos) << "'" << p << "' not in: " << st.error_message();
+  }
+  // Oversize: 200 x 200 jobs, above the default limit of 10000.
+  pb::SubmitSweepResponse resp;
+  expect_status(c.submit(head + "[sweep]\nnormal_speed = { linspace = [0.1, 1, 200] }\n"
+                                "tangential_speed = { linspace = [0, 1, 200] }\n",
+                         &resp, "big"),
+                grpc::StatusCode::RESOURCE_EXHAUSTED, {"40000"});
+  EXPECT_EQ(c.sweep_count(), before);
+
+  // Typed specs are not accepted yet; an empty request names both fields.
+  pb::SubmitSweepRequest typed;
+  typed.mutable_spec()->set_name("typed");
+  expect_status(c.sweeps->SubmitSweep(c.as_client().get(), typed, &resp), grpc::StatusCode::UNIMPLEMENTED,
+                {"sweep_toml"});
+  expect_status(c.sweeps->SubmitSweep(c.as_client().get(), pb::SubmitSweepRequest(), &resp),
+                grpc::StatusCode::INVALID_ARGUMENT, {"spec or sweep_toml"});
+  // A request id reused for another file.
+  c.submit_ok(kTiny, "same-id");
+  expect_status(c.submit(head + "[sweep]\nnormal_speed = [0.3]\n", &resp, "same-id"),
+                grpc::StatusCode::INVALID_ARGUMENT, {"request_id 'same-id'"});
+  EXPECT_EQ(c.sweep_count(), before + 1);
+
+  // Resource names.
+  pb::Sweep sweep;
+  pb::GetSweepRequest gs;
+  for (const char* bad : {"", "sweeps/", "sweeps/abc", "sweeps/01", "sweeps/-1", "sweep/1", "sweeps/1/jobs/0"}) {
+    gs.set_name(bad);
+    expect_status(c.sweeps->GetSweep(c.as_client().get(), gs, &sweep), grpc::StatusCode::INVALID_ARGUMENT, {"name"});
+  }
+  gs.set_name("sweeps/99");
+  expect_status(c.sweeps->GetSweep(c.as_client().get(), gs, &sweep), grpc::StatusCode::NOT_FOUND, {"sweeps/99"});
+  pb::Job job;
+  pb::GetJobRequest gj;
+  for (const char* bad : {"sweeps/1", "sweeps/1/jobs/", "sweeps/1/jobs/x", "sweeps/1/job/0", "sweeps/1/jobs/0/x"}) {
+    gj.set_name(bad);
+    expect_status(c.sweeps->GetJob(c.as_client().get(), gj, &job), grpc::StatusCode::INVALID_ARGUMENT, {"name"});
+  }
+  gj.set_name("sweeps/1/jobs/2");
+  expect_status(c.sweeps->GetJob(c.as_client().get(), gj, &job), grpc::StatusCode::NOT_FOUND,
+                {"sweeps/1/jobs/2", "2 jobs"});
+  pb::ListJobsRequest lj;
+  pb::ListJobsResponse jobs;
+  lj.set_parent("sweeps/1");
+  lj.set_page_token("nonsense");
+  expect_status(c.sweeps->ListJobs(c.as_client().get(), lj, &jobs), grpc::StatusCode::INVALID_ARGUMENT,
+                {"page_token"});
+  // Retrying a queued job, downloading a result that does not exist.
+  pb::RetryJobRequest rj;
+  rj.set_name("sweeps/1/jobs/0");
+  expect_status(c.sweeps->RetryJob(c.as_client().get(), rj, &job), grpc::StatusCode::FAILED_PRECONDITION,
+                {"QUEUED", "only FAILED or CANCELLED"});
+  std::string bytes, sha;
+  int64_t total = 0;
+  expect_status(c.download("sweeps/1/jobs/0", &bytes, &total, &sha), grpc::StatusCode::FAILED_PRECONDITION,
+                {"no result"});
+}
+
+TEST(Server, TokensAreRequiredPerRoleAndWrittenWithMode0600) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  for (const char* name : {"client.token", "worker.token"}) {
+    struct stat st {};
+    ASSERT_EQ(::stat((data / name).c_str(), &st), 0);
+    EXPECT_EQ(st.st_mode & 0777, 0600u) << name;
+  }
+  EXPECT_EQ(c.client_token.size(), 64u);
+  EXPECT_EQ(c.worker_token.size(), 64u);
+  EXPECT_NE(c.client_token, c.worker_token);
+
+  pb::SubmitSweepRequest submit;
+  submit.set_sweep_toml(kTiny);
+  pb::SubmitSweepResponse resp;
+  expect_status(c.sweeps->SubmitSweep(Client::ctx(std::nullopt).get(), submit, &resp),
+                grpc::StatusCode::UNAUTHENTICATED, {"authorization"});
+  expect_status(c.sweeps->SubmitSweep(Client::ctx("0123").get(), submit, &resp), grpc::StatusCode::UNAUTHENTICATED);
+  std::string wrong = c.client_token;
+  wrong.back() = wrong.back() == '0' ? '1' : '0';
+  expect_status(c.sweeps->SubmitSweep(Client::ctx(wrong).get(), submit, &resp), grpc::StatusCode::UNAUTHENTICATED);
+  expect_status(c.sweeps->SubmitSweep(c.as_worker().get(), submit, &resp), grpc::StatusCode::PERMISSION_DENIED,
+                {"worker token", "SubmitSweep"});
+  EXPECT_EQ(c.sweep_count(), 0);
+
+  pb::LeaseJobRequest lease;
+  pb::LeaseJobResponse lresp;
+  expect_status(c.workers->LeaseJob(c.as_client().get(), lease, &lresp), grpc::StatusCode::PERMISSION_DENIED,
+                {"client token", "LeaseJob"});
+  expect_status(c.workers->LeaseJob(Client::ctx(std::nullopt).get(), lease, &lresp),
+                grpc::StatusCode::UNAUTHENTICATED);
+  pb::GetSweepRequest get;
+  get.set_name("sweeps/1");
+  pb::Sweep sweep;
+  expect_status(c.sweeps->GetSweep(c.as_worker().get(), get, &sweep), grpc::StatusCode::PERMISSION_DENIED);
+  // The right tokens work.
+  EXPECT_TRUE(c.sweeps->SubmitSweep(c.as_client().get(), submit, &resp).ok());
+  EXPECT_TRUE(c.lease(&lresp).ok());
+  EXPECT_TRUE(lresp.has_lease());
+
+  // Tokens given as files are used instead of DATA_DIR's.
+  const fs::path ct = dir.path() / "c.token", wt = dir.path() / "w.token";
+  std::ofstream(ct) << "client-secret\n";
+  std::ofstream(wt) << "worker-secret\n";
+  START_SERVER(other, dir.path() / "other",
+               std::vector<std::string>{"--client-token-file", ct.string(), "--worker-token-file", wt.string()});
+  auto stub = pb::SweepService::NewStub(grpc::CreateChannel(other.address(), grpc::InsecureChannelCredentials()));
+  EXPECT_TRUE(stub->SubmitSweep(Client::ctx("client-secret").get(), submit, &resp).ok());
+  expect_status(stub->SubmitSweep(Client::ctx("worker-secret").get(), submit, &resp),
+                grpc::StatusCode::PERMISSION_DENIED);
+  expect_status(stub->SubmitSweep(Client::ctx(c.client_token).get(), submit, &resp),
+                grpc::StatusCode::UNAUTHENTICATED);
+  EXPECT_FALSE(fs::exists(dir.path() / "other" / "client.token"));
+}
+
+TEST(Server, AWorkerLeasesHeartbeatsUploadsAndCompletesAndTheClientDownloadsTheSameBytes) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data, std::vector<std::string>{"--max-upload-bytes", "100000"});
+  Client c(server, data);
+  const pb::Sweep sweep = c.submit_ok(kTiny);
+
+  pb::LeaseJobResponse lease;
+  ASSERT_TRUE(c.lease(&lease).ok());
+  ASSERT_TRUE(lease.has_lease());
+  const std::string id = lease.lease().lease_id();
+  const std::string job = lease.lease().job();
+  EXPECT_EQ(job, "sweeps/1/jobs/0");
+  EXPECT_EQ(lease.lease().attempt_number(), 1);
+  EXPECT_GE(lease.lease().heartbeat_interval_seconds(), 1);
+  EXPECT_EQ(lease.job().name(), job);
+  EXPECT_NE(lease.job().scene_toml().find("preset = \"binary-collision\""), std::string::npos);
+  EXPECT_EQ(c.get_job(job).state(), pb::Job::LEASED);
+
+  pb::HeartbeatRequest hb;
+  hb.set_lease_id(id);
+  hb.set_job(job);
+  hb.mutable_progress()->set_simulated_time_s(0.002);
+  hb.mutable_progress()->set_t_end_s(0.004);
+  hb.mutable_progress()->set_fraction(0.5);
+  pb::HeartbeatResponse hresp;
+  ASSERT_TRUE(c.workers->Heartbeat(c.as_worker().get(), hb, &hresp).ok());
+  EXPECT_FALSE(hresp.cancelled());
+  EXPECT_GT(hresp.lease_expire_time().seconds(), 0);
+  pb::Job running = c.get_job(job);
+  EXPECT_EQ(running.state(), pb::Job::RUNNING);
+  EXPECT_DOUBLE_EQ(running.progress().fraction(), 0.5);
+  pb::GetSweepRequest gs;
+  gs.set_name(sweep.name());
+  pb::Sweep now;
+  ASSERT_TRUE(c.sweeps->GetSweep(c.as_client().get(), gs, &now).ok());
+  EXPECT_EQ(now.state(), pb::Sweep::RUNNING);
+  EXPECT_EQ(now.job_counts().running(), 1);
+  EXPECT_EQ(now.job_counts().queued(), 1);
+  // Bad progress and a lease of another job are refused.
+  hb.mutable_progress()->set_fraction(1.5);
+  expect_status(c.workers->Heartbeat(c.as_worker().get(), hb, &hresp), grpc::StatusCode::INVALID_ARGUMENT,
+                {"progress.fraction", "0 <= fraction <= 1"});
+  hb.mutable_progress()->set_fraction(0.5);
+  hb.set_job("sweeps/1/jobs/1");
+  expect_status(c.workers->Heartbeat(c.as_worker().get(), hb, &hresp), grpc::StatusCode::FAILED_PRECONDITION);
+
+  // Upload mistakes: nothing is kept.
+  const std::string bytes = fake_result('a');
+  pb::UploadResultResponse up;
+  expect_status(c.upload(id, job, bytes, &up, 1500, std::string(64, '0')), grpc::StatusCode::INVALID_ARGUMENT,
+                {"SHA-256"});
+  expect_status(c.upload(id, job, bytes, &up, 1500, {}, static_cast<int64_t>(bytes.size()) + 1),
+                grpc::StatusCode::INVALID_ARGUMENT, {"ended after 5000 bytes"});
+  expect_status(c.upload(id, job, bytes, &up, 1500, {}, 200000), grpc::StatusCode::RESOURCE_EXHAUSTED,
+                {"100000", "--max-upload-bytes"});
+  expect_status(c.upload(id, job, bytes, &up, 1500, std::string("xyz")), grpc::StatusCode::INVALID_ARGUMENT,
+                {"header.sha256"});
+  expect_status(c.upload("0123abcd", job, bytes, &up), grpc::StatusCode::FAILED_PRECONDITION, {"lease"});
+  // CompleteJob before an upload.
+  pb::Job done;
+  expect_status(c.complete(id, job, bytes, &done), grpc::StatusCode::FAILED_PRECONDITION, {"UploadResult"});
+
+  ASSERT_TRUE(c.upload(id, job, bytes, &up).ok());
+  EXPECT_EQ(up.size_bytes(), 5000);
+  EXPECT_EQ(up.sha256(), wetbed::sha256_hex(bytes));
+  // A summary that names another file is refused.
+  expect_status(c.complete(id, job, fake_result('b'), &done), grpc::StatusCode::FAILED_PRECONDITION,
+                {"summary.file_sha256"});
+  ASSERT_TRUE(c.complete(id, job, bytes, &done).ok());
+  EXPECT_EQ(done.state(), pb::Job::SUCCEEDED);
+
+  const pb::Job got = c.get_job(job);
+  EXPECT_EQ(got.state(), pb::Job::SUCCEEDED);
+  EXPECT_DOUBLE_EQ(got.result().numbers().at("restitution"), 0.875);
+  EXPECT_EQ(got.result().texts().at("scene_hash"), "abc");
+  EXPECT_EQ(got.result().units().at("restitution"), "1");
+  EXPECT_EQ(got.result().file_size_bytes(), 5000);
+  EXPECT_EQ(got.result().file_sha256(), wetbed::sha256_hex(bytes));
+  ASSERT_EQ(got.attempts_size(), 1);
+  EXPECT_EQ(got.attempts(0).outcome(), pb::ATTEMPT_OUTCOME_SUCCEEDED);
+  EXPECT_EQ(got.attempts(0).worker_id(), "worker-a");
+  EXPECT_DOUBLE_EQ(got.attempts(0).end_simulated_time_s(), 0.002);
+
+  std::string back, sha;
+  int64_t total = 0;
+  ASSERT_TRUE(c.download(job, &back, &total, &sha).ok());
+  EXPECT_EQ(back, bytes);
+  EXPECT_EQ(total, 5000);
+  EXPECT_EQ(sha, wetbed::sha256_hex(bytes));
+  ASSERT_TRUE(c.download(job, &back, &total, &sha, 4000).ok());  // resumed
+  EXPECT_EQ(back, bytes.substr(4000));
+  expect_status(c.download(job, &back, &total, &sha, 5001), grpc::StatusCode::INVALID_ARGUMENT, {"offset"});
+  // One file: the result, under its final name.
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(data / "results" / "1")) files.push_back(e.path().filename().string());
+  EXPECT_EQ(files, std::vector<std::string>{"0.h5"});
+  // The lease is spent.
+  expect_status(c.complete(id, job, bytes, &done), grpc::StatusCode::FAILED_PRECONDITION);
+
+  // The second job: a retryable failure requeues it, a cancel ends it.
+  ASSERT_TRUE(c.lease(&lease).ok());
+  ASSERT_EQ(lease.lease().job(), "sweeps/1/jobs/1");
+  pb::FailJobRequest fj;
+  fj.set_lease_id(lease.lease().lease_id());
+  fj.set_job(lease.lease().job());
+  fj.set_reason("disk full");
+  fj.set_retryable(true);
+  ASSERT_TRUE(c.workers->FailJob(c.as_worker().get(), fj, &done).ok());
+  EXPECT_EQ(done.state(), pb::Job::QUEUED);
+  pb::CancelJobRequest cj;
+  cj.set_name("sweeps/1/jobs/1");
+  ASSERT_TRUE(c.sweeps->CancelJob(c.as_client().get(), cj, &done).ok());
+  EXPECT_EQ(done.state(), pb::Job::CANCELLED);
+  expect_status(c.sweeps->CancelJob(c.as_client().get(), cj, &done), grpc::StatusCode::FAILED_PRECONDITION,
+                {"already CANCELLED"});
+  ASSERT_TRUE(c.sweeps->GetSweep(c.as_client().get(), gs, &now).ok());
+  EXPECT_EQ(now.state(), pb::Sweep::CANCELLED);
+  EXPECT_EQ(now.job_counts().succeeded(), 1);
+  EXPECT_EQ(now.job_counts().cancelled(), 1);
+  pb::RetryJobRequest rj;
+  rj.set_name("sweeps/1/jobs/1");
+  ASSERT_TRUE(c.sweeps->RetryJob(c.as_client().get(), rj, &done).ok());
+  EXPECT_EQ(done.state(), pb::Job::QUEUED);
+}
+
+TEST(Server, ACompletionWithAStaleLeaseIsRefusedAndExactlyOneResultIsKept) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data, std::vector<std::string>{"--lease-seconds", "2"});
+  Client c(server, data);
+  c.submit_ok("name = \"one\"\n[scene]\npreset = \"binary-collision\"\n");
+  pb::LeaseJobResponse a;
+  ASSERT_TRUE(c.lease(&a, 0, "worker-a").ok());
+  ASSERT_TRUE(a.has_lease());
+  const std::string job = a.lease().job();
+  const std::string bytes_a = fake_result('a', 3000), bytes_b = fake_result('b', 4000);
+  pb::UploadResultResponse up;
+  ASSERT_TRUE(c.upload(a.lease().lease_id(), job, bytes_a, &up).ok());
+
+  // A's lease runs out; B gets the job.
+  std::this_thread::sleep_for(std::chrono::milliseconds(2200));
+  pb::LeaseJobResponse b;
+  ASSERT_TRUE(c.lease(&b, 5, "worker-b").ok());
+  ASSERT_TRUE(b.has_lease());
+  EXPECT_EQ(b.lease().job(), job);
+  EXPECT_EQ(b.lease().attempt_number(), 2);
+
+  pb::Job done;
+  expect_status(c.complete(a.lease().lease_id(), job, bytes_a, &done), grpc::StatusCode::FAILED_PRECONDITION,
+                {"lease"});
+  expect_status(c.upload(a.lease().lease_id(), job, bytes_a, &up), grpc::StatusCode::FAILED_PRECONDITION);
+  pb::HeartbeatRequest hb;
+  hb.set_lease_id(a.lease().lease_id());
+  hb.set_job(job);
+  pb::HeartbeatResponse hresp;
+  expect_status(c.workers->Heartbeat(c.as_worker().get(), hb, &hresp), grpc::StatusCode::FAILED_PRECONDITION);
+
+  ASSERT_TRUE(c.upload(b.lease().lease_id(), job, bytes_b, &up).ok());
+  ASSERT_TRUE(c.complete(b.lease().lease_id(), job, bytes_b, &done).ok()) << server.log();
+  EXPECT_EQ(done.state(), pb::Job::SUCCEEDED);
+  // A, late again, still cannot overwrite it.
+  expect_status(c.complete(a.lease().lease_id(), job, bytes_a, &done), grpc::StatusCode::FAILED_PRECONDITION);
+
+  const pb::Job got = c.get_job(job);
+  EXPECT_EQ(got.result().file_sha256(), wetbed::sha256_hex(bytes_b));
+  ASSERT_EQ(got.attempts_size(), 2);
+  EXPECT_EQ(got.attempts(0).outcome(), pb::ATTEMPT_OUTCOME_LEASE_EXPIRED);
+  EXPECT_EQ(got.attempts(0).worker_id(), "worker-a");
+  EXPECT_EQ(got.attempts(1).outcome(), pb::ATTEMPT_OUTCOME_SUCCEEDED);
+  std::string back, sha;
+  int64_t total = 0;
+  ASSERT_TRUE(c.download(job, &back, &total, &sha).ok());
+  EXPECT_EQ(back, bytes_b);
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(data / "results" / "1")) files.push_back(e.path().filename().string());
+  EXPECT_EQ(files, std::vector<std::string>{"0.h5"});
+}
+
+TEST(Server, LeaseJobWaitsForAJobAndReturnsEmptyWhenNoneComes) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  pb::LeaseJobResponse resp;
+  auto t0 = Clock::now();
+  ASSERT_TRUE(c.lease(&resp, 0).ok());
+  EXPECT_FALSE(resp.has_lease());
+  ASSERT_TRUE(c.lease(&resp, 1).ok());
+  double waited = std::chrono::duration<double>(Clock::now() - t0).count();
+  EXPECT_FALSE(resp.has_lease());
+  EXPECT_FALSE(resp.has_job());
+  EXPECT_GE(waited, 0.95);
+  EXPECT_LT(waited, 3.0);
+  expect_status(c.lease(&resp, 61), grpc::StatusCode::INVALID_ARGUMENT, {"wait_seconds"});
+
+  // A job submitted during the wait is handed out at once.
+  std::thread submitter([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    Client(server, dir.path() / "data").submit_ok(kTiny);
+  });
+  t0 = Clock::now();
+  const grpc::Status st = c.lease(&resp, 10);
+  waited = std::chrono::duration<double>(Clock::now() - t0).count();
+  submitter.join();
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  EXPECT_TRUE(resp.has_lease());
+  EXPECT_LT(waited, 3.0);
+}
+
+TEST(Server, AKilledServerRestartsWithEverySweepAndResultItAcknowledged) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  const std::string bytes = fake_result('k', 7000);
+  std::string client_token;
+  {
+    START_SERVER(server, data);
+    Client c(server, data);
+    client_token = c.client_token;
+    c.submit_ok(kTiny, "req-k");
+    pb::LeaseJobResponse lease;
+    ASSERT_TRUE(c.lease(&lease).ok());
+    pb::UploadResultResponse up;
+    ASSERT_TRUE(c.upload(lease.lease().lease_id(), lease.lease().job(), bytes, &up).ok());
+    pb::Job done;
+    ASSERT_TRUE(c.complete(lease.lease().lease_id(), lease.lease().job(), bytes, &done).ok());
+    // The second job leased and uploaded, not completed, when the server dies.
+    ASSERT_TRUE(c.lease(&lease).ok());
+    ASSERT_TRUE(c.upload(lease.lease().lease_id(), lease.lease().job(), fake_result('z'), &up).ok());
+    server.kill9();
+    START_SERVER(again, data);
+    Client d(again, data);
+    EXPECT_EQ(d.client_token, client_token);  // the tokens are kept
+    EXPECT_EQ(d.sweep_count(), 1);
+    pb::SubmitSweepResponse resp;
+    ASSERT_TRUE(d.submit(kTiny, &resp, "req-k").ok());  // the request id is remembered
+    EXPECT_TRUE(resp.duplicate_request());
+    EXPECT_EQ(resp.sweep().job_counts().succeeded(), 1);
+    EXPECT_EQ(resp.sweep().job_counts().leased() + resp.sweep().job_counts().running(), 1);
+    const pb::Job got = d.get_job("sweeps/1/jobs/0");
+    EXPECT_EQ(got.state(), pb::Job::SUCCEEDED);
+    EXPECT_DOUBLE_EQ(got.result().numbers().at("restitution"), 0.875);
+    std::string back, sha;
+    int64_t total = 0;
+    ASSERT_TRUE(d.download("sweeps/1/jobs/0", &back, &total, &sha).ok());
+    EXPECT_EQ(back, bytes);
+    EXPECT_EQ(sha, wetbed::sha256_hex(bytes));
+    // The worker that uploaded before the crash can still complete (the
+    // server hashes the staged file again).
+    ASSERT_TRUE(d.complete(lease.lease().lease_id(), lease.lease().job(), fake_result('z'), &done).ok());
+    EXPECT_EQ(done.state(), pb::Job::SUCCEEDED);
+    EXPECT_EQ(again.terminate(), 0) << again.log();  // SIGTERM: a clean exit
+    EXPECT_NE(again.log().find("shutting down"), std::string::npos);
+  }
+}
+
+TEST(Server, TheHealthServiceAnswersServingWithoutAToken) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  auto health = grpc::health::v1::Health::NewStub(
+      grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials()));
+  for (const char* service : {"", "wetbed.v1.SweepService", "wetbed.v1.WorkerService"}) {
+    grpc::health::v1::HealthCheckRequest req;
+    req.set_service(service);
+    grpc::health::v1::HealthCheckResponse resp;
+    auto ctx = Client::ctx(std::nullopt);
+    const grpc::Status st = health->Check(ctx.get(), req, &resp);
+    ASSERT_TRUE(st.ok()) << service << ": " << st.error_message();
+    EXPECT_EQ(resp.status(), grpc::health::v1::HealthCheckResponse::SERVING) << service;
+  }
+  grpc::health::v1::HealthCheckRequest req;
+  req.set_service("no.such.Service");
+  grpc::health::v1::HealthCheckResponse resp;
+  auto ctx = Client::ctx(std::nullopt);
+  EXPECT_EQ(health->Check(ctx.get(), req, &resp).error_code(), grpc::StatusCode::NOT_FOUND);
+}
+
+TEST(Server, ReflectionListsTheWetbedServices) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  // grpc.reflection.v1alpha by hand: ServerReflectionRequest{list_services: ""}
+  // is field 7 (length-delimited, empty): bytes 0x3a 0x00. The answer names
+  // the services as plain strings.
+  auto channel = grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials());
+  grpc::GenericStub stub(channel);
+  grpc::CompletionQueue cq;
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  auto call = stub.PrepareCall(&ctx, "/grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo", &cq);
+  void* tag = nullptr;
+  bool ok = false;
+  const auto step = [&](intptr_t want) {
+    EXPECT_TRUE(cq.Next(&tag, &ok));
+    EXPECT_EQ(reinterpret_cast<intptr_t>(tag), want);
+    return ok;
+  };
+  call->StartCall(reinterpret_cast<void*>(1));
+  ASSERT_TRUE(step(1));
+  const char request[] = {0x3a, 0x00};
+  grpc::Slice slice(request, sizeof request);
+  grpc::ByteBuffer out(&slice, 1);
+  call->Write(out, reinterpret_cast<void*>(2));
+  ASSERT_TRUE(step(2));
+  call->WritesDone(reinterpret_cast<void*>(3));
+  ASSERT_TRUE(step(3));
+  std::string answer;
+  for (;;) {
+    grpc::ByteBuffer in;
+    call->Read(&in, reinterpret_cast<void*>(4));
+    if (!step(4)) break;
+    std::vector<grpc::Slice> slices;
+    ASSERT_TRUE(in.Dump(&slices).ok());
+    for (const auto& s : slices) answer.append(reinterpret_cast<const char*>(s.begin()), s.size());
+  }
+  grpc::Status st;
+  call->Finish(&st, reinterpret_cast<void*>(5));
+  step(5);
+  EXPECT_TRUE(st.ok()) << st.error_message();
+  EXPECT_NE(answer.find("wetbed.v1.SweepService"), std::string::npos);
+  EXPECT_NE(answer.find("wetbed.v1.WorkerService"), std::string::npos);
+  EXPECT_NE(answer.find("grpc.health.v1.Health"), std::string::npos);
+}
+
+TEST(Server, SigtermEndsALongPollAndExitsCleanly) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  grpc::Status st;
+  pb::LeaseJobResponse resp;
+  std::thread poller([&] { st = c.lease(&resp, 30); });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const auto t0 = Clock::now();
+  EXPECT_EQ(server.terminate(), 0) << server.log();
+  poller.join();
+  EXPECT_LT(std::chrono::duration<double>(Clock::now() - t0).count(), 3.0);
+  EXPECT_TRUE(st.ok() || st.error_code() == grpc::StatusCode::UNAVAILABLE) << st.error_message();
+  EXPECT_FALSE(resp.has_lease());
+}
+
+// ---- the server's pieces, without a process -----------------------------------------
+
+TEST(ServerParts, StreamedSha256MatchesTheOneShotDigestAtEveryBlockBoundary) {
+  for (size_t n : {0, 1, 55, 56, 57, 63, 64, 65, 119, 120, 128, 1000, 4097}) {
+    const std::string bytes = fake_result('s', n);
+    for (size_t chunk : {1, 7, 64, 100, 5000}) {
+      wetbed::Sha256Stream h;
+      for (size_t at = 0; at < n; at += chunk) h.update(bytes.data() + at, std::min(chunk, n - at));
+      EXPECT_EQ(h.hex_digest(), wetbed::sha256_hex(bytes)) << n << " bytes in chunks of " << chunk;
+    }
+  }
+  EXPECT_EQ(wetbed::Sha256Stream().hex_digest(), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+  EXPECT_TRUE(wetbed::is_sha256_hex(wetbed::sha256_hex("x")));
+  EXPECT_FALSE(wetbed::is_sha256_hex(std::string(64, 'A')));
+}
+
+TEST(ServerParts, ResourceNamesAreCanonical) {
+  using wetbed::server::parse_job_name;
+  using wetbed::server::parse_sweep_name;
+  EXPECT_EQ(parse_sweep_name("sweeps/12", "name"), 12);
+  const auto j = parse_job_name("sweeps/3/jobs/0", "name");
+  EXPECT_EQ(j.sweep_id, 3);
+  EXPECT_EQ(j.index, 0);
+  for (const char* bad : {"sweeps/0", "sweeps/+1", "sweeps/1 ", "sweeps/99999999999999999999", "Sweeps/1"})
+    EXPECT_THROW(parse_sweep_name(bad, "name"), wetbed::server::RpcError) << bad;
+  for (const char* bad : {"sweeps/1/jobs/00", "sweeps/1/jobs/-1", "sweeps//jobs/1", "sweeps/1/jobs/1/"})
+    EXPECT_THROW(parse_job_name(bad, "name"), wetbed::server::RpcError) << bad;
+  try {
+    parse_job_name("x", "header.job");
+  } catch (const wetbed::server::RpcError& e) {
+    EXPECT_EQ(e.code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(std::string(e.what()).find("header.job 'x'"), std::string::npos) << e.what();
+  }
+}
+
+TEST(ServerParts, BearerTokensSelectTheRole) {
+  using wetbed::Role;
+  using wetbed::role_of;
+  EXPECT_EQ(role_of("Bearer cc", "cc", "ww"), Role::Client);
+  EXPECT_EQ(role_of("bearer ww", "cc", "ww"), Role::Worker);
+  EXPECT_EQ(role_of("Bearer  cc ", "cc", "ww"), Role::Client);
+  EXPECT_FALSE(role_of("Bearer c", "cc", "ww"));
+  EXPECT_FALSE(role_of("Bearer ccc", "cc", "ww"));
+  EXPECT_FALSE(role_of("Basic cc", "cc", "ww"));
+  EXPECT_FALSE(role_of("cc", "cc", "ww"));
+  EXPECT_FALSE(role_of("Bearer ", "cc", "ww"));
+  EXPECT_TRUE(wetbed::constant_time_equal("abc", "abc"));
+  EXPECT_FALSE(wetbed::constant_time_equal("abc", "abd"));
+  EXPECT_FALSE(wetbed::constant_time_equal("abc", "ab"));
+  EXPECT_FALSE(wetbed::constant_time_equal("", "a"));
+  EXPECT_EQ(wetbed::new_token().size(), 64u);
+  EXPECT_NE(wetbed::new_token(), wetbed::new_token());
+}
+
+TEST(Server, TlsWithACertificateAndKey) {
+  TempDir dir;
+  const fs::path cert = dir.path() / "cert.pem", key = dir.path() / "key.pem";
+  const std::string cmd = "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost "
+                          "-addext subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout " +
+                          key.string() + " -out " + cert.string() + " > /dev/null 2>&1";
+  if (std::system(cmd.c_str()) != 0) GTEST_SKIP() << "no openssl command to make a test certificate";
+  START_SERVER(server, dir.path() / "data",
+               std::vector<std::string>{"--tls-cert", cert.string(), "--tls-key", key.string()});
+  grpc::SslCredentialsOptions ssl;
+  ssl.pem_root_certs = slurp(cert);
+  auto stub = pb::SweepService::NewStub(grpc::CreateChannel(server.address(), grpc::SslCredentials(ssl)));
+  pb::SubmitSweepRequest req;
+  req.set_sweep_toml(kTiny);
+  pb::SubmitSweepResponse resp;
+  const grpc::Status st =
+      stub->SubmitSweep(Client::ctx(slurp(dir.path() / "data" / "client.token")).get(), req, &resp);
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  EXPECT_EQ(resp.sweep().job_counts().total(), 2);
+  // A plain-text client cannot talk to it.
+  auto plain = pb::SweepService::NewStub(grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials()));
+  auto ctx = Client::ctx(slurp(dir.path() / "data" / "client.token"), 3);
+  EXPECT_EQ(plain->SubmitSweep(ctx.get(), req, &resp).error_code(), grpc::StatusCode::UNAVAILABLE);
+}

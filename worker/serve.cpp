@@ -1,0 +1,396 @@
+// The worker's service loop (service.md "Flow", steps 2-5): lease a job
+// (long poll), run it with the solver while a second thread heartbeats the
+// progress, upload the result file in chunks with its SHA-256, complete.
+// A solver or scene error fails the job with the solver's message (not
+// retried). A cancelled job stops at the next gas step and is given back,
+// which the server records as cancelled. SIGTERM/SIGINT: the running job is
+// stopped, given back with a last heartbeat, and the worker exits.
+#include "serve.hpp"
+
+#include <grpcpp/grpcpp.h>
+#include <omp.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <csignal>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+#include <thread>
+
+#include "wetbed/errors.hpp"
+#include "wetbed/result_file.hpp"
+#include "wetbed/run.hpp"
+#include "wetbed/scene.hpp"
+#include "wetbed/sha256.hpp"
+#include "wetbed/v1/wetbed.grpc.pb.h"
+
+namespace wetbed::worker {
+
+const char* kServeUsage = R"(wetbed-worker serve: lease and run jobs from a wetbed-server
+
+Usage:
+  wetbed-worker serve [--server ADDR] [--token TOKEN | --token-file FILE] [--threads N]
+                      [--work-dir DIR] [--worker-id ID] [--once] [--idle-exit SECONDS]
+
+  --server ADDR       server address (default $WETBED_SERVER, else 127.0.0.1:50051)
+  --token TOKEN       worker token (default $WETBED_WORKER_TOKEN, else $WETBED_TOKEN);
+  --token-file FILE   or read it from a file (e.g. DATA_DIR/worker.token; keeps it off the
+                      command line)
+  --threads N         OpenMP threads per job (default: all cores)
+  --work-dir DIR      where result files are written before upload (default: a temporary folder)
+  --worker-id ID      name recorded in each attempt (default host:pid)
+  --once              exit after one job
+  --idle-exit S       exit after S seconds without a job (default: never)
+
+Slurm: SLURM_JOB_ID and SLURM_ARRAY_TASK_ID are recorded with every attempt.
+Exit codes: 0 ok (stopped by signal, --once or --idle-exit), 2 usage error, 5 cannot reach
+the server or the token was refused.
+)";
+
+namespace {
+
+namespace pb = ::wetbed::v1;
+using Clock = std::chrono::steady_clock;
+
+std::atomic<bool> g_stop{false};
+extern "C" void on_serve_signal(int) { g_stop = true; }
+
+struct Options {
+  std::string server, token, work_dir, worker_id;
+  int threads = 0;
+  bool once = false;
+  double idle_exit = -1.0;
+};
+
+std::string env_or(const char* name, const std::string& fallback) {
+  const char* v = std::getenv(name);
+  return v && *v ? std::string(v) : fallback;
+}
+
+std::string read_token_file(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("cannot read token file " + path);
+  std::string t;
+  in >> t;
+  return t;
+}
+
+void authorize(grpc::ClientContext& ctx, const Options& o, int deadline_s) {
+  ctx.AddMetadata("authorization", "Bearer " + o.token);
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(deadline_s));
+}
+
+pb::WorkerInfo worker_info(const Options& o) {
+  pb::WorkerInfo w;
+  w.set_worker_id(o.worker_id);
+  char host[256] = {0};
+  gethostname(host, sizeof host - 1);
+  w.set_host(host);
+  if (const char* j = std::getenv("SLURM_JOB_ID")) w.set_slurm_job_id(j);
+  if (const char* t = std::getenv("SLURM_ARRAY_TASK_ID")) w.set_slurm_array_task_id(t);
+  w.set_threads(o.threads > 0 ? o.threads : omp_get_max_threads());
+  w.set_version(solver_version());
+  return w;
+}
+
+// Progress of the running job, shared between the solver and the heartbeat thread.
+struct SharedProgress {
+  std::mutex m;
+  pb::Progress latest;
+  void set(const Progress& p) {
+    std::lock_guard<std::mutex> lock(m);
+    latest.set_simulated_time_s(p.time);
+    latest.set_t_end_s(p.t_end);
+    latest.set_fraction(p.t_end > 0 ? std::min(1.0, p.time / p.t_end) : 0.0);
+    latest.set_wall_seconds(p.wall_seconds);
+    if (p.has_slip) latest.set_slip_over_vt(p.slip_over_vt);
+    latest.set_steady(p.steady);
+    if (p.steady) latest.set_slip_over_vt_sem(p.slip_over_vt_sem);
+  }
+  pb::Progress get() {
+    std::lock_guard<std::mutex> lock(m);
+    return latest;
+  }
+};
+
+class Heartbeats {
+ public:
+  Heartbeats(pb::WorkerService::Stub& stub, const Options& o, const pb::Lease& lease, SharedProgress& progress)
+      : stub_(stub), o_(o), lease_(lease), progress_(progress) {
+    interval_s_ = lease.heartbeat_interval_seconds() > 0 ? lease.heartbeat_interval_seconds() : 5;
+    thread_ = std::thread([this] { loop(); });
+  }
+  ~Heartbeats() {
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      done_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+  bool cancelled() const { return cancelled_; }
+  bool lost() const { return lost_; }
+  // One heartbeat now (e.g. the last one before giving the job back).
+  void beat() {
+    pb::HeartbeatRequest req;
+    req.set_lease_id(lease_.lease_id());
+    req.set_job(lease_.job());
+    *req.mutable_progress() = progress_.get();
+    pb::HeartbeatResponse resp;
+    grpc::ClientContext ctx;
+    authorize(ctx, o_, 10);
+    const grpc::Status st = stub_.Heartbeat(&ctx, req, &resp);
+    if (st.ok()) {
+      if (resp.cancelled()) cancelled_ = true;
+      if (resp.heartbeat_interval_seconds() > 0) interval_s_ = resp.heartbeat_interval_seconds();
+    } else if (st.error_code() == grpc::StatusCode::FAILED_PRECONDITION ||
+               st.error_code() == grpc::StatusCode::NOT_FOUND) {
+      lost_ = true;  // the lease is gone: someone else owns the job now
+      std::cerr << "wetbed-worker: lease of " << lease_.job() << " lost: " << st.error_message() << "\n";
+    }
+  }
+
+ private:
+  void loop() {
+    std::unique_lock<std::mutex> lock(m_);
+    while (!done_) {
+      cv_.wait_for(lock, std::chrono::seconds(interval_s_.load()), [this] { return done_; });
+      if (done_) break;
+      lock.unlock();
+      beat();
+      lock.lock();
+    }
+  }
+  pb::WorkerService::Stub& stub_;
+  const Options& o_;
+  pb::Lease lease_;
+  SharedProgress& progress_;
+  std::atomic<int> interval_s_{5};
+  std::atomic<bool> cancelled_{false}, lost_{false};
+  std::mutex m_;
+  std::condition_variable cv_;
+  bool done_ = false;
+  std::thread thread_;
+};
+
+pb::ResultSummary summary_message(const Summary& s) {
+  pb::ResultSummary out;
+  for (const auto& it : s.items) {
+    if (const auto* d = std::get_if<double>(&it.value)) (*out.mutable_numbers())[it.name] = *d;
+    else if (const auto* i = std::get_if<int64_t>(&it.value)) (*out.mutable_numbers())[it.name] = static_cast<double>(*i);
+    else (*out.mutable_texts())[it.name] = std::get<std::string>(it.value);
+    if (!it.units.empty()) (*out.mutable_units())[it.name] = it.units;
+  }
+  return out;
+}
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), {});
+}
+
+// Streams the result file in 1 MiB chunks; the first message carries the
+// header with size and SHA-256, which the server checks.
+grpc::Status upload(pb::WorkerService::Stub& stub, const Options& o, const pb::Lease& lease, const std::string& bytes,
+                    const std::string& sha) {
+  grpc::ClientContext ctx;
+  authorize(ctx, o, 600);
+  pb::UploadResultResponse resp;
+  auto writer = stub.UploadResult(&ctx, &resp);
+  constexpr size_t kChunk = 1 << 20;
+  size_t offset = 0;
+  bool first = true;
+  do {
+    pb::UploadResultRequest req;
+    if (first) {
+      auto* h = req.mutable_header();
+      h->set_lease_id(lease.lease_id());
+      h->set_job(lease.job());
+      h->set_size_bytes(static_cast<int64_t>(bytes.size()));
+      h->set_sha256(sha);
+      first = false;
+    }
+    const size_t n = std::min(kChunk, bytes.size() - offset);
+    req.set_offset(static_cast<int64_t>(offset));
+    req.set_data(bytes.substr(offset, n));
+    offset += n;
+    if (!writer->Write(req)) break;
+  } while (offset < bytes.size());
+  writer->WritesDone();
+  return writer->Finish();
+}
+
+void release(pb::WorkerService::Stub& stub, const Options& o, const pb::Lease& lease, const std::string& reason) {
+  pb::ReleaseJobRequest req;
+  req.set_lease_id(lease.lease_id());
+  req.set_job(lease.job());
+  req.set_reason(reason);
+  pb::Job resp;
+  grpc::ClientContext ctx;
+  authorize(ctx, o, 10);
+  const grpc::Status st = stub.ReleaseJob(&ctx, req, &resp);
+  if (!st.ok()) std::cerr << "wetbed-worker: giving back " << lease.job() << " failed: " << st.error_message() << "\n";
+}
+
+void fail(pb::WorkerService::Stub& stub, const Options& o, const pb::Lease& lease, const std::string& reason,
+          bool retryable) {
+  pb::FailJobRequest req;
+  req.set_lease_id(lease.lease_id());
+  req.set_job(lease.job());
+  req.set_reason(reason);
+  req.set_retryable(retryable);
+  pb::Job resp;
+  grpc::ClientContext ctx;
+  authorize(ctx, o, 10);
+  const grpc::Status st = stub.FailJob(&ctx, req, &resp);
+  if (!st.ok()) std::cerr << "wetbed-worker: failing " << lease.job() << " failed: " << st.error_message() << "\n";
+}
+
+// Runs one leased job to its end; returns false when the worker should stop.
+bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJobResponse& leased) {
+  const pb::Lease& lease = leased.lease();
+  std::cerr << "wetbed-worker: running " << lease.job() << " (attempt " << lease.attempt_number() << ")\n";
+  SharedProgress progress;
+  Heartbeats hb(stub, o, lease, progress);
+  RunOptions opt;
+  opt.threads = o.threads;
+  opt.progress_interval_s = 1.0;
+  opt.progress = [&](const Progress& p) { progress.set(p); };
+  opt.stop_requested = [&] { return g_stop.load() || hb.cancelled() || hb.lost(); };
+  RunResult result;
+  try {
+    const Scene scene = parse_scene(leased.job().scene_toml(), lease.job());
+    check_time_step(scene);
+    result = run_scene(scene, opt);
+  } catch (const SceneError& e) {
+    fail(stub, o, lease, std::string("scene error: ") + e.what(), false);
+    return !g_stop;
+  } catch (const SolverError& e) {
+    fail(stub, o, lease, std::string("solver error: ") + e.what(), false);
+    return !g_stop;
+  } catch (const std::exception& e) {
+    fail(stub, o, lease, std::string("worker error: ") + e.what(), true);
+    return !g_stop;
+  }
+  if (hb.lost()) return !g_stop;  // another worker owns it now; drop our result
+  if (result.interrupted) {
+    hb.beat();
+    release(stub, o, lease, hb.cancelled() ? "cancelled" : "worker stopped");
+    return !g_stop;
+  }
+  const std::string path = o.work_dir + "/result-" + std::to_string(::getpid()) + ".h5";
+  try {
+    write_result_file(path, result);
+  } catch (const std::exception& e) {
+    fail(stub, o, lease, std::string("cannot write the result file: ") + e.what(), true);
+    return !g_stop;
+  }
+  const std::string bytes = read_file(path);
+  const std::string sha = sha256_hex(bytes);
+  std::filesystem::remove(path);
+  std::filesystem::remove(std::filesystem::path(path).replace_extension(".xmf"));
+  grpc::Status st = upload(stub, o, lease, bytes, sha);
+  if (!st.ok()) {
+    std::cerr << "wetbed-worker: upload of " << lease.job() << " refused: " << st.error_message() << "\n";
+    if (st.error_code() != grpc::StatusCode::FAILED_PRECONDITION) fail(stub, o, lease, "upload failed: " + st.error_message(), true);
+    return !g_stop;
+  }
+  pb::CompleteJobRequest req;
+  req.set_lease_id(lease.lease_id());
+  req.set_job(lease.job());
+  *req.mutable_summary() = summary_message(result.summary);
+  req.mutable_summary()->set_file_size_bytes(static_cast<int64_t>(bytes.size()));
+  req.mutable_summary()->set_file_sha256(sha);
+  *req.mutable_progress() = progress.get();
+  pb::Job resp;
+  grpc::ClientContext ctx;
+  authorize(ctx, o, 30);
+  st = stub.CompleteJob(&ctx, req, &resp);
+  if (!st.ok()) std::cerr << "wetbed-worker: completing " << lease.job() << " refused: " << st.error_message() << "\n";
+  else std::cerr << "wetbed-worker: " << lease.job() << " done\n";
+  return !g_stop;
+}
+
+}  // namespace
+
+int cmd_serve(const std::vector<std::string>& args) {
+  Options o;
+  o.server = env_or("WETBED_SERVER", "127.0.0.1:50051");
+  o.token = env_or("WETBED_WORKER_TOKEN", env_or("WETBED_TOKEN", ""));
+  try {
+    for (size_t i = 0; i < args.size(); ++i) {
+      const std::string& a = args[i];
+      const auto next = [&]() -> std::string {
+        if (i + 1 >= args.size()) throw std::invalid_argument(a + " needs a value");
+        return args[++i];
+      };
+      if (a == "--server") o.server = next();
+      else if (a == "--token") o.token = next();
+      else if (a == "--token-file") o.token = read_token_file(next());
+      else if (a == "--threads") o.threads = std::stoi(next());
+      else if (a == "--work-dir") o.work_dir = next();
+      else if (a == "--worker-id") o.worker_id = next();
+      else if (a == "--once") o.once = true;
+      else if (a == "--idle-exit") o.idle_exit = std::stod(next());
+      else if (a == "--help" || a == "-h") {
+        std::cout << kServeUsage;
+        return 0;
+      } else throw std::invalid_argument("unknown option '" + a + "'");
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "wetbed-worker serve: " << e.what() << "\n\n" << kServeUsage;
+    return 2;
+  }
+  if (o.token.empty()) {
+    std::cerr << "wetbed-worker serve: no worker token (--token, --token-file or $WETBED_WORKER_TOKEN)\n";
+    return 2;
+  }
+  if (o.threads < 0) return 2;
+  char host[256] = {0};
+  gethostname(host, sizeof host - 1);
+  if (o.worker_id.empty()) o.worker_id = std::string(host) + ":" + std::to_string(::getpid());
+  if (o.work_dir.empty()) {
+    o.work_dir = (std::filesystem::temp_directory_path() / ("wetbed-worker-" + std::to_string(::getpid()))).string();
+  }
+  std::filesystem::create_directories(o.work_dir);
+  std::signal(SIGINT, on_serve_signal);
+  std::signal(SIGTERM, on_serve_signal);
+
+  auto channel = grpc::CreateChannel(o.server, grpc::InsecureChannelCredentials());
+  auto stub = pb::WorkerService::NewStub(channel);
+  auto idle_since = Clock::now();
+  while (!g_stop) {
+    pb::LeaseJobRequest req;
+    *req.mutable_worker() = worker_info(o);
+    req.set_wait_seconds(5);
+    pb::LeaseJobResponse resp;
+    grpc::ClientContext ctx;
+    authorize(ctx, o, 30);
+    const grpc::Status st = stub->LeaseJob(&ctx, req, &resp);
+    if (!st.ok()) {
+      if (st.error_code() == grpc::StatusCode::UNAUTHENTICATED ||
+          st.error_code() == grpc::StatusCode::PERMISSION_DENIED) {
+        std::cerr << "wetbed-worker serve: the server refused the token: " << st.error_message() << "\n";
+        return 5;
+      }
+      std::cerr << "wetbed-worker serve: cannot lease from " << o.server << ": " << st.error_message()
+                << " (retrying)\n";
+      std::this_thread::sleep_for(std::chrono::seconds(1));
+    } else if (resp.has_lease() && !resp.lease().lease_id().empty()) {
+      if (!run_job(*stub, o, resp) || o.once) break;
+      idle_since = Clock::now();
+      continue;
+    }
+    if (o.idle_exit >= 0 && std::chrono::duration<double>(Clock::now() - idle_since).count() >= o.idle_exit) break;
+  }
+  std::error_code ec;
+  std::filesystem::remove_all(o.work_dir, ec);
+  return 0;
+}
+
+}  // namespace wetbed::worker
