@@ -379,3 +379,19 @@ TEST(SweepLimit, CountSaturatesInsteadOfOverflowing) {
   EXPECT_EQ(sweep_job_count(spec), std::numeric_limits<int64_t>::max());
   EXPECT_THROW(expand_sweep(spec), SweepTooLarge);
 }
+
+TEST(SweepExamples, BundledSweepFilesExpandAndValidate) {
+  const auto demo = wetbed::expand_sweep(wetbed::load_sweep_file(std::string(WETBED_EXAMPLES) + "/demo-sweep.toml"));
+  ASSERT_EQ(demo.size(), 3u);
+  EXPECT_DOUBLE_EQ(demo[2].scene.real("Bo"), 25.0);
+  const auto study = wetbed::expand_sweep(wetbed::load_sweep_file(std::string(WETBED_EXAMPLES) + "/study-sweep.toml"));
+  ASSERT_EQ(study.size(), 25u);
+  int coarse = 0, bridges_off = 0;
+  for (const auto& j : study) {
+    coarse += j.scene.integer("Nx") == 6;
+    bridges_off += !j.scene.flag("bridges");
+    EXPECT_DOUBLE_EQ(j.scene.real("Lx"), 0.008);  // the full study box on both grids
+  }
+  EXPECT_EQ(coarse, 20);
+  EXPECT_EQ(bridges_off, 5);
+}
