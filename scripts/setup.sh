@@ -18,6 +18,7 @@ packages=(
   libsqlite3-dev sqlite3                    # server store
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc  # service
   gnuplot-nox                               # wetbed plot
+  python3-grpcio python3-protobuf           # the end-to-end test with a client that is not ours
 )
 
 missing=()
