@@ -11,8 +11,8 @@ target_include_directories(wetbed_store PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(wetbed_store PUBLIC wetbed_sweep PRIVATE SQLite::SQLite3)
 
 # The gRPC server: the services of proto/ over the store, bearer tokens,
-# result files (wetbed_server_core), and the executable wetbed-server.
-add_library(wetbed_server_core STATIC services.cpp convert.cpp tokens.cpp sha256_stream.cpp)
+# typed specs as sweep files, result files (wetbed_server_core), and the executable wetbed-server.
+add_library(wetbed_server_core STATIC services.cpp convert.cpp spec_toml.cpp tokens.cpp sha256_stream.cpp)
 target_include_directories(wetbed_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(wetbed_server_core PUBLIC wetbed_store wetbed_proto)
 

@@ -11,6 +11,8 @@
 #include <cmath>
 #include <variant>
 
+#include "spec_toml.hpp"
+
 namespace wetbed::server {
 
 void invalid_argument(const std::string& message) { throw RpcError(grpc::StatusCode::INVALID_ARGUMENT, message); }
@@ -363,7 +365,7 @@ pb::Sweep to_sweep(const SweepRecord& s, int64_t running) {
   c->set_cancelled(s.counts.cancelled);
   c->set_total(s.counts.total());
   set_time(out.mutable_create_time(), s.created_at_ms);
-  out.set_sweep_toml(s.sweep_toml);
+  if (!is_spec_toml(s.sweep_toml)) out.set_sweep_toml(s.sweep_toml);  // "" for a typed spec
   out.set_max_attempts(s.max_attempts);
   out.set_priority(s.priority);
   out.set_request_id(s.request_id);

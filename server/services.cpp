@@ -16,6 +16,7 @@
 
 #include "convert.hpp"
 #include "sha256_stream.hpp"
+#include "spec_toml.hpp"
 #include "sweep.hpp"
 #include "tokens.hpp"
 
@@ -272,6 +273,34 @@ void fill_lease_times(const Config& cfg, int64_t expires_ms, google::protobuf::T
 
 std::string limited(const std::string& s, size_t max) { return s.size() > max ? s.substr(0, max) + "..." : s; }
 
+// The generated sweep file for an error message about it: all of it when
+// short, else the lines around the one `message` names ("SOURCE:LINE:"), so
+// that the status stays well inside gRPC's metadata limit (8 KiB).
+std::string sweep_excerpt(const std::string& toml, const std::string& source, const std::string& message) {
+  constexpr size_t kWhole = 3000;
+  constexpr int64_t kAround = 8;
+  if (toml.size() <= kWhole) return toml;
+  std::vector<std::string> lines;
+  for (size_t b = 0; b < toml.size();) {
+    const size_t e = std::min(toml.find('\n', b), toml.size());
+    lines.push_back(toml.substr(b, e - b));
+    b = e + 1;
+  }
+  int64_t line = 1;
+  const std::string at = source + ":";
+  if (message.compare(0, at.size(), at) == 0) {
+    int64_t v = 0;
+    const char* p = message.data() + at.size();
+    const auto r = std::from_chars(p, message.data() + message.size(), v);
+    if (r.ec == std::errc() && v >= 1 && v <= static_cast<int64_t>(lines.size())) line = v;
+  }
+  const int64_t n = static_cast<int64_t>(lines.size());
+  const int64_t first = std::max<int64_t>(1, line - kAround), last = std::min<int64_t>(n, line + kAround);
+  std::string out = "(lines " + std::to_string(first) + "-" + std::to_string(last) + " of " + std::to_string(n) + ")\n";
+  for (int64_t i = first; i <= last; ++i) out += limited(lines[static_cast<size_t>(i - 1)], 160) + "\n";
+  return out;
+}
+
 }  // namespace
 
 // ---- Core -----------------------------------------------------------------------
@@ -325,41 +354,52 @@ grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::S
     if (req->source_name().size() > kMaxSourceNameBytes)
       invalid_argument("source_name is " + std::to_string(req->source_name().size()) + " bytes; at most " +
                        std::to_string(kMaxSourceNameBytes) + " are allowed");
+    // A typed spec becomes the sweep file it describes and then takes the
+    // file's path: the same parser, checks, expansion and store call.
+    std::string generated;
     switch (req->source_case()) {
       case pb::SubmitSweepRequest::kSweepToml: break;
-      case pb::SubmitSweepRequest::kSpec:
-        // Not yet: the typed SweepSpec would need its own validation path
-        // (or a conversion to sweep-file text); clients send the file.
-        fail(grpc::StatusCode::UNIMPLEMENTED,
-             "SubmitSweep with a typed spec is not implemented yet: send the sweep file's text in sweep_toml");
+      case pb::SubmitSweepRequest::kSpec: generated = sweep_spec_to_toml(req->spec()); break;
       case pb::SubmitSweepRequest::SOURCE_NOT_SET:
         invalid_argument("one of spec or sweep_toml is required");
     }
-    const std::string& toml = req->sweep_toml();
+    const bool typed = req->source_case() == pb::SubmitSweepRequest::kSpec;
+    const std::string& toml = typed ? generated : req->sweep_toml();
     if (static_cast<int64_t>(toml.size()) > cfg.max_sweep_toml_bytes)
-      fail(grpc::StatusCode::RESOURCE_EXHAUSTED, "sweep_toml is " + std::to_string(toml.size()) +
+      fail(grpc::StatusCode::RESOURCE_EXHAUSTED, std::string(typed ? "the spec as a sweep file" : "sweep_toml") +
+                                                     " is " + std::to_string(toml.size()) +
                                                      " bytes; the server accepts at most " +
                                                      std::to_string(cfg.max_sweep_toml_bytes));
-    const std::string source = req->source_name().empty() ? "sweep" : req->source_name();
-    if (req->validate_only()) {
-      const SweepSpec spec = parse_sweep(toml, source);
-      const std::vector<SweepJob> jobs = expand_sweep(spec, cfg.max_jobs_per_sweep);
-      pb::Sweep* s = resp->mutable_sweep();
-      s->set_display_name(spec.name);
-      s->set_state(pb::Sweep::QUEUED);
-      s->mutable_job_counts()->set_queued(static_cast<int64_t>(jobs.size()));
-      s->mutable_job_counts()->set_total(static_cast<int64_t>(jobs.size()));
-      fill_spec(spec, s->mutable_spec());
-      for (const SweepAxis& a : spec.axes) s->add_axis_keys(a.key);
-      s->set_sweep_toml(toml);
-      s->set_max_attempts(spec.max_attempts);
-      s->set_priority(spec.priority);
-      s->set_request_id(req->request_id());
-      return;
+    const std::string source = !req->source_name().empty() ? req->source_name() : typed ? "spec" : "sweep";
+    try {
+      if (req->validate_only()) {
+        const SweepSpec spec = parse_sweep(toml, source);
+        const std::vector<SweepJob> jobs = expand_sweep(spec, cfg.max_jobs_per_sweep);
+        pb::Sweep* s = resp->mutable_sweep();
+        s->set_display_name(spec.name);
+        s->set_state(pb::Sweep::QUEUED);
+        s->mutable_job_counts()->set_queued(static_cast<int64_t>(jobs.size()));
+        s->mutable_job_counts()->set_total(static_cast<int64_t>(jobs.size()));
+        fill_spec(spec, s->mutable_spec());
+        for (const SweepAxis& a : spec.axes) s->add_axis_keys(a.key);
+        if (!typed) s->set_sweep_toml(toml);
+        s->set_max_attempts(spec.max_attempts);
+        s->set_priority(spec.priority);
+        s->set_request_id(req->request_id());
+        return;
+      }
+      const SubmitResult r =
+          core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms());
+      *resp->mutable_sweep() = sweep_message(core_.store(), r.sweep_id);
+      resp->set_duplicate_request(r.existing);
+    } catch (const SweepTooLarge&) {
+      throw;
+    } catch (const SweepError& e) {
+      if (!typed) throw;
+      // The lines the message names are lines of the generated file: show it.
+      throw SweepError(std::string(e.what()) + "\n--- the spec as a sweep file:\n" +
+                       sweep_excerpt(toml, source, e.what()));
     }
-    const SubmitResult r = core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms());
-    *resp->mutable_sweep() = sweep_message(core_.store(), r.sweep_id);
-    resp->set_duplicate_request(r.existing);
   });
 }
 

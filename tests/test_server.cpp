@@ -1,6 +1,7 @@
 // wetbed-server end to end over loopback: the real binary started in a temp
 // data folder, spoken to with the generated stubs and the tokens it wrote.
-// Submission and idempotency, refused sweeps that store nothing, tokens and
+// Submission (sweep files and typed specs) and idempotency, refused sweeps
+// that store nothing, tokens and
 // roles, a worker's flow by hand (lease, heartbeat, upload, complete,
 // download), a stale lease refused, the long poll, a SIGKILL and restart, the
 // health service and a clean SIGTERM.
@@ -29,6 +30,7 @@
 #include "convert.hpp"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "sha256_stream.hpp"
+#include "spec_toml.hpp"
 #include "tokens.hpp"
 #include "wetbed/sha256.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"
@@ -174,6 +176,30 @@ struct Client {
     req.set_source_name("tiny.toml");
     req.set_request_id(request_id);
     return sweeps->SubmitSweep(as_client().get(), req, out);
+  }
+  grpc::Status submit_spec(const pb::SweepSpec& spec, pb::SubmitSweepResponse* out, const std::string& request_id = "",
+                           bool validate_only = false) {
+    pb::SubmitSweepRequest req;
+    *req.mutable_spec() = spec;
+    req.set_request_id(request_id);
+    req.set_validate_only(validate_only);
+    return sweeps->SubmitSweep(as_client().get(), req, out);
+  }
+  pb::Sweep submit_spec_ok(const pb::SweepSpec& spec, const std::string& request_id = "") {
+    pb::SubmitSweepResponse resp;
+    const grpc::Status st = submit_spec(spec, &resp, request_id);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    return resp.sweep();
+  }
+  // Every job of a sweep, FULL view, in index order.
+  std::vector<pb::Job> jobs_of(const std::string& sweep) {
+    pb::ListJobsRequest req;
+    req.set_parent(sweep);
+    req.set_view(pb::JOB_VIEW_FULL);
+    pb::ListJobsResponse resp;
+    const grpc::Status st = sweeps->ListJobs(as_client().get(), req, &resp);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    return {resp.jobs().begin(), resp.jobs().end()};
   }
   pb::Sweep submit_ok(const std::string& toml, const std::string& request_id = "") {
     pb::SubmitSweepResponse resp;
@@ -383,11 +409,12 @@ TEST(Server, BadSweepsAndNamesAreRefusedWithTheirLineAndKeyAndStoreNothing) {
                 grpc::StatusCode::RESOURCE_EXHAUSTED, {"40000"});
   EXPECT_EQ(c.sweep_count(), before);
 
-  // Typed specs are not accepted yet; an empty request names both fields.
+  // A typed spec without a preset is refused like a file without one; an
+  // empty request names both fields.
   pb::SubmitSweepRequest typed;
   typed.mutable_spec()->set_name("typed");
-  expect_status(c.sweeps->SubmitSweep(c.as_client().get(), typed, &resp), grpc::StatusCode::UNIMPLEMENTED,
-                {"sweep_toml"});
+  expect_status(c.sweeps->SubmitSweep(c.as_client().get(), typed, &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                {"spec:", "'preset' is missing"});
   expect_status(c.sweeps->SubmitSweep(c.as_client().get(), pb::SubmitSweepRequest(), &resp),
                 grpc::StatusCode::INVALID_ARGUMENT, {"spec or sweep_toml"});
   // A request id reused for another file.
@@ -429,6 +456,258 @@ TEST(Server, BadSweepsAndNamesAreRefusedWithTheirLineAndKeyAndStoreNothing) {
   int64_t total = 0;
   expect_status(c.download("sweeps/1/jobs/0", &bytes, &total, &sha), grpc::StatusCode::FAILED_PRECONDITION,
                 {"no result"});
+}
+
+namespace {
+
+pb::SweepValue real_value(double v) {
+  pb::SweepValue out;
+  out.set_double_value(v);
+  return out;
+}
+
+// The brief's sweep, typed: binary-collision, base normal_speed 0.2,
+// tangential_speed over [0, 0.05], two replicates (4 jobs).
+pb::SweepSpec typed_spec() {
+  pb::SweepSpec spec;
+  spec.set_name("typed");
+  spec.mutable_base()->set_preset(pb::PRESET_BINARY_COLLISION);
+  spec.mutable_base()->set_normal_speed(0.2);
+  pb::SweepAxis* axis = spec.add_axes();
+  axis->set_key("tangential_speed");
+  *axis->add_values() = real_value(0.0);
+  *axis->add_values() = real_value(0.05);
+  spec.set_replicates(2);
+  return spec;
+}
+
+// The 1-based line of `text` that starts with `start` (0: none).
+int64_t line_starting(const std::string& text, const std::string& start) {
+  int64_t line = 1;
+  for (size_t b = 0; b < text.size(); ++line) {
+    if (text.compare(b, start.size(), start) == 0) return line;
+    const size_t e = text.find('\n', b);
+    if (e == std::string::npos) break;
+    b = e + 1;
+  }
+  return 0;
+}
+
+}  // namespace
+
+TEST(Server, ATypedSpecCreatesTheJobsOfTheSweepFileItDescribes) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  const pb::Sweep s = c.submit_spec_ok(typed_spec());
+  EXPECT_EQ(s.name(), "sweeps/1");
+  EXPECT_EQ(s.display_name(), "typed");
+  EXPECT_EQ(s.job_counts().total(), 4);
+  EXPECT_EQ(s.max_attempts(), 3);
+  ASSERT_EQ(s.axis_keys_size(), 1);
+  EXPECT_EQ(s.axis_keys(0), "tangential_speed");
+  EXPECT_TRUE(s.sweep_toml().empty()) << s.sweep_toml();  // submitted typed
+  EXPECT_EQ(s.spec().base().preset(), pb::PRESET_BINARY_COLLISION);
+  EXPECT_EQ(s.spec().base().normal_speed(), 0.2);
+  EXPECT_EQ(s.spec().replicates(), 2);
+
+  const std::vector<pb::Job> jobs = c.jobs_of(s.name());
+  ASSERT_EQ(jobs.size(), 4u);
+  for (int i = 0; i < 4; ++i) {
+    SCOPED_TRACE(i);
+    const pb::Job& j = jobs[static_cast<size_t>(i)];
+    const double tangential = i < 2 ? 0.0 : 0.05;
+    EXPECT_EQ(j.index(), i);
+    EXPECT_EQ(j.replicate(), i % 2);
+    EXPECT_EQ(j.point().at("tangential_speed").double_value(), tangential);
+    const wetbed::Scene scene = wetbed::parse_scene(j.scene_toml());
+    EXPECT_EQ(scene.preset, wetbed::Preset::BinaryCollision);
+    EXPECT_EQ(scene.real("normal_speed"), 0.2);
+    EXPECT_EQ(scene.real("tangential_speed"), tangential);
+    EXPECT_EQ(scene.integer("seed"), wetbed::replicate_seed(1, i % 2));
+    EXPECT_EQ(j.seed(), scene.integer("seed"));
+    EXPECT_EQ(j.scene_hash(), wetbed::scene_hash_of(j.scene_toml()));
+  }
+  EXPECT_NE(jobs[2].scene_toml().find("tangential_speed = 0.050000000000000003\n"), std::string::npos)
+      << jobs[2].scene_toml();
+  // The same sweep as a file gives the same scenes.
+  const pb::Sweep file = c.submit_ok("name = \"typed\"\n[scene]\npreset = \"binary-collision\"\nnormal_speed = 0.2\n"
+                                     "[sweep]\ntangential_speed = [0.0, 0.05]\nreplicates = 2\n");
+  const std::vector<pb::Job> file_jobs = c.jobs_of(file.name());
+  ASSERT_EQ(file_jobs.size(), 4u);
+  for (size_t i = 0; i < 4; ++i) EXPECT_EQ(file_jobs[i].scene_hash(), jobs[i].scene_hash()) << i;
+  // GetSweep answers the same; validate_only counts and stores nothing.
+  pb::GetSweepRequest gs;
+  gs.set_name(s.name());
+  pb::Sweep got;
+  ASSERT_TRUE(c.sweeps->GetSweep(c.as_client().get(), gs, &got).ok());
+  EXPECT_EQ(got.job_counts().total(), 4);
+  EXPECT_TRUE(got.sweep_toml().empty());
+  pb::SubmitSweepResponse checked;
+  ASSERT_TRUE(c.submit_spec(typed_spec(), &checked, "", true).ok());
+  EXPECT_TRUE(checked.sweep().name().empty());
+  EXPECT_EQ(checked.sweep().job_counts().total(), 4);
+  EXPECT_EQ(c.sweep_count(), 2);
+}
+
+TEST(Server, ATypedSpecWithLinspaceAndLogspaceGetsTheExactValues) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  pb::SweepSpec spec;
+  spec.set_name("spaced");
+  spec.mutable_base()->set_preset(pb::PRESET_BINARY_COLLISION);
+  pb::SweepAxis* lin = spec.add_axes();
+  lin->set_key("normal_speed");
+  lin->mutable_spacing()->set_start(0.25);  // KIND_UNSPECIFIED: linear
+  lin->mutable_spacing()->set_stop(1.0);
+  lin->mutable_spacing()->set_count(4);
+  pb::SweepAxis* log = spec.add_axes();
+  log->set_key("tangential_speed");
+  log->mutable_spacing()->set_kind(pb::Spacing::LOG10);
+  log->mutable_spacing()->set_start(-3);
+  log->mutable_spacing()->set_stop(-1);
+  log->mutable_spacing()->set_count(3);
+  const pb::Sweep s = c.submit_spec_ok(spec);
+  ASSERT_EQ(s.job_counts().total(), 12);
+  const std::vector<pb::Job> jobs = c.jobs_of(s.name());
+  ASSERT_EQ(jobs.size(), 12u);
+  const double normal[] = {0.25, 0.5, 0.75, 1.0};
+  const double tangential[] = {1e-3, 1e-2, 1e-1};
+  for (size_t i = 0; i < 12; ++i) {
+    SCOPED_TRACE(i);
+    const wetbed::Scene scene = wetbed::parse_scene(jobs[i].scene_toml());
+    EXPECT_EQ(jobs[i].point().at("normal_speed").double_value(), normal[i / 3]);  // the first axis outermost
+    EXPECT_EQ(jobs[i].point().at("tangential_speed").double_value(), tangential[i % 3]);
+    EXPECT_EQ(scene.real("normal_speed"), normal[i / 3]);
+    EXPECT_EQ(scene.real("tangential_speed"), tangential[i % 3]);
+  }
+  EXPECT_NE(jobs[0].scene_toml().find("tangential_speed = 0.001\n"), std::string::npos) << jobs[0].scene_toml();
+}
+
+TEST(Server, ATypedListSpecRunsItsPoints) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  pb::SweepSpec spec;
+  spec.set_name("listed");
+  spec.set_priority(5);
+  spec.set_max_attempts(2);
+  spec.mutable_base()->set_preset(pb::PRESET_BINARY_COLLISION);
+  spec.mutable_base()->set_liquid_model(pb::LIQUID_MODEL_LT);
+  spec.set_mode(pb::SweepSpec::LIST);
+  auto& p0 = *spec.add_points()->mutable_values();
+  p0["normal_speed"] = real_value(0.3);
+  p0["friction"].set_bool_value(false);
+  auto& p1 = *spec.add_points()->mutable_values();
+  p1["normal_speed"].set_int64_value(1);  // an integer for a real key, as in TOML
+  p1["friction"].set_bool_value(true);
+  const pb::Sweep s = c.submit_spec_ok(spec);
+  EXPECT_EQ(s.job_counts().total(), 2);
+  EXPECT_EQ(s.priority(), 5);
+  EXPECT_EQ(s.max_attempts(), 2);
+  EXPECT_EQ(s.spec().mode(), pb::SweepSpec::LIST);
+  ASSERT_EQ(s.axis_keys_size(), 2);  // keys sorted: a map has no order
+  EXPECT_EQ(s.axis_keys(0), "friction");
+  EXPECT_EQ(s.axis_keys(1), "normal_speed");
+  const std::vector<pb::Job> jobs = c.jobs_of(s.name());
+  ASSERT_EQ(jobs.size(), 2u);
+  const wetbed::Scene a = wetbed::parse_scene(jobs[0].scene_toml());
+  const wetbed::Scene b = wetbed::parse_scene(jobs[1].scene_toml());
+  EXPECT_EQ(a.real("normal_speed"), 0.3);
+  EXPECT_FALSE(a.flag("friction"));
+  EXPECT_EQ(b.real("normal_speed"), 1.0);
+  EXPECT_TRUE(b.flag("friction"));
+  EXPECT_EQ(a.text("liquid_model"), "lt");
+  EXPECT_EQ(b.text("liquid_model"), "lt");
+  EXPECT_EQ(jobs[1].max_attempts(), 2);
+  // Points in list mode must not come with axes.
+  spec.add_axes()->set_key("Bo");
+  *spec.mutable_axes(0)->add_values() = real_value(1);
+  pb::SubmitSweepResponse resp;
+  expect_status(c.submit_spec(spec, &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                {"spec:", "'Bo'", "mode = \"list\""});
+}
+
+TEST(Server, TheSameTypedSpecTwiceWithOneRequestIdReturnsTheSameSweep) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  pb::SubmitSweepResponse first, again;
+  ASSERT_TRUE(c.submit_spec(typed_spec(), &first, "typed-1").ok());
+  EXPECT_FALSE(first.duplicate_request());
+  ASSERT_TRUE(c.submit_spec(typed_spec(), &again, "typed-1").ok());
+  EXPECT_TRUE(again.duplicate_request());
+  EXPECT_EQ(again.sweep().name(), first.sweep().name());
+  EXPECT_EQ(again.sweep().request_id(), "typed-1");
+  EXPECT_EQ(c.sweep_count(), 1);
+  // Another spec under that id is refused; without an id it is new.
+  pb::SweepSpec other = typed_spec();
+  other.set_replicates(3);
+  expect_status(c.submit_spec(other, &again, "typed-1"), grpc::StatusCode::INVALID_ARGUMENT,
+                {"request_id 'typed-1'"});
+  EXPECT_EQ(c.submit_spec_ok(typed_spec()).name(), "sweeps/2");
+  EXPECT_EQ(c.sweep_count(), 2);
+}
+
+TEST(Server, AnInvalidTypedSpecNamesTheKeyAndTheLineOfItsSweepFile) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  pb::SubmitSweepResponse resp;
+  const std::string tail = "\n--- the spec as a sweep file:\n";
+
+  pb::SweepSpec friction = typed_spec();
+  friction.mutable_base()->set_mu_pp(20);
+  const std::string friction_toml = wetbed::server::sweep_spec_to_toml(friction);
+  const int64_t mu_line = line_starting(friction_toml, "mu_pp = ");
+  ASSERT_GT(mu_line, 0) << friction_toml;
+  grpc::Status st = c.submit_spec(friction, &resp, "bad-1");
+  expect_status(st, grpc::StatusCode::INVALID_ARGUMENT,
+                {"'mu_pp'", "out of range", "0 <= mu_pp <= 10", "mu_pp = 20.0\n"});
+  EXPECT_EQ(st.error_message().rfind("spec:" + std::to_string(mu_line) + ": ", 0), 0u) << st.error_message();
+  EXPECT_NE(st.error_message().find(tail + friction_toml), std::string::npos) << st.error_message();
+
+  pb::SweepSpec unknown = typed_spec();
+  unknown.mutable_axes(0)->set_key("tangential_speedd");
+  const int64_t axis_line = line_starting(wetbed::server::sweep_spec_to_toml(unknown), "tangential_speedd = ");
+  ASSERT_GT(axis_line, 0);
+  st = c.submit_spec(unknown, &resp);
+  expect_status(st, grpc::StatusCode::INVALID_ARGUMENT, {"unknown scene key 'tangential_speedd'", tail.c_str()});
+  EXPECT_EQ(st.error_message().rfind("spec:" + std::to_string(axis_line) + ": ", 0), 0u) << st.error_message();
+  // The request's source_name replaces "spec".
+  pb::SubmitSweepRequest named;
+  *named.mutable_spec() = unknown;
+  named.set_source_name("scan");
+  expect_status(c.sweeps->SubmitSweep(c.as_client().get(), named, &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                {("scan:" + std::to_string(axis_line) + ": ").c_str()});
+
+  // What the file cannot carry is named by its field.
+  pb::SweepSpec unset = typed_spec();
+  unset.mutable_axes(0)->add_values();
+  expect_status(c.submit_spec(unset, &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                {"spec.axes[0].values[2] has no value"});
+  pb::SweepSpec both = typed_spec();
+  both.mutable_axes(0)->mutable_spacing()->set_count(2);
+  expect_status(c.submit_spec(both, &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                {"spec.axes[0] (axis 'tangential_speed')", "not both"});
+  pb::SweepSpec bad_enum = typed_spec();
+  bad_enum.mutable_base()->set_drag_law(static_cast<pb::DragLaw>(9));
+  expect_status(c.submit_spec(bad_enum, &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                {"spec.base.drag_law = 9", "wetbed.v1.DragLaw"});
+  // A long spec's message shows the lines around the one it names, and stays
+  // small enough for gRPC's metadata limit.
+  pb::SweepSpec big;
+  big.set_name("big");
+  big.mutable_base()->set_preset(pb::PRESET_BINARY_COLLISION);
+  big.set_mode(pb::SweepSpec::LIST);
+  for (int i = 0; i < 400; ++i)
+    (*big.add_points()->mutable_values())["normal_speed"] = real_value(i == 300 ? -1.0 : 0.001 * (i + 1));
+  st = c.submit_spec(big, &resp);
+  expect_status(st, grpc::StatusCode::INVALID_ARGUMENT,
+                {"sweep point 300", "'normal_speed'", tail.c_str(), "(lines ", "normal_speed = -1.0\n"});
+  EXPECT_LT(st.error_message().size(), 4000u);
+  EXPECT_EQ(c.sweep_count(), 0);
 }
 
 TEST(Server, TokensAreRequiredPerRoleAndWrittenWithMode0600) {
@@ -878,6 +1157,134 @@ TEST(ServerParts, BearerTokensSelectTheRole) {
   EXPECT_FALSE(wetbed::constant_time_equal("", "a"));
   EXPECT_EQ(wetbed::new_token().size(), 64u);
   EXPECT_NE(wetbed::new_token(), wetbed::new_token());
+}
+
+TEST(ServerParts, ASweepSpecBecomesTheSweepFileText) {
+  pb::SweepSpec spec;
+  spec.set_name("a \"quoted\" name\\");
+  spec.set_max_attempts(4);
+  pb::Scene* base = spec.mutable_base();
+  base->set_preset(pb::PRESET_FLUIDIZED);
+  base->set_drag_correction(pb::DRAG_CORRECTION_DRY_FILTERED);  // enum
+  base->set_bridges(false);                                    // bool
+  base->set_nx(24);                                            // int
+  base->mutable_spin_a()->set_y(0.5);                          // Vec3
+  base->mutable_spin_a()->set_z(-2);
+  base->set_phi(0.1);
+  base->set_filter_cells("3 5");
+  base->set_drag_law(pb::DRAG_LAW_UNSPECIFIED);  // not given
+  pb::SweepAxis* axis = spec.add_axes();
+  axis->set_key("Bo");
+  axis->mutable_spacing()->set_start(0.25);
+  axis->mutable_spacing()->set_stop(1);
+  axis->mutable_spacing()->set_count(4);
+  pb::SweepAxis* log = spec.add_axes();
+  log->set_key("Lambda");
+  log->mutable_spacing()->set_kind(pb::Spacing::LOG10);
+  log->mutable_spacing()->set_start(-3);
+  log->mutable_spacing()->set_stop(-2);
+  log->mutable_spacing()->set_count(2);
+  spec.set_replicates(2);
+  const std::string toml = wetbed::server::sweep_spec_to_toml(spec);
+  const std::string want = std::string(wetbed::server::kSpecTomlMarker) +
+                           "name = \"a \\\"quoted\\\" name\\\\\"\n"
+                           "max_attempts = 4\n"
+                           "[scene]\n"
+                           "preset = \"fluidized\"\n"
+                           "Nx = 24\n"
+                           "drag_correction = \"dry-filtered\"\n"
+                           "bridges = false\n"
+                           "filter_cells = \"3 5\"\n"
+                           "spin_a = [0.0, 0.5, -2.0]\n"
+                           "phi = 0.10000000000000001\n"
+                           "[sweep]\n"
+                           "replicates = 2\n"
+                           "Bo = { linspace = [0.25, 1.0, 4] }\n"
+                           "Lambda = { logspace = [-3.0, -2.0, 2] }\n";
+  EXPECT_EQ(toml, want);
+  EXPECT_TRUE(wetbed::server::is_spec_toml(toml));
+  EXPECT_FALSE(wetbed::server::is_spec_toml(kTiny));
+
+  // Without the key that does not apply to the preset, the sweep parser reads
+  // back what the spec says.
+  spec.mutable_base()->clear_spin_a();
+  const wetbed::SweepSpec read = wetbed::parse_sweep(wetbed::server::sweep_spec_to_toml(spec), "spec");
+  EXPECT_EQ(read.name, spec.name());
+  EXPECT_EQ(read.max_attempts, 4);
+  EXPECT_EQ(read.preset, wetbed::Preset::Fluidized);
+  EXPECT_EQ(std::get<std::string>(read.base.at("drag_correction")), "dry-filtered");
+  EXPECT_EQ(std::get<bool>(read.base.at("bridges")), false);
+  EXPECT_EQ(std::get<int64_t>(read.base.at("Nx")), 24);
+  EXPECT_EQ(std::get<double>(read.base.at("phi")), 0.1);
+  EXPECT_EQ(read.base.count("drag_law"), 0u);
+  ASSERT_EQ(read.axes.size(), 2u);
+  EXPECT_EQ(read.axes[0].key, "Bo");
+  EXPECT_EQ(std::get<double>(read.axes[0].values[1]), 0.5);
+  EXPECT_EQ(std::get<double>(read.axes[1].values[1]), 1e-2);
+  EXPECT_EQ(read.replicates, 2);
+}
+
+TEST(ServerParts, EverySceneFieldIsASceneKeyOfTheSweepFile) {
+  // Reflection covers every field of Scene: each one set alone gives its line.
+  using FD = google::protobuf::FieldDescriptor;
+  const google::protobuf::Descriptor* d = pb::Scene::descriptor();
+  ASSERT_GT(d->field_count(), 50);
+  for (int i = 0; i < d->field_count(); ++i) {
+    const FD* f = d->field(i);
+    SCOPED_TRACE(f->name());
+    EXPECT_NE(wetbed::find_scene_key(f->name()), nullptr);
+    pb::SweepSpec spec;
+    pb::Scene* scene = spec.mutable_base();
+    const google::protobuf::Reflection* r = scene->GetReflection();
+    std::string value;
+    switch (f->cpp_type()) {
+      case FD::CPPTYPE_DOUBLE: r->SetDouble(scene, f, 1.5); value = "1.5"; break;
+      case FD::CPPTYPE_INT64: r->SetInt64(scene, f, 7); value = "7"; break;
+      case FD::CPPTYPE_BOOL: r->SetBool(scene, f, true); value = "true"; break;
+      case FD::CPPTYPE_STRING: r->SetString(scene, f, "x"); value = "\"x\""; break;
+      case FD::CPPTYPE_ENUM: {
+        r->SetEnumValue(scene, f, 1);
+        const std::string prefix = f->enum_type()->FindValueByNumber(0)->name();
+        std::string name = f->enum_type()->FindValueByNumber(1)->name().substr(prefix.size() - 11);
+        for (char& ch : name) ch = ch == '_' ? '-' : static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+        value = "\"" + name + "\"";
+        break;
+      }
+      case FD::CPPTYPE_MESSAGE: r->MutableMessage(scene, f); value = "[0.0, 0.0, 0.0]"; break;
+      default: ADD_FAILURE() << "unexpected field type"; continue;
+    }
+    const std::string line = f->name() + " = " + value + "\n";
+    EXPECT_NE(wetbed::server::sweep_spec_to_toml(spec).find("[scene]\n" + line), std::string::npos)
+        << wetbed::server::sweep_spec_to_toml(spec);
+  }
+  // The enum rule on the proto's own examples.
+  pb::SweepSpec spec;
+  spec.mutable_base()->set_preset(pb::PRESET_BINARY_COLLISION);
+  spec.mutable_base()->set_drag_law(pb::DRAG_LAW_WEN_YU);
+  const std::string toml = wetbed::server::sweep_spec_to_toml(spec);
+  EXPECT_NE(toml.find("preset = \"binary-collision\"\n"), std::string::npos) << toml;
+  EXPECT_NE(toml.find("drag_law = \"wen-yu\"\n"), std::string::npos) << toml;
+}
+
+TEST(ServerParts, ASweepSpecInListModeWritesOnePointTablePerPoint) {
+  pb::SweepSpec spec;
+  spec.set_name("list");
+  spec.mutable_base()->set_preset(pb::PRESET_BINARY_COLLISION);
+  spec.set_mode(pb::SweepSpec::LIST);
+  auto& p = *spec.add_points()->mutable_values();
+  p["spin_b"].mutable_vector_value()->set_x(3);
+  p["normal_speed"].set_double_value(0.5);
+  p["seed"].set_int64_value(9);
+  p["odd key"].set_string_value("line\nbreak\x01");
+  spec.add_points();
+  EXPECT_EQ(wetbed::server::sweep_spec_to_toml(spec),
+            std::string(wetbed::server::kSpecTomlMarker) +
+                "name = \"list\"\n[scene]\npreset = \"binary-collision\"\n[sweep]\nmode = \"list\"\n"
+                "[[sweep.points]]\nnormal_speed = 0.5\n\"odd key\" = \"line\\nbreak\\u0001\"\nseed = 9\n"
+                "spin_b = [3.0, 0.0, 0.0]\n[[sweep.points]]\n");
+  pb::SweepSpec reserved;
+  reserved.add_axes()->set_key("replicates");
+  EXPECT_THROW(wetbed::server::sweep_spec_to_toml(reserved), wetbed::SweepError);
 }
 
 TEST(Server, TlsWithACertificateAndKey) {
