@@ -2,7 +2,7 @@
 # The main job: sets everything up, starts a wetbed-server with its SQLite
 # store in demo-output/service, starts a worker, submits the bundled demo
 # sweep (examples/demo-sweep.toml), watches it, prints the results table and
-# writes the slip-versus-Bond plot. About two to four minutes on two cores.
+# writes the slip-versus-Bond plot. About a minute on two cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
