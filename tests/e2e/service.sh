@@ -125,6 +125,33 @@ done
 timeout 30 bash -c "while kill -0 $W4 2>/dev/null; do sleep 0.2; done" || fail "the worker did not stop after cancel"
 "$CLIENT" status "$CANC/jobs/0" | grep -q CANCELLED || fail "cancelled job: $("$CLIENT" status "$CANC/jobs/0")"
 
+# --- SIGTERM: the worker gives the job back and exits ----------------------
+TERM_SWEEP=$("$CLIENT" submit --request-id term-case "$WORK/slow.toml" | awk '{print $1}')
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 > "$WORK/worker5.log" 2>&1 &
+W5=$!
+PIDS+=("$W5")
+for _ in $(seq 1 100); do
+  "$CLIENT" status "$TERM_SWEEP" | grep -q "LEASED\|RUNNING" && break
+  sleep 0.1
+done
+sleep 0.5
+kill -TERM "$W5"
+timeout 30 bash -c "while kill -0 $W5 2>/dev/null; do sleep 0.2; done" || fail "the worker did not exit after SIGTERM"
+"$CLIENT" status "$TERM_SWEEP/jobs/0" | grep -q "QUEUED" || fail "job not given back: $("$CLIENT" status "$TERM_SWEEP/jobs/0")"
+"$CLIENT" cancel "$TERM_SWEEP" > /dev/null
+
+# --- a scene that passes validation but fails in the solver: FAILED with its message
+printf 'name = "tiny-box"\n[scene]\npreset = "binary-collision"\nLx = 2e-4\n' > "$WORK/tiny.toml"
+TINY=$("$CLIENT" submit "$WORK/tiny.toml" | awk '{print $1}')
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker6.log" 2>&1 &
+W6=$!
+PIDS+=("$W6")
+timeout 60 bash -c "while kill -0 $W6 2>/dev/null; do sleep 0.2; done" || fail "the worker did not finish the failing job"
+"$CLIENT" status "$TINY/jobs/0" > "$WORK/tiny.log"
+grep -q "FAILED" "$WORK/tiny.log" || fail "tiny-box job: $(cat "$WORK/tiny.log")"
+grep -q "interaction cut-off" "$WORK/tiny.log" || fail "failure reason lacks the solver's message: $(cat "$WORK/tiny.log")"
+grep -q "attempts 1 of" "$WORK/tiny.log" || fail "a solver error was retried: $(cat "$WORK/tiny.log")"
+
 # --- the server killed and restarted: everything acknowledged is still there
 kill -9 "$SERVER"
 sleep 0.2
