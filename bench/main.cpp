@@ -55,32 +55,52 @@ double arg_double(const std::string& flag, const std::string& v) {
   }
 }
 
-int bench_dem(const std::vector<std::string>& args) {
-  double phi = 0.05, Bo = 0.0, Lambda = 0.0, skin = -1.0;
+// Options every benchmark takes; `extra` handles a benchmark's own flags
+// (it gets the flag and a function returning its value) and returns false
+// for a flag it does not know. Returns false when --help was printed.
+struct CommonArgs {
+  double phi = 0.05, Bo = 0.0, Lambda = 0.0;
   int64_t steps = 2000, warmup = 100, seed = 1;
   int threads = 0;
-  bool frictionless = false;
+};
+
+template <class Extra>
+bool parse_args(const std::vector<std::string>& args, CommonArgs& c, Extra&& extra) {
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     const auto next = [&]() -> std::string {
       if (i + 1 >= args.size()) throw wetbed::SceneError(a + " needs a value");
       return args[++i];
     };
-    if (a == "--phi") phi = arg_double(a, next());
-    else if (a == "--Bo") Bo = arg_double(a, next());
-    else if (a == "--Lambda") Lambda = arg_double(a, next());
-    else if (a == "--steps") steps = static_cast<int64_t>(arg_double(a, next()));
-    else if (a == "--warmup") warmup = static_cast<int64_t>(arg_double(a, next()));
-    else if (a == "--threads") threads = static_cast<int>(arg_double(a, next()));
-    else if (a == "--seed") seed = static_cast<int64_t>(arg_double(a, next()));
-    else if (a == "--skin") skin = arg_double(a, next());
-    else if (a == "--frictionless") frictionless = true;
+    if (a == "--phi") c.phi = arg_double(a, next());
+    else if (a == "--Bo") c.Bo = arg_double(a, next());
+    else if (a == "--Lambda") c.Lambda = arg_double(a, next());
+    else if (a == "--steps") c.steps = static_cast<int64_t>(arg_double(a, next()));
+    else if (a == "--warmup") c.warmup = static_cast<int64_t>(arg_double(a, next()));
+    else if (a == "--threads") c.threads = static_cast<int>(arg_double(a, next()));
+    else if (a == "--seed") c.seed = static_cast<int64_t>(arg_double(a, next()));
     else if (a == "--help" || a == "-h") {
       std::cout << kUsage;
-      return 0;
-    } else throw wetbed::SceneError("unknown option '" + a + "'");
+      return false;
+    } else if (!extra(a, next)) throw wetbed::SceneError("unknown option '" + a + "'");
   }
-  if (threads > 0) omp_set_num_threads(threads);
+  if (c.threads > 0) omp_set_num_threads(c.threads);
+  return true;
+}
+
+int bench_dem(const std::vector<std::string>& args) {
+  CommonArgs c;
+  double skin = -1.0;
+  bool frictionless = false;
+  const bool run = parse_args(args, c, [&](const std::string& a, const auto& next) {
+    if (a == "--skin") skin = arg_double(a, next());
+    else if (a == "--frictionless") frictionless = true;
+    else return false;
+    return true;
+  });
+  if (!run) return 0;
+  const double phi = c.phi, Bo = c.Bo, Lambda = c.Lambda;
+  const int64_t steps = c.steps, warmup = c.warmup, seed = c.seed;
   std::map<std::string, wetbed::SceneValue> v = {
       {"phi", phi}, {"Bo", Bo}, {"Lambda", Lambda}, {"rms_velocity", 0.1}, {"seed", seed}, {"friction", !frictionless}};
   if (skin > 0) v["neighbor_skin_over_dp"] = skin;
@@ -107,32 +127,19 @@ int bench_dem(const std::vector<std::string>& args) {
 }
 
 int bench_fluidized(const std::vector<std::string>& args) {
-  double phi = 0.05, Bo = 0.0, Lambda = 0.0;
-  int64_t steps = 2000, warmup = 200, seed = 1;
-  int threads = 0;
+  CommonArgs c;
+  c.warmup = 200;
   bool dem_only = true;
   std::string preconditioner = "spectral";
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    const auto next = [&]() -> std::string {
-      if (i + 1 >= args.size()) throw wetbed::SceneError(a + " needs a value");
-      return args[++i];
-    };
-    if (a == "--phi") phi = arg_double(a, next());
-    else if (a == "--Bo") Bo = arg_double(a, next());
-    else if (a == "--Lambda") Lambda = arg_double(a, next());
-    else if (a == "--steps") steps = static_cast<int64_t>(arg_double(a, next()));
-    else if (a == "--warmup") warmup = static_cast<int64_t>(arg_double(a, next()));
-    else if (a == "--threads") threads = static_cast<int>(arg_double(a, next()));
-    else if (a == "--seed") seed = static_cast<int64_t>(arg_double(a, next()));
-    else if (a == "--preconditioner") preconditioner = next();
+  const bool run = parse_args(args, c, [&](const std::string& a, const auto& next) {
+    if (a == "--preconditioner") preconditioner = next();
     else if (a == "--no-dem-only") dem_only = false;
-    else if (a == "--help" || a == "-h") {
-      std::cout << kUsage;
-      return 0;
-    } else throw wetbed::SceneError("unknown option '" + a + "'");
-  }
-  if (threads > 0) omp_set_num_threads(threads);
+    else return false;
+    return true;
+  });
+  if (!run) return 0;
+  const double phi = c.phi, Bo = c.Bo, Lambda = c.Lambda;
+  const int64_t steps = c.steps, warmup = c.warmup, seed = c.seed;
   const wetbed::Scene scene = wetbed::make_scene(
       wetbed::Preset::Fluidized, {{"phi", phi}, {"Bo", Bo}, {"Lambda", Lambda}, {"seed", seed}});
   wetbed::check_time_step(scene);
