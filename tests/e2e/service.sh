@@ -41,6 +41,16 @@ export WETBED_TOKEN=$(cat "$DATA/client.token")
 [ "$(stat -c %a "$DATA/client.token")" = 600 ] || fail "client.token is not mode 0600"
 CLIENT="$BIN/wetbed"
 
+# Waits (up to 10 s) until a job of sweep $1 is leased or running.
+wait_running() {
+  for _ in $(seq 1 100); do
+    "$CLIENT" status "$1" | grep -q "LEASED\|RUNNING" && return 0
+    sleep 0.1
+  done
+}
+# Waits up to $2 seconds for process $1 to exit; fails (status 1) otherwise.
+wait_exit() { timeout "$2" bash -c "while kill -0 $1 2>/dev/null; do sleep 0.2; done"; }
+
 # --- submit, run, results, download ---------------------------------------
 cat > "$WORK/pairs.toml" <<'TOML'
 name = "pairs"
@@ -97,10 +107,7 @@ SLOW=$("$CLIENT" submit "$WORK/slow.toml" | awk '{print $1}')
 "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker2.log" 2>&1 &
 W2=$!
 PIDS+=("$W2")
-for _ in $(seq 1 100); do
-  "$CLIENT" status "$SLOW" | grep -q "LEASED\|RUNNING" && break
-  sleep 0.1
-done
+wait_running "$SLOW"
 sleep 1
 kill -9 "$W2" || fail "the first worker finished before it could be killed (make the slow scene longer)"
 "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker3.log" 2>&1 &
@@ -117,12 +124,9 @@ CANC=$("$CLIENT" submit --request-id cancel-case "$WORK/slow.toml" | awk '{print
 "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker4.log" 2>&1 &
 W4=$!
 PIDS+=("$W4")
-for _ in $(seq 1 100); do
-  "$CLIENT" status "$CANC" | grep -q "LEASED\|RUNNING" && break
-  sleep 0.1
-done
+wait_running "$CANC"
 "$CLIENT" cancel "$CANC/jobs/0" > /dev/null || fail "cancel"
-timeout 30 bash -c "while kill -0 $W4 2>/dev/null; do sleep 0.2; done" || fail "the worker did not stop after cancel"
+wait_exit "$W4" 30 || fail "the worker did not stop after cancel"
 "$CLIENT" status "$CANC/jobs/0" | grep -q CANCELLED || fail "cancelled job: $("$CLIENT" status "$CANC/jobs/0")"
 
 # --- SIGTERM: the worker gives the job back and exits ----------------------
@@ -130,13 +134,10 @@ TERM_SWEEP=$("$CLIENT" submit --request-id term-case "$WORK/slow.toml" | awk '{p
 "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 > "$WORK/worker5.log" 2>&1 &
 W5=$!
 PIDS+=("$W5")
-for _ in $(seq 1 100); do
-  "$CLIENT" status "$TERM_SWEEP" | grep -q "LEASED\|RUNNING" && break
-  sleep 0.1
-done
+wait_running "$TERM_SWEEP"
 sleep 0.5
 kill -TERM "$W5"
-timeout 30 bash -c "while kill -0 $W5 2>/dev/null; do sleep 0.2; done" || fail "the worker did not exit after SIGTERM"
+wait_exit "$W5" 30 || fail "the worker did not exit after SIGTERM"
 "$CLIENT" status "$TERM_SWEEP/jobs/0" | grep -q "QUEUED" || fail "job not given back: $("$CLIENT" status "$TERM_SWEEP/jobs/0")"
 "$CLIENT" cancel "$TERM_SWEEP" > /dev/null
 
@@ -146,7 +147,7 @@ TINY=$("$CLIENT" submit "$WORK/tiny.toml" | awk '{print $1}')
 "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker6.log" 2>&1 &
 W6=$!
 PIDS+=("$W6")
-timeout 60 bash -c "while kill -0 $W6 2>/dev/null; do sleep 0.2; done" || fail "the worker did not finish the failing job"
+wait_exit "$W6" 60 || fail "the worker did not finish the failing job"
 "$CLIENT" status "$TINY/jobs/0" > "$WORK/tiny.log"
 grep -q "FAILED" "$WORK/tiny.log" || fail "tiny-box job: $(cat "$WORK/tiny.log")"
 grep -q "interaction cut-off" "$WORK/tiny.log" || fail "failure reason lacks the solver's message: $(cat "$WORK/tiny.log")"
