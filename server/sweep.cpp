@@ -14,7 +14,6 @@
 
 #include "wetbed/errors.hpp"
 #include "wetbed/run.hpp"
-#include "wetbed/sha256.hpp"
 
 namespace wetbed {
 namespace {
@@ -471,7 +470,7 @@ SweepJob make_job(const SweepSpec& spec, int64_t index, int64_t replicate, Scene
   for (const auto& a : spec.axes) job.point[a.key] = scene.values.at(a.key);
   if (spec.replicates > 1) job.point["seed"] = scene.values.at("seed");
   job.scene_toml = scene.to_toml();
-  job.scene_hash = scene_hash_of(job.scene_toml);
+  job.scene_hash = scene_hash(job.scene_toml);
   job.scene = std::move(scene);
   return job;
 }
@@ -548,11 +547,5 @@ int64_t replicate_seed(int64_t point_seed, int64_t replicate) {
   return 1 + static_cast<int64_t>(z % (kSeedLimit - 1));
 }
 
-// Duplicates the construction in solver/src/run_coupled.cpp (the summary's
-// scene_hash), which this library may not change; test_sweep checks that the
-// two agree on a real run.
-std::string scene_hash_of(const std::string& scene_toml) {
-  return sha256_hex(scene_toml + "solver_version = \"" + solver_version() + "\"\n");
-}
 
 }  // namespace wetbed

@@ -69,7 +69,7 @@ struct SweepJob {
   int64_t replicate = 0;                    // 0..replicates-1
   Scene scene;                              // validated, defaults filled
   std::string scene_toml;                   // scene.to_toml()
-  std::string scene_hash;                   // scene_hash_of(scene_toml)
+  std::string scene_hash;                   // wetbed::scene_hash(scene_toml) (run.hpp)
 };
 
 // Limits of the sweep-level fields (inclusive).
@@ -97,8 +97,5 @@ std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs = 100
 // 1 + splitmix64(seed + r) mod (9.2e18 - 1), so within the scene key's range.
 int64_t replicate_seed(int64_t point_seed, int64_t replicate);
 
-// The summary's scene_hash for a canonical scene text: SHA-256 of the text
-// plus the solver version line.
-std::string scene_hash_of(const std::string& scene_toml);
 
 }  // namespace wetbed

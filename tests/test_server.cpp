@@ -32,6 +32,7 @@
 #include "sha256_stream.hpp"
 #include "spec_toml.hpp"
 #include "tokens.hpp"
+#include "wetbed/scene.hpp"
 #include "wetbed/sha256.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"
 
@@ -526,7 +527,7 @@ TEST(Server, ATypedSpecCreatesTheJobsOfTheSweepFileItDescribes) {
     EXPECT_EQ(scene.real("tangential_speed"), tangential);
     EXPECT_EQ(scene.integer("seed"), wetbed::replicate_seed(1, i % 2));
     EXPECT_EQ(j.seed(), scene.integer("seed"));
-    EXPECT_EQ(j.scene_hash(), wetbed::scene_hash_of(j.scene_toml()));
+    EXPECT_EQ(j.scene_hash(), wetbed::scene_hash(j.scene_toml()));
   }
   EXPECT_NE(jobs[2].scene_toml().find("tangential_speed = 0.050000000000000003\n"), std::string::npos)
       << jobs[2].scene_toml();

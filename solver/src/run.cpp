@@ -7,11 +7,16 @@
 
 #include "wetbed/errors.hpp"
 #include "run_common.hpp"
+#include "wetbed/sha256.hpp"
 #include "wetbed/presets.hpp"
 
 namespace wetbed {
 
 std::string solver_version() { return WETBED_VERSION; }
+
+std::string scene_hash(const std::string& scene_toml) {
+  return sha256_hex(scene_toml + "solver_version = \"" + solver_version() + "\"\n");
+}
 
 void TimeSeries::append(double t, const DemDiagnostics& d, double dp) {
   time.push_back(t);

@@ -347,7 +347,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   s.set("agglomerate_samples", agg_samples, "1", "agglomerate samples in the window (spaced agglomerate_every)");
   s.set("domain_limited", limited, "1",
         "1 when an agglomerate spanned the periodic box (connected to its own image) in the window");
-  s.set("scene_hash", sha256_hex(scene_toml + "solver_version = \"" + solver_version() + "\"\n"), "",
+  s.set("scene_hash", scene_hash(scene_toml), "",
         "SHA-256 of the canonical scene text plus the solver version");
   if (filtering) {
     res.has_filtered_drag = true;

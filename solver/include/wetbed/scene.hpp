@@ -87,4 +87,9 @@ Scene make_scene(Preset preset, const std::map<std::string, SceneValue>& values)
 // with the computed limit when dt_p > t_c / 10 unless allow_large_dt is set.
 void check_time_step(const Scene& scene);
 
+// The summary's scene_hash (and the service's job hash): SHA-256 of the
+// canonical scene text plus the solver version line, so equal hashes mean
+// the same physics run by the same code.
+std::string scene_hash(const std::string& scene_toml);
+
 }  // namespace wetbed
