@@ -73,44 +73,35 @@ void TimeSeries::append_gas(const CoupledDiagnostics& d, const GasStepReport& r,
   continuity_residual.push_back(r.continuity_residual);
 }
 
+template <class Archive, class Series>
+void visit_columns(Archive& ar, Series& ts) {
+  ar.items("ts/time", ts.time);
+  ar.items("ts/kinetic_energy", ts.kinetic_energy);
+  ar.items("ts/rotational_energy", ts.rotational_energy);
+  ar.items("ts/elastic_energy", ts.elastic_energy);
+  ar.items("ts/momentum", ts.momentum);
+  ar.items("ts/contacts", ts.contacts);
+  ar.items("ts/bridges", ts.bridges);
+  ar.items("ts/liquid_total", ts.liquid_total);
+  ar.items("ts/max_overlap_over_dp", ts.max_overlap_over_dp);
+  ar.items("ts/slip", ts.slip);
+  ar.items("ts/slip_over_vt", ts.slip_over_vt);
+  ar.items("ts/gas_velocity_favre", ts.gas_velocity_favre);
+  ar.items("ts/particle_velocity_mean", ts.particle_velocity_mean);
+  ar.items("ts/granular_temperature", ts.granular_temperature);
+  ar.items("ts/pressure_iterations", ts.pressure_iterations);
+  ar.items("ts/pressure_residual", ts.pressure_residual);
+  ar.items("ts/continuity_residual", ts.continuity_residual);
+}
+
 void TimeSeries::save(StateBlobs& b) const {
-  b.put("ts/time", time);
-  b.put("ts/kinetic_energy", kinetic_energy);
-  b.put("ts/rotational_energy", rotational_energy);
-  b.put("ts/elastic_energy", elastic_energy);
-  b.put("ts/momentum", momentum);
-  b.put("ts/contacts", contacts);
-  b.put("ts/bridges", bridges);
-  b.put("ts/liquid_total", liquid_total);
-  b.put("ts/max_overlap_over_dp", max_overlap_over_dp);
-  b.put("ts/slip", slip);
-  b.put("ts/slip_over_vt", slip_over_vt);
-  b.put("ts/gas_velocity_favre", gas_velocity_favre);
-  b.put("ts/particle_velocity_mean", particle_velocity_mean);
-  b.put("ts/granular_temperature", granular_temperature);
-  b.put("ts/pressure_iterations", pressure_iterations);
-  b.put("ts/pressure_residual", pressure_residual);
-  b.put("ts/continuity_residual", continuity_residual);
+  SaveArchive ar{b};
+  visit_columns(ar, *this);
 }
 
 void TimeSeries::load(const StateBlobs& b) {
-  b.get("ts/time", time);
-  b.get("ts/kinetic_energy", kinetic_energy);
-  b.get("ts/rotational_energy", rotational_energy);
-  b.get("ts/elastic_energy", elastic_energy);
-  b.get("ts/momentum", momentum);
-  b.get("ts/contacts", contacts);
-  b.get("ts/bridges", bridges);
-  b.get("ts/liquid_total", liquid_total);
-  b.get("ts/max_overlap_over_dp", max_overlap_over_dp);
-  b.get("ts/slip", slip);
-  b.get("ts/slip_over_vt", slip_over_vt);
-  b.get("ts/gas_velocity_favre", gas_velocity_favre);
-  b.get("ts/particle_velocity_mean", particle_velocity_mean);
-  b.get("ts/granular_temperature", granular_temperature);
-  b.get("ts/pressure_iterations", pressure_iterations);
-  b.get("ts/pressure_residual", pressure_residual);
-  b.get("ts/continuity_residual", continuity_residual);
+  LoadArchive ar{b};
+  visit_columns(ar, *this);
 }
 
 namespace {

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <type_traits>
 
 #include "run_common.hpp"
 #include "wetbed/agglomerates.hpp"
@@ -88,73 +89,57 @@ Snapshot take_snapshot(const CfdDem& sim) {
   return s;
 }
 
-// Checkpoint images of the analysis samples taken so far.
+// The analysis samples taken so far, as checkpoint items (one list for
+// saving and loading). Counts come first so that loading can size the lists.
+template <class Archive, class Fd, class Ag, class Snaps>
+void visit_samples(Archive& ar, Fd& fd, Ag& ag, Snaps& snaps) {
+  ar.items("an/agglomerates", ag);
+  int64_t nfd = static_cast<int64_t>(fd.size()), nsnap = static_cast<int64_t>(snaps.size());
+  ar.value("an/filtered_count", nfd);
+  ar.value("an/snapshot_count", nsnap);
+  if constexpr (!std::is_const_v<Fd>) {
+    fd.resize(static_cast<size_t>(nfd));
+    snaps.resize(static_cast<size_t>(nsnap));
+  }
+  for (size_t k = 0; k < fd.size(); ++k) {
+    auto& f = fd[k];
+    const std::string p = "an/fd" + std::to_string(k) + "/";
+    ar.value(p + "time", f.time);
+    ar.items(p + "numerator", f.numerator);
+    ar.items(p + "slip", f.slip);
+    ar.items(p + "micro", f.micro);
+    ar.items(p + "phi", f.phi);
+    ar.items(p + "count", f.count);
+    ar.items(p + "near_zero", f.near_zero);
+  }
+  for (size_t k = 0; k < snaps.size(); ++k) {
+    auto& s = snaps[k];
+    const std::string p = "an/snap" + std::to_string(k) + "/";
+    ar.value(p + "time", s.time);
+    ar.items(p + "position", s.position);
+    ar.items(p + "velocity", s.velocity);
+    ar.items(p + "bridge_count", s.bridge_count);
+    ar.items(p + "bridge_a", s.bridge_a);
+    ar.items(p + "bridge_b", s.bridge_b);
+    ar.items(p + "bridge_volume", s.bridge_volume);
+    for (int d = 0; d < 3; ++d) ar.value(p + "cells" + std::to_string(d), s.cells[d]);
+    ar.value(p + "cell_size", s.cell_size);
+    ar.items(p + "phi", s.phi);
+    ar.items(p + "gas_velocity", s.gas_velocity);
+    ar.items(p + "pressure", s.pressure);
+  }
+}
+
 void save_samples(StateBlobs& b, const std::vector<FilteredDragSample>& fd, const std::vector<AgglomerateSample>& ag,
                   const std::vector<Snapshot>& snaps) {
-  b.put("an/agglomerates", ag);
-  b.put_value("an/filtered_count", static_cast<int64_t>(fd.size()));
-  for (size_t k = 0; k < fd.size(); ++k) {
-    const std::string p = "an/fd" + std::to_string(k) + "/";
-    b.put_value(p + "time", fd[k].time);
-    b.put(p + "numerator", fd[k].numerator);
-    b.put(p + "slip", fd[k].slip);
-    b.put(p + "micro", fd[k].micro);
-    b.put(p + "phi", fd[k].phi);
-    b.put(p + "count", fd[k].count);
-    b.put(p + "near_zero", fd[k].near_zero);
-  }
-  b.put_value("an/snapshot_count", static_cast<int64_t>(snaps.size()));
-  for (size_t k = 0; k < snaps.size(); ++k) {
-    const Snapshot& s = snaps[k];
-    const std::string p = "an/snap" + std::to_string(k) + "/";
-    b.put_value(p + "time", s.time);
-    b.put(p + "position", s.position);
-    b.put(p + "velocity", s.velocity);
-    b.put(p + "bridge_count", s.bridge_count);
-    b.put(p + "bridge_a", s.bridge_a);
-    b.put(p + "bridge_b", s.bridge_b);
-    b.put(p + "bridge_volume", s.bridge_volume);
-    b.put(p + "cells", std::vector<int>(s.cells, s.cells + 3));
-    b.put_value(p + "cell_size", s.cell_size);
-    b.put(p + "phi", s.phi);
-    b.put(p + "gas_velocity", s.gas_velocity);
-    b.put(p + "pressure", s.pressure);
-  }
+  SaveArchive ar{b};
+  visit_samples(ar, fd, ag, snaps);
 }
 
 void load_samples(const StateBlobs& b, std::vector<FilteredDragSample>& fd, std::vector<AgglomerateSample>& ag,
                   std::vector<Snapshot>& snaps) {
-  b.get("an/agglomerates", ag);
-  fd.resize(static_cast<size_t>(b.get_value<int64_t>("an/filtered_count")));
-  for (size_t k = 0; k < fd.size(); ++k) {
-    const std::string p = "an/fd" + std::to_string(k) + "/";
-    fd[k].time = b.get_value<double>(p + "time");
-    b.get(p + "numerator", fd[k].numerator);
-    b.get(p + "slip", fd[k].slip);
-    b.get(p + "micro", fd[k].micro);
-    b.get(p + "phi", fd[k].phi);
-    b.get(p + "count", fd[k].count);
-    b.get(p + "near_zero", fd[k].near_zero);
-  }
-  snaps.resize(static_cast<size_t>(b.get_value<int64_t>("an/snapshot_count")));
-  for (size_t k = 0; k < snaps.size(); ++k) {
-    Snapshot& s = snaps[k];
-    const std::string p = "an/snap" + std::to_string(k) + "/";
-    s.time = b.get_value<double>(p + "time");
-    b.get(p + "position", s.position);
-    b.get(p + "velocity", s.velocity);
-    b.get(p + "bridge_count", s.bridge_count);
-    b.get(p + "bridge_a", s.bridge_a);
-    b.get(p + "bridge_b", s.bridge_b);
-    b.get(p + "bridge_volume", s.bridge_volume);
-    std::vector<int> cells;
-    b.get(p + "cells", cells);
-    for (int d = 0; d < 3; ++d) s.cells[d] = cells.at(static_cast<size_t>(d));
-    s.cell_size = b.get_value<double>(p + "cell_size");
-    b.get(p + "phi", s.phi);
-    b.get(p + "gas_velocity", s.gas_velocity);
-    b.get(p + "pressure", s.pressure);
-  }
+  LoadArchive ar{b};
+  visit_samples(ar, fd, ag, snaps);
 }
 
 // Mean and sample standard deviation of x over [from, end).

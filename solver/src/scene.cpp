@@ -372,14 +372,7 @@ void resolve_grid(Scene& sc, const std::map<std::string, SceneValue>& given) {
       << static_cast<int64_t>(std::floor(sc.real("Lx") / sc.real("dp"))) << ")";
     throw SceneError(o.str());
   }
-  const double ratio = sc.real("dt_g") / sc.real("dt_p");
-  if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio || std::round(ratio) < 1.0) {
-    std::ostringstream o;
-    o << "scene key 'dt_g' = " << sc.real("dt_g") << " s is not a whole multiple of dt_p = " << sc.real("dt_p")
-      << " s (the particles take dt_g / dt_p sub-steps per gas step)";
-    throw SceneError(o.str());
-  }
-  const int64_t sub = std::llround(ratio);
+  const int64_t sub = substeps_for(sc.real("dt_g"), sc.real("dt_p"));  // refuses a dt_g that is no multiple
   if (sc.integer("output_every") % sub != 0) {
     std::ostringstream o;
     o << "scene key 'output_every' = " << sc.integer("output_every")

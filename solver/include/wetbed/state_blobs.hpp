@@ -49,4 +49,22 @@ struct StateBlobs {
   }
 };
 
+// A checkpoint lists its items once, in a `visit(archive)` function; these
+// two archives write the items into blobs or read them back, so saving and
+// loading cannot drift apart.
+struct SaveArchive {
+  StateBlobs& blobs;
+  template <class T>
+  void items(const std::string& name, const std::vector<T>& v) { blobs.put(name, v); }
+  template <class T>
+  void value(const std::string& name, const T& x) { blobs.put_value(name, x); }
+};
+struct LoadArchive {
+  const StateBlobs& blobs;
+  template <class T>
+  void items(const std::string& name, std::vector<T>& v) { blobs.get(name, v); }
+  template <class T>
+  void value(const std::string& name, T& x) { x = blobs.get_value<T>(name); }
+};
+
 }  // namespace wetbed
