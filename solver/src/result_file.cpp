@@ -65,6 +65,13 @@ void write_final(hid_t file, const ParticleSnapshot& s) {
   if (!s.free_liquid.empty()) h5::dataset(g, "free_liquid", s.free_liquid, "m^3", "free liquid on each particle (LT)");
 }
 
+// The group name of snapshot k under /snapshots, as the XDMF file refers to it.
+std::string snapshot_name(size_t k) {
+  char name[24];
+  std::snprintf(name, sizeof name, "%04zu", k);
+  return name;
+}
+
 void write_filtered_drag(hid_t file, const FilteredDragTable& t) {
   h5::Handle g = h5::create_group(file, "filtered_drag");
   h5::describe(g, "", "filtered drag analysis over the steady window (physics.md section 4); 0 where count is 0");
@@ -91,8 +98,7 @@ void write_snapshots(hid_t file, const std::vector<Snapshot>& snaps) {
   h5::describe(root, "", "snapshots on request (snapshot_every): particles, bridges and gas fields; see the .xmf file");
   for (size_t k = 0; k < snaps.size(); ++k) {
     const Snapshot& s = snaps[k];
-    char name[24];
-    std::snprintf(name, sizeof name, "%04zu", k);
+    const std::string name = snapshot_name(k);
     h5::Handle g = h5::create_group(root, name);
     h5::attr_double(g, "time", s.time);
     h5::describe(g, "s", "snapshot at simulated time `time`");
@@ -125,8 +131,7 @@ std::string xdmf_text(const std::string& h5_name, const std::vector<Snapshot>& s
     << "<Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
   for (size_t k = 0; k < snaps.size(); ++k) {
     const Snapshot& s = snaps[k];
-    char name[24];
-    std::snprintf(name, sizeof name, "%04zu", k);
+    const std::string name = snapshot_name(k);
     const std::string p = h5_name + ":/snapshots/" + name + "/";
     const size_t n = s.position.size();
     x << "<Grid Name=\"particles" << name << "\"><Time Value=\"" << s.time << "\"/>\n"
@@ -142,8 +147,7 @@ std::string xdmf_text(const std::string& h5_name, const std::vector<Snapshot>& s
   x << "</Grid>\n<Grid Name=\"gas\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
   for (size_t k = 0; k < snaps.size(); ++k) {
     const Snapshot& s = snaps[k];
-    char name[24];
-    std::snprintf(name, sizeof name, "%04zu", k);
+    const std::string name = snapshot_name(k);
     const std::string p = h5_name + ":/snapshots/" + name + "/";
     const std::string dims =
         std::to_string(s.cells[2]) + " " + std::to_string(s.cells[1]) + " " + std::to_string(s.cells[0]);
