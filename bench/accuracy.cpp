@@ -55,16 +55,20 @@
 #include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <ctime>
+#include <exception>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <mutex>
 #include <optional>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <tuple>
 #include <vector>
 
@@ -92,11 +96,15 @@ constexpr double kRefFactor = 2.0;  // the reference runs to kRefFactor t_end
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-double cpu_now() {
+double clock_seconds(clockid_t clock) {
   timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  clock_gettime(clock, &ts);
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
+double cpu_now() { return clock_seconds(CLOCK_PROCESS_CPUTIME_ID); }
+// The calling thread's CPU time: a one-thread run's cost while other ladder
+// runs share the process (--jobs).
+double thread_cpu_now() { return clock_seconds(CLOCK_THREAD_CPUTIME_ID); }
 
 // See the file comment: CPU time with one thread, wall time with more.
 bool g_cost_is_cpu = true;
@@ -182,6 +190,7 @@ struct Options {
   bool quick = false;
   std::string scene_file, out = "docs", box = "small";
   std::optional<double> t_end, c_wet;
+  int jobs = 1;  // ladder runs at once (each with one thread)
   std::string memory_probe;  // hidden: run one preset and print its peak memory
 };
 
@@ -249,14 +258,16 @@ struct Outcome {
 Outcome run_one(const Scene& scene, int threads, const std::string& what) {
   Outcome o;
   o.trace.push_back({0.0, 0.0, 0.0});
-  const double cpu0 = cpu_now();
+  // One OpenMP thread runs on the calling thread, so its CPU time is the run's.
+  const auto cpu = threads == 1 ? thread_cpu_now : cpu_now;
+  const double cpu0 = cpu();
   const auto wall0 = Clock::now();
   RunOptions opt;
   opt.threads = threads;
   opt.progress_interval_s = 0.5;
   auto last_print = Clock::now();
   opt.progress = [&](const Progress& p) {
-    o.trace.push_back({p.time, seconds_since(wall0), cpu_now() - cpu0});
+    o.trace.push_back({p.time, seconds_since(wall0), cpu() - cpu0});
     if (seconds_since(last_print) >= 30.0) {
       last_print = Clock::now();
       std::fprintf(stderr, "    %s: t %.4g / %.4g s, wall %.0f s, slip/v_t %.4f%s\n", what.c_str(), p.time, p.t_end,
@@ -265,7 +276,7 @@ Outcome run_one(const Scene& scene, int threads, const std::string& what) {
   };
   o.result = run_scene(scene, opt);
   o.wall = seconds_since(wall0);
-  o.cpu = cpu_now() - cpu0;
+  o.cpu = cpu() - cpu0;
   return o;
 }
 
@@ -664,6 +675,7 @@ int bench_accuracy(const std::vector<std::string>& args) {
     else if (a == "--box") o.box = next();
     else if (a == "--t-end") o.t_end = arg_double(a, next());
     else if (a == "--c-wet") o.c_wet = arg_double(a, next());
+    else if (a == "--jobs") o.jobs = static_cast<int>(arg_double(a, next()));
     else if (a == "--memory-probe") o.memory_probe = next();
     else return false;
     return true;
@@ -672,6 +684,11 @@ int bench_accuracy(const std::vector<std::string>& args) {
   if (!o.memory_probe.empty()) return memory_probe_main(o);
   const int threads = c.threads > 0 ? c.threads : omp_get_max_threads();
   g_cost_is_cpu = threads == 1;
+  if (o.jobs < 1 || o.jobs > 64)
+    throw SceneError("--jobs " + std::to_string(o.jobs) + ": expected 1 to 64 ladder runs at once");
+  if (o.jobs > 1 && threads != 1)
+    throw SceneError("--jobs " + std::to_string(o.jobs) + " needs --threads 1 (each run then has one thread and "
+                     "its CPU time is its cost); got --threads " + std::to_string(threads));
   const auto t_start = Clock::now();
   const std::string load_start = load_average();
   const double cpu_start = cpu_now();
@@ -701,22 +718,45 @@ int bench_accuracy(const std::vector<std::string>& args) {
     // (5 batches of 5 tau), so the steady test passes only now and then
     // below ~0.6 s; the wet bed agglomerates over ~0.08 s and decorrelates
     // faster (~8 ms), steady now and then from ~0.3 s, reliably from ~0.5 s.
-    // The rows get 0.5 s (dry) and 0.4 s (wet), the references twice that,
-    // so that the yardstick is steady and the whole ladder costs about an
-    // hour of one core (the wet DEM costs ~10 x the dry per particle-step in
-    // agglomerates: the wet ladder is most of it). Rows that are not steady
-    // say so.
-    cases.push_back({"dry", make_scene(Preset::Fluidized, v), o.t_end.value_or(o.quick ? 0.002 : 0.5)});
+    // A first full ladder at 0.5 s (dry) / 0.4 s (wet) left 6 of 9 dry and 8
+    // of 10 wet rows unsteady, so the rows get 1.0 s (dry) and 0.7 s (wet),
+    // the references twice that: about 100 minutes of one core (the wet DEM
+    // costs ~4 x the dry per particle-step in agglomerates: the wet ladder is
+    // most of it), 50 with --jobs 2. Rows that are still not steady say so.
+    cases.push_back({"dry", make_scene(Preset::Fluidized, v), o.t_end.value_or(o.quick ? 0.002 : 1.0)});
     v["Bo"] = c.Bo;
     v["Lambda"] = c.Lambda;
-    cases.push_back({"wet", make_scene(Preset::Fluidized, v), o.t_end.value_or(o.quick ? 0.002 : 0.4)});
+    cases.push_back({"wet", make_scene(Preset::Fluidized, v), o.t_end.value_or(o.quick ? 0.002 : 0.7)});
   }
 
   // ---- the ladder
-  size_t total_runs = 0;
-  for (const auto& sc : cases) total_runs += ladder(sc.base.wet()).size();
-  std::vector<Row> rows;
-  std::map<std::string, Outcome> refs;
+  // Every (scene, setting) is one task. With --jobs J, J tasks run at once,
+  // each in its own thread with one OpenMP thread; results do not depend on
+  // J (each run is deterministic), only the wall time does. The references
+  // go first (the wet one, the longest, before the dry one); H_wet's row
+  // waits for both (c_wet comes from their filtered drag).
+  struct Task {
+    size_t scene = 0;
+    Setting setting;
+    size_t order = 0;  // position in the report
+    bool done = false;
+    std::optional<Outcome> outcome;
+    std::optional<Scene> scene_run;
+  };
+  std::vector<Task> tasks;
+  for (size_t k = 0; k < cases.size(); ++k)
+    for (const Setting& st : ladder(cases[k].base.wet())) {
+      Task t;
+      t.scene = k;
+      t.setting = st;
+      t.order = tasks.size();
+      tasks.push_back(std::move(t));
+    }
+  std::vector<size_t> queue;  // task indices, in the order they are started
+  for (int pass = 0; pass < 2; ++pass)
+    for (size_t k = cases.size(); k-- > 0;)
+      for (const Task& t : tasks)
+        if (t.scene == k && (t.setting.axis == "reference") == (pass == 0)) queue.push_back(t.order);
   CWet c_wet;
   if (o.c_wet) {
     c_wet.value = *o.c_wet;
@@ -725,54 +765,136 @@ int bench_accuracy(const std::vector<std::string>& args) {
   } else if (cases.size() < 2) {
     c_wet.note = "one scene only (--scene), no dry reference to compare with; c_wet = 1 (give --c-wet)";
   }
-  size_t run_no = 0;
+  const bool filter_refs = !o.c_wet && cases.size() == 2;
+  const auto ref_of = [&](size_t scene) -> const Task* {
+    for (const Task& t : tasks)
+      if (t.scene == scene && t.setting.axis == "reference") return &t;
+    return nullptr;
+  };
+  const auto needs_refs = [&](const Task& t) { return t.setting.correction == "wet-filtered" && filter_refs; };
+  const auto refs_done = [&]() {
+    for (size_t k = 0; k < cases.size(); ++k)
+      if (!ref_of(k)->done) return false;
+    return true;
+  };
   const std::string base = (std::filesystem::path(o.out) / "speed-vs-error").string();
   const std::string partial_csv = base + ".partial.csv";
-  for (const auto& sc : cases) {
-    const std::vector<Setting> l = ladder(sc.base.wet());
-    Row ref_row;
-    for (const Setting& st : l) {
-      ++run_no;
-      if (st.correction == "wet-filtered" && !o.c_wet && cases.size() == 2 && refs.count("dry") && refs.count("wet"))
-        c_wet = measure_c_wet(refs.at("dry").result, refs.at("wet").result);
-      const bool filter = st.axis == "reference" && !o.c_wet && cases.size() == 2;
-      const Scene scene = scene_for(sc, st, st.correction == "wet-filtered" ? c_wet.value : 1.0, sample_interval, filter);
+  std::mutex mutex;
+  std::condition_variable changed;
+  size_t next_in_queue = 0, started = 0;
+  std::exception_ptr failure;
+  std::vector<Row> raw(tasks.size());
+  // A row with its error against the reference (when that has finished).
+  const auto finished_row = [&](const Task& t) {
+    Row r = raw[t.order];
+    const Task* ref = ref_of(t.scene);
+    if (ref->done) {
+      const Row& rr = raw[ref->order];
+      r.error = r.mean - rr.mean;
+      r.sigma = std::sqrt(r.sem * r.sem + rr.sem * rr.sem);
+      r.speedup = rr.cost / r.cost;
+      r.within = r.steady && rr.steady && std::abs(r.error) <= rr.sem ? 1 : 0;
+    }
+    return r;
+  };
+  const auto worker = [&]() {
+    std::unique_lock<std::mutex> lock(mutex);
+    for (;;) {
+      // The first queued task whose inputs are ready.
+      size_t pick = queue.size();
+      for (size_t q = next_in_queue; q < queue.size(); ++q) {
+        const Task& t = tasks[queue[q]];
+        if (!t.done && !t.outcome && !t.scene_run && (!needs_refs(t) || refs_done())) {
+          pick = q;
+          break;
+        }
+      }
+      if (failure || started == tasks.size()) return;
+      if (pick == queue.size()) {
+        changed.wait(lock);
+        continue;
+      }
+      Task& t = tasks[queue[pick]];
+      std::swap(queue[pick], queue[next_in_queue]);
+      ++next_in_queue;
+      ++started;
+      const SceneCase& sc = cases[t.scene];
+      const Setting& st = t.setting;
+      try {
+        if (needs_refs(t)) c_wet = measure_c_wet(ref_of(0)->outcome->result, ref_of(1)->outcome->result);
+        t.scene_run = scene_for(sc, st, st.correction == "wet-filtered" ? c_wet.value : 1.0, sample_interval,
+                                st.axis == "reference" && filter_refs);
+      } catch (...) {
+        failure = std::current_exception();
+        changed.notify_all();
+        return;
+      }
+      const Scene& scene = *t.scene_run;
       const std::string what = sc.label + " " + st.axis;
       std::fprintf(stderr, "[accuracy %zu/%zu] %s: cells %lldx%lldx%lld, dt_p %.3g s, %d substeps, %s%s, t_end %g s\n",
-                   run_no, total_runs, what.c_str(), static_cast<long long>(scene.integer("Nx")),
+                   started, tasks.size(), what.c_str(), static_cast<long long>(scene.integer("Nx")),
                    static_cast<long long>(scene.integer("Ny")), static_cast<long long>(scene.integer("Nz")),
                    scene.real("dt_p"), st.substeps, st.correction.c_str(),
                    st.correction == "wet-filtered" ? (" (c_wet " + fmt("%.3g", c_wet.value) + ")").c_str() : "",
                    scene.real("t_end"));
-      Outcome out = run_one(scene, threads, what);
-      Row r = row_from(sc, st, scene, out);
-      if (st.axis == "reference") {
-        const auto [w, cpu] = cost_at(out.trace, sc.t_end);
-        r.cost = cost_of(w, cpu);
-        ref_row = r;
+      lock.unlock();
+      std::optional<Outcome> out;
+      try {
+        out = run_one(scene, threads, what);
+      } catch (...) {
+        lock.lock();
+        failure = std::current_exception();
+        changed.notify_all();
+        return;
       }
+      lock.lock();
+      Row r = row_from(sc, st, scene, *out);
+      if (st.axis == "reference") {
+        const auto [w, cpu] = cost_at(out->trace, sc.t_end);
+        r.cost = cost_of(w, cpu);
+      }
+      raw[t.order] = r;
+      t.outcome = std::move(out);
+      t.done = true;
+      r = finished_row(t);
+      std::fprintf(stderr, "    -> %s %s (%s): wall %.1f s, CPU %.1f s, t %.4g s, slip/v_t %s%s%s\n",
+                   sc.label.c_str(), r.name.c_str(), t.outcome->result.summary.text_or("physics_variant", "?").c_str(),
+                   r.wall, r.cpu, r.t_simulated, pm(r.mean, r.sem).c_str(), r.steady ? " steady" : " NOT steady",
+                   r.domain_limited ? ", domain-limited" : "");
+      // Nothing measured is lost if a later run fails.
+      std::vector<Row> so_far;
+      for (const Task& d : tasks)
+        if (d.done) so_far.push_back(finished_row(d));
+      write_csv(partial_csv, so_far);
+      if (st.axis != "reference") t.outcome.reset();  // only the references' results are needed later
+      changed.notify_all();
+    }
+  };
+  {
+    const int jobs = std::clamp<int>(o.jobs, 1, static_cast<int>(tasks.size()));
+    std::vector<std::thread> pool;
+    for (int j = 0; j < jobs; ++j) pool.emplace_back(worker);
+    for (auto& th : pool) th.join();
+  }
+  if (failure) std::rethrow_exception(failure);
+  std::vector<Row> rows;
+  std::map<std::string, Outcome> refs;
+  for (size_t k = 0; k < cases.size(); ++k) {
+    const Task* ref = ref_of(k);
+    for (const Task& t : tasks)
+      if (t.scene == k) rows.push_back(finished_row(t));
+    const Row& ref_row = raw[ref->order];
+    for (Row r : sem_tol_rows(ref_row, *ref->outcome)) {
       r.error = r.mean - ref_row.mean;
       r.sigma = std::sqrt(r.sem * r.sem + ref_row.sem * ref_row.sem);
       r.speedup = ref_row.cost / r.cost;
       r.within = r.steady && ref_row.steady && std::abs(r.error) <= ref_row.sem ? 1 : 0;
-      std::fprintf(stderr, "    -> %s (%s): wall %.1f s, CPU %.1f s, t %.4g s, slip/v_t %s%s, error %+.4f (sigma %.4f)%s\n",
-                   r.name.c_str(), out.result.summary.text_or("physics_variant", "?").c_str(), r.wall, r.cpu,
-                   r.t_simulated, pm(r.mean, r.sem).c_str(),
-                   r.steady ? " steady" : " NOT steady", r.error, r.sigma, r.domain_limited ? ", domain-limited" : "");
-      rows.push_back(r);
-      write_csv(partial_csv, rows);  // nothing measured is lost if a later step fails
-      if (st.axis == "reference") refs.emplace(sc.label, std::move(out));
-    }
-    for (Row r : sem_tol_rows(ref_row, refs.at(sc.label))) {
-      r.error = r.mean - ref_row.mean;
-      r.sigma = std::sqrt(r.sem * r.sem + ref_row.sem * ref_row.sem);
-      r.speedup = ref_row.cost / r.cost;
-      r.within = r.steady && ref_row.steady && std::abs(r.error) <= ref_row.sem ? 1 : 0;
-      std::fprintf(stderr, "    -> %s (from the reference's time series): %s, wall %.1f s, CPU %.1f s, slip/v_t %s\n",
-                   r.name.c_str(), r.reached ? "reached" : "not reached by t_end", r.wall, r.cpu,
-                   pm(r.mean, r.sem).c_str());
+      std::fprintf(stderr, "    -> %s %s (from the reference's time series): %s, wall %.1f s, CPU %.1f s, slip/v_t %s\n",
+                   cases[k].label.c_str(), r.name.c_str(), r.reached ? "reached" : "not reached by t_end", r.wall,
+                   r.cpu, pm(r.mean, r.sem).c_str());
       rows.push_back(r);
     }
+    refs.emplace(cases[k].label, std::move(*tasks[ref->order].outcome));
   }
   const double ladder_wall = seconds_since(t_start), ladder_cpu = cpu_now() - cpu_start;
 
@@ -880,7 +1002,8 @@ int bench_accuracy(const std::vector<std::string>& args) {
   md << "# Speed against error\n\n"
      << "Generated by `" << command << "` (" << utc_now() << "); do not edit by hand: rerun the command"
      << " (the CSV beside this file holds every number, the PNG the plot).\n\n"
-     << "- Machine: " << machine_text(threads) << ". The runs are timed one after the other; 1-minute load "
+     << "- Machine: " << machine_text(threads) << ". " << (o.jobs == 1 ? std::string("The runs are timed one after the other")
+                                 : std::to_string(o.jobs) + " runs at a time (--jobs), one thread each") << "; 1-minute load "
      << "average " << load_start << " at the start, " << load_average()
      << " at the end (a load above the core count means the runs shared the cores with other work and their wall "
         "times are that much longer).\n"
@@ -937,8 +1060,12 @@ int bench_accuracy(const std::vector<std::string>& args) {
          << fmt("%.1f", r.cost) << " | " << fmt("%.1f", r.axis == "reference" ? cost_at(refs.at(sc.label).trace, sc.t_end).first : r.wall)
          << " | " << fmt("%.2f", r.speedup) << " | " << pm(r.mean, r.sem) << " | "
          << (r.steady ? "yes" : "**no**") << (r.domain_limited ? " (domain-limited)" : "") << " | "
-         << (r.axis == "reference" ? "0" : fmt("%+.4f", r.error) + " ± " + fmt("%.4f", r.sigma)) << " | "
-         << (r.axis == "reference" || r.sigma <= 0.0 ? "" : fmt("%.1f", r.error / r.sigma)) << " | "
+         // An unsteady row has no SEM of its own: its sigma would be the reference's alone.
+         << (r.axis == "reference" ? "0"
+             : r.steady            ? fmt("%+.4f", r.error) + " ± " + fmt("%.4f", r.sigma)
+                                   : fmt("%+.4f", r.error) + " (no SEM)")
+         << " | " << (r.axis == "reference" ? "" : !r.steady || r.sigma <= 0.0 ? "n/a" : fmt("%.1f", r.error / r.sigma))
+         << " | "
          << (r.axis == "reference" ? "" : r.within ? "yes" : "no") << " |\n";
     }
     md << "\n";
@@ -977,7 +1104,8 @@ int bench_accuracy(const std::vector<std::string>& args) {
     std::vector<std::string> ok, bad;
     for (const Row& r : rows) {
       if (r.scene != sc.label || r.axis == "reference" || (r.axis == "sem_tol" && !r.reached)) continue;
-      const std::string item = r.name + " (" + fmt("%.2f", r.speedup) + "x cheaper, error " + fmt("%+.4f", r.error) + ")";
+      const std::string item = r.name + " (" + fmt("%.2f", r.speedup) + "x cheaper, error " + fmt("%+.4f", r.error) +
+                               (r.steady ? "" : ", not steady") + ")";
       (r.within ? ok : bad).push_back(item);
     }
     const Row* ref = nullptr;

@@ -48,7 +48,7 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       coupled_over_dem_only (wall-time ratio), threads, variant.
 
   wetbed-bench accuracy [--scene FILE] [--quick] [--out DIR] [--threads T]
-                   [--box small|medium|study] [--t-end S] [--c-wet C]
+                   [--box small|medium|study] [--t-end S] [--c-wet C] [--jobs J]
                    [--phi PHI] [--Bo BO --Lambda L] [--seed S] [--steps N]
 
 accuracy  Speed against error: the fluidized reference scene (phi 0.05, dry and
@@ -62,9 +62,11 @@ accuracy  Speed against error: the fluidized reference scene (phi 0.05, dry and
       of the filtered-drag analysis. Writes DIR/speed-vs-error.md, .csv and
       .png (gnuplot; default DIR docs). Boxes: small 18.4 dp wide (default),
       medium 36.8 dp, study 0.008 m (Table 1), all 4 x as tall. --t-end sets
-      the simulated time of every ladder run (default: dry 0.5 s, wet 0.4 s;
+      the simulated time of every ladder run (default: dry 1.0 s, wet 0.7 s;
       --quick: a few ms, for tests); the reference runs twice as long. --c-wet fixes H_wet = C H_dry (default:
-      measured from the two reference runs' filtered drag). --steps: DEM steps
+      measured from the two reference runs' filtered drag). --jobs J runs J
+      ladder runs at once, each on one thread (needs --threads 1; the results
+      are the same, each run's cost is its own thread's CPU time). --steps: DEM steps
       timed per physics variant (default 2000). Progress on stderr.
 )";
 

@@ -233,3 +233,44 @@ TEST(BenchAccuracy, RefusesBadOptionsAndDemOnlyScenes) {
             2);
   EXPECT_NE(slurp(log).find("needs a gas preset"), std::string::npos) << slurp(log);
 }
+
+// --jobs runs ladder rows at once, one thread each: every physics column of
+// the CSV is the same as with the rows one after the other (each run is
+// deterministic); only the timing columns may differ.
+TEST(BenchAccuracy, JobsChangeNoResult) {
+  const fs::path serial = temp_dir("serial"), parallel = temp_dir("parallel");
+  const fs::path log = serial.parent_path() / "jobs.log";
+  ASSERT_EQ(run(std::string(WETBED_BENCH) + " accuracy --quick --threads 1 --out '" + serial.string() + "'", log), 0)
+      << slurp(log);
+  ASSERT_EQ(run(std::string(WETBED_BENCH) + " accuracy --quick --threads 1 --jobs 3 --out '" + parallel.string() + "'",
+                log),
+            0)
+      << slurp(log);
+  EXPECT_NE(slurp(parallel / "speed-vs-error.md").find("3 runs at a time (--jobs)"), std::string::npos);
+  std::vector<std::string> h1, h2;
+  const auto a = read_csv(serial / "speed-vs-error.csv", h1);
+  const auto b = read_csv(parallel / "speed-vs-error.csv", h2);
+  ASSERT_EQ(h1, h2);
+  ASSERT_EQ(a.size(), b.size());
+  ASSERT_GT(a.size(), 20u);
+  const std::set<std::string> timing = {"wall_s", "cpu_s", "cost_s", "speedup"};
+  size_t compared = 0;
+  for (size_t i = 0; i < a.size(); ++i)
+    for (const auto& key : h1) {
+      if (timing.count(key)) continue;
+      EXPECT_EQ(a[i].at(key), b[i].at(key)) << "row " << i << " (" << a[i].at("setting") << "), column " << key;
+      ++compared;
+    }
+  EXPECT_GT(compared, a.size() * 15);
+}
+
+TEST(BenchAccuracy, RefusesBadJobs) {
+  const fs::path out = temp_dir("badjobs");
+  const fs::path log = out.parent_path() / "badjobs.log";
+  EXPECT_EQ(run(std::string(WETBED_BENCH) + " accuracy --quick --jobs 0 --out '" + out.string() + "'", log), 2);
+  EXPECT_NE(slurp(log).find("--jobs 0: expected 1 to 64"), std::string::npos) << slurp(log);
+  EXPECT_EQ(run(std::string(WETBED_BENCH) + " accuracy --quick --jobs 2 --threads 2 --out '" + out.string() + "'", log),
+            2);
+  EXPECT_NE(slurp(log).find("needs --threads 1"), std::string::npos) << slurp(log);
+  EXPECT_EQ(slurp(log).find("[accuracy 1/"), std::string::npos) << "ran before refusing";
+}

@@ -8,6 +8,7 @@
 #include <fftw3.h>
 #include <numbers>
 #include <cmath>
+#include <mutex>
 #include <sstream>
 
 #include "dem_system.hpp"  // deterministic_sum
@@ -33,6 +34,14 @@ namespace {
 // size. FFTW plans are made with FFTW_ESTIMATE so the arithmetic, and thus the
 // result, is the same on every run. Implements the interface Eigen's
 // ConjugateGradient expects of a preconditioner.
+// FFTW's planner is not thread-safe (only fftw_execute is): plans are made
+// and destroyed under this lock, so that several solvers may be built at
+// once in one process (wetbed-bench accuracy --jobs).
+std::mutex& fftw_planner_lock() {
+  static std::mutex m;
+  return m;
+}
+
 class SpectralPreconditioner {
  public:
   using StorageIndex = int;
@@ -42,6 +51,7 @@ class SpectralPreconditioner {
   SpectralPreconditioner(const SpectralPreconditioner&) = delete;
   SpectralPreconditioner& operator=(const SpectralPreconditioner&) = delete;
   ~SpectralPreconditioner() {
+    const std::lock_guard<std::mutex> lock(fftw_planner_lock());
     if (forward_) fftwf_destroy_plan(forward_);
     if (backward_) fftwf_destroy_plan(backward_);
   }
@@ -53,6 +63,7 @@ class SpectralPreconditioner {
     spec_.resize(static_cast<size_t>(nxh) * n[1] * n[2]);
     auto* spec = reinterpret_cast<fftwf_complex*>(spec_.data());
     // Row-major dims (z, y, x): x is the fastest index, as in GasGrid::index.
+    const std::lock_guard<std::mutex> lock(fftw_planner_lock());
     forward_ = fftwf_plan_dft_r2c_3d(n[2], n[1], n[0], real_.data(), spec, FFTW_ESTIMATE);
     backward_ = fftwf_plan_dft_c2r_3d(n[2], n[1], n[0], spec, real_.data(), FFTW_ESTIMATE);
     // The 1D eigenvalue factors 2 - 2 cos(2 pi m / n) per axis, once: the
