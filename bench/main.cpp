@@ -45,7 +45,11 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       N steps. Keys printed: particles, cells, steps, wall_s,
       particle_steps_per_s, fraction_dem, fraction_gas, fraction_coupling,
       pressure_iterations_mean, dem_only_particle_steps_per_s,
-      coupled_over_dem_only (wall-time ratio), threads, variant.
+      coupled_over_dem_only (wall-time ratio),
+      dem_only_coupled_kernel_particle_steps_per_s (the DEM alone through the
+      coupled kernel with zero drag: same trajectory, the kernel's own cost),
+      coupled_dem_pass_over_dem_only (the coupled run's DEM time over the DEM
+      alone's), threads, variant. The DEM-alone runs are best of two.
 
   wetbed-bench accuracy [--scene FILE] [--quick] [--out DIR] [--threads T]
                    [--box small|medium|study] [--t-end S] [--c-wet C] [--jobs J]
@@ -151,18 +155,28 @@ int bench_fluidized(const std::vector<std::string>& args) {
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const double n = static_cast<double>(sim.dem().particle_count());
   const double t_dem = sim.seconds_dem() - dem0, t_gas = sim.seconds_gas() - gas0, t_cpl = sim.seconds_coupling() - cpl0;
-  double dem_only_rate = 0.0;
+  double dem_only_rate = 0.0, dem_kernel_rate = 0.0;
   if (dem_only) {
-    // The same particles, DEM alone (gravity as the coupled particles feel it).
+    // The same particles, DEM alone (gravity off: the granular gas moves on
+    // with the velocities it has). Then the same again through the coupled
+    // kernel with zero drag: the same trajectory (K = 0 adds exactly zero),
+    // so the difference is the coupled pass's own cost (it reads the drag
+    // arrays and sums the velocities), not a change of physics. Best of two
+    // each, alternating, against the noise of a shared machine.
     const wetbed::ParticleSnapshot snap = sim.dem().snapshot();
     wetbed::ParticleInit init{snap.position, snap.velocity, snap.angular_velocity};
     wetbed::DemSettings ds = cs.dem;
     ds.gravity = wetbed::Vec3{};
-    auto engine = wetbed::make_dem_engine(ds, init);
-    const auto t1 = std::chrono::steady_clock::now();
-    engine->step(steps);
-    dem_only_rate = n * static_cast<double>(steps) /
-                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+    for (int repeat = 0; repeat < 2; ++repeat)
+      for (const bool coupled_kernel : {false, true}) {
+        auto engine = wetbed::make_dem_engine(ds, init, coupled_kernel);
+        const auto t1 = std::chrono::steady_clock::now();
+        engine->step(steps);
+        const double r =
+            n * static_cast<double>(steps) / std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+        double& best = coupled_kernel ? dem_kernel_rate : dem_only_rate;
+        best = std::max(best, r);
+      }
   }
   const double rate = n * static_cast<double>(steps) / wall;
   std::printf(
@@ -170,11 +184,14 @@ int bench_fluidized(const std::vector<std::string>& args) {
       "\"cells\": %lld, \"steps\": %lld, \"wall_s\": %.6f, \"particle_steps_per_s\": %.6g, "
       "\"fraction_dem\": %.4f, \"fraction_gas\": %.4f, \"fraction_coupling\": %.4f, "
       "\"pressure_iterations_mean\": %.3g, \"preconditioner\": \"%s\", \"dem_only_particle_steps_per_s\": %.6g, "
-      "\"coupled_over_dem_only\": %.4g, \"threads\": %d, \"variant\": \"%s\"}\n",
+      "\"coupled_over_dem_only\": %.4g, \"dem_only_coupled_kernel_particle_steps_per_s\": %.6g, "
+      "\"coupled_dem_pass_over_dem_only\": %.4g, \"threads\": %d, \"variant\": \"%s\"}\n",
       phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
       static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
       iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
-      dem_only_rate > 0 ? dem_only_rate / rate : 0.0, omp_get_max_threads(), sim.dem().variant().c_str());
+      dem_only_rate > 0 ? dem_only_rate / rate : 0.0, dem_kernel_rate,
+      dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0, omp_get_max_threads(),
+      sim.dem().variant().c_str());
   return 0;
 }
 

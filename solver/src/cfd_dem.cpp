@@ -184,9 +184,9 @@ void CfdDem::kick_and_update_drag(bool kick) {
 
 // Impulses of the finished gas step (pressure and the implicit drag
 // correction), then the drag coefficient and gas velocity of the next one.
-// Two passes: the kernel gather (irregular memory access), then the drag law
-// alone over contiguous arrays, which the compiler vectorizes (the law has no
-// branches and no libm calls, wetbed/fast_math.hpp).
+// Two passes: the kernel gather (irregular memory access), then |u - v| and
+// the drag law alone over contiguous arrays, which the compiler vectorizes
+// (the law has no branches and no libm calls, wetbed/fast_math.hpp).
 template <class Drag, bool Corrected>
 void CfdDem::update_drag_coefficients(bool kick) {
   const CouplingArrays a = dem_->coupling_arrays();
@@ -199,9 +199,11 @@ void CfdDem::update_drag_coefficients(bool kick) {
   const bool held = s_.coupling == CouplingMode::Held;
   const double inv_m = 1.0 / mass_;
   phi_at_.resize(static_cast<size_t>(a.n));
-  slip_at_.resize(static_cast<size_t>(a.n));
+  for (auto& s : slip_at_) s.resize(static_cast<size_t>(a.n));
   double* const phi_at = phi_at_.data();
-  double* const slip_at = slip_at_.data();
+  double* const slip_x = slip_at_[0].data();
+  double* const slip_y = slip_at_[1].data();
+  double* const slip_z = slip_at_[2].data();
 #pragma omp parallel
   {
 #pragma omp for schedule(static)
@@ -217,7 +219,10 @@ void CfdDem::update_drag_coefficients(bool kick) {
       });
       if (kick && !held) a.velocity[i] += (du * a.drag_coefficient[i] - gradp * vp_) * (dt * inv_m);
       phi_at[i] = sees_phi ? phi : 0.0;
-      slip_at[i] = norm(u - a.velocity[i]);
+      const Vec3 slip = u - a.velocity[i];
+      slip_x[i] = slip.x;
+      slip_y[i] = slip.y;
+      slip_z[i] = slip.z;
       a.drag_velocity[i] = u;
       a.velocity_sum[i] = Vec3{};
     }
@@ -225,7 +230,9 @@ void CfdDem::update_drag_coefficients(bool kick) {
     double* const K = a.drag_coefficient;
 #pragma omp for simd schedule(static)
     for (int64_t i = 0; i < a.n; ++i) {
-      double k = Drag::coefficient(phi_at[i], slip_at[i], dp, gp);
+      // |u - v| here rather than in the gather: the square root vectorizes.
+      const double slip = norm(Vec3{slip_x[i], slip_y[i], slip_z[i]});
+      double k = Drag::coefficient(phi_at[i], slip, dp, gp);
       if constexpr (Corrected) k *= s_.drag_correction * dry_filtered_drag_correction(phi_at[i]);
       K[i] = k;
     }

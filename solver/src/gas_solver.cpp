@@ -172,6 +172,49 @@ Neighbours build_neighbours(const GasGrid& g) {
   return nbs;
 }
 
+// Offsets from a cell to its periodic neighbours: c + lo[d] is the cell
+// below c along axis d and c + hi[d] the one above (0 on a one-cell axis),
+// the same cells as the tables plus_/minus_.
+struct CellNeighbours {
+  int64_t lo[3], hi[3];
+};
+
+// Calls body(c, nb) for every cell, with the neighbour offsets computed per
+// row instead of loaded from the tables: the stencil loops then read only
+// the fields. Rows (y, z) are split over the threads; every cell is written
+// by its own call only, so the result does not depend on the split. The
+// interior of a row has the constant offsets -1, +1 along x.
+template <class Body>
+void for_each_cell(const GasGrid& g, Body&& body) {
+  const int nx = g.n[0], ny = g.n[1], nz = g.n[2];
+  const int64_t sy = nx, sz = int64_t{nx} * ny;
+#pragma omp parallel for schedule(static) collapse(2)
+  for (int z = 0; z < nz; ++z)
+    for (int y = 0; y < ny; ++y) {
+      CellNeighbours nb;
+      nb.lo[1] = y == 0 ? (ny - 1) * sy : -sy;
+      nb.hi[1] = y == ny - 1 ? -(ny - 1) * sy : sy;
+      nb.lo[2] = z == 0 ? (nz - 1) * sz : -sz;
+      nb.hi[2] = z == nz - 1 ? -(nz - 1) * sz : sz;
+      const int64_t row = z * sz + y * sy;
+      if (nx < 3) {
+        for (int x = 0; x < nx; ++x) {
+          nb.lo[0] = x == 0 ? nx - 1 : -1;
+          nb.hi[0] = x == nx - 1 ? -(nx - 1) : 1;
+          body(row + x, nb);
+        }
+        continue;
+      }
+      nb.lo[0] = nx - 1;
+      nb.hi[0] = 1;
+      body(row, nb);
+      nb.lo[0] = -1;
+      for (int x = 1; x < nx - 1; ++x) body(row + x, nb);
+      nb.hi[0] = -(nx - 1);
+      body(row + nx - 1, nb);
+    }
+}
+
 [[noreturn]] void report_cell(const GasGrid& g, int64_t c, const char* what, double value, int64_t step) {
   std::ostringstream msg;
   msg << "non-finite gas " << what << " in cell (" << c % g.n[0] << ", " << (c / g.n[0]) % g.n[1] << ", "
@@ -246,57 +289,54 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
   const int64_t n = g.cells();
   const double inv_h = 1.0 / g.h;
   const double rho = s_.rho_g, mu = s_.mu_g;
-  const auto& P = plus_;
-  const auto& M = minus_;
-  const auto& eps = eps_;
-  // Face mass flux per rho: M_e = eps_f u_e.
-  auto& mass = mass_;
-  for (int e = 0; e < 3; ++e) {
-    mass[e].resize(static_cast<size_t>(n));
-#pragma omp parallel for schedule(static)
-    for (int64_t c = 0; c < n; ++c) mass[e][c] = 0.5 * (eps[c] + eps[M[e][c]]) * u_[e][c];
-  }
-  auto& div = div_;
-  div.resize(static_cast<size_t>(n));
-#pragma omp parallel for schedule(static)
-  for (int64_t c = 0; c < n; ++c) {
+  const double* const eps = eps_.data();
+  const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
+  // Face mass flux per rho, M_e = eps_f u_e, and the cell divergence of u.
+  for (auto& m : mass_) m.resize(static_cast<size_t>(n));
+  div_.resize(static_cast<size_t>(n));
+  double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
+  double* const div = div_.data();
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
     double s = 0.0;
-    for (int e = 0; e < 3; ++e) s += u_[e][P[e][c]] - u_[e][c];
+    for (int e = 0; e < 3; ++e) {
+      mass[e][c] = 0.5 * (eps[c] + eps[c + nb.lo[e]]) * u[e][c];
+      s += u[e][c + nb.hi[e]] - u[e][c];
+    }
     div[c] = s * inv_h;
-  }
-  for (int d = 0; d < 3; ++d) {
-    const std::vector<double>& ud = u_[d];
-#pragma omp parallel for schedule(static)
-    for (int64_t c = 0; c < n; ++c) {
+  });
+  double* const o[3] = {out[0].data(), out[1].data(), out[2].data()};
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+    for (int d = 0; d < 3; ++d) {
+      const double* const ud = u[d];
       // e == d: fluxes at the cell centres c and c - d.
-      const int64_t cm = M[d][c];
-      const auto centre_adv = [&](int64_t q) {
-        const int64_t qp = P[d][q];
+      const int64_t cm = c + nb.lo[d], cp = c + nb.hi[d];
+      const auto centre_adv = [&](int64_t q, int64_t qp) {
         return 0.5 * (mass[d][q] + mass[d][qp]) * 0.5 * (ud[q] + ud[qp]);
       };
-      const auto centre_visc = [&](int64_t q) {
-        return eps[q] * mu * (2.0 * (ud[P[d][q]] - ud[q]) * inv_h - (2.0 / 3.0) * div[q]);
+      const auto centre_visc = [&](int64_t q, int64_t qp) {
+        return eps[q] * mu * (2.0 * (ud[qp] - ud[q]) * inv_h - (2.0 / 3.0) * div[q]);
       };
-      double adv = (centre_adv(c) - centre_adv(cm)) * inv_h;
-      double visc = (centre_visc(c) - centre_visc(cm)) * inv_h;
+      double adv = (centre_adv(c, cp) - centre_adv(cm, c)) * inv_h;
+      double visc = (centre_visc(c, cp) - centre_visc(cm, c)) * inv_h;
       for (int e = 0; e < 3; ++e) {
         if (e == d) continue;
-        // Edge at the low e side of face (d, q): between faces q and q - e.
-        const auto edge_adv = [&](int64_t q) {
-          return 0.5 * (mass[e][q] + mass[e][M[d][q]]) * 0.5 * (ud[q] + ud[M[e][q]]);
+        // Edge at the low e side of face (d, q): between faces q and q - e;
+        // qd = q - d, qe = q - e, qde = q - d - e.
+        const auto edge_adv = [&](int64_t q, int64_t qd, int64_t qe) {
+          return 0.5 * (mass[e][q] + mass[e][qd]) * 0.5 * (ud[q] + ud[qe]);
         };
-        const auto edge_visc = [&](int64_t q) {
-          const int64_t qd = M[d][q], qe = M[e][q], qde = M[e][qd];
+        const auto edge_visc = [&](int64_t q, int64_t qd, int64_t qe, int64_t qde) {
           const double eps_edge = 0.25 * (eps[q] + eps[qd] + eps[qe] + eps[qde]);
-          return eps_edge * mu * ((ud[q] - ud[qe]) + (u_[e][q] - u_[e][qd])) * inv_h;
+          return eps_edge * mu * ((ud[q] - ud[qe]) + (u[e][q] - u[e][qd])) * inv_h;
         };
-        const int64_t ce = P[e][c];
-        adv += (edge_adv(ce) - edge_adv(c)) * inv_h;
-        visc += (edge_visc(ce) - edge_visc(c)) * inv_h;
+        const int64_t ce = c + nb.hi[e], ced = ce + nb.lo[d];  // c + e, c + e - d
+        const int64_t cle = c + nb.lo[e], cld = c + nb.lo[d], clde = cld + nb.lo[e];
+        adv += (edge_adv(ce, ced, c) - edge_adv(c, cld, cle)) * inv_h;
+        visc += (edge_visc(ce, ced, c, cld) - edge_visc(c, cld, cle, clde)) * inv_h;
       }
-      out[d][c] = -rho * adv + visc;
+      o[d][c] = -rho * adv + visc;
     }
-  }
+  });
 }
 
 GasStepReport GasSolver::step(const GasExchange& ex) {
@@ -333,9 +373,10 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   for (int d = 0; d < 3; ++d) {
     ustar_[d].resize(static_cast<size_t>(n));
     coef_[d].resize(static_cast<size_t>(n));
-#pragma omp parallel for schedule(static)
-    for (int64_t c = 0; c < n; ++c) {
-      const int64_t cm = M[d][c];
+  }
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+    for (int d = 0; d < 3; ++d) {
+      const int64_t cm = c + nb.lo[d];
       const double eps_old = 0.5 * (eps_[c] + eps_[cm]);
       const double eps_f = 0.5 * (eps_new_[c] + eps_new_[cm]);
       const double beta_f = s_.implicit_drag ? 0.5 * (ex.beta[c] + ex.beta[cm]) : 0.0;
@@ -346,22 +387,21 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
       ustar_[d][c] = rhs / A;
       coef_[d][c] = eps_f * eps_f / A;
     }
-  }
+  });
 
   // Right-hand side b = div(eps_f u*) + d(eps)/dt, made compatible (zero mean).
   Pressure& Pr = *pressure_;
   double* b = Pr.rhs.data();
-#pragma omp parallel for schedule(static)
-  for (int64_t c = 0; c < n; ++c) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
     double s = 0.0;
     for (int d = 0; d < 3; ++d) {
-      const int64_t cp = P[d][c];
+      const int64_t cp = c + nb.hi[d];
       const double flux_hi = 0.5 * (eps_new_[cp] + eps_new_[c]) * ustar_[d][cp];
-      const double flux_lo = 0.5 * (eps_new_[c] + eps_new_[M[d][c]]) * ustar_[d][c];
+      const double flux_lo = 0.5 * (eps_new_[c] + eps_new_[c + nb.lo[d]]) * ustar_[d][c];
       s += (flux_hi - flux_lo) * inv_h;
     }
     b[c] = s + (eps_new_[c] - eps_[c]) / dt;
-  }
+  });
   const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
 #pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
@@ -374,18 +414,17 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
   const double inv_h2 = inv_h * inv_h;
   // Each row writes only its own entries (merged neighbours share a slot of the same row).
-#pragma omp parallel for schedule(static)
-  for (int64_t c = 0; c < n; ++c) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
     double diag = 0.0;
     for (int d = 0; d < 3; ++d) {
       if (g.n[d] == 1) continue;
-      const double a_lo = coef_[d][c] * inv_h2, a_hi = coef_[d][P[d][c]] * inv_h2;
+      const double a_lo = coef_[d][c] * inv_h2, a_hi = coef_[d][c + nb.hi[d]] * inv_h2;
       *Pr.slot[7 * c + 1 + 2 * d] -= a_lo;
       *Pr.slot[7 * c + 2 + 2 * d] -= a_hi;
       diag += a_lo + a_hi;
     }
     *Pr.slot[7 * c] += diag;
-  }
+  });
   *Pr.slot[0] *= 2.0;
 
   // Warm start from the previous p'. A right-hand side at round-off level
@@ -428,14 +467,14 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   }
 
   // Projection, then the continuity check on the new field.
-  for (int d = 0; d < 3; ++d) {
-#pragma omp parallel for schedule(static)
-    for (int64_t c = 0; c < n; ++c) {
-      const double grad = (p_[c] - p_[M[d][c]]) * inv_h;
-      const double eps_f = 0.5 * (eps_new_[c] + eps_new_[M[d][c]]);
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+    for (int d = 0; d < 3; ++d) {
+      const int64_t cm = c + nb.lo[d];
+      const double grad = (p_[c] - p_[cm]) * inv_h;
+      const double eps_f = 0.5 * (eps_new_[c] + eps_new_[cm]);
       u_[d][c] = ustar_[d][c] - coef_[d][c] / eps_f * grad;
     }
-  }
+  });
   const double r2 = deterministic_sum<double>(n, [&](int64_t c) {
     double s = 0.0;
     for (int d = 0; d < 3; ++d) {
@@ -472,24 +511,20 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
 // not a step); otherwise it becomes new minus previous cell velocity.
 void GasSolver::refresh_cell_state(bool keep_change) {
   const GasGrid& g = s_.grid;
-  const int64_t n = g.cells();
   const double inv_2h = 0.5 / g.h;
-  const auto& P = plus_;
-  const auto& M = minus_;
-#pragma omp parallel for schedule(static)
-  for (int64_t c = 0; c < n; ++c) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
     GasCellState& cs = cells_[c];
     const Vec3 old = cs.velocity;
     for (int d = 0; d < 3; ++d) {
       // The centre value is the mean of the two faces and the centre pressure
       // gradient the mean of the two face gradients: with phi deposited by the
       // same kernel, the particles then receive exactly what the faces lose.
-      cs.velocity[d] = 0.5 * (u_[d][c] + u_[d][P[d][c]]);
-      cs.pressure_gradient[d] = (p_[P[d][c]] - p_[M[d][c]]) * inv_2h;
+      cs.velocity[d] = 0.5 * (u_[d][c] + u_[d][c + nb.hi[d]]);
+      cs.pressure_gradient[d] = (p_[c + nb.hi[d]] - p_[c + nb.lo[d]]) * inv_2h;
     }
     if (!keep_change) cs.velocity_change = cs.velocity - old;
     cs.phi = 1.0 - eps_[c];
-  }
+  });
 }
 
 Vec3 GasSolver::momentum() const {

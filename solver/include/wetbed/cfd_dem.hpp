@@ -114,7 +114,7 @@ class CfdDem {
   std::vector<TrilinearKernel::Place> place_;
   // Per particle, between the gather and the drag-law passes of a gas step:
   // interpolated phi and slip speed |u - v| (m/s).
-  std::vector<double> phi_at_, slip_at_;
+  std::vector<double> phi_at_, slip_at_[3];  // per particle: phi and u - v at its place, for the drag law
   struct DepositCell {
     double phi = 0.0, beta = 0.0;
     Vec3 force;
