@@ -8,6 +8,7 @@
 #include <numbers>
 
 #include "wetbed/cfd_dem.hpp"
+#include "wetbed/checkpoint.hpp"
 #include "wetbed/drag.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/run.hpp"
@@ -255,6 +256,13 @@ TEST(Restart, ACheckpointedRunEndsExactlyLikeAnUninterruptedOne) {
   const RunResult stopped = run_scene(scene, first);
   ASSERT_TRUE(stopped.interrupted);
   EXPECT_EQ(stopped.summary.text_or("stop_reason", ""), "interrupted");
+  // The header alone: the same scene and version as the whole file, no state.
+  const Checkpoint whole = read_checkpoint(ckpt), header = read_checkpoint_header(ckpt);
+  EXPECT_EQ(header.scene_toml, whole.scene_toml);
+  EXPECT_EQ(header.solver_version, solver_version());
+  EXPECT_EQ(whole.solver_version, solver_version());
+  EXPECT_TRUE(header.state.items.empty());
+  EXPECT_GT(whole.state.items.size(), 10u);
   RunOptions second;
   second.restart_path = ckpt;
   const RunResult resumed = run_scene(scene, second);

@@ -320,7 +320,7 @@ std::string download_checkpoint(pb::WorkerService::Stub& stub, const Options& o,
     if (!out.flush()) return "cannot write " + path;
   }
   try {
-    const Checkpoint cp = read_checkpoint(path);
+    const Checkpoint cp = read_checkpoint_header(path);
     if (cp.solver_version != solver_version())
       return "it was written by solver " + cp.solver_version + ", this worker is " + solver_version();
   } catch (const std::exception& e) {

@@ -41,7 +41,9 @@ void write_checkpoint(const std::string& path, const std::string& scene_toml, co
   h5::write_atomically(path, "wetbed-checkpoint", fill_checkpoint, &c);
 }
 
-Checkpoint read_checkpoint(const std::string& path) {
+namespace {
+
+Checkpoint read(const std::string& path, bool with_state) {
   if (!std::filesystem::exists(path)) throw SolverError(path + ": checkpoint file not found");
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   const hid_t opened = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
@@ -53,6 +55,7 @@ Checkpoint read_checkpoint(const std::string& path) {
       throw SolverError(path + ": not a wetbed checkpoint (format attribute differs)");
     cp.scene_toml = h5::read_attr_string(file, "scene_toml");
     cp.solver_version = h5::read_attr_string(file, "solver_version");
+    if (!with_state) return cp;
     h5::Handle g(H5Gopen2(file, "state", H5P_DEFAULT), H5Gclose);
     std::istringstream names(h5::read_attr_string(g, "items"));
     std::string name;
@@ -73,5 +76,10 @@ Checkpoint read_checkpoint(const std::string& path) {
   }
   return cp;
 }
+
+}  // namespace
+
+Checkpoint read_checkpoint(const std::string& path) { return read(path, /*with_state=*/true); }
+Checkpoint read_checkpoint_header(const std::string& path) { return read(path, /*with_state=*/false); }
 
 }  // namespace wetbed

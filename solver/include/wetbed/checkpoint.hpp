@@ -17,5 +17,9 @@ struct Checkpoint {
 void write_checkpoint(const std::string& path, const std::string& scene_toml, const StateBlobs& state);
 // Throws SolverError naming the file when it is missing or not a checkpoint.
 Checkpoint read_checkpoint(const std::string& path);
+// The scene and solver version only (state left empty): what a worker checks
+// before it hands a downloaded checkpoint to the solver, without reading the
+// state arrays twice.
+Checkpoint read_checkpoint_header(const std::string& path);
 
 }  // namespace wetbed
