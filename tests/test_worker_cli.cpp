@@ -197,6 +197,42 @@ TEST(WorkerCli, InterruptedRunResumesFromItsCheckpointToTheSameResult) {
   EXPECT_FALSE(fs::exists(dir / "x.h5"));
 }
 
+// DEM-only scenes checkpoint too: a wet (LT) granular gas stopped after 300
+// particle steps and restarted ends bitwise like an uninterrupted run (the
+// pair history and the bridges' liquid go through the checkpoint).
+TEST(WorkerCli, InterruptedDemRunResumesFromItsCheckpointToTheSameResult) {
+  const fs::path dir = temp_dir();
+  write(dir / "hc.toml",
+        "preset = \"homogeneous-cooling\"\nLx = 0.002\nLy = 0.002\nLz = 0.002\nphi = 0.2\nBo = 10\n"
+        "Lambda = 0.0061\nliquid_model = \"lt\"\nt_end = 0.0008\noutput_every = 50\n");
+  const std::string worker = std::string(WETBED_WORKER) + " run " + (dir / "hc.toml").string() + " --threads 2";
+  ASSERT_EQ(run(worker + " --out " + (dir / "hc-ref.h5").string()), 0);
+  const fs::path ckpt = dir / "hc.ckpt";
+  EXPECT_EQ(run(worker + " --out " + (dir / "hc-res.h5").string() + " --checkpoint " + ckpt.string() +
+                " --stop-after-steps 300"),
+            6);
+  ASSERT_TRUE(fs::exists(ckpt));
+  EXPECT_FALSE(fs::exists(dir / "hc-res.h5"));
+  ASSERT_EQ(run(worker + " --out " + (dir / "hc-res.h5").string() + " --restart " + ckpt.string()), 0);
+  hid_t a = H5Fopen((dir / "hc-ref.h5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  hid_t b = H5Fopen((dir / "hc-res.h5").c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  for (const char* ds : {"/final/position", "/final/velocity", "/final/angular_velocity", "/timeseries/time",
+                         "/timeseries/kinetic_energy", "/timeseries/liquid_total"})
+    EXPECT_EQ(read_doubles(a, ds), read_doubles(b, ds)) << ds;
+  EXPECT_GT(read_doubles(a, "/timeseries/time").size(), 10u);
+  H5Fclose(a);
+  H5Fclose(b);
+  // Another scene's checkpoint is refused, and binary-collision has none.
+  write(dir / "hc-other.toml", "preset = \"homogeneous-cooling\"\nLx = 0.002\nLy = 0.002\nLz = 0.002\nphi = 0.1\n");
+  const std::string other = run_capture(std::string(WETBED_WORKER) + " run " + (dir / "hc-other.toml").string() +
+                                        " --out " + (dir / "hc-o.h5").string() + " --restart " + ckpt.string());
+  EXPECT_NE(other.find("belongs to another scene"), std::string::npos) << other;
+  write(dir / "hc-pair.toml", "preset = \"binary-collision\"\nnormal_speed = 0.1\n");
+  EXPECT_EQ(run(std::string(WETBED_WORKER) + " run " + (dir / "hc-pair.toml").string() + " --out " +
+                (dir / "hc-p.h5").string() + " --checkpoint " + ckpt.string()),
+            2);
+}
+
 TEST(BenchCli, FluidizedPrintsOneJsonLineWithTheTimeSplit) {
   const std::string out = run_capture(std::string(WETBED_BENCH) +
                                       " fluidized --phi 0.05 --steps 20 --warmup 10 --threads 2 --no-dem-only");

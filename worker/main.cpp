@@ -58,15 +58,17 @@ run     Runs one scene locally (no server) and writes the HDF5 result file:
         --threads N   OpenMP threads (default: all cores). Results are
                       identical for any N (tested for 1 and 2).
         --quiet       no progress output
-        Gas presets can checkpoint (the whole state, written atomically):
+        Every preset but binary-collision can checkpoint (the whole state,
+        written atomically):
         --checkpoint FILE         where checkpoints go (default RESULT.h5.checkpoint)
         --checkpoint-every S      write one every S seconds of wall time
         --restart FILE            continue from a checkpoint; the scene must be
                                   the same except t_end. The result equals an
                                   uninterrupted run's, bitwise for the same
                                   thread count.
-        Signals: SIGUSR1 writes a checkpoint at the next gas step; SIGINT or
-        SIGTERM write one and stop (exit code 6).
+        Signals: SIGUSR1 writes a checkpoint at the next gas step (DEM-only
+        scenes: the next output sample); SIGINT or SIGTERM write one and stop
+        (exit code 6).
 serve   Leases jobs from a wetbed-server, runs them, heartbeats progress and
         uploads the results (`wetbed-worker serve --help`).
 keys    Lists every scene key with its units, default range and meaning,
@@ -101,7 +103,7 @@ int cmd_run(const std::vector<std::string>& args) {
   int threads = 0;
   bool quiet = false;
   double checkpoint_every = 0.0;
-  int64_t stop_after = -1;
+  int64_t stop_after = -1, stop_after_steps = -1;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
     if (a == "--out" && i + 1 < args.size()) out_path = args[++i];
@@ -118,6 +120,9 @@ int cmd_run(const std::vector<std::string>& args) {
     } else if (a == "--stop-after-gas-steps" && i + 1 < args.size()) {
       // Testing aid: behave as if SIGTERM arrived after N gas steps.
       stop_after = std::stoll(args[++i]);
+    } else if (a == "--stop-after-steps" && i + 1 < args.size()) {
+      // The same for DEM-only scenes, after N particle steps.
+      stop_after_steps = std::stoll(args[++i]);
     }
     else if (a == "--threads" && i + 1 < args.size()) {
       try {
@@ -160,11 +165,12 @@ int cmd_run(const std::vector<std::string>& args) {
   opt.threads = threads;
   opt.progress_interval_s = tty ? 0.5 : 5.0;
   if (!quiet) opt.progress = [tty](const wetbed::Progress& p) { print_progress(p, tty); };
-  if (wetbed::has_gas(scene.preset)) {
+  if (wetbed::has_checkpoints(scene.preset)) {
     opt.checkpoint_path = checkpoint_path.empty() ? out_path + ".checkpoint" : checkpoint_path;
     opt.checkpoint_interval_s = checkpoint_every;
     opt.restart_path = restart_path;
     opt.stop_after_gas_steps = stop_after;
+    opt.stop_after_steps = stop_after_steps;
     opt.checkpoint_requested = [] {
       const bool r = g_checkpoint_requested != 0;
       g_checkpoint_requested = 0;
@@ -175,7 +181,8 @@ int cmd_run(const std::vector<std::string>& args) {
     std::signal(SIGINT, on_stop);
     std::signal(SIGTERM, on_stop);
   } else if (!checkpoint_path.empty() || !restart_path.empty() || checkpoint_every > 0.0) {
-    std::cerr << "wetbed-worker: checkpoints are available for the gas presets (sedimentation, fluidized), not "
+    std::cerr << "wetbed-worker: checkpoints are available for every preset but binary-collision (which lasts a "
+                 "fraction of a second), not for "
               << wetbed::preset_name(scene.preset) << "\n";
     return kExitUsage;
   }

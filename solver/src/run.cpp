@@ -182,6 +182,34 @@ void record_common(Summary& s, const Scene& sc, const DemEngine& e, double wall,
   s.set("scene_toml", sc.to_toml(), "", "the full scene as run, defaults filled in");
 }
 
+namespace {
+
+// Scenes match for a restart when they differ at most in t_end.
+std::string without_t_end(const std::string& toml) {
+  std::string out;
+  size_t pos = 0;
+  while (pos < toml.size()) {
+    size_t end = toml.find('\n', pos);
+    if (end == std::string::npos) end = toml.size();
+    const std::string line = toml.substr(pos, end - pos);
+    if (line.rfind("t_end = ", 0) != 0) out += line + "\n";
+    pos = end + 1;
+  }
+  return out;
+}
+
+}  // namespace
+
+Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml) {
+  Checkpoint cp = read_checkpoint(path);
+  if (without_t_end(cp.scene_toml) != without_t_end(scene_toml))
+    throw SceneError(path + ": the checkpoint belongs to another scene (only t_end may differ)");
+  if (cp.solver_version != solver_version())
+    throw SolverError(path + ": written by solver " + cp.solver_version + ", this is " + solver_version() +
+                      "; restart with the same version");
+  return cp;
+}
+
 RunResult run_scene(const Scene& scene, const RunOptions& opt) {
   if (has_gas(scene.preset)) return run_coupled_scene(scene, opt);
   check_time_step(scene);
@@ -199,12 +227,34 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
 
   CollisionTracker tracker{dp, settings.box};
   if (binary) tracker.start(*engine);
-  res.timeseries.append(engine->time(), engine->diagnostics(), dp);
-  auto last_report = Clock::now();
+  // Checkpoints (not for binary-collision, which lasts a fraction of a
+  // second): the engine's whole state (particles, neighbour lists, pair
+  // history) and the time series so far, as in the coupled loop.
+  const bool checkpoints = has_checkpoints(scene.preset);
+  const std::string scene_toml = scene.to_toml();
+  if (!opt.restart_path.empty()) {
+    if (!checkpoints)
+      throw SceneError(opt.restart_path + ": " + preset_name(scene.preset) + " scenes have no checkpoints to restart from");
+    const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml);
+    engine->load_state(cp.state);
+    res.timeseries.load(cp.state);
+  } else {
+    res.timeseries.append(engine->time(), engine->diagnostics(), dp);
+  }
+  const auto checkpoint = [&] {
+    if (!checkpoints || opt.checkpoint_path.empty()) return;
+    StateBlobs b = engine->save_state();
+    res.timeseries.save(b);
+    write_checkpoint(opt.checkpoint_path, scene_toml, b);
+    if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, engine->time());
+  };
+  auto last_report = Clock::now(), last_checkpoint = Clock::now();
   std::string stop = "t_end";
+  int64_t steps_here = 0;
   while (engine->steps_done() < total_steps) {
     const int64_t chunk = binary ? 1 : std::min(every - engine->steps_done() % every, total_steps - engine->steps_done());
     engine->step(chunk);
+    steps_here += chunk;
     const bool sample = engine->steps_done() % every == 0 || engine->steps_done() == total_steps;
     if (binary) {
       const DemDiagnostics d = engine->diagnostics();
@@ -222,9 +272,19 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
       opt.progress({engine->time(), t_end, engine->steps_done(),
                     std::chrono::duration<double>(Clock::now() - t0).count(), engine->particle_count()});
     }
-    // DEM-only scenes have no checkpoint; a stop request (cancel, SIGTERM
-    // in a worker) just ends the run early.
-    if (opt.stop_requested && opt.stop_requested()) {
+    // A stop request (cancel, SIGTERM in a worker) writes a checkpoint
+    // first, as does the timer or a request (SIGUSR1); binary-collision
+    // scenes just end early.
+    const auto now = Clock::now();
+    const bool stop_now = (opt.stop_requested && opt.stop_requested()) ||
+                          (opt.stop_after_steps >= 0 && steps_here >= opt.stop_after_steps);
+    const bool timer = opt.checkpoint_interval_s > 0.0 &&
+                       std::chrono::duration<double>(now - last_checkpoint).count() >= opt.checkpoint_interval_s;
+    if (stop_now || timer || (opt.checkpoint_requested && opt.checkpoint_requested())) {
+      checkpoint();
+      last_checkpoint = Clock::now();
+    }
+    if (stop_now && engine->steps_done() < total_steps) {
       stop = "interrupted";
       res.interrupted = true;
       break;

@@ -20,21 +20,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-// Scenes match for a restart when they differ at most in t_end (a run may be
-// extended).
-std::string without_t_end(const std::string& toml) {
-  std::string out;
-  size_t pos = 0;
-  while (pos < toml.size()) {
-    size_t end = toml.find('\n', pos);
-    if (end == std::string::npos) end = toml.size();
-    const std::string line = toml.substr(pos, end - pos);
-    if (line.rfind("t_end = ", 0) != 0) out += line + "\n";
-    pos = end + 1;
-  }
-  return out;
-}
-
 Vec3 initial_gas_velocity(const Scene& sc) {
   if (sc.preset != Preset::Fluidized) return Vec3{};
   // Gas at the homogeneous-suspension slip of the domain phi (physics.md section 3).
@@ -194,12 +179,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   };
 
   if (!opt.restart_path.empty()) {
-    const Checkpoint cp = read_checkpoint(opt.restart_path);
-    if (without_t_end(cp.scene_toml) != without_t_end(scene_toml))
-      throw SceneError(opt.restart_path + ": the checkpoint belongs to another scene (only t_end may differ)");
-    if (cp.solver_version != solver_version())
-      throw SolverError(opt.restart_path + ": written by solver " + cp.solver_version + ", this is " +
-                        solver_version() + "; restart with the same version");
+    const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml);
     sim.load_state(cp.state);
     res.timeseries.load(cp.state);
     load_samples(cp.state, fd_samples, agglomerate_samples, snapshots);

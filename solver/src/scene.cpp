@@ -428,6 +428,8 @@ const char* preset_name(Preset p) {
   return "?";
 }
 
+bool has_checkpoints(Preset p) { return p != Preset::BinaryCollision; }
+
 bool has_gas(Preset p) { return p == Preset::Sedimentation || p == Preset::Fluidized; }
 
 std::vector<Preset> all_presets() { return kAll; }

@@ -76,7 +76,7 @@ struct RunOptions {
   int threads = 0;  // 0: OpenMP default
   std::function<void(const Progress&)> progress;  // called about every progress_interval_s
   double progress_interval_s = 1.0;
-  // Checkpoints (gas presets): written atomically to checkpoint_path every
+  // Checkpoints (every preset but binary-collision, has_checkpoints): written atomically to checkpoint_path every
   // checkpoint_interval_s of wall time (0: never on a timer), whenever
   // checkpoint_requested() returns true, and when stop_requested() does (the
   // run then ends with stop_reason "interrupted").
@@ -91,6 +91,9 @@ struct RunOptions {
   std::string restart_path;
   // Test hook: stop (as if interrupted) after this many gas steps in this process.
   int64_t stop_after_gas_steps = -1;
+  // The same for DEM-only scenes: after at least this many particle steps
+  // (runs stop between output samples).
+  int64_t stop_after_steps = -1;
 };
 
 // One snapshot of a coupled run (physics.md section 4, "Snapshots").

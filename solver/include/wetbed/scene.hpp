@@ -22,6 +22,9 @@ enum class Preset { BinaryCollision, HomogeneousCooling, Sedimentation, Fluidize
 
 // Presets with a gas phase (CFD-DEM); the others are DEM only and allocate no grid.
 bool has_gas(Preset p);
+// Presets whose runs write checkpoints and restart from them (all but
+// binary-collision, which lasts a fraction of a second).
+bool has_checkpoints(Preset p);
 
 const char* preset_name(Preset p);
 std::vector<Preset> all_presets();
