@@ -1008,8 +1008,10 @@ int bench_accuracy(const std::vector<std::string>& args) {
      << " at the end (a load above the core count means the runs shared the cores with other work and their wall "
         "times are that much longer).\n"
      << "- Cost of a run: its " << cost_name()
-     << (g_cost_is_cpu ? " (one thread: the process's CPU seconds, what the wall time is on an idle core; robust "
-                         "to the machine being shared). Wall time is shown too."
+     << (g_cost_is_cpu ? (o.jobs == 1 ? std::string(" (one thread: the process's CPU seconds")
+                                        : std::string(" (one thread: the CPU seconds of the run's own thread")) +
+                         ", what the wall time is on an idle core; robust to the machine being shared). Wall time is "
+                         "shown too."
                        : " (several threads: CPU seconds would add the threads up).")
      << "\n"
      << "- Scene: " << (o.scene_file.empty() ? "the fluidized preset, phi " + fmt("%g", c.phi) : o.scene_file)
