@@ -49,7 +49,9 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       dem_only_coupled_kernel_particle_steps_per_s (the DEM alone through the
       coupled kernel with zero drag: same trajectory, the kernel's own cost),
       coupled_dem_pass_over_dem_only (the coupled run's DEM time over the DEM
-      alone's), threads, variant. The DEM-alone runs are best of two.
+      alone's), neighbor_rebuilds and dem_only_neighbor_rebuilds (Verlet list
+      rebuilds in the timed steps), threads, variant. The DEM-alone runs are
+      best of two.
 
   wetbed-bench accuracy [--scene FILE] [--quick] [--out DIR] [--threads T]
                    [--box small|medium|study] [--t-end S] [--c-wet C] [--jobs J]
@@ -146,6 +148,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
                              " particle steps each)");
   sim.step(warmup / sub);
   const double dem0 = sim.seconds_dem(), gas0 = sim.seconds_gas(), cpl0 = sim.seconds_coupling();
+  const int64_t rebuilds0 = sim.dem().neighbor_rebuilds();
   double iterations = 0.0;
   const auto t0 = std::chrono::steady_clock::now();
   for (int64_t k = 0; k < steps / sub; ++k) {
@@ -155,7 +158,9 @@ int bench_fluidized(const std::vector<std::string>& args) {
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const double n = static_cast<double>(sim.dem().particle_count());
   const double t_dem = sim.seconds_dem() - dem0, t_gas = sim.seconds_gas() - gas0, t_cpl = sim.seconds_coupling() - cpl0;
+  const int64_t rebuilds = sim.dem().neighbor_rebuilds() - rebuilds0;
   double dem_only_rate = 0.0, dem_kernel_rate = 0.0;
+  int64_t dem_only_rebuilds = 0;
   if (dem_only) {
     // The same particles, DEM alone (gravity off: the granular gas moves on
     // with the velocities it has). Then the same again through the coupled
@@ -171,7 +176,9 @@ int bench_fluidized(const std::vector<std::string>& args) {
       for (const bool coupled_kernel : {false, true}) {
         auto engine = wetbed::make_dem_engine(ds, init, coupled_kernel);
         const auto t1 = std::chrono::steady_clock::now();
+        const int64_t b0 = engine->neighbor_rebuilds();
         engine->step(steps);
+        dem_only_rebuilds = engine->neighbor_rebuilds() - b0;
         const double r =
             n * static_cast<double>(steps) / std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
         double& best = coupled_kernel ? dem_kernel_rate : dem_only_rate;
@@ -185,12 +192,14 @@ int bench_fluidized(const std::vector<std::string>& args) {
       "\"fraction_dem\": %.4f, \"fraction_gas\": %.4f, \"fraction_coupling\": %.4f, "
       "\"pressure_iterations_mean\": %.3g, \"preconditioner\": \"%s\", \"dem_only_particle_steps_per_s\": %.6g, "
       "\"coupled_over_dem_only\": %.4g, \"dem_only_coupled_kernel_particle_steps_per_s\": %.6g, "
-      "\"coupled_dem_pass_over_dem_only\": %.4g, \"threads\": %d, \"variant\": \"%s\"}\n",
+      "\"coupled_dem_pass_over_dem_only\": %.4g, \"neighbor_rebuilds\": %lld, \"dem_only_neighbor_rebuilds\": %lld, "
+      "\"threads\": %d, \"variant\": \"%s\"}\n",
       phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
       static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
       iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
       dem_only_rate > 0 ? dem_only_rate / rate : 0.0, dem_kernel_rate,
-      dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0, omp_get_max_threads(),
+      dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0,
+      static_cast<long long>(rebuilds), static_cast<long long>(dem_only_rebuilds), omp_get_max_threads(),
       sim.dem().variant().c_str());
   return 0;
 }

@@ -166,8 +166,9 @@ TEST(MixtureMomentum, ConservedWhenThePressureGradientBalancesTheWeight) {
   }
   // The particles picked up momentum (so the check is not trivial) ...
   EXPECT_GT(norm(sim.diagnostics().particle_mean), 1e-3);
-  // ... and the mixture total stayed put to round-off.
-  EXPECT_LT(max_drift, 1e-10 * scale) << "drift " << max_drift << " scale " << scale;
+  // ... and the mixture total stayed put to round-off (measured 1.9e-15 of
+  // the scale, with <v> from the displacement; 1.6e-15 with a running sum).
+  EXPECT_LT(max_drift, 1e-13 * scale) << "drift " << max_drift << " scale " << scale;
 }
 
 TEST(GasCoupling, ContinuityHeldEveryStepOfAFluidizedRun) {

@@ -12,6 +12,7 @@
 namespace wetbed {
 
 using detail::deterministic_sum;
+using detail::wrap_delta;
 
 namespace {
 using Clock = std::chrono::steady_clock;
@@ -107,6 +108,15 @@ void CfdDem::place_particles() {
 // Per cell: phi, beta = sum W K / V_cell, S = sum W f_avg / V_cell with f_avg
 // the particle's sub-step-averaged drag K (u_i - <v_i>).
 //
+// <v_i> is the mean of the half-step velocities v_0 .. v_{S-1} the drag saw
+// in the S sub-steps. The positions moved by dt (v_1 + ... + v_S), so
+// sum_{k<S} v_k = (x_S - x_0) / dt - v_S + v_0, from the start position and
+// velocity the coupling recorded (x_S - x_0 by minimum image). Against an
+// explicit running sum this costs the position round-off, about
+// ulp(L) / (S dt) ~ 1e-12 m/s in <v_i>, far below what the mixture-momentum
+// test allows (1e-10 of the momentum scale), and saves the coupled DEM pass
+// a read-modify-write stream per sub-step.
+//
 // The particles, in engine order, are cut into kDepositChunks fixed chunks;
 // each chunk scatters into its own grid (no atomics, cache-resident), and the
 // grids are then summed per cell in chunk order. The chunks do not depend on
@@ -120,6 +130,8 @@ void CfdDem::deposit(GasExchange& ex) {
   const bool feeds_gas = s_.coupling != CouplingMode::OneWay;
   const bool moving = s_.coupling != CouplingMode::Held;
   const double inv_sub = 1.0 / substeps_;
+  const double inv_dt = 1.0 / s_.dem.dt;
+  const Vec3 box = s_.dem.box, half_box = box * 0.5;
   if (!feeds_gas) {
     std::fill(ex.phi.begin(), ex.phi.end(), 0.0);
     std::fill(ex.beta.begin(), ex.beta.end(), 0.0);
@@ -144,7 +156,12 @@ void CfdDem::deposit(GasExchange& ex) {
       if (touched[z]) std::fill(grid + z * layer, grid + (z + 1) * layer, DepositCell{});
     for (int64_t i = begin; i < end; ++i) {
       const double kv = a.drag_coefficient[i] * inv_v;
-      const Vec3 v_avg = moving ? a.velocity_sum[i] * inv_sub : a.velocity[i];
+      Vec3 v_avg = a.velocity[i];
+      if (moving) {
+        Vec3 dx = a.position[i] - a.start_position[i];
+        for (int d = 0; d < 3; ++d) dx[d] = wrap_delta(dx[d], box[d], half_box[d]);
+        v_avg = (dx * inv_dt - a.velocity[i] + a.start_velocity[i]) * inv_sub;
+      }
       const Vec3 f = (a.drag_velocity[i] - v_avg) * kv;
       TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) {
         DepositCell& d = grid[c];
@@ -224,7 +241,8 @@ void CfdDem::update_drag_coefficients(bool kick) {
       slip_y[i] = slip.y;
       slip_z[i] = slip.z;
       a.drag_velocity[i] = u;
-      a.velocity_sum[i] = Vec3{};
+      a.start_position[i] = a.position[i];
+      a.start_velocity[i] = a.velocity[i];
     }
     // The same static partition as above, so no thread waits for another's particles.
     double* const K = a.drag_coefficient;

@@ -80,7 +80,10 @@ struct CouplingArrays {
   Vec3* velocity = nullptr;            // half-step velocity, m/s; impulses are added here
   Vec3* drag_velocity = nullptr;       // gas velocity at the particle, m/s
   double* drag_coefficient = nullptr;  // K in f_d = K (u - v), kg/s
-  Vec3* velocity_sum = nullptr;        // sum of the half-step velocities the drag used
+  // At the start of the current gas step (the coupling sets them after its
+  // kick): position (m, wrapped) and half-step velocity (m/s).
+  Vec3* start_position = nullptr;
+  Vec3* start_velocity = nullptr;
 };
 
 class DemEngine {
