@@ -4,10 +4,11 @@
 // particle's current velocity; then the gas takes one dt_g step with the
 // sub-step-averaged exchange.
 //
-// One macro step, and why it conserves the mixture momentum exactly:
+// One macro step, and why it conserves the mixture momentum to round-off:
 //  1. DEM sub-steps: each particle feels m g - V_p G + K_i (u_i - v_i) plus
-//     contacts; K_i and u_i are frozen over the step; the velocities the drag
-//     used are summed.
+//     contacts; K_i and u_i are frozen over the step. The mean of the
+//     velocities the drag used follows from the displacement since the
+//     recorded start of the step (cfd_dem.cpp, deposit).
 //  2. Deposition at the end positions with the trilinear kernel: phi, the drag
 //     coefficient per volume beta, and the averaged drag per volume S.
 //  3. Gas step (GasSolver) with drag implicit through beta.
