@@ -720,9 +720,11 @@ int bench_accuracy(const std::vector<std::string>& args) {
     // faster (~8 ms), steady now and then from ~0.3 s, reliably from ~0.5 s.
     // A first full ladder at 0.5 s (dry) / 0.4 s (wet) left 6 of 9 dry and 8
     // of 10 wet rows unsteady, so the rows get 1.0 s (dry) and 0.7 s (wet),
-    // the references twice that: about 100 minutes of one core (the wet DEM
+    // the references twice that: about 100 minutes of CPU (the wet DEM
     // costs ~4 x the dry per particle-step in agglomerates: the wet ladder is
-    // most of it), 50 with --jobs 2. Rows that are still not steady say so.
+    // most of it), 65 minutes of wall time with --jobs 2 on two shared cores.
+    // Rows that are still not steady say so (3 of 9 dry and 2 of 10 wet in
+    // the committed report).
     cases.push_back({"dry", make_scene(Preset::Fluidized, v), o.t_end.value_or(o.quick ? 0.002 : 1.0)});
     v["Bo"] = c.Bo;
     v["Lambda"] = c.Lambda;
