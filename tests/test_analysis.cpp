@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <map>
 #include <numbers>
 
 #include "wetbed/cfd_dem.hpp"
@@ -207,4 +208,14 @@ TEST(FluidizedRun, SemTolStopsTheRunOnceSteady) {
   EXPECT_GT(r.summary.number("slip_over_vt_sem"), 0.0);
   EXPECT_LT(r.summary.number("slip_over_vt_sem"), 0.02);
   EXPECT_GT(r.summary.number("slip_over_vt_std"), r.summary.number("slip_over_vt_sem"));
+  // sem_min_time: the same run may not stop before it, and then stops at the
+  // first sample after it that meets the tolerance.
+  const double first_stop = r.summary.number("t_end_s");
+  std::map<std::string, SceneValue> later = scene.values;
+  later["sem_min_time"] = first_stop + 0.1;
+  const RunResult r2 = run_scene(make_scene(Preset::Fluidized, later));
+  EXPECT_EQ(r2.summary.text_or("stop_reason", ""), "sem_tol");
+  EXPECT_GE(r2.summary.number("t_end_s"), first_stop + 0.1);
+  EXPECT_LT(r2.summary.number("t_end_s"), 2.0);
+  EXPECT_LT(r2.summary.number("slip_over_vt_sem"), 0.02);
 }

@@ -157,6 +157,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   const int64_t every = scene.integer("output_every") / sim.substeps();
   const std::string scene_toml = scene.to_toml();
   const double sem_tol = scene.real("sem_tol");
+  const double sem_min_time = scene.real("sem_min_time");
   FilteredDragSettings fd_settings;
   fd_settings.filter_cells = scene.filter_cells();
   fd_settings.bin_width = scene.real("filter_phi_bin");
@@ -217,7 +218,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
     bool steady_enough = false;
     if (gs % every == 0 || gs == total) {
       sample(res.timeseries, sim, dp, v_t);
-      if (sem_tol > 0.0) {
+      if (sem_tol > 0.0 && sim.time() >= sem_min_time) {
         const SteadyStats st = analyse_steady_state(res.timeseries.time, res.timeseries.slip_over_vt);
         steady_enough = st.steady && st.sem < sem_tol;
       }

@@ -137,6 +137,10 @@ std::vector<SceneKeySpec> build_schema() {
   k.push_back(real_key("sem_tol", "1",
                        "stop once steady and the standard error of the mean slip / v_t is below this (0: run to t_end)",
                        0, 1, false, kGas));
+  k.push_back(real_key("sem_min_time", "s",
+                       "sem_tol stops the run no earlier than this simulated time (0: as soon as the tolerance is "
+                       "met); guards against a stop inside a slow transient such as wet agglomeration",
+                       0, 1e6, false, kGas));
   k.push_back(text_key("filter_cells", "filter sizes k (odd cells, space separated) of the filtered drag analysis; "
                        "empty: no filtering", {}, kGas));
   k.push_back(real_key("filter_phi_bin", "1", "filtered phi bin width", 0, 0.7, true, kGas));
@@ -178,7 +182,7 @@ SceneValue default_value(const std::string& key, Preset p) {
       {"rho_g", 2.28},       {"mu_g", 2.5e-5},       {"dt_g", 1e-5},       {"drag_law", std::string("beetstra")},
       {"coupling", std::string("two-way")},          {"pressure_tol", 1e-8}, {"phi_max", 0.64},
       {"drag_correction", std::string("none")},      {"c_wet", 1.0},       {"bridges", true},
-      {"sem_tol", 0.0},      {"filter_cells", std::string("3 5 7 9")},     {"filter_phi_bin", 0.025},
+      {"sem_tol", 0.0},      {"sem_min_time", 0.0}, {"filter_cells", std::string("3 5 7 9")},     {"filter_phi_bin", 0.025},
       {"filter_every", 0.01}, {"agglomerate_every", 0.0},                  {"snapshot_every", 0.0},
   };
   const bool sedimentation = p == Preset::Sedimentation;
