@@ -2,6 +2,7 @@
 # End-to-end test of the service with real processes on loopback:
 # server + workers + client. Usage: service.sh BIN_DIR
 # Cases: submit -> lease -> run -> upload -> results and download match;
+# a DEM-only job checkpointed by SIGTERM and resumed to the same result;
 # a worker killed with SIGKILL mid-job -> its lease expires -> another worker
 # completes the job, exactly one result; the server killed with SIGKILL and
 # restarted -> the sweep and its results are still there; idempotent
@@ -140,6 +141,45 @@ kill -TERM "$W5"
 wait_exit "$W5" 30 || fail "the worker did not exit after SIGTERM"
 "$CLIENT" status "$TERM_SWEEP/jobs/0" | grep -q "QUEUED" || fail "job not given back: $("$CLIENT" status "$TERM_SWEEP/jobs/0")"
 "$CLIENT" cancel "$TERM_SWEEP" > /dev/null
+
+# --- a DEM-only job: SIGTERM checkpoints it, the next worker resumes it, and
+# the result equals an uninterrupted local run bit for bit
+cat > "$WORK/hc-scene.toml" <<'TOML'
+preset = "homogeneous-cooling"
+Lx = 0.003
+Ly = 0.003
+Lz = 0.003
+phi = 0.2
+Bo = 10
+Lambda = 0.0061
+t_end = 0.03
+TOML
+{ printf 'name = "hc-resume"\n[scene]\n'; cat "$WORK/hc-scene.toml"; } > "$WORK/hc.toml"
+HC=$("$CLIENT" submit --request-id hc-case "$WORK/hc.toml" | awk '{print $1}')
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 > "$WORK/worker-hc1.log" 2>&1 &
+WH1=$!
+PIDS+=("$WH1")
+wait_running "$HC"
+sleep 1.5
+kill -TERM "$WH1"
+wait_exit "$WH1" 30 || fail "the DEM worker did not exit after SIGTERM"
+"$CLIENT" status "$HC/jobs/0" > "$WORK/hc1.log"
+grep -q "QUEUED" "$WORK/hc1.log" || fail "DEM job not given back: $(cat "$WORK/hc1.log")"
+grep -q "checkpoint at t = " "$WORK/hc1.log" || fail "DEM job has no checkpoint: $(cat "$WORK/hc1.log"; tail -3 "$WORK/worker-hc1.log")"
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker-hc2.log" 2>&1 &
+WH2=$!
+PIDS+=("$WH2")
+OMP_NUM_THREADS=1 "$BIN/wetbed-worker" run "$WORK/hc-scene.toml" --out "$WORK/hc-reference.h5" --threads 1 --quiet ||
+  fail "local DEM reference run"
+wait_exit "$WH2" 120 || fail "the resuming DEM worker did not finish"
+"$CLIENT" status "$HC/jobs/0" > "$WORK/hc2.log"
+grep -q "SUCCEEDED" "$WORK/hc2.log" || fail "resumed DEM job: $(cat "$WORK/hc2.log")"
+grep -q "resumed 1 time from a checkpoint" "$WORK/hc2.log" || fail "DEM job not shown as resumed: $(cat "$WORK/hc2.log")"
+"$CLIENT" download "$HC/jobs/0" -o "$WORK/dl-hc" > /dev/null || fail "DEM download"
+for f in "$WORK"/dl-hc/*.h5; do
+  /usr/bin/python3 "$(dirname "$0")/same_result.py" "$WORK/hc-reference.h5" "$f" ||
+    fail "the resumed DEM result differs from the uninterrupted run"
+done
 
 # --- a scene that passes validation but fails in the solver: FAILED with its message
 printf 'name = "tiny-box"\n[scene]\npreset = "binary-collision"\nLx = 2e-4\n' > "$WORK/tiny.toml"
