@@ -166,7 +166,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
     // with the velocities it has). Then the same again through the coupled
     // kernel with zero drag: the same trajectory (K = 0 adds exactly zero),
     // so the difference is the coupled pass's own cost (it reads the drag
-    // arrays and sums the velocities), not a change of physics. Best of two
+    // arrays), not a change of physics. Best of two
     // each, alternating, against the noise of a shared machine.
     const wetbed::ParticleSnapshot snap = sim.dem().snapshot();
     wetbed::ParticleInit init{snap.position, snap.velocity, snap.angular_velocity};

@@ -275,15 +275,9 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
     // A stop request (cancel, SIGTERM in a worker) writes a checkpoint
     // first, as does the timer or a request (SIGUSR1); binary-collision
     // scenes just end early.
-    const auto now = Clock::now();
     const bool stop_now = (opt.stop_requested && opt.stop_requested()) ||
                           (opt.stop_after_steps >= 0 && steps_here >= opt.stop_after_steps);
-    const bool timer = opt.checkpoint_interval_s > 0.0 &&
-                       std::chrono::duration<double>(now - last_checkpoint).count() >= opt.checkpoint_interval_s;
-    if (stop_now || timer || (opt.checkpoint_requested && opt.checkpoint_requested())) {
-      checkpoint();
-      last_checkpoint = Clock::now();
-    }
+    checkpoint_if_due(opt, stop_now, last_checkpoint, checkpoint);
     if (stop_now && engine->steps_done() < total_steps) {
       stop = "interrupted";
       res.interrupted = true;

@@ -1,5 +1,7 @@
 #pragma once
-// Summary pieces shared by the DEM-only and the coupled run loops.
+// Pieces shared by the DEM-only and the coupled run loops: summary entries,
+// restart checks and when to checkpoint.
+#include <chrono>
 #include <string>
 
 #include "wetbed/checkpoint.hpp"
@@ -13,5 +15,21 @@ void record_end_state(Summary& s, const TimeSeries& ts, double n);
 // written by this solver version for this scene; only t_end may differ (a
 // run may be extended).
 Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml);
+
+// Calls write() when a checkpoint is due: the run is about to stop
+// (stop_now), checkpoint_interval_s of wall time has passed since `last`,
+// or checkpoint_requested() asks for one (asked only when neither holds, so
+// a request is not consumed needlessly). `last` is then reset.
+template <class Write>
+void checkpoint_if_due(const RunOptions& opt, bool stop_now, std::chrono::steady_clock::time_point& last,
+                       Write&& write) {
+  using Clock = std::chrono::steady_clock;
+  const bool timer = opt.checkpoint_interval_s > 0.0 &&
+                     std::chrono::duration<double>(Clock::now() - last).count() >= opt.checkpoint_interval_s;
+  if (stop_now || timer || (opt.checkpoint_requested && opt.checkpoint_requested())) {
+    write();
+    last = Clock::now();
+  }
+}
 
 }  // namespace wetbed

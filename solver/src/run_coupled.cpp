@@ -239,12 +239,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
     }
     const bool stop_now = (opt.stop_requested && opt.stop_requested()) ||
                           (opt.stop_after_gas_steps >= 0 && steps_here >= opt.stop_after_gas_steps);
-    const bool timer = opt.checkpoint_interval_s > 0.0 &&
-                       std::chrono::duration<double>(now - last_checkpoint).count() >= opt.checkpoint_interval_s;
-    if (stop_now || timer || (opt.checkpoint_requested && opt.checkpoint_requested())) {
-      checkpoint();
-      last_checkpoint = Clock::now();
-    }
+    checkpoint_if_due(opt, stop_now, last_checkpoint, checkpoint);
     if (stop_now && sim.gas_steps() < total) {
       stop = "interrupted";
       res.interrupted = true;

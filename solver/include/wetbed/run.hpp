@@ -76,10 +76,11 @@ struct RunOptions {
   int threads = 0;  // 0: OpenMP default
   std::function<void(const Progress&)> progress;  // called about every progress_interval_s
   double progress_interval_s = 1.0;
-  // Checkpoints (every preset but binary-collision, has_checkpoints): written atomically to checkpoint_path every
-  // checkpoint_interval_s of wall time (0: never on a timer), whenever
-  // checkpoint_requested() returns true, and when stop_requested() does (the
-  // run then ends with stop_reason "interrupted").
+  // Checkpoints (every preset but binary-collision, has_checkpoints):
+  // written atomically to checkpoint_path every checkpoint_interval_s of
+  // wall time (0: never on a timer), whenever checkpoint_requested() returns
+  // true, and when stop_requested() does (the run then ends with stop_reason
+  // "interrupted").
   std::string checkpoint_path;
   double checkpoint_interval_s = 0.0;
   std::function<bool()> checkpoint_requested;
