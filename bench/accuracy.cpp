@@ -330,6 +330,14 @@ Row row_from(const SceneCase& sc, const Setting& st, const Scene& scene, const O
   return r;
 }
 
+// A row's error against its scene's reference, with both standard errors.
+void set_error(Row& r, const Row& ref) {
+  r.error = r.mean - ref.mean;
+  r.sigma = std::sqrt(r.sem * r.sem + ref.sem * ref.sem);
+  r.speedup = ref.cost / r.cost;
+  r.within = r.steady && ref.steady && std::abs(r.error) <= ref.sem ? 1 : 0;
+}
+
 // The sem_tol rows from the reference run (see the file comment).
 std::vector<Row> sem_tol_rows(const Row& ref, const Outcome& o) {
   const TimeSeries& ts = o.result.timeseries;
@@ -791,22 +799,18 @@ int bench_accuracy(const std::vector<std::string>& args) {
     Row r = raw[t.order];
     const Task* ref = ref_of(t.scene);
     if (ref->done) {
-      const Row& rr = raw[ref->order];
-      r.error = r.mean - rr.mean;
-      r.sigma = std::sqrt(r.sem * r.sem + rr.sem * rr.sem);
-      r.speedup = rr.cost / r.cost;
-      r.within = r.steady && rr.steady && std::abs(r.error) <= rr.sem ? 1 : 0;
+      set_error(r, raw[ref->order]);
     }
     return r;
   };
   const auto worker = [&]() {
     std::unique_lock<std::mutex> lock(mutex);
     for (;;) {
-      // The first queued task whose inputs are ready.
+      // The first task not yet started (queue[next_in_queue..]) whose inputs are ready.
       size_t pick = queue.size();
       for (size_t q = next_in_queue; q < queue.size(); ++q) {
         const Task& t = tasks[queue[q]];
-        if (!t.done && !t.outcome && !t.scene_run && (!needs_refs(t) || refs_done())) {
+        if (!needs_refs(t) || refs_done()) {
           pick = q;
           break;
         }
@@ -887,10 +891,7 @@ int bench_accuracy(const std::vector<std::string>& args) {
       if (t.scene == k) rows.push_back(finished_row(t));
     const Row& ref_row = raw[ref->order];
     for (Row r : sem_tol_rows(ref_row, *ref->outcome)) {
-      r.error = r.mean - ref_row.mean;
-      r.sigma = std::sqrt(r.sem * r.sem + ref_row.sem * ref_row.sem);
-      r.speedup = ref_row.cost / r.cost;
-      r.within = r.steady && ref_row.steady && std::abs(r.error) <= ref_row.sem ? 1 : 0;
+      set_error(r, ref_row);
       std::fprintf(stderr, "    -> %s %s (from the reference's time series): %s, wall %.1f s, CPU %.1f s, slip/v_t %s\n",
                    cases[k].label.c_str(), r.name.c_str(), r.reached ? "reached" : "not reached by t_end", r.wall,
                    r.cpu, pm(r.mean, r.sem).c_str());
