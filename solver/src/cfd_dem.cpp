@@ -14,6 +14,7 @@ namespace wetbed {
 using detail::deterministic_sum;
 using detail::wrap_delta;
 
+
 namespace {
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
@@ -54,7 +55,6 @@ CfdDem::CfdDem(const CfdDemSettings& settings, const ParticleInit& init) : s_(se
   dem_ = make_dem_engine(s_.dem, init, /*coupled=*/true);
 
   exchange_.resize(g.cells());
-  place_particles();
   GasExchange ex0;
   ex0.resize(g.cells());
   deposit(ex0);
@@ -81,7 +81,6 @@ void CfdDem::step(int64_t gas_steps) {
     sec_dem_ += seconds_since(t0);
 
     t0 = Clock::now();
-    place_particles();
     deposit(exchange_);
     sec_coupling_ += seconds_since(t0);
 
@@ -94,15 +93,6 @@ void CfdDem::step(int64_t gas_steps) {
     kick_and_update_drag(/*kick=*/s_.coupling == CouplingMode::TwoWay);
     sec_coupling_ += seconds_since(t0);
   }
-}
-
-// Kernel places of all particles at their current positions.
-void CfdDem::place_particles() {
-  const CouplingArrays a = dem_->coupling_arrays();
-  const GasGrid& g = s_.gas.grid;
-  place_.resize(static_cast<size_t>(a.n));
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < a.n; ++i) place_[i] = TrilinearKernel::place(a.position[i], g);
 }
 
 // Per cell: phi, beta = sum W K / V_cell, S = sum W f_avg / V_cell with f_avg
@@ -133,6 +123,8 @@ void CfdDem::deposit(GasExchange& ex) {
   const double inv_dt = 1.0 / s_.dem.dt;
   const Vec3 box = s_.dem.box, half_box = box * 0.5;
   if (!feeds_gas) {
+    place_.resize(static_cast<size_t>(a.n));
+    for (int64_t i = 0; i < a.n; ++i) place_[i] = TrilinearKernel::place(a.position[i], g);
     std::fill(ex.phi.begin(), ex.phi.end(), 0.0);
     std::fill(ex.beta.begin(), ex.beta.end(), 0.0);
     std::fill(ex.force.begin(), ex.force.end(), Vec3{});
@@ -142,6 +134,7 @@ void CfdDem::deposit(GasExchange& ex) {
   const int64_t chunk = (a.n + kDepositChunks - 1) / kDepositChunks;
   const int64_t layer = int64_t{g.n[0]} * g.n[1];
   const int nz = g.n[2];
+  place_.resize(static_cast<size_t>(a.n));
   chunk_grid_.resize(static_cast<size_t>(kDepositChunks * cells));
   chunk_layers_.assign(static_cast<size_t>(kDepositChunks * nz), 0);
   // Particles are in the engine's cell order (z slowest), so a chunk touches
@@ -151,7 +144,13 @@ void CfdDem::deposit(GasExchange& ex) {
     DepositCell* grid = chunk_grid_.data() + q * cells;
     unsigned char* touched = chunk_layers_.data() + q * nz;
     const int64_t begin = q * chunk, end = std::min(a.n, (q + 1) * chunk);
-    for (int64_t i = begin; i < end; ++i) touched[place_[i].lo[2]] = touched[place_[i].hi[2]] = 1;
+    // The kernel places, kept for the gather after the gas step (the
+    // positions do not change in between).
+    for (int64_t i = begin; i < end; ++i) {
+      const TrilinearKernel::Place p = TrilinearKernel::place(a.position[i], g);
+      touched[p.lo[2]] = touched[p.hi[2]] = 1;
+      place_[i] = p;
+    }
     for (int z = 0; z < nz; ++z)
       if (touched[z]) std::fill(grid + z * layer, grid + (z + 1) * layer, DepositCell{});
     for (int64_t i = begin; i < end; ++i) {
@@ -290,7 +289,6 @@ void CfdDem::load_state(const StateBlobs& b) {
   dem_->load_state(dem);
   gas_->load_state(gas);
   gas_steps_ = b.get_value<int64_t>("gas_steps");
-  place_particles();
 }
 
 }  // namespace wetbed

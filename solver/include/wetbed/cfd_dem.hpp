@@ -97,7 +97,6 @@ class CfdDem {
   void load_state(const StateBlobs& state);
 
  private:
-  void place_particles();
   void deposit(GasExchange& ex);
   void kick_and_update_drag(bool kick);
   template <class Drag, bool Corrected>
@@ -111,11 +110,12 @@ class CfdDem {
   GasStepReport last_report_;
   int64_t gas_steps_ = 0;
   double held_time_ = 0.0;
-  // Per particle (engine order, refreshed each step) and deposition scratch.
+  // Per particle: the kernel place, from the deposit to the next gather.
   std::vector<TrilinearKernel::Place> place_;
   // Per particle, between the gather and the drag-law passes of a gas step:
   // interpolated phi and slip speed |u - v| (m/s).
   std::vector<double> phi_at_, slip_at_[3];  // per particle: phi and u - v at its place, for the drag law
+  // Deposition scratch.
   struct DepositCell {
     double phi = 0.0, beta = 0.0;
     Vec3 force;

@@ -28,8 +28,15 @@ struct TrilinearKernel {
       int i = static_cast<int>(f);
       double frac = s - f;
       if (frac >= 1.0) frac = 0.0, ++i;  // s just below an integer rounds up
-      i %= g.n[d];
+      // A point in the box, or within a cell of it (the engine wraps
+      // positions only at neighbour rebuilds), needs one shift; the integer
+      // division is for the rest and would cost more than the whole place.
       if (i < 0) i += g.n[d];
+      else if (i >= g.n[d]) i -= g.n[d];
+      if (i < 0 || i >= g.n[d]) {
+        i %= g.n[d];
+        if (i < 0) i += g.n[d];
+      }
       p.lo[d] = i;
       p.hi[d] = i + 1 == g.n[d] ? 0 : i + 1;
       p.frac[d] = frac;
