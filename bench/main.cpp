@@ -2,10 +2,13 @@
 // depend on timings, benchmarks only report them.
 #include <omp.h>
 
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <iostream>
 #include <map>
+#include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -52,6 +55,15 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       alone's), neighbor_rebuilds and dem_only_neighbor_rebuilds (Verlet list
       rebuilds in the timed steps), threads, variant. The DEM-alone runs are
       best of two.
+
+  wetbed-bench fft-wisdom [--grid NXxNYxNZ ...]
+
+fft-wisdom  Plans the pressure preconditioner's FFTs with FFTW_PATIENT on this
+      machine and prints them as FFTW wisdom in the form of
+      solver/src/pressure_fft_wisdom.inc, which the solver ships: grids in it
+      get the measured plans (without timing anything at run time, so results
+      stay deterministic), other grids FFTW_ESTIMATE's. Default grids: 6x24x6,
+      9x36x9, 12x48x12, 18x72x18, 24x96x24, 36x144x36. Run on an idle machine.
 
   wetbed-bench accuracy [--scene FILE] [--quick] [--out DIR] [--threads T]
                    [--box small|medium|study] [--t-end S] [--c-wet C] [--jobs J]
@@ -204,6 +216,35 @@ int bench_fluidized(const std::vector<std::string>& args) {
   return 0;
 }
 
+// Measures FFTW_PATIENT plans for the pressure preconditioner and prints them
+// as solver/src/pressure_fft_wisdom.inc (the planning is timed, so run it on
+// an idle machine of the kind the solver runs on).
+int fft_wisdom(const std::vector<std::string>& args) {
+  std::vector<std::array<int, 3>> grids;
+  for (size_t i = 0; i < args.size(); ++i) {
+    if (args[i] == "--help" || args[i] == "-h") {
+      std::cout << kUsage;
+      return 0;
+    }
+    if (args[i] != "--grid" || i + 1 == args.size())
+      throw std::invalid_argument("fft-wisdom: expected --grid NXxNYxNZ, got '" + args[i] + "'");
+    std::array<int, 3> n{};
+    char x1 = 0, x2 = 0;
+    std::istringstream in(args[++i]);
+    if (!(in >> n[0] >> x1 >> n[1] >> x2 >> n[2]) || x1 != 'x' || x2 != 'x' || !in.eof() || n[0] < 1 || n[1] < 1 ||
+        n[2] < 1 || n[0] > 4096 || n[1] > 4096 || n[2] > 4096)
+      throw std::invalid_argument("fft-wisdom: --grid '" + args[i] + "' is not NXxNYxNZ with each 1 to 4096");
+    grids.push_back(n);
+  }
+  if (grids.empty()) grids = {{6, 24, 6}, {9, 36, 9}, {12, 48, 12}, {18, 72, 18}, {24, 96, 24}, {36, 144, 36}};
+  std::cout << "// FFTW_PATIENT wisdom for the pressure preconditioner's transforms, made by\n// `wetbed-bench fft-wisdom";
+  for (const auto& n : grids) std::cout << " --grid " << n[0] << "x" << n[1] << "x" << n[2];
+  std::cout << "`.\n// Regenerate it only on purpose: results on these grids change at round-off.\n"
+            << "constexpr const char* kPressureFftWisdom = R\"wisdom(" << wetbed::measure_pressure_fft_wisdom(grids)
+            << ")wisdom\";\n";
+  return 0;
+}
+
 }  // namespace
 
 const char* wetbed_bench::usage() { return kUsage; }
@@ -220,6 +261,7 @@ int main(int argc, char** argv) {
     if (cmd == "dem") return bench_dem(args);
     if (cmd == "fluidized") return bench_fluidized(args);
     if (cmd == "accuracy") return wetbed_bench::bench_accuracy(args);
+    if (cmd == "fft-wisdom") return fft_wisdom(args);
   } catch (const std::exception& e) {
     std::cerr << "wetbed-bench: " << e.what() << "\n";
     return 2;

@@ -5,6 +5,9 @@
 #include <cmath>
 #include <cstdio>
 #include <numbers>
+#include <string>
+#include <vector>
+#include <algorithm>
 
 #include "wetbed/drag.hpp"
 #include "wetbed/errors.hpp"
@@ -266,4 +269,57 @@ TEST(DenseBed, ImplicitDragHoldsTheClusterThatExplicitDragCannot) {
   const double max_speed = run_dense_bed(b, true, 2000, &u_implicit);
   ASSERT_TRUE(std::isfinite(max_speed));
   EXPECT_NEAR(u_implicit / steady_bed_velocity(b), 1.0, 1e-3);
+}
+
+// The pressure preconditioner's FFT plans: measured plans shipped as wisdom
+// for the study's grid, FFTW_ESTIMATE elsewhere, and in either case a plan
+// that does not depend on what the process planned before.
+namespace {
+
+GasSettings default_grid_settings() {
+  GasSettings s;  // 18 x 72 x 18 cells of 0.008 / 18 m, the fluidized default
+  s.dt = 1e-5;
+  s.pressure_tol = 1e-9;
+  s.mean_pressure_gradient = s.gravity * 2.0;
+  return s;
+}
+
+std::vector<double> pressure_after_steps(const GasSettings& s, int steps) {
+  GasSolver gas(s, moving_bump(s.grid, 0.0, 0.1).phi, Vec3{0.0, 0.1, 0.0});
+  for (int n = 1; n <= steps; ++n) gas.step(moving_bump(s.grid, n * s.dt, 0.1));
+  return gas.pressure();
+}
+
+}  // namespace
+
+TEST(PressureFft, TheDefaultGridIsPlannedFromTheShippedWisdomAndAnOddGridIsNot) {
+  EXPECT_TRUE(pressure_fft_from_shipped_wisdom(default_grid_settings().grid))
+      << "solver/src/pressure_fft_wisdom.inc does not apply on this machine (FFTW build or CPU differ): "
+         "regenerate it with wetbed-bench fft-wisdom";
+  GasGrid odd;
+  odd.n[0] = 7;
+  odd.n[1] = 21;
+  odd.n[2] = 5;
+  EXPECT_FALSE(pressure_fft_from_shipped_wisdom(odd));
+}
+
+TEST(PressureFft, ResultsDoNotDependOnWhatWasPlannedBefore) {
+  const GasSettings s = default_grid_settings();
+  const std::vector<double> first = pressure_after_steps(s, 3);
+  // Plans for other grids and freshly measured wisdom in between.
+  GasSettings other = s;
+  other.grid.n[0] = 7;
+  other.grid.n[1] = 21;
+  other.grid.n[2] = 5;
+  pressure_after_steps(other, 1);
+  const std::string measured = measure_pressure_fft_wisdom({{4, 8, 4}});
+  EXPECT_EQ(measured.rfind("(fftw-3", 0), 0u) << measured.substr(0, 80);
+  const std::vector<double> again = pressure_after_steps(s, 3);
+  ASSERT_EQ(first.size(), again.size());
+  size_t differing = 0;
+  for (size_t c = 0; c < first.size(); ++c) differing += first[c] != again[c];
+  EXPECT_EQ(differing, 0u) << "cells whose pressure differs between two identical runs";
+  double p_scale = 0.0;
+  for (double p : first) p_scale = std::max(p_scale, std::abs(p));
+  EXPECT_GT(p_scale, 0.0);  // the bump drives a pressure field: the comparison is not of zeros
 }

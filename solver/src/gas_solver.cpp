@@ -4,6 +4,10 @@
 #include <Eigen/SparseCore>
 #include <Eigen/SparseCholesky>
 #include <algorithm>
+#include <array>
+#include <cstdlib>
+#include <memory>
+#include <string>
 #include <complex>
 #include <fftw3.h>
 #include <numbers>
@@ -27,13 +31,6 @@ void GasExchange::resize(int64_t cells) {
 
 namespace {
 
-// Preconditioner for the pressure equation: the exact inverse of the
-// constant-coefficient periodic operator (the coefficient a_f averaged per
-// axis), applied with FFTs. The true coefficient eps_f^2 / A_f varies only as
-// much as eps and the drag do, so CG needs few iterations whatever the grid
-// size. FFTW plans are made with FFTW_ESTIMATE so the arithmetic, and thus the
-// result, is the same on every run. Implements the interface Eigen's
-// ConjugateGradient expects of a preconditioner.
 // FFTW's planner is not thread-safe (only fftw_execute is): plans are made
 // and destroyed under this lock, so that several solvers may be built at
 // once in one process (wetbed-bench accuracy --jobs).
@@ -42,6 +39,66 @@ std::mutex& fftw_planner_lock() {
   return m;
 }
 
+// FFTW_PATIENT wisdom for the preconditioner's transforms on common grids
+// (made by `wetbed-bench fft-wisdom`, see docs/performance.md).
+#include "pressure_fft_wisdom.inc"
+
+struct FftwFree {
+  void operator()(void* p) const { fftwf_free(p); }
+};
+
+// The preconditioner's two transforms for an nx x ny x nz grid, on arrays
+// from fftwf_malloc (their alignment, which the plan depends on, is then
+// always the same). Planning starts from the shipped wisdom alone, forgetting
+// whatever earlier plans in the process left: a grid the wisdom covers gets
+// the measured plan, any other grid FFTW_ESTIMATE's, and neither depends on
+// timing or on what the process planned before, so results stay
+// deterministic. Call under fftw_planner_lock().
+struct PressureTransforms {
+  std::unique_ptr<float[], FftwFree> real;
+  std::unique_ptr<std::complex<float>[], FftwFree> spec;
+  size_t real_size = 0, spec_size = 0;
+  fftwf_plan forward = nullptr, backward = nullptr;
+  bool from_wisdom = false;
+
+  PressureTransforms(const int n[3], unsigned flags) {
+    real_size = static_cast<size_t>(n[0]) * n[1] * n[2];
+    spec_size = static_cast<size_t>(n[0] / 2 + 1) * n[1] * n[2];
+    real.reset(fftwf_alloc_real(real_size));
+    spec.reset(reinterpret_cast<std::complex<float>*>(fftwf_alloc_complex(spec_size)));
+    auto* sp = reinterpret_cast<fftwf_complex*>(spec.get());
+    // Row-major dims (z, y, x): x is the fastest index, as in GasGrid::index.
+    const auto plan = [&](unsigned f) {
+      forward = fftwf_plan_dft_r2c_3d(n[2], n[1], n[0], real.get(), sp, f);
+      backward = fftwf_plan_dft_c2r_3d(n[2], n[1], n[0], sp, real.get(), f);
+    };
+    if (flags == FFTW_ESTIMATE) {
+      fftwf_forget_wisdom();
+      fftwf_import_wisdom_from_string(kPressureFftWisdom);
+      plan(FFTW_ESTIMATE | FFTW_WISDOM_ONLY);
+      from_wisdom = forward && backward;
+      destroy();
+    }
+    plan(flags);
+    if (flags == FFTW_ESTIMATE) fftwf_forget_wisdom();
+    if (!forward || !backward) throw SolverError("FFTW could not plan the pressure preconditioner's transforms");
+  }
+  PressureTransforms(const PressureTransforms&) = delete;
+  PressureTransforms& operator=(const PressureTransforms&) = delete;
+  ~PressureTransforms() { destroy(); }
+  void destroy() {
+    if (forward) fftwf_destroy_plan(forward);
+    if (backward) fftwf_destroy_plan(backward);
+    forward = backward = nullptr;
+  }
+};
+
+// Preconditioner for the pressure equation: the exact inverse of the
+// constant-coefficient periodic operator (the coefficient a_f averaged per
+// axis), applied with FFTs (PressureTransforms). The true coefficient
+// eps_f^2 / A_f varies only as much as eps and the drag do, so CG needs few
+// iterations whatever the grid size. Implements the interface Eigen's
+// ConjugateGradient expects of a preconditioner.
 class SpectralPreconditioner {
  public:
   using StorageIndex = int;
@@ -52,20 +109,17 @@ class SpectralPreconditioner {
   SpectralPreconditioner& operator=(const SpectralPreconditioner&) = delete;
   ~SpectralPreconditioner() {
     const std::lock_guard<std::mutex> lock(fftw_planner_lock());
-    if (forward_) fftwf_destroy_plan(forward_);
-    if (backward_) fftwf_destroy_plan(backward_);
+    fft_.reset();
   }
 
   void setup(const int n[3]) {
     for (int d = 0; d < 3; ++d) n_[d] = n[d];
     const int nxh = n[0] / 2 + 1;
-    real_.resize(static_cast<size_t>(n[0]) * n[1] * n[2]);
-    spec_.resize(static_cast<size_t>(nxh) * n[1] * n[2]);
-    auto* spec = reinterpret_cast<fftwf_complex*>(spec_.data());
-    // Row-major dims (z, y, x): x is the fastest index, as in GasGrid::index.
-    const std::lock_guard<std::mutex> lock(fftw_planner_lock());
-    forward_ = fftwf_plan_dft_r2c_3d(n[2], n[1], n[0], real_.data(), spec, FFTW_ESTIMATE);
-    backward_ = fftwf_plan_dft_c2r_3d(n[2], n[1], n[0], spec, real_.data(), FFTW_ESTIMATE);
+    {
+      const std::lock_guard<std::mutex> lock(fftw_planner_lock());
+      fft_ = std::make_unique<PressureTransforms>(n, FFTW_ESTIMATE);
+    }
+    z_.resize(static_cast<Eigen::Index>(fft_->real_size));
     // The 1D eigenvalue factors 2 - 2 cos(2 pi m / n) per axis, once: the
     // mean coefficients change every step, the factors never.
     const double two_pi = 2.0 * std::numbers::pi;
@@ -74,9 +128,10 @@ class SpectralPreconditioner {
       factor_[d].resize(static_cast<size_t>(modes));
       for (int m = 0; m < modes; ++m) factor_[d][m] = 2.0 - 2.0 * std::cos(two_pi * m / n[d]);
     }
-    lambda_.resize(spec_.size());
-    inv_lambda_.resize(spec_.size());
+    lambda_.resize(fft_->spec_size);
+    inv_lambda_.resize(fft_->spec_size);
   }
+  bool from_wisdom() const { return fft_ && fft_->from_wisdom; }
 
   // Mean coefficient per axis (a / h^2, as in the matrix).
   void set_coefficients(const double a[3]) {
@@ -92,7 +147,7 @@ class SpectralPreconditioner {
         }
     // The constant mode (pinned in the matrix) gets the smallest non-zero
     // eigenvalue, which keeps the preconditioner positive definite.
-    const double scale = 1.0 / static_cast<double>(real_.size());
+    const double scale = 1.0 / static_cast<double>(fft_->real_size);
     for (size_t q = 0; q < lambda.size(); ++q)
       inv_lambda_[q] = static_cast<float>(scale / (lambda[q] > 0.5 * lambda_min ? lambda[q] : lambda_min));
   }
@@ -105,24 +160,26 @@ class SpectralPreconditioner {
   SpectralPreconditioner& compute(const M&) { return *this; }
   Eigen::ComputationInfo info() const { return Eigen::Success; }
 
+  // Into a kept vector: CG calls this every iteration, and a fresh result
+  // vector would be an allocation of the grid's size each time.
   template <class Rhs>
-  Eigen::VectorXd solve(const Rhs& r) const {
-    std::copy(r.data(), r.data() + r.size(), real_.begin());
-    fftwf_execute(forward_);
-    for (size_t q = 0; q < spec_.size(); ++q) spec_[q] *= inv_lambda_[q];
-    fftwf_execute(backward_);
-    Eigen::VectorXd z(static_cast<Eigen::Index>(real_.size()));
-    std::copy(real_.begin(), real_.end(), z.data());
-    return z;
+  const Eigen::VectorXd& solve(const Rhs& r) const {
+    float* real = fft_->real.get();
+    std::complex<float>* spec = fft_->spec.get();
+    std::copy(r.data(), r.data() + r.size(), real);
+    fftwf_execute(fft_->forward);
+    for (size_t q = 0; q < fft_->spec_size; ++q) spec[q] *= inv_lambda_[q];
+    fftwf_execute(fft_->backward);
+    std::copy(real, real + fft_->real_size, z_.data());
+    return z_;
   }
 
  private:
   int n_[3] = {1, 1, 1};
-  mutable std::vector<float> real_;
-  mutable std::vector<std::complex<float>> spec_;
+  std::unique_ptr<PressureTransforms> fft_;
+  mutable Eigen::VectorXd z_;
   std::vector<float> inv_lambda_;
   std::vector<double> factor_[3], lambda_;
-  fftwf_plan forward_ = nullptr, backward_ = nullptr;
 };
 
 }  // namespace
@@ -581,6 +638,25 @@ void GasSolver::load_state(const StateBlobs& b) {
   b.get("cells", cells_);
   have_prev_ = b.get_value<int>("have_prev") != 0;
   steps_ = b.get_value<int64_t>("steps");
+}
+
+std::string measure_pressure_fft_wisdom(const std::vector<std::array<int, 3>>& grids) {
+  const std::lock_guard<std::mutex> lock(fftw_planner_lock());
+  fftwf_forget_wisdom();
+  for (const auto& n : grids) {
+    const int dims[3] = {n[0], n[1], n[2]};
+    const PressureTransforms measured(dims, FFTW_PATIENT);
+  }
+  char* text = fftwf_export_wisdom_to_string();
+  std::string wisdom = text ? text : "";
+  std::free(text);
+  fftwf_forget_wisdom();
+  return wisdom;
+}
+
+bool pressure_fft_from_shipped_wisdom(const GasGrid& grid) {
+  const std::lock_guard<std::mutex> lock(fftw_planner_lock());
+  return PressureTransforms(grid.n, FFTW_ESTIMATE).from_wisdom;
 }
 
 }  // namespace wetbed

@@ -21,8 +21,10 @@
 //   coefficient equation div(eps_f^2 / A_f grad p') = div(eps_f u*) + d(eps)/dt,
 //   A_f = rho_g eps_f / dt + beta_f, solved with Eigen's preconditioned
 //   conjugate gradients, warm-started from the previous p'.
+#include <array>
 #include <cstdint>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "wetbed/state_blobs.hpp"
@@ -131,5 +133,15 @@ class GasSolver {
   // scratch
   std::vector<double> eps_new_, explicit_now_[3], ustar_[3], coef_[3], mass_[3], div_;
 };
+
+// The pressure preconditioner's FFTs (gas_solver.cpp). Their plans come from
+// FFTW wisdom shipped with the solver (pressure_fft_wisdom.inc) for the grids
+// it covers, else from FFTW_ESTIMATE; either way no planning is timed, so
+// results are deterministic.
+// Plans the transforms of these grids (nx, ny, nz) with FFTW_PATIENT on this
+// machine and returns the wisdom, in the form pressure_fft_wisdom.inc holds.
+std::string measure_pressure_fft_wisdom(const std::vector<std::array<int, 3>>& grids);
+// Whether this grid's transforms are planned from the shipped wisdom.
+bool pressure_fft_from_shipped_wisdom(const GasGrid& grid);
 
 }  // namespace wetbed
