@@ -2,6 +2,9 @@
 #include "wetbed/cfd_dem.hpp"
 
 #include <chrono>
+#include <cstddef>
+#include <cstring>
+#include <type_traits>
 #include <cmath>
 #include <numbers>
 #include <sstream>
@@ -13,6 +16,15 @@ namespace wetbed {
 
 using detail::deterministic_sum;
 using detail::wrap_delta;
+
+// GasCellState's ten doubles (velocity, velocity_change, pressure_gradient,
+// phi, in that order and unpadded) as 4 + 4 + 2 lanes for the gather.
+using CellLanes4 = double __attribute__((vector_size(32)));
+using CellLanes2 = double __attribute__((vector_size(16)));
+static_assert(sizeof(GasCellState) == 10 * sizeof(double) && std::is_standard_layout_v<GasCellState>);
+static_assert(offsetof(GasCellState, velocity_change) == 3 * sizeof(double) &&
+              offsetof(GasCellState, pressure_gradient) == 6 * sizeof(double) &&
+              offsetof(GasCellState, phi) == 9 * sizeof(double));
 
 
 namespace {
@@ -224,15 +236,23 @@ void CfdDem::update_drag_coefficients(bool kick) {
   {
 #pragma omp for schedule(static)
     for (int64_t i = 0; i < a.n; ++i) {
-      Vec3 u, du, gradp;
-      double phi = 0.0;
+      // The record's ten doubles in three short vectors: per corner three
+      // vector multiply-adds instead of ten scalar ones, each lane the same
+      // fused w * value + sum as before, in the same corner order.
+      CellLanes4 s0{}, s1{};
+      CellLanes2 s2{};
       TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) {
-        const GasCellState& cs = cells[c];
-        u += cs.velocity * w;
-        du += cs.velocity_change * w;
-        gradp += cs.pressure_gradient * w;
-        phi += cs.phi * w;
+        CellLanes4 v0, v1;
+        CellLanes2 v2;
+        std::memcpy(&v0, &cells[c].velocity, sizeof v0);
+        std::memcpy(&v1, &cells[c].velocity_change.y, sizeof v1);
+        std::memcpy(&v2, &cells[c].pressure_gradient.z, sizeof v2);
+        s0 += v0 * w;
+        s1 += v1 * w;
+        s2 += v2 * w;
       });
+      const Vec3 u{s0[0], s0[1], s0[2]}, du{s0[3], s1[0], s1[1]}, gradp{s1[2], s1[3], s2[0]};
+      const double phi = s2[1];
       if (kick && !held) a.velocity[i] += (du * a.drag_coefficient[i] - gradp * vp_) * (dt * inv_m);
       phi_at[i] = sees_phi ? phi : 0.0;
       const Vec3 slip = u - a.velocity[i];
