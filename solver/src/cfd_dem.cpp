@@ -182,21 +182,22 @@ void CfdDem::deposit(GasExchange& ex) {
       });
     }
   }
-#pragma omp parallel for schedule(static)
-  for (int64_t c = 0; c < cells; ++c) {
-    const int z = static_cast<int>(c / layer);
-    DepositCell sum;
-    for (int q = 0; q < kDepositChunks; ++q) {
-      if (!chunk_layers_[q * nz + z]) continue;
-      const DepositCell& d = chunk_grid_[q * cells + c];
-      sum.phi += d.phi;
-      sum.beta += d.beta;
-      sum.force += d.force;
+#pragma omp parallel for schedule(static) collapse(2)
+  for (int z = 0; z < nz; ++z)
+    for (int64_t in_layer = 0; in_layer < layer; ++in_layer) {
+      const int64_t c = z * layer + in_layer;
+      DepositCell sum;
+      for (int q = 0; q < kDepositChunks; ++q) {
+        if (!chunk_layers_[q * nz + z]) continue;
+        const DepositCell& d = chunk_grid_[q * cells + c];
+        sum.phi += d.phi;
+        sum.beta += d.beta;
+        sum.force += d.force;
+      }
+      ex.phi[c] = sum.phi;
+      ex.beta[c] = sum.beta;
+      ex.force[c] = sum.force;
     }
-    ex.phi[c] = sum.phi;
-    ex.beta[c] = sum.beta;
-    ex.force[c] = sum.force;
-  }
 }
 
 void CfdDem::kick_and_update_drag(bool kick) {
