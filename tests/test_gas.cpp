@@ -323,3 +323,39 @@ TEST(PressureFft, ResultsDoNotDependOnWhatWasPlannedBefore) {
   for (double p : first) p_scale = std::max(p_scale, std::abs(p));
   EXPECT_GT(p_scale, 0.0);  // the bump drives a pressure field: the comparison is not of zeros
 }
+
+// The default solve is matrix-free (StencilOperator); the incomplete Cholesky
+// and diagonal preconditioners run on the assembled matrix. The same steps
+// must give the same pressure and velocity whichever is used, down to the
+// solver tolerance: the stencil and the matrix are the same operator.
+TEST(PressureOperator, MatrixFreeAndAssembledSolvesAgree) {
+  GasSettings s;
+  s.grid.n[0] = 8;
+  s.grid.n[1] = 12;
+  s.grid.n[2] = 2;  // a two-cell axis: the matrix merges its two neighbours, the stencil counts both
+  s.grid.h = 1e-3 / 8;
+  s.dt = 1e-5;
+  s.pressure_tol = 1e-13;
+  s.pressure_max_iterations = 2000;
+  s.mean_pressure_gradient = s.gravity * 2.0;
+  const auto run = [&](PressurePreconditioner pc) {
+    GasSettings t = s;
+    t.preconditioner = pc;
+    GasSolver gas(t, moving_bump(t.grid, 0.0, 0.1).phi, Vec3{0.0, 0.1, 0.0});
+    for (int n = 1; n <= 5; ++n) gas.step(moving_bump(t.grid, n * t.dt, 0.1));
+    return std::make_pair(gas.pressure(), gas.face_velocity(1));
+  };
+  const auto spectral = run(PressurePreconditioner::Spectral);
+  for (const auto pc : {PressurePreconditioner::IncompleteCholesky, PressurePreconditioner::Diagonal}) {
+    const auto other = run(pc);
+    double p_scale = 0.0, p_diff = 0.0, u_diff = 0.0;
+    for (size_t c = 0; c < spectral.first.size(); ++c) {
+      p_scale = std::max(p_scale, std::abs(spectral.first[c]));
+      p_diff = std::max(p_diff, std::abs(spectral.first[c] - other.first[c]));
+      u_diff = std::max(u_diff, std::abs(spectral.second[c] - other.second[c]));
+    }
+    ASSERT_GT(p_scale, 0.0);
+    EXPECT_LT(p_diff, 1e-9 * p_scale) << "preconditioner " << static_cast<int>(pc);
+    EXPECT_LT(u_diff, 1e-9 * 0.1) << "preconditioner " << static_cast<int>(pc);
+  }
+}

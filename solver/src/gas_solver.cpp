@@ -184,20 +184,6 @@ class SpectralPreconditioner {
 
 }  // namespace
 
-// The pressure matrix -div(a_f grad .) on the fixed 7-point pattern. Its
-// values are rewritten every step through precomputed slots, so the pattern
-// and the preconditioner's symbolic analysis are built once.
-struct GasSolver::Pressure {
-  using Matrix = Eigen::SparseMatrix<double, Eigen::RowMajor, int>;
-  Matrix A;
-  std::vector<double*> slot;  // 7 per row: diagonal, then -x, +x, -y, +y, -z, +z (null when unused)
-  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::IncompleteCholesky<double>> cg_ic;
-  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::DiagonalPreconditioner<double>> cg_diag;
-  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, SpectralPreconditioner> cg_spectral;
-  bool analysed = false;
-  Eigen::VectorXd rhs, sol;
-};
-
 namespace {
 
 // Neighbour tables: plus[d][c] and minus[d][c] are the periodic neighbours of
@@ -281,6 +267,117 @@ void for_each_cell(const GasGrid& g, Body&& body) {
 
 }  // namespace
 
+namespace gas_detail {
+class StencilOperator;
+}
+}  // namespace wetbed
+
+namespace Eigen::internal {
+template <>
+struct traits<wetbed::gas_detail::StencilOperator> : public traits<SparseMatrix<double>> {};
+}  // namespace Eigen::internal
+
+namespace wetbed::gas_detail {
+
+// -div(a_f grad .) applied cell by cell from the face coefficients, for
+// Eigen's ConjugateGradient as a matrix-free operator (the default spectral
+// preconditioner needs no assembled matrix):
+//   y_c = sum_d [a_lo (x_c - x_{c-d}) + a_hi (x_c - x_{c+d})] / h^2,
+// a_lo = a_f on the low d-face of c, a_hi on the high one (the next cell's
+// low face), so the operator is symmetric. Cell 0 is pinned as in the
+// assembled matrix: its diagonal counts twice. Rows are split over the
+// threads like every stencil loop; each y_c is one cell's own sum, so the
+// result does not depend on the thread count.
+class StencilOperator : public Eigen::EigenBase<StencilOperator> {
+ public:
+  using Scalar = double;
+  using RealScalar = double;
+  using StorageIndex = int;
+  enum { ColsAtCompileTime = Eigen::Dynamic, MaxColsAtCompileTime = Eigen::Dynamic, IsRowMajor = false };
+
+  Eigen::Index rows() const { return static_cast<Eigen::Index>(g_.cells()); }
+  Eigen::Index cols() const { return rows(); }
+  template <class Rhs>
+  Eigen::Product<StencilOperator, Rhs, Eigen::AliasFreeProduct> operator*(const Eigen::MatrixBase<Rhs>& x) const {
+    return Eigen::Product<StencilOperator, Rhs, Eigen::AliasFreeProduct>(*this, x.derived());
+  }
+
+  void set(const GasGrid& g, const std::vector<double> (&coef)[3]) {
+    g_ = g;
+    inv_h2_ = 1.0 / (g.h * g.h);
+    for (int d = 0; d < 3; ++d) coef_[d] = g.n[d] == 1 ? nullptr : coef[d].data();
+  }
+
+  // y = alpha A x (accumulate: y += alpha A x).
+  template <bool Accumulate>
+  void apply(const double* x, double* y, double alpha) const {
+    const double scale = alpha * inv_h2_;
+    for_each_cell(g_, [&](int64_t c, const CellNeighbours& nb) {
+      double s = 0.0, diag = 0.0;
+      for (int d = 0; d < 3; ++d) {
+        if (!coef_[d]) continue;
+        const double a_lo = coef_[d][c], a_hi = coef_[d][c + nb.hi[d]];
+        s += a_lo * (x[c] - x[c + nb.lo[d]]) + a_hi * (x[c] - x[c + nb.hi[d]]);
+        if (c == 0) diag += a_lo + a_hi;
+      }
+      s += diag * x[c];  // the pin (c == 0 only)
+      if constexpr (Accumulate) y[c] += scale * s;
+      else y[c] = scale * s;
+    });
+  }
+
+ private:
+  GasGrid g_;
+  double inv_h2_ = 1.0;
+  const double* coef_[3] = {nullptr, nullptr, nullptr};
+};
+
+}  // namespace wetbed::gas_detail
+
+// Eigen's hook for StencilOperator * vector (its matrix-free operator
+// pattern): the product evaluates through StencilOperator::apply.
+namespace Eigen::internal {
+template <class Rhs>
+struct generic_product_impl<wetbed::gas_detail::StencilOperator, Rhs, SparseShape, DenseShape, GemvProduct>
+    : generic_product_impl_base<wetbed::gas_detail::StencilOperator, Rhs,
+                                generic_product_impl<wetbed::gas_detail::StencilOperator, Rhs>> {
+  template <class Dest>
+  static void evalTo(Dest& dst, const wetbed::gas_detail::StencilOperator& op, const Rhs& rhs) {
+    const Ref<const VectorXd> x(rhs);
+    Ref<VectorXd> y(dst);
+    op.apply<false>(x.data(), y.data(), 1.0);
+  }
+  template <class Dest>
+  static void scaleAndAddTo(Dest& dst, const wetbed::gas_detail::StencilOperator& op, const Rhs& rhs, const double& alpha) {
+    const Ref<const VectorXd> x(rhs);
+    Ref<VectorXd> y(dst);
+    op.apply<true>(x.data(), y.data(), alpha);
+  }
+};
+}  // namespace Eigen::internal
+
+namespace wetbed {
+
+// The pressure equation's operator and solvers. The default (spectral
+// preconditioner) works matrix-free on StencilOperator. The incomplete
+// Cholesky and diagonal preconditioners, kept for comparison in the
+// benchmarks, need the assembled matrix: -div(a_f grad .) on the fixed
+// 7-point pattern, its values rewritten every step through precomputed
+// slots, so the pattern and the symbolic analysis are built once.
+using gas_detail::StencilOperator;
+
+struct GasSolver::Pressure {
+  using Matrix = Eigen::SparseMatrix<double, Eigen::RowMajor, int>;
+  StencilOperator op;
+  Matrix A;
+  std::vector<double*> slot;  // 7 per row: diagonal, then -x, +x, -y, +y, -z, +z (null when unused)
+  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::IncompleteCholesky<double>> cg_ic;
+  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::DiagonalPreconditioner<double>> cg_diag;
+  Eigen::ConjugateGradient<StencilOperator, Eigen::Lower | Eigen::Upper, SpectralPreconditioner> cg_spectral;
+  bool analysed = false;
+  Eigen::VectorXd rhs, sol;
+};
+
 GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi0, const Vec3& initial_velocity)
     : s_(settings), pressure_(std::make_unique<Pressure>()) {
   const GasGrid& g = s_.grid;
@@ -295,30 +392,32 @@ GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi
   p_.assign(static_cast<size_t>(n), 0.0);
   cells_.resize(static_cast<size_t>(n));
 
-  // Matrix pattern with duplicate neighbours merged (grids of 1 or 2 cells
-  // along an axis), then one value slot per (row, stencil position).
   const Neighbours nbs = build_neighbours(g);
-  std::vector<Eigen::Triplet<double, int>> trip;
-  trip.reserve(static_cast<size_t>(7 * n));
-  for (int64_t c = 0; c < n; ++c) {
-    trip.emplace_back(static_cast<int>(c), static_cast<int>(c), 1.0);
-    for (int d = 0; d < 3; ++d) {
-      if (g.n[d] == 1) continue;
-      trip.emplace_back(static_cast<int>(c), nbs.minus[d][c], 1.0);
-      trip.emplace_back(static_cast<int>(c), nbs.plus[d][c], 1.0);
-    }
-  }
   Pressure& P = *pressure_;
-  P.A.resize(static_cast<int>(n), static_cast<int>(n));
-  P.A.setFromTriplets(trip.begin(), trip.end());
-  P.A.makeCompressed();
-  P.slot.assign(static_cast<size_t>(7 * n), nullptr);
-  for (int64_t c = 0; c < n; ++c) {
-    P.slot[7 * c] = &P.A.coeffRef(static_cast<int>(c), static_cast<int>(c));
-    for (int d = 0; d < 3; ++d) {
-      if (g.n[d] == 1) continue;
-      P.slot[7 * c + 1 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.minus[d][c]);
-      P.slot[7 * c + 2 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.plus[d][c]);
+  if (s_.preconditioner != PressurePreconditioner::Spectral) {
+    // Matrix pattern with duplicate neighbours merged (grids of 1 or 2 cells
+    // along an axis), then one value slot per (row, stencil position).
+    std::vector<Eigen::Triplet<double, int>> trip;
+    trip.reserve(static_cast<size_t>(7 * n));
+    for (int64_t c = 0; c < n; ++c) {
+      trip.emplace_back(static_cast<int>(c), static_cast<int>(c), 1.0);
+      for (int d = 0; d < 3; ++d) {
+        if (g.n[d] == 1) continue;
+        trip.emplace_back(static_cast<int>(c), nbs.minus[d][c], 1.0);
+        trip.emplace_back(static_cast<int>(c), nbs.plus[d][c], 1.0);
+      }
+    }
+    P.A.resize(static_cast<int>(n), static_cast<int>(n));
+    P.A.setFromTriplets(trip.begin(), trip.end());
+    P.A.makeCompressed();
+    P.slot.assign(static_cast<size_t>(7 * n), nullptr);
+    for (int64_t c = 0; c < n; ++c) {
+      P.slot[7 * c] = &P.A.coeffRef(static_cast<int>(c), static_cast<int>(c));
+      for (int d = 0; d < 3; ++d) {
+        if (g.n[d] == 1) continue;
+        P.slot[7 * c + 1 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.minus[d][c]);
+        P.slot[7 * c + 2 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.plus[d][c]);
+      }
     }
   }
   P.cg_spectral.preconditioner().setup(g.n);
@@ -431,6 +530,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     ustar_[d].resize(static_cast<size_t>(n));
     coef_[d].resize(static_cast<size_t>(n));
   }
+  const double rho_over_dt = rho / dt;
   for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
     for (int d = 0; d < 3; ++d) {
       const int64_t cm = c + nb.lo[d];
@@ -438,11 +538,12 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
       const double eps_f = 0.5 * (eps_new_[c] + eps_new_[cm]);
       const double beta_f = s_.implicit_drag ? 0.5 * (ex.beta[c] + ex.beta[cm]) : 0.0;
       const double force_f = 0.5 * (ex.force[c][d] + ex.force[cm][d]);
-      const double A = rho * eps_f / dt + beta_f;
-      const double rhs = rho * eps_old * u_[d][c] / dt + ab_now * explicit_now_[d][c] +
+      // One division per face: the rest multiplies by rho / dt and 1 / A.
+      const double inv_A = 1.0 / (rho_over_dt * eps_f + beta_f);
+      const double rhs = rho_over_dt * eps_old * u_[d][c] + ab_now * explicit_now_[d][c] +
                          ab_prev * explicit_prev_[d][c] + eps_f * body[d] - force_f + beta_f * u_[d][c];
-      ustar_[d][c] = rhs / A;
-      coef_[d][c] = eps_f * eps_f / A;
+      ustar_[d][c] = rhs * inv_A;
+      coef_[d][c] = eps_f * eps_f * inv_A;
     }
   });
 
@@ -468,10 +569,11 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   // Cell 0 is pinned by doubling its diagonal: the system becomes positive
   // definite and, the right-hand side being compatible, the solution is the
   // singular system's with p'_0 = 0.
-  std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
   const double inv_h2 = inv_h * inv_h;
+  const bool assembled = s_.preconditioner != PressurePreconditioner::Spectral;
+  if (assembled) std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
   // Each row writes only its own entries (merged neighbours share a slot of the same row).
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+  if (assembled) for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
     double diag = 0.0;
     for (int d = 0; d < 3; ++d) {
       if (g.n[d] == 1) continue;
@@ -482,7 +584,8 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     }
     *Pr.slot[7 * c] += diag;
   });
-  *Pr.slot[0] *= 2.0;
+  if (assembled) *Pr.slot[0] *= 2.0;
+  else Pr.op.set(g, coef_);
 
   // Warm start from the previous p'. A right-hand side at round-off level
   // (1e-10 1/s per cell: flux divergences of order u/h ~ 1e3 1/s carry
@@ -493,12 +596,12 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     const double p0 = p_[0];
 #pragma omp parallel for schedule(static)
     for (int64_t c = 0; c < n; ++c) Pr.sol[c] = p_[c] - p0;
-    const auto run = [&](auto& cg) {
+    const auto run = [&](auto& cg, const auto& A) {
       cg.setTolerance(tol);
       cg.setMaxIterations(s_.pressure_max_iterations);
-      if (!Pr.analysed) cg.analyzePattern(Pr.A);
+      if (!Pr.analysed) cg.analyzePattern(A);
       Pr.analysed = true;
-      cg.factorize(Pr.A);
+      cg.factorize(A);
       Pr.sol = cg.solveWithGuess(Pr.rhs, Pr.sol);
       report.pressure_iterations = static_cast<int>(cg.iterations());
       report.pressure_residual = cg.error();
@@ -512,11 +615,11 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
                                       static_cast<double>(n) * inv_h2;
         }
         Pr.cg_spectral.preconditioner().set_coefficients(mean);
-        run(Pr.cg_spectral);
+        run(Pr.cg_spectral, Pr.op);
         break;
       }
-      case PressurePreconditioner::IncompleteCholesky: run(Pr.cg_ic); break;
-      case PressurePreconditioner::Diagonal: run(Pr.cg_diag); break;
+      case PressurePreconditioner::IncompleteCholesky: run(Pr.cg_ic, Pr.A); break;
+      case PressurePreconditioner::Diagonal: run(Pr.cg_diag, Pr.A); break;
     }
     for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c];
   } else {
