@@ -119,7 +119,6 @@ class SpectralPreconditioner {
       const std::lock_guard<std::mutex> lock(fftw_planner_lock());
       fft_ = std::make_unique<PressureTransforms>(n, FFTW_ESTIMATE);
     }
-    z_.resize(static_cast<Eigen::Index>(fft_->real_size));
     // The 1D eigenvalue factors 2 - 2 cos(2 pi m / n) per axis, once: the
     // mean coefficients change every step, the factors never.
     const double two_pi = 2.0 * std::numbers::pi;
@@ -160,24 +159,31 @@ class SpectralPreconditioner {
   SpectralPreconditioner& compute(const M&) { return *this; }
   Eigen::ComputationInfo info() const { return Eigen::Success; }
 
-  // Into a kept vector: CG calls this every iteration, and a fresh result
-  // vector would be an allocation of the grid's size each time.
+  // As Eigen's own preconditioners do: solve() returns an expression and CG's
+  // assignment z = solve(r) calls _solve_impl(r, z), which writes z in place
+  // (no temporary vector of the grid's size per iteration).
   template <class Rhs>
-  const Eigen::VectorXd& solve(const Rhs& r) const {
+  Eigen::Solve<SpectralPreconditioner, Rhs> solve(const Eigen::MatrixBase<Rhs>& r) const {
+    return Eigen::Solve<SpectralPreconditioner, Rhs>(*this, r.derived());
+  }
+  template <class Rhs, class Dest>
+  void _solve_impl(const Rhs& r, Dest& z) const {
     float* real = fft_->real.get();
     std::complex<float>* spec = fft_->spec.get();
-    std::copy(r.data(), r.data() + r.size(), real);
+    const Eigen::Index n = static_cast<Eigen::Index>(fft_->real_size);
+    for (Eigen::Index c = 0; c < n; ++c) real[c] = static_cast<float>(r.coeff(c));
     fftwf_execute(fft_->forward);
     for (size_t q = 0; q < fft_->spec_size; ++q) spec[q] *= inv_lambda_[q];
     fftwf_execute(fft_->backward);
-    std::copy(real, real + fft_->real_size, z_.data());
-    return z_;
+    z.resize(n);
+    for (Eigen::Index c = 0; c < n; ++c) z.coeffRef(c) = real[c];
   }
+  Eigen::Index rows() const { return static_cast<Eigen::Index>(fft_->real_size); }
+  Eigen::Index cols() const { return rows(); }
 
  private:
   int n_[3] = {1, 1, 1};
   std::unique_ptr<PressureTransforms> fft_;
-  mutable Eigen::VectorXd z_;
   std::vector<float> inv_lambda_;
   std::vector<double> factor_[3], lambda_;
 };
