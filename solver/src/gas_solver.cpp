@@ -232,7 +232,12 @@ struct CellNeighbours {
 // row instead of loaded from the tables: the stencil loops then read only
 // the fields. Rows (y, z) are split over the threads; every cell is written
 // by its own call only, so the result does not depend on the split. The
-// interior of a row has the constant offsets -1, +1 along x.
+// interior of a row has the constant offsets -1, +1 along x and is a SIMD
+// loop (each call writes only its own cell, which is what makes that legal);
+// for it to vectorize, a body is declared always_inline and its loops over
+// the axes are fully unrolled (#pragma GCC unroll 3). Whether a cell takes
+// the vector or the scalar path depends only on its place in its row, so
+// the results still do not depend on the thread count.
 template <class Body>
 void for_each_cell(const GasGrid& g, Body&& body) {
   const int nx = g.n[0], ny = g.n[1], nz = g.n[2];
@@ -258,6 +263,7 @@ void for_each_cell(const GasGrid& g, Body&& body) {
       nb.hi[0] = 1;
       body(row, nb);
       nb.lo[0] = -1;
+#pragma omp simd
       for (int x = 1; x < nx - 1; ++x) body(row + x, nb);
       nb.hi[0] = -(nx - 1);
       body(row + nx - 1, nb);
@@ -318,21 +324,38 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
   template <bool Accumulate>
   void apply(const double* x, double* y, double alpha) const {
     const double scale = alpha * inv_h2_;
-    for_each_cell(g_, [&](int64_t c, const CellNeighbours& nb) {
-      double s = 0.0, diag = 0.0;
+    if (coef_[0] && coef_[1] && coef_[2]) apply_rows<Accumulate, true>(x, y, scale);
+    else apply_rows<Accumulate, false>(x, y, scale);
+    // The pin: cell 0's diagonal counts twice.
+    const CellNeighbours nb0 = neighbours_of_cell_0();
+    double diag = 0.0;
+    for (int d = 0; d < 3; ++d)
+      if (coef_[d]) diag += coef_[d][0] + coef_[d][nb0.hi[d]];
+    y[0] += scale * diag * x[0];
+  }
+
+ private:
+  // AllAxes: no one-cell axis, so the loop body has no test and vectorizes.
+  template <bool Accumulate, bool AllAxes>
+  void apply_rows(const double* x, double* y, double scale) const {
+    for_each_cell(g_, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+      double s = 0.0;
+#pragma GCC unroll 3
       for (int d = 0; d < 3; ++d) {
-        if (!coef_[d]) continue;
+        if (!AllAxes && !coef_[d]) continue;
         const double a_lo = coef_[d][c], a_hi = coef_[d][c + nb.hi[d]];
         s += a_lo * (x[c] - x[c + nb.lo[d]]) + a_hi * (x[c] - x[c + nb.hi[d]]);
-        if (c == 0) diag += a_lo + a_hi;
       }
-      s += diag * x[c];  // the pin (c == 0 only)
       if constexpr (Accumulate) y[c] += scale * s;
       else y[c] = scale * s;
     });
   }
+  CellNeighbours neighbours_of_cell_0() const {
+    CellNeighbours nb{};
+    for (int d = 0; d < 3; ++d) nb.hi[d] = g_.n[d] == 1 ? 0 : (d == 0 ? 1 : d == 1 ? g_.n[0] : int64_t{g_.n[0]} * g_.n[1]);
+    return nb;
+  }
 
- private:
   GasGrid g_;
   double inv_h2_ = 1.0;
   const double* coef_[3] = {nullptr, nullptr, nullptr};
@@ -458,8 +481,9 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
   div_.resize(static_cast<size_t>(n));
   double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
   double* const div = div_.data();
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     double s = 0.0;
+#pragma GCC unroll 3
     for (int e = 0; e < 3; ++e) {
       mass[e][c] = 0.5 * (eps[c] + eps[c + nb.lo[e]]) * u[e][c];
       s += u[e][c + nb.hi[e]] - u[e][c];
@@ -467,7 +491,8 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
     div[c] = s * inv_h;
   });
   double* const o[3] = {out[0].data(), out[1].data(), out[2].data()};
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+#pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) {
       const double* const ud = u[d];
       // e == d: fluxes at the cell centres c and c - d.
@@ -480,6 +505,7 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
       };
       double adv = (centre_adv(c, cp) - centre_adv(cm, c)) * inv_h;
       double visc = (centre_visc(c, cp) - centre_visc(cm, c)) * inv_h;
+#pragma GCC unroll 3
       for (int e = 0; e < 3; ++e) {
         if (e == d) continue;
         // Edge at the low e side of face (d, q): between faces q and q - e;
@@ -537,7 +563,8 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     coef_[d].resize(static_cast<size_t>(n));
   }
   const double rho_over_dt = rho / dt;
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+#pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) {
       const int64_t cm = c + nb.lo[d];
       const double eps_old = 0.5 * (eps_[c] + eps_[cm]);
@@ -556,8 +583,9 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   // Right-hand side b = div(eps_f u*) + d(eps)/dt, made compatible (zero mean).
   Pressure& Pr = *pressure_;
   double* b = Pr.rhs.data();
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     double s = 0.0;
+#pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) {
       const int64_t cp = c + nb.hi[d];
       const double flux_hi = 0.5 * (eps_new_[cp] + eps_new_[c]) * ustar_[d][cp];
@@ -633,7 +661,8 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   }
 
   // Projection, then the continuity check on the new field.
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+#pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) {
       const int64_t cm = c + nb.lo[d];
       const double grad = (p_[c] - p_[cm]) * inv_h;
@@ -678,9 +707,10 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
 void GasSolver::refresh_cell_state(bool keep_change) {
   const GasGrid& g = s_.grid;
   const double inv_2h = 0.5 / g.h;
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     GasCellState& cs = cells_[c];
     const Vec3 old = cs.velocity;
+#pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) {
       // The centre value is the mean of the two faces and the centre pressure
       // gradient the mean of the two face gradients: with phi deposited by the
