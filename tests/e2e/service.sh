@@ -52,6 +52,17 @@ wait_running() {
 # Waits up to $2 seconds for process $1 to exit; fails (status 1) otherwise.
 wait_exit() { timeout "$2" bash -c "while kill -0 $1 2>/dev/null; do sleep 0.2; done"; }
 
+# start_worker VAR LOG [serve options]: a worker on the main server in the
+# background, its output in $WORK/LOG, its pid in VAR and in PIDS (cleanup
+# stops it).
+start_worker() {
+  local var=$1 log=$2
+  shift 2
+  "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 "$@" > "$WORK/$log" 2>&1 &
+  printf -v "$var" '%s' "$!"
+  PIDS+=("$!")
+}
+
 # --- submit, run, results, download ---------------------------------------
 cat > "$WORK/pairs.toml" <<'TOML'
 name = "pairs"
@@ -66,9 +77,7 @@ SWEEP=$(echo "$OUT" | awk '{print $1}')
 AGAIN=$("$CLIENT" submit "$WORK/pairs.toml")
 echo "$AGAIN" | grep -q "sweeps/1 (already submitted)" || fail "resubmission not idempotent: $AGAIN"
 
-"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --idle-exit 3 > "$WORK/worker1.log" 2>&1 &
-W1=$!
-PIDS+=("$W1")
+start_worker W1 worker1.log --idle-exit 3
 timeout 120 "$CLIENT" watch "$SWEEP" --interval 0.5 > "$WORK/watch.log" || fail "watch did not end cleanly: $(tail -5 "$WORK/watch.log")"
 "$CLIENT" results "$SWEEP" --format csv > "$WORK/results.csv"
 [ "$(grep -c SUCCEEDED "$WORK/results.csv")" = 2 ] || fail "results: $(cat "$WORK/results.csv")"
@@ -105,15 +114,11 @@ t_end = 0.3
 output_every = 100
 TOML
 SLOW=$("$CLIENT" submit "$WORK/slow.toml" | awk '{print $1}')
-"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker2.log" 2>&1 &
-W2=$!
-PIDS+=("$W2")
+start_worker W2 worker2.log --once
 wait_running "$SLOW"
 sleep 1
 kill -9 "$W2" || fail "the first worker finished before it could be killed (make the slow scene longer)"
-"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker3.log" 2>&1 &
-W3=$!
-PIDS+=("$W3")
+start_worker W3 worker3.log --once
 timeout 180 "$CLIENT" watch "$SLOW" --interval 0.5 > "$WORK/watch2.log" || fail "slow sweep did not finish: $(tail -5 "$WORK/watch2.log")"
 "$CLIENT" status "$SLOW/jobs/0" > "$WORK/job.log"
 grep -q "SUCCEEDED" "$WORK/job.log" || fail "slow job: $(cat "$WORK/job.log")"
@@ -122,9 +127,7 @@ grep -q "SUCCEEDED" "$WORK/job.log" || fail "slow job: $(cat "$WORK/job.log")"
 
 # --- cancel reaches a running worker ---------------------------------------
 CANC=$("$CLIENT" submit --request-id cancel-case "$WORK/slow.toml" | awk '{print $1}')
-"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker4.log" 2>&1 &
-W4=$!
-PIDS+=("$W4")
+start_worker W4 worker4.log --once
 wait_running "$CANC"
 "$CLIENT" cancel "$CANC/jobs/0" > /dev/null || fail "cancel"
 wait_exit "$W4" 30 || fail "the worker did not stop after cancel"
@@ -132,9 +135,7 @@ wait_exit "$W4" 30 || fail "the worker did not stop after cancel"
 
 # --- SIGTERM: the worker gives the job back and exits ----------------------
 TERM_SWEEP=$("$CLIENT" submit --request-id term-case "$WORK/slow.toml" | awk '{print $1}')
-"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 > "$WORK/worker5.log" 2>&1 &
-W5=$!
-PIDS+=("$W5")
+start_worker W5 worker5.log
 wait_running "$TERM_SWEEP"
 sleep 0.5
 kill -TERM "$W5"
@@ -156,9 +157,7 @@ t_end = 0.03
 TOML
 { printf 'name = "hc-resume"\n[scene]\n'; cat "$WORK/hc-scene.toml"; } > "$WORK/hc.toml"
 HC=$("$CLIENT" submit --request-id hc-case "$WORK/hc.toml" | awk '{print $1}')
-"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 > "$WORK/worker-hc1.log" 2>&1 &
-WH1=$!
-PIDS+=("$WH1")
+start_worker WH1 worker-hc1.log
 wait_running "$HC"
 sleep 1.5
 kill -TERM "$WH1"
@@ -166,9 +165,7 @@ wait_exit "$WH1" 30 || fail "the DEM worker did not exit after SIGTERM"
 "$CLIENT" status "$HC/jobs/0" > "$WORK/hc1.log"
 grep -q "QUEUED" "$WORK/hc1.log" || fail "DEM job not given back: $(cat "$WORK/hc1.log")"
 grep -q "checkpoint at t = " "$WORK/hc1.log" || fail "DEM job has no checkpoint: $(cat "$WORK/hc1.log"; tail -3 "$WORK/worker-hc1.log")"
-"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker-hc2.log" 2>&1 &
-WH2=$!
-PIDS+=("$WH2")
+start_worker WH2 worker-hc2.log --once
 OMP_NUM_THREADS=1 "$BIN/wetbed-worker" run "$WORK/hc-scene.toml" --out "$WORK/hc-reference.h5" --threads 1 --quiet ||
   fail "local DEM reference run"
 wait_exit "$WH2" 120 || fail "the resuming DEM worker did not finish"
@@ -184,9 +181,7 @@ done
 # --- a scene that passes validation but fails in the solver: FAILED with its message
 printf 'name = "tiny-box"\n[scene]\npreset = "binary-collision"\nLx = 2e-4\n' > "$WORK/tiny.toml"
 TINY=$("$CLIENT" submit "$WORK/tiny.toml" | awk '{print $1}')
-"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker6.log" 2>&1 &
-W6=$!
-PIDS+=("$W6")
+start_worker W6 worker6.log --once
 wait_exit "$W6" 60 || fail "the worker did not finish the failing job"
 "$CLIENT" status "$TINY/jobs/0" > "$WORK/tiny.log"
 grep -q "FAILED" "$WORK/tiny.log" || fail "tiny-box job: $(cat "$WORK/tiny.log")"
