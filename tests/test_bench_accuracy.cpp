@@ -1,8 +1,9 @@
 // wetbed-bench accuracy --quick: the speed-against-error report's contract
 // (files, one CSV row per ladder setting with finite numbers, the reference
 // row at error 0, errors relative to it, the ladder's settings as specified,
-// the "model only what a scene needs" tables) and its refusals. Runs the real
-// binary into a temporary directory; no timing is checked.
+// the "model only what a scene needs" tables) and its refusals; and
+// wetbed-bench fft-wisdom's output file. Runs the real binary into a
+// temporary directory; no timing is checked.
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -273,4 +274,34 @@ TEST(BenchAccuracy, RefusesBadJobs) {
             2);
   EXPECT_NE(slurp(log).find("needs --threads 1"), std::string::npos) << slurp(log);
   EXPECT_EQ(slurp(log).find("[accuracy 1/"), std::string::npos) << "ran before refusing";
+}
+
+// wetbed-bench fft-wisdom prints solver/src/pressure_fft_wisdom.inc: a C++
+// file that defines kPressureFftWisdom as FFTW wisdom text. The printed file
+// must compile and hold wisdom; bad grids are refused naming the value.
+TEST(BenchFftWisdom, PrintsACompilableWisdomFileAndRefusesBadGrids) {
+  const fs::path out = temp_dir("fft-wisdom");
+  const fs::path inc = out / "pressure_fft_wisdom.inc", log = out / "log.txt";
+  ASSERT_EQ(run(std::string(WETBED_BENCH) + " fft-wisdom --grid 4x8x4 > '" + inc.string() + "' 2>'" +
+                    log.string() + "'; exit $?",
+                out / "outer.log"),
+            0)
+      << slurp(log);
+  const std::string text = slurp(inc);
+  EXPECT_NE(text.find("--grid 4x8x4"), std::string::npos) << text.substr(0, 300);
+  EXPECT_NE(text.find("kPressureFftWisdom = R\"wisdom((fftw-3"), std::string::npos) << text.substr(0, 300);
+  const fs::path main_cpp = out / "main.cpp";
+  std::ofstream(main_cpp) << "#include \"" << inc.string() << "\"\n"
+                          << "int main() { return kPressureFftWisdom[0] == '(' ? 0 : 1; }\n";
+  ASSERT_EQ(run("c++ -std=c++20 -o '" + (out / "probe").string() + "' '" + main_cpp.string() + "'", log), 0)
+      << slurp(log);
+  EXPECT_EQ(run("'" + (out / "probe").string() + "'", log), 0);
+
+  for (const std::string bad : {"4x8", "0x8x4", "4x8x5000", "4y8x4"}) {
+    EXPECT_EQ(run(std::string(WETBED_BENCH) + " fft-wisdom --grid " + bad, log), 2) << bad;
+    EXPECT_NE(slurp(log).find("--grid '" + bad + "' is not NXxNYxNZ with each 1 to 4096"), std::string::npos)
+        << slurp(log);
+  }
+  EXPECT_EQ(run(std::string(WETBED_BENCH) + " fft-wisdom --grids 4x8x4", log), 2);
+  EXPECT_NE(slurp(log).find("expected --grid NXxNYxNZ, got '--grids'"), std::string::npos) << slurp(log);
 }
