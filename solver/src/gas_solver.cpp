@@ -130,7 +130,6 @@ class SpectralPreconditioner {
     lambda_.resize(fft_->spec_size);
     inv_lambda_.resize(fft_->spec_size);
   }
-  bool from_wisdom() const { return fft_ && fft_->from_wisdom; }
 
   // Mean coefficient per axis (a / h^2, as in the matrix).
   void set_coefficients(const double a[3]) {
