@@ -28,9 +28,10 @@ struct TrilinearKernel {
       int i = static_cast<int>(f);
       double frac = s - f;
       if (frac >= 1.0) frac = 0.0, ++i;  // s just below an integer rounds up
-      // A point in the box, or within a cell of it (the engine wraps
-      // positions only at neighbour rebuilds), needs one shift; the integer
-      // division is for the rest and would cost more than the whole place.
+      // A point in the box (the engine wraps positions every step) needs at
+      // most one shift (i = -1 below the first cell centre). The integer
+      // division is kept for points given from further out; for every point
+      // it would cost more than the whole place.
       if (i < 0) i += g.n[d];
       else if (i >= g.n[d]) i -= g.n[d];
       if (i < 0 || i >= g.n[d]) {
