@@ -317,6 +317,11 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
     g_ = g;
     inv_h2_ = 1.0 / (g.h * g.h);
     for (int d = 0; d < 3; ++d) coef_[d] = g.n[d] == 1 ? nullptr : coef[d].data();
+    // Cell 0's diagonal: its low face and the low face of its upper
+    // neighbour, cell (1, 0, 0), (0, 1, 0) or (0, 0, 1).
+    pin_diagonal_ = 0.0;
+    for (int d = 0; d < 3; ++d)
+      if (coef_[d]) pin_diagonal_ += coef_[d][0] + coef_[d][g.index(d == 0, d == 1, d == 2)];
   }
 
   // y = alpha A x (accumulate: y += alpha A x).
@@ -325,12 +330,7 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
     const double scale = alpha * inv_h2_;
     if (coef_[0] && coef_[1] && coef_[2]) apply_rows<Accumulate, true>(x, y, scale);
     else apply_rows<Accumulate, false>(x, y, scale);
-    // The pin: cell 0's diagonal counts twice.
-    const CellNeighbours nb0 = neighbours_of_cell_0();
-    double diag = 0.0;
-    for (int d = 0; d < 3; ++d)
-      if (coef_[d]) diag += coef_[d][0] + coef_[d][nb0.hi[d]];
-    y[0] += scale * diag * x[0];
+    y[0] += scale * pin_diagonal_ * x[0];  // the pin: cell 0's diagonal counts twice
   }
 
  private:
@@ -349,14 +349,8 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
       else y[c] = scale * s;
     });
   }
-  CellNeighbours neighbours_of_cell_0() const {
-    CellNeighbours nb{};
-    for (int d = 0; d < 3; ++d) nb.hi[d] = g_.n[d] == 1 ? 0 : (d == 0 ? 1 : d == 1 ? g_.n[0] : int64_t{g_.n[0]} * g_.n[1]);
-    return nb;
-  }
-
   GasGrid g_;
-  double inv_h2_ = 1.0;
+  double inv_h2_ = 1.0, pin_diagonal_ = 0.0;
   const double* coef_[3] = {nullptr, nullptr, nullptr};
 };
 
