@@ -55,13 +55,14 @@ struct FftwFree {
 // timing or on what the process planned before, so results stay
 // deterministic. Call under fftw_planner_lock().
 struct PressureTransforms {
+  enum class Planning { FromShippedWisdom, Measure };  // Measure: FFTW_PATIENT, for fft-wisdom only
   std::unique_ptr<float[], FftwFree> real;
   std::unique_ptr<std::complex<float>[], FftwFree> spec;
   size_t real_size = 0, spec_size = 0;
   fftwf_plan forward = nullptr, backward = nullptr;
   bool from_wisdom = false;
 
-  PressureTransforms(const int n[3], unsigned flags) {
+  PressureTransforms(const int n[3], Planning planning) {
     real_size = static_cast<size_t>(n[0]) * n[1] * n[2];
     spec_size = static_cast<size_t>(n[0] / 2 + 1) * n[1] * n[2];
     real.reset(fftwf_alloc_real(real_size));
@@ -72,15 +73,17 @@ struct PressureTransforms {
       forward = fftwf_plan_dft_r2c_3d(n[2], n[1], n[0], real.get(), sp, f);
       backward = fftwf_plan_dft_c2r_3d(n[2], n[1], n[0], sp, real.get(), f);
     };
-    if (flags == FFTW_ESTIMATE) {
+    if (planning == Planning::Measure) {
+      plan(FFTW_PATIENT);
+    } else {
       fftwf_forget_wisdom();
       fftwf_import_wisdom_from_string(kPressureFftWisdom);
       plan(FFTW_ESTIMATE | FFTW_WISDOM_ONLY);
       from_wisdom = forward && backward;
       destroy();
+      plan(FFTW_ESTIMATE);
+      fftwf_forget_wisdom();
     }
-    plan(flags);
-    if (flags == FFTW_ESTIMATE) fftwf_forget_wisdom();
     if (!forward || !backward) throw SolverError("FFTW could not plan the pressure preconditioner's transforms");
   }
   PressureTransforms(const PressureTransforms&) = delete;
@@ -117,7 +120,7 @@ class SpectralPreconditioner {
     const int nxh = n[0] / 2 + 1;
     {
       const std::lock_guard<std::mutex> lock(fftw_planner_lock());
-      fft_ = std::make_unique<PressureTransforms>(n, FFTW_ESTIMATE);
+      fft_ = std::make_unique<PressureTransforms>(n, PressureTransforms::Planning::FromShippedWisdom);
     }
     // The 1D eigenvalue factors 2 - 2 cos(2 pi m / n) per axis, once: the
     // mean coefficients change every step, the factors never.
@@ -777,7 +780,7 @@ std::string measure_pressure_fft_wisdom(const std::vector<std::array<int, 3>>& g
   fftwf_forget_wisdom();
   for (const auto& n : grids) {
     const int dims[3] = {n[0], n[1], n[2]};
-    const PressureTransforms measured(dims, FFTW_PATIENT);
+    const PressureTransforms measured(dims, PressureTransforms::Planning::Measure);
   }
   char* text = fftwf_export_wisdom_to_string();
   std::string wisdom = text ? text : "";
@@ -788,7 +791,7 @@ std::string measure_pressure_fft_wisdom(const std::vector<std::array<int, 3>>& g
 
 bool pressure_fft_from_shipped_wisdom(const GasGrid& grid) {
   const std::lock_guard<std::mutex> lock(fftw_planner_lock());
-  return PressureTransforms(grid.n, FFTW_ESTIMATE).from_wisdom;
+  return PressureTransforms(grid.n, PressureTransforms::Planning::FromShippedWisdom).from_wisdom;
 }
 
 }  // namespace wetbed
