@@ -134,8 +134,8 @@ void CfdDem::deposit(GasExchange& ex) {
   const double inv_sub = 1.0 / substeps_;
   const double inv_dt = 1.0 / s_.dem.dt;
   const Vec3 box = s_.dem.box, half_box = box * 0.5;
+  place_.resize(static_cast<size_t>(a.n));  // kept for the gather after the gas step
   if (!feeds_gas) {
-    place_.resize(static_cast<size_t>(a.n));
     for (int64_t i = 0; i < a.n; ++i) place_[i] = TrilinearKernel::place(a.position[i], g);
     std::fill(ex.phi.begin(), ex.phi.end(), 0.0);
     std::fill(ex.beta.begin(), ex.beta.end(), 0.0);
@@ -146,7 +146,6 @@ void CfdDem::deposit(GasExchange& ex) {
   const int64_t chunk = (a.n + kDepositChunks - 1) / kDepositChunks;
   const int64_t layer = int64_t{g.n[0]} * g.n[1];
   const int nz = g.n[2];
-  place_.resize(static_cast<size_t>(a.n));
   chunk_grid_.resize(static_cast<size_t>(kDepositChunks * cells));
   chunk_layers_.assign(static_cast<size_t>(kDepositChunks * nz), 0);
   // Particles are in the engine's cell order (z slowest), so a chunk touches
