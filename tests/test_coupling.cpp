@@ -214,6 +214,45 @@ TEST(Restart, ContinuesBitwiseLikeAnUninterruptedRun) {
   EXPECT_EQ(resumed.time(), reference.time());
 }
 
+// Checkpoints written before the coupling kept x_0 - v_0 dt as one array held
+// the start position x_0 and velocity v_0 separately; such a checkpoint
+// still resumes. With v_0 = 0 and x_0 = the stored offset the old items
+// describe the same state, so the run must continue bitwise; and a
+// checkpoint with neither form is refused, naming the missing item.
+TEST(Restart, ACheckpointWithTheOldStartItemsResumesTheSameRun) {
+  ParticleInit init;
+  const CfdDemSettings s = small_fluidized(0.05, init);
+  CfdDem reference(s, init);
+  reference.step(30);
+  CfdDem first(s, init);
+  first.step(15);
+  const StateBlobs state = first.save_state();
+  StateBlobs old_format, neither;
+  for (const auto& [name, bytes] : state.items) {
+    if (name != "dem/start_offset") {
+      old_format.items.emplace_back(name, bytes);
+      neither.items.emplace_back(name, bytes);
+      continue;
+    }
+    old_format.items.emplace_back("dem/start_position", bytes);
+    old_format.items.emplace_back("dem/start_velocity", std::vector<unsigned char>(bytes.size(), 0));
+  }
+  ASSERT_EQ(old_format.items.size(), state.items.size() + 1) << "the state has no dem/start_offset item";
+  CfdDem resumed(s, init);
+  resumed.load_state(old_format);
+  resumed.step(15);
+  EXPECT_EQ(positions_bytes(resumed), positions_bytes(reference));
+  EXPECT_EQ(resumed.gas().pressure(), reference.gas().pressure());
+
+  CfdDem refused(s, init);
+  try {
+    refused.load_state(neither);
+    FAIL() << "a checkpoint without the start items was accepted";
+  } catch (const SolverError& e) {
+    EXPECT_NE(std::string(e.what()).find("start_position"), std::string::npos) << e.what();
+  }
+}
+
 TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
   ParticleInit init;
   const CfdDemSettings s = small_fluidized(0.05, init);

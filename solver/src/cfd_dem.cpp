@@ -51,6 +51,8 @@ CfdDem::CfdDem(const CfdDemSettings& settings, const ParticleInit& init) : s_(se
   substeps_ = substeps_for(s_.gas.dt, s_.dem.dt);
   const GasGrid& g = s_.gas.grid;
   const Vec3 box = g.box();
+  if (g.cells() >= (int64_t{1} << 31) || g.n[2] > 65535)
+    throw SceneError("gas grids of 2^31 cells or more (or more than 65535 cells along z) are not supported");
   for (int d = 0; d < 3; ++d) {
     if (std::abs(box[d] - s_.dem.box[d]) > 1e-9 * s_.dem.box[d])
       throw SceneError("the gas grid does not cover the particle box");
@@ -112,12 +114,12 @@ void CfdDem::step(int64_t gas_steps) {
 //
 // <v_i> is the mean of the half-step velocities v_0 .. v_{S-1} the drag saw
 // in the S sub-steps. The positions moved by dt (v_1 + ... + v_S), so
-// sum_{k<S} v_k = (x_S - x_0) / dt - v_S + v_0, from the start position and
-// velocity the coupling recorded (x_S - x_0 by minimum image). Against an
-// explicit running sum this costs the position round-off, about
-// ulp(L) / (S dt) ~ 1e-12 m/s in <v_i> (the mixture-momentum test still
-// holds to 1e-13 of the momentum scale), and saves the coupled DEM pass a
-// read-modify-write stream per sub-step.
+// sum_{k<S} v_k = (x_S - x_0) / dt - v_S + v_0 = (x_S - c) / dt - v_S with
+// c = x_0 - v_0 dt, which the coupling recorded at the start of the step
+// (x_S - c by minimum image). Against an explicit running sum this costs the
+// position round-off, about ulp(L) / (S dt) ~ 1e-12 m/s in <v_i> (the
+// mixture-momentum test still holds to 1e-13 of the momentum scale), and
+// saves the coupled DEM pass a read-modify-write stream per sub-step.
 //
 // The particles, in engine order, are cut into kDepositChunks fixed chunks;
 // each chunk scatters into its own grid (no atomics, cache-resident), and the
@@ -159,7 +161,7 @@ void CfdDem::deposit(GasExchange& ex) {
     // positions do not change in between).
     for (int64_t i = begin; i < end; ++i) {
       const TrilinearKernel::Place p = TrilinearKernel::place(a.position[i], g);
-      touched[p.lo[2]] = touched[p.hi[2]] = 1;
+      touched[p.lo_z] = touched[TrilinearKernel::hi_z(p)] = 1;
       place_[i] = p;
     }
     for (int z = 0; z < nz; ++z)
@@ -168,9 +170,9 @@ void CfdDem::deposit(GasExchange& ex) {
       const double kv = a.drag_coefficient[i] * inv_v;
       Vec3 v_avg = a.velocity[i];
       if (moving) {
-        Vec3 dx = a.position[i] - a.start_position[i];
+        Vec3 dx = a.position[i] - a.start_offset[i];
         for (int d = 0; d < 3; ++d) dx[d] = wrap_delta(dx[d], box[d], half_box[d]);
-        v_avg = (dx * inv_dt - a.velocity[i] + a.start_velocity[i]) * inv_sub;
+        v_avg = (dx * inv_dt - a.velocity[i]) * inv_sub;
       }
       const Vec3 f = (a.drag_velocity[i] - v_avg) * kv;
       TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) {
@@ -226,6 +228,7 @@ void CfdDem::update_drag_coefficients(bool kick) {
   const bool sees_phi = s_.coupling != CouplingMode::OneWay;
   const bool held = s_.coupling == CouplingMode::Held;
   const double inv_m = 1.0 / mass_;
+  const double dt_particle = s_.dem.dt;
   phi_at_.resize(static_cast<size_t>(a.n));
   for (auto& s : slip_at_) s.resize(static_cast<size_t>(a.n));
   double* const phi_at = phi_at_.data();
@@ -260,8 +263,7 @@ void CfdDem::update_drag_coefficients(bool kick) {
       slip_y[i] = slip.y;
       slip_z[i] = slip.z;
       a.drag_velocity[i] = u;
-      a.start_position[i] = a.position[i];
-      a.start_velocity[i] = a.velocity[i];
+      a.start_offset[i] = a.position[i] - a.velocity[i] * dt_particle;
     }
     // The same static partition as above, so no thread waits for another's particles.
     double* const K = a.drag_coefficient;

@@ -18,8 +18,8 @@
 //   through rebuilds and re-sorting by matching partner ids.
 // - Coupled variants add the gas drag K_i (u_i - v_i) in the fused pass, with
 //   u_i and K_i set by the coupling once per gas step and the half-step
-//   velocity of the sub-step. The coupling records each particle's position
-//   and velocity at the start of the gas step; with them it recovers the sum
+//   velocity of the sub-step. The coupling records x_0 - v_0 dt for each
+//   particle at the start of the gas step; with it it recovers the sum
 //   of the velocities the drag saw from the displacement (cfd_dem.cpp), so
 //   the gas is given the impulse the particles received without a per-sub-step
 //   accumulation (which cost about 15 % of the coupled pass in memory traffic).
@@ -122,8 +122,8 @@ class DemSystem final : public DemEngine {
     if constexpr (kLT) free_liquid_.assign(n, s.liquid.Lambda * m.volume());
     if constexpr (Coupled) {
       drag_velocity_.assign(n, Vec3{});
-      start_position_ = x_;
-      start_velocity_ = v_;
+      start_offset_.resize(n);
+      for (size_t i = 0; i < n; ++i) start_offset_[i] = x_[i] - v_[i] * s.dt;
       drag_coefficient_.assign(n, 0.0);
     }
     for (const auto& p : x_)
@@ -182,8 +182,7 @@ class DemSystem final : public DemEngine {
                             v_.data(),
                             drag_velocity_.data(),
                             drag_coefficient_.data(),
-                            start_position_.data(),
-                            start_velocity_.data()};
+                            start_offset_.data()};
     }
   }
 
@@ -202,8 +201,7 @@ class DemSystem final : public DemEngine {
     b.put("id", id_);
     b.put("free_liquid", free_liquid_);
     b.put("drag_velocity", drag_velocity_);
-    b.put("start_position", start_position_);
-    b.put("start_velocity", start_velocity_);
+    b.put("start_offset", start_offset_);
     b.put("drag_coefficient", drag_coefficient_);
     b.put("offset", offset_);
     b.put("partner", partner_);
@@ -238,8 +236,16 @@ class DemSystem final : public DemEngine {
     b.get("w", w_);
     b.get("free_liquid", free_liquid_);
     b.get("drag_velocity", drag_velocity_);
-    b.get("start_position", start_position_);
-    b.get("start_velocity", start_velocity_);
+    if (b.has("start_offset")) {
+      b.get("start_offset", start_offset_);
+    } else if constexpr (Coupled) {
+      // Checkpoints before start_offset kept x_0 and v_0.
+      std::vector<Vec3> x0, v0;
+      b.get("start_position", x0);
+      b.get("start_velocity", v0);
+      start_offset_.resize(x0.size());
+      for (size_t i = 0; i < x0.size() && i < v0.size(); ++i) start_offset_[i] = x0[i] - v0[i] * s_.dt;
+    }
     b.get("drag_coefficient", drag_coefficient_);
     b.get("offset", offset_);
     b.get("partner", partner_);
@@ -650,8 +656,7 @@ class DemSystem final : public DemEngine {
     if constexpr (kLT) permute(free_liquid_, perm_, real_scratch_);
     if constexpr (Coupled) {
       permute(drag_velocity_, perm_, vec_scratch_);
-      permute(start_position_, perm_, vec_scratch_);
-      permute(start_velocity_, perm_, vec_scratch_);
+      permute(start_offset_, perm_, vec_scratch_);
       permute(drag_coefficient_, perm_, real_scratch_);
     }
     index_of_id_.resize(n);
@@ -862,9 +867,9 @@ class DemSystem final : public DemEngine {
   std::vector<int32_t> id_, index_of_id_;
   std::vector<double> free_liquid_, liquid_next_;
   // Coupled variants: gas velocity at the particle (m/s) and drag coefficient
-  // (kg/s), frozen over a gas step; position and half-step velocity at the
-  // start of the gas step (set by the coupling).
-  std::vector<Vec3> drag_velocity_, start_position_, start_velocity_;
+  // (kg/s), frozen over a gas step; x_0 - v_0 dt at the start of the gas
+  // step (set by the coupling, CouplingArrays::start_offset).
+  std::vector<Vec3> drag_velocity_, start_offset_;
   std::vector<double> drag_coefficient_;
   // Forces at the current state, evaluated on demand for output.
   mutable std::vector<Vec3> f_, t_;

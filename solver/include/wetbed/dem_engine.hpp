@@ -80,10 +80,12 @@ struct CouplingArrays {
   Vec3* velocity = nullptr;            // half-step velocity, m/s; impulses are added here
   Vec3* drag_velocity = nullptr;       // gas velocity at the particle, m/s
   double* drag_coefficient = nullptr;  // K in f_d = K (u - v), kg/s
-  // At the start of the current gas step (the coupling sets them after its
-  // kick): position (m, wrapped) and half-step velocity (m/s).
-  Vec3* start_position = nullptr;
-  Vec3* start_velocity = nullptr;
+  // x_0 - v_0 dt_p (m) from the position x_0 (wrapped) and half-step
+  // velocity v_0 at the start of the current gas step, which the coupling
+  // sets after its kick: with it the displacement gives the sum of the
+  // velocities the drag saw (cfd_dem.cpp, deposit). One array instead of
+  // x_0 and v_0: the coupling streams 24 bytes less per particle each way.
+  Vec3* start_offset = nullptr;
 };
 
 class DemEngine {

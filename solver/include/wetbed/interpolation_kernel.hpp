@@ -12,60 +12,71 @@
 namespace wetbed {
 
 struct TrilinearKernel {
-  // Where a point sits among the cell centres: the lower corner cell (`lo`)
-  // and the fractional offset towards the upper one along each axis.
+  // Where a point sits among the cell centres: the lower corner cell and the
+  // fractional offset towards the upper one along each axis. 32 bytes: the
+  // coupling keeps one per particle from the deposit to the gather, and the
+  // place streams through memory twice per gas step.
   struct Place {
-    int lo[3], hi[3];  // the two cell layers along each axis (hi wraps; equal to lo on a 1-cell axis)
     double frac[3];
+    int32_t lo_cell;  // index of the lower corner cell (GasGrid::index)
+    uint16_t lo_z;    // its z layer
+    uint8_t wraps;    // bit d: the upper layer along d wraps to layer 0 (always on a one-cell axis)
   };
 
   static Place place(const Vec3& x, const GasGrid& g) {
     Place p;
     const double inv_h = 1.0 / g.h;
+    int lo[3];
+    p.wraps = 0;
     for (int d = 0; d < 3; ++d) {
       const double s = x[d] * inv_h - 0.5;
-      double f = std::floor(s);
+      const double f = std::floor(s);
       int i = static_cast<int>(f);
       double frac = s - f;
-      if (frac >= 1.0) frac = 0.0, ++i;  // s just below an integer rounds up
+      // s just below an integer rounds up; selects, not branches, so that
+      // the placement loop over particles has no unpredictable jumps.
+      const bool up = frac >= 1.0;
+      frac = up ? 0.0 : frac;
+      i += up;
       // A point in the box (the engine wraps positions every step) needs at
       // most one shift (i = -1 below the first cell centre). The integer
       // division is kept for points given from further out; for every point
       // it would cost more than the whole place.
-      if (i < 0) i += g.n[d];
-      else if (i >= g.n[d]) i -= g.n[d];
-      if (i < 0 || i >= g.n[d]) {
+      i = i < 0 ? i + g.n[d] : i;
+      i = i >= g.n[d] ? i - g.n[d] : i;
+      if (i < 0 || i >= g.n[d]) [[unlikely]] {
         i %= g.n[d];
         if (i < 0) i += g.n[d];
       }
-      p.lo[d] = i;
-      p.hi[d] = i + 1 == g.n[d] ? 0 : i + 1;
+      lo[d] = i;
+      p.wraps |= static_cast<uint8_t>((i + 1 == g.n[d]) << d);
       p.frac[d] = frac;
     }
+    p.lo_cell = static_cast<int32_t>(g.index(lo[0], lo[1], lo[2]));
+    p.lo_z = static_cast<uint16_t>(lo[2]);
     return p;
   }
 
-  // Weight of corner (a, b, c), each 0 (lower) or 1 (upper).
-  static double weight(const Place& p, int a, int b, int c) {
-    return (a ? p.frac[0] : 1.0 - p.frac[0]) * (b ? p.frac[1] : 1.0 - p.frac[1]) * (c ? p.frac[2] : 1.0 - p.frac[2]);
-  }
+  // The upper layer of a place along z (equal to lo_z on a one-cell axis).
+  static int hi_z(const Place& p) { return (p.wraps & 4) ? 0 : p.lo_z + 1; }
 
-  // Cell of corner (a, b, c).
-  static int64_t corner_cell(const Place& p, const GasGrid& g, int a, int b, int c) {
-    return g.index(a ? p.hi[0] : p.lo[0], b ? p.hi[1] : p.lo[1], c ? p.hi[2] : p.lo[2]);
-  }
-
-  // Calls f(cell, weight) for the eight corners, in a fixed order.
+  // Calls f(cell, weight) for the eight corners, in a fixed order (x fastest,
+  // lower corner first).
   template <class F>
   static void for_each_corner(const Place& p, const GasGrid& g, F&& f) {
     const int64_t nx = g.n[0], nxy = int64_t{g.n[0]} * g.n[1];
-    const int64_t xs[2] = {p.lo[0], p.hi[0]}, ys[2] = {p.lo[1] * nx, p.hi[1] * nx}, zs[2] = {p.lo[2] * nxy, p.hi[2] * nxy};
+    // Offset from a lower layer to the upper one along each axis: one stride,
+    // or back to layer 0 from the last layer.
+    const int64_t step_x = (p.wraps & 1) ? 1 - nx : 1;
+    const int64_t step_y = (p.wraps & 2) ? nx - nxy : nx;
+    const int64_t step_z = (p.wraps & 4) ? nxy - g.cells() : nxy;
+    const int64_t xs[2] = {0, step_x}, ys[2] = {0, step_y}, zs[2] = {0, step_z};
     const double wx[2] = {1.0 - p.frac[0], p.frac[0]}, wy[2] = {1.0 - p.frac[1], p.frac[1]},
                  wz[2] = {1.0 - p.frac[2], p.frac[2]};
     for (int c = 0; c < 2; ++c)
       for (int b = 0; b < 2; ++b) {
         const double wyz = wy[b] * wz[c];
-        const int64_t base = zs[c] + ys[b];
+        const int64_t base = p.lo_cell + zs[c] + ys[b];
         for (int a = 0; a < 2; ++a) f(base + xs[a], wx[a] * wyz);
       }
   }

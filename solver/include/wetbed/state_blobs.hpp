@@ -27,6 +27,11 @@ struct StateBlobs {
     put(name, std::vector<T>{x});
   }
 
+  bool has(const std::string& name) const {
+    for (const auto& item : items)
+      if (item.first == name) return true;
+    return false;
+  }
   const std::vector<unsigned char>& bytes(const std::string& name) const {
     for (const auto& [n, b] : items)
       if (n == name) return b;
