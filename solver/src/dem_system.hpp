@@ -43,17 +43,28 @@ namespace wetbed::detail {
 
 // Sums f(i) over [0, n) in fixed chunks, so the result does not depend on the
 // thread count (an OpenMP reduction would change the summation order).
+// Within a chunk, term i goes to accumulator i % kLanes and the accumulators
+// are added in a fixed order at the end: the same sum for every run, with
+// kLanes independent addition chains instead of one (a single chain is bound
+// by the add latency, about 4 cycles per term).
 template <class T, class F>
 T deterministic_sum(int64_t n, F&& f) {
   constexpr int64_t chunk = 2048;
+  constexpr int kLanes = 8;
   const int64_t nchunks = (n + chunk - 1) / chunk;
   std::vector<T> partial(static_cast<size_t>(nchunks), T{});
 #pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < nchunks; ++c) {
-    T s{};
-    const int64_t end = std::min(n, (c + 1) * chunk);
-    for (int64_t i = c * chunk; i < end; ++i) s += f(i);
-    partial[static_cast<size_t>(c)] = s;
+    T lane[kLanes]{};
+    const int64_t begin = c * chunk, end = std::min(n, (c + 1) * chunk);
+    int64_t i = begin;
+    for (; i + kLanes <= end; i += kLanes)
+#pragma GCC unroll 8
+      for (int l = 0; l < kLanes; ++l) lane[l] += f(i + l);
+    for (int l = 0; i < end; ++i, ++l) lane[l] += f(i);
+    for (int w = kLanes / 2; w > 0; w /= 2)
+      for (int l = 0; l < w; ++l) lane[l] += lane[l + w];
+    partial[static_cast<size_t>(c)] = lane[0];
   }
   T total{};
   for (const T& s : partial) total += s;

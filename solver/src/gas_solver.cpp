@@ -527,8 +527,6 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   const GasGrid& g = s_.grid;
   const int64_t n = g.cells();
   const double dt = s_.dt, h = g.h, inv_h = 1.0 / h, rho = s_.rho_g;
-  const auto& P = plus_;
-  const auto& M = minus_;
   GasStepReport report;
   if (static_cast<int64_t>(ex.phi.size()) != n || static_cast<int64_t>(ex.beta.size()) != n ||
       static_cast<int64_t>(ex.force.size()) != n)
@@ -666,16 +664,20 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
       u_[d][c] = ustar_[d][c] - coef_[d][c] / eps_f * grad;
     }
   });
-  const double r2 = deterministic_sum<double>(n, [&](int64_t c) {
+  // Per-cell residuals in a stencil loop (vectorized, no neighbour tables),
+  // then their squares summed.
+  double* const res = div_.data();  // the explicit terms' scratch, free again
+  const double inv_dt = 1.0 / dt;
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     double s = 0.0;
+#pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) {
-      const int64_t cp = P[d][c];
-      s += (0.5 * (eps_new_[cp] + eps_new_[c]) * u_[d][cp] - 0.5 * (eps_new_[c] + eps_new_[M[d][c]]) * u_[d][c]) *
-           inv_h;
+      const int64_t cp = c + nb.hi[d], cm = c + nb.lo[d];
+      s += (0.5 * (eps_new_[cp] + eps_new_[c]) * u_[d][cp] - 0.5 * (eps_new_[c] + eps_new_[cm]) * u_[d][c]) * inv_h;
     }
-    const double r = s + (eps_new_[c] - eps_[c]) / dt - b_mean;
-    return r * r;
+    res[c] = s + (eps_new_[c] - eps_[c]) * inv_dt - b_mean;
   });
+  const double r2 = deterministic_sum<double>(n, [&](int64_t c) { return res[c] * res[c]; });
   report.continuity_residual = b_norm > b_floor ? std::sqrt(r2) / b_norm : 0.0;
 
   eps_.swap(eps_new_);
