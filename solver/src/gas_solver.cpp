@@ -14,6 +14,7 @@
 #include <cmath>
 #include <mutex>
 #include <sstream>
+#include <type_traits>
 
 #include "dem_system.hpp"  // deterministic_sum
 #include "wetbed/errors.hpp"
@@ -229,6 +230,16 @@ Neighbours build_neighbours(const GasGrid& g) {
 struct CellNeighbours {
   int64_t lo[3], hi[3];
 };
+
+// Calls f(std::integral_constant<int, d>) for d = 0, 1, 2: an axis loop whose
+// index is a compile-time constant in the body, so that stencil bodies have
+// no inner loops left and the SIMD row loop of for_each_cell vectorizes.
+template <class F>
+__attribute__((always_inline)) inline void for_each_axis(F&& f) {
+  f(std::integral_constant<int, 0>{});
+  f(std::integral_constant<int, 1>{});
+  f(std::integral_constant<int, 2>{});
+}
 
 // Calls body(c, nb) for every cell, with the neighbour offsets computed per
 // row instead of loaded from the tables: the stencil loops then read only
@@ -487,39 +498,47 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
     div[c] = s * inv_h;
   });
   double* const o[3] = {out[0].data(), out[1].data(), out[2].data()};
+  // The axes are compile-time constants (for_each_axis), so the body has no
+  // inner loops or tests left and the row interior vectorizes; with runtime
+  // axis loops GCC gave up on this loop ("two or more consecutive inner
+  // loops") and ran it scalar.
   for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-#pragma GCC unroll 3
-    for (int d = 0; d < 3; ++d) {
+    for_each_axis([&](auto D) __attribute__((always_inline)) {
+      constexpr int d = D;
       const double* const ud = u[d];
+      const double* const md = mass[d];
       // e == d: fluxes at the cell centres c and c - d.
       const int64_t cm = c + nb.lo[d], cp = c + nb.hi[d];
-      const auto centre_adv = [&](int64_t q, int64_t qp) {
-        return 0.5 * (mass[d][q] + mass[d][qp]) * 0.5 * (ud[q] + ud[qp]);
+      const auto centre_adv = [&](int64_t q, int64_t qp) __attribute__((always_inline)) {
+        return 0.5 * (md[q] + md[qp]) * 0.5 * (ud[q] + ud[qp]);
       };
-      const auto centre_visc = [&](int64_t q, int64_t qp) {
+      const auto centre_visc = [&](int64_t q, int64_t qp) __attribute__((always_inline)) {
         return eps[q] * mu * (2.0 * (ud[qp] - ud[q]) * inv_h - (2.0 / 3.0) * div[q]);
       };
       double adv = (centre_adv(c, cp) - centre_adv(cm, c)) * inv_h;
       double visc = (centre_visc(c, cp) - centre_visc(cm, c)) * inv_h;
-#pragma GCC unroll 3
-      for (int e = 0; e < 3; ++e) {
-        if (e == d) continue;
-        // Edge at the low e side of face (d, q): between faces q and q - e;
-        // qd = q - d, qe = q - e, qde = q - d - e.
-        const auto edge_adv = [&](int64_t q, int64_t qd, int64_t qe) {
-          return 0.5 * (mass[e][q] + mass[e][qd]) * 0.5 * (ud[q] + ud[qe]);
-        };
-        const auto edge_visc = [&](int64_t q, int64_t qd, int64_t qe, int64_t qde) {
-          const double eps_edge = 0.25 * (eps[q] + eps[qd] + eps[qe] + eps[qde]);
-          return eps_edge * mu * ((ud[q] - ud[qe]) + (u[e][q] - u[e][qd])) * inv_h;
-        };
-        const int64_t ce = c + nb.hi[e], ced = ce + nb.lo[d];  // c + e, c + e - d
-        const int64_t cle = c + nb.lo[e], cld = c + nb.lo[d], clde = cld + nb.lo[e];
-        adv += (edge_adv(ce, ced, c) - edge_adv(c, cld, cle)) * inv_h;
-        visc += (edge_visc(ce, ced, c, cld) - edge_visc(c, cld, cle, clde)) * inv_h;
-      }
+      for_each_axis([&](auto E) __attribute__((always_inline)) {
+        constexpr int e = E;
+        if constexpr (e != d) {
+          const double* const ue = u[e];
+          const double* const me = mass[e];
+          // Edge at the low e side of face (d, q): between faces q and q - e;
+          // qd = q - d, qe = q - e, qde = q - d - e.
+          const auto edge_adv = [&](int64_t q, int64_t qd, int64_t qe) __attribute__((always_inline)) {
+            return 0.5 * (me[q] + me[qd]) * 0.5 * (ud[q] + ud[qe]);
+          };
+          const auto edge_visc = [&](int64_t q, int64_t qd, int64_t qe, int64_t qde) __attribute__((always_inline)) {
+            const double eps_edge = 0.25 * (eps[q] + eps[qd] + eps[qe] + eps[qde]);
+            return eps_edge * mu * ((ud[q] - ud[qe]) + (ue[q] - ue[qd])) * inv_h;
+          };
+          const int64_t ce = c + nb.hi[e], ced = ce + nb.lo[d];  // c + e, c + e - d
+          const int64_t cle = c + nb.lo[e], cld = c + nb.lo[d], clde = cld + nb.lo[e];
+          adv += (edge_adv(ce, ced, c) - edge_adv(c, cld, cle)) * inv_h;
+          visc += (edge_visc(ce, ced, c, cld) - edge_visc(c, cld, cle, clde)) * inv_h;
+        }
+      });
       o[d][c] = -rho * adv + visc;
-    }
+    });
   });
 }
 
@@ -557,22 +576,38 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     coef_[d].resize(static_cast<size_t>(n));
   }
   const double rho_over_dt = rho / dt;
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-#pragma GCC unroll 3
-    for (int d = 0; d < 3; ++d) {
-      const int64_t cm = c + nb.lo[d];
-      const double eps_old = 0.5 * (eps_[c] + eps_[cm]);
-      const double eps_f = 0.5 * (eps_new_[c] + eps_new_[cm]);
-      const double beta_f = s_.implicit_drag ? 0.5 * (ex.beta[c] + ex.beta[cm]) : 0.0;
-      const double force_f = 0.5 * (ex.force[c][d] + ex.force[cm][d]);
-      // One division per face: the rest multiplies by rho / dt and 1 / A.
-      const double inv_A = 1.0 / (rho_over_dt * eps_f + beta_f);
-      const double rhs = rho_over_dt * eps_old * u_[d][c] + ab_now * explicit_now_[d][c] +
-                         ab_prev * explicit_prev_[d][c] + eps_f * body[d] - force_f + beta_f * u_[d][c];
-      ustar_[d][c] = rhs * inv_A;
-      coef_[d][c] = eps_f * eps_f * inv_A;
-    }
-  });
+  {
+    // Raw pointers and compile-time axes (for_each_axis): the loop then
+    // vectorizes, which it did not through the vectors and Vec3::operator[].
+    const double* const eps_old_c = eps_.data();
+    const double* const eps_new_c = eps_new_.data();
+    const double* const beta = ex.beta.data();
+    static_assert(sizeof(Vec3) == 3 * sizeof(double));
+    const double* const force = &ex.force[0].x;  // Vec3 is three packed doubles
+    const double beta_on = s_.implicit_drag ? 1.0 : 0.0;
+    const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
+    const double* const e_now[3] = {explicit_now_[0].data(), explicit_now_[1].data(), explicit_now_[2].data()};
+    const double* const e_prev[3] = {explicit_prev_[0].data(), explicit_prev_[1].data(), explicit_prev_[2].data()};
+    double* const ustar[3] = {ustar_[0].data(), ustar_[1].data(), ustar_[2].data()};
+    double* const coef[3] = {coef_[0].data(), coef_[1].data(), coef_[2].data()};
+    const double body_d[3] = {body.x, body.y, body.z};
+    for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+      for_each_axis([&](auto D) __attribute__((always_inline)) {
+        constexpr int d = D;
+        const int64_t cm = c + nb.lo[d];
+        const double eps_old = 0.5 * (eps_old_c[c] + eps_old_c[cm]);
+        const double eps_f = 0.5 * (eps_new_c[c] + eps_new_c[cm]);
+        const double beta_f = beta_on * (0.5 * (beta[c] + beta[cm]));
+        const double force_f = 0.5 * (force[3 * c + d] + force[3 * cm + d]);
+        // One division per face: the rest multiplies by rho / dt and 1 / A.
+        const double inv_A = 1.0 / (rho_over_dt * eps_f + beta_f);
+        const double rhs = rho_over_dt * eps_old * u[d][c] + ab_now * e_now[d][c] + ab_prev * e_prev[d][c] +
+                           eps_f * body_d[d] - force_f + beta_f * u[d][c];
+        ustar[d][c] = rhs * inv_A;
+        coef[d][c] = eps_f * eps_f * inv_A;
+      });
+    });
+  }
 
   // Right-hand side b = div(eps_f u*) + d(eps)/dt, made compatible (zero mean).
   Pressure& Pr = *pressure_;
