@@ -15,7 +15,6 @@
 namespace wetbed {
 
 using detail::deterministic_sum;
-using detail::wrap_delta;
 
 // GasCellState's ten doubles (velocity, velocity_change, pressure_gradient,
 // phi, in that order and unpadded) as 4 + 4 + 2 lanes for the gather.
@@ -138,7 +137,8 @@ void CfdDem::deposit(GasExchange& ex) {
   const Vec3 box = s_.dem.box, half_box = box * 0.5;
   place_.resize(static_cast<size_t>(a.n));  // kept for the gather after the gas step
   if (!feeds_gas) {
-    for (int64_t i = 0; i < a.n; ++i) place_[i] = TrilinearKernel::place(a.position[i], g);
+    const TrilinearKernel::Placer placer(g);
+    for (int64_t i = 0; i < a.n; ++i) place_[i] = placer(a.position[i]);
     std::fill(ex.phi.begin(), ex.phi.end(), 0.0);
     std::fill(ex.beta.begin(), ex.beta.end(), 0.0);
     std::fill(ex.force.begin(), ex.force.end(), Vec3{});
@@ -148,30 +148,41 @@ void CfdDem::deposit(GasExchange& ex) {
   const int64_t chunk = (a.n + kDepositChunks - 1) / kDepositChunks;
   const int64_t layer = int64_t{g.n[0]} * g.n[1];
   const int nz = g.n[2];
+  const int layer_words = (nz + 63) / 64;
   chunk_grid_.resize(static_cast<size_t>(kDepositChunks * cells));
-  chunk_layers_.assign(static_cast<size_t>(kDepositChunks * nz), 0);
+  chunk_layers_.assign(static_cast<size_t>(kDepositChunks * layer_words), 0);
+  const TrilinearKernel::Placer placer(g);
   // Particles are in the engine's cell order (z slowest), so a chunk touches
-  // only the z-layers of its slab: only those are cleared and summed.
+  // only the z-layers of its slab: only those are cleared and summed. The
+  // layers are marked in a bit set of 64-bit words (a store of bytes may
+  // alias anything and would make the compiler reload every invariant).
 #pragma omp parallel for schedule(static, 1)
   for (int q = 0; q < kDepositChunks; ++q) {
     DepositCell* grid = chunk_grid_.data() + q * cells;
-    unsigned char* touched = chunk_layers_.data() + q * nz;
+    uint64_t* touched = chunk_layers_.data() + q * layer_words;
     const int64_t begin = q * chunk, end = std::min(a.n, (q + 1) * chunk);
     // The kernel places, kept for the gather after the gas step (the
     // positions do not change in between).
+    TrilinearKernel::Place* const place = place_.data();
+    const Vec3* const position = a.position;
     for (int64_t i = begin; i < end; ++i) {
-      const TrilinearKernel::Place p = TrilinearKernel::place(a.position[i], g);
-      touched[p.lo_z] = touched[TrilinearKernel::hi_z(p)] = 1;
-      place_[i] = p;
+      const TrilinearKernel::Place p = placer(position[i]);
+      const int lo_z = p.lo_z, hi_z = TrilinearKernel::hi_z(p);
+      touched[lo_z >> 6] |= uint64_t{1} << (lo_z & 63);
+      touched[hi_z >> 6] |= uint64_t{1} << (hi_z & 63);
+      place[i] = p;
     }
     for (int z = 0; z < nz; ++z)
-      if (touched[z]) std::fill(grid + z * layer, grid + (z + 1) * layer, DepositCell{});
+      if (layer_touched(q, z)) std::fill(grid + z * layer, grid + (z + 1) * layer, DepositCell{});
     for (int64_t i = begin; i < end; ++i) {
       const double kv = a.drag_coefficient[i] * inv_v;
       Vec3 v_avg = a.velocity[i];
       if (moving) {
         Vec3 dx = a.position[i] - a.start_offset[i];
-        for (int d = 0; d < 3; ++d) dx[d] = wrap_delta(dx[d], box[d], half_box[d]);
+        // Minimum image by selects (no branches; the same values as
+        // wrap_delta: d - L * 1, d - L * 0 and d - L * (-1) are exact).
+        for (int d = 0; d < 3; ++d)
+          dx[d] -= box[d] * static_cast<double>((dx[d] > half_box[d]) - (dx[d] < -half_box[d]));
         v_avg = (dx * inv_dt - a.velocity[i]) * inv_sub;
       }
       const Vec3 f = (a.drag_velocity[i] - v_avg) * kv;
@@ -189,7 +200,7 @@ void CfdDem::deposit(GasExchange& ex) {
       const int64_t c = z * layer + in_layer;
       DepositCell sum;
       for (int q = 0; q < kDepositChunks; ++q) {
-        if (!chunk_layers_[q * nz + z]) continue;
+        if (!layer_touched(q, z)) continue;
         const DepositCell& d = chunk_grid_[q * cells + c];
         sum.phi += d.phi;
         sum.beta += d.beta;

@@ -122,7 +122,11 @@ class CfdDem {
   };
   static constexpr int kDepositChunks = 8;
   std::vector<DepositCell> chunk_grid_;
-  std::vector<unsigned char> chunk_layers_;  // chunk x z-layer: touched this step
+  std::vector<uint64_t> chunk_layers_;  // per chunk, a bit set of the z-layers touched this step
+  bool layer_touched(int chunk, int z) const {
+    const size_t words = static_cast<size_t>((s_.gas.grid.n[2] + 63) / 64);
+    return (chunk_layers_[chunk * words + static_cast<size_t>(z >> 6)] >> (z & 63)) & 1;
+  }
   GasExchange exchange_;
   double sec_dem_ = 0.0, sec_gas_ = 0.0, sec_coupling_ = 0.0;
 };

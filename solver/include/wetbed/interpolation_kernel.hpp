@@ -20,42 +20,56 @@ struct TrilinearKernel {
     double frac[3];
     int32_t lo_cell;  // index of the lower corner cell (GasGrid::index)
     uint16_t lo_z;    // its z layer
-    uint8_t wraps;    // bit d: the upper layer along d wraps to layer 0 (always on a one-cell axis)
+    // Bit d: the upper layer along d wraps to layer 0 (always on a one-cell
+    // axis). Not a char type: a char store may alias anything, and the
+    // compiler would reload every loop invariant after storing a place.
+    uint16_t wraps;
   };
 
-  static Place place(const Vec3& x, const GasGrid& g) {
-    Place p;
-    const double inv_h = 1.0 / g.h;
-    int lo[3];
-    p.wraps = 0;
-    for (int d = 0; d < 3; ++d) {
-      const double s = x[d] * inv_h - 0.5;
-      const double f = std::floor(s);
-      int i = static_cast<int>(f);
-      double frac = s - f;
-      // s just below an integer rounds up; selects, not branches, so that
-      // the placement loop over particles has no unpredictable jumps.
-      const bool up = frac >= 1.0;
-      frac = up ? 0.0 : frac;
-      i += up;
-      // A point in the box (the engine wraps positions every step) needs at
-      // most one shift (i = -1 below the first cell centre). The integer
-      // division is kept for points given from further out; for every point
-      // it would cost more than the whole place.
-      i = i < 0 ? i + g.n[d] : i;
-      i = i >= g.n[d] ? i - g.n[d] : i;
-      if (i < 0 || i >= g.n[d]) [[unlikely]] {
-        i %= g.n[d];
-        if (i < 0) i += g.n[d];
+  // The grid constants a placement needs, loaded once for a loop of places.
+  struct Placer {
+    double inv_h;
+    int n[3];
+    int64_t nx, nxy;
+    explicit Placer(const GasGrid& g)
+        : inv_h(1.0 / g.h), n{g.n[0], g.n[1], g.n[2]}, nx(g.n[0]), nxy(int64_t{g.n[0]} * g.n[1]) {}
+
+    [[gnu::always_inline]] Place operator()(const Vec3& x) const {
+      Place p;
+      int lo[3];
+      unsigned wraps = 0;
+      for (int d = 0; d < 3; ++d) {
+        const double s = x[d] * inv_h - 0.5;
+        const double f = std::floor(s);
+        int i = static_cast<int>(f);
+        double frac = s - f;
+        // s just below an integer rounds up; selects, not branches, so that
+        // the placement loop over particles has no unpredictable jumps.
+        const bool up = frac >= 1.0;
+        frac = up ? 0.0 : frac;
+        i += up;
+        // A point in the box (the engine wraps positions every step) needs
+        // at most one shift (i = -1 below the first cell centre). The
+        // integer division is kept for points given from further out; for
+        // every point it would cost more than the whole place.
+        i = i < 0 ? i + n[d] : i;
+        i = i >= n[d] ? i - n[d] : i;
+        if (i < 0 || i >= n[d]) [[unlikely]] {
+          i %= n[d];
+          if (i < 0) i += n[d];
+        }
+        lo[d] = i;
+        wraps |= static_cast<unsigned>(i + 1 == n[d]) << d;
+        p.frac[d] = frac;
       }
-      lo[d] = i;
-      p.wraps |= static_cast<uint8_t>((i + 1 == g.n[d]) << d);
-      p.frac[d] = frac;
+      p.lo_cell = static_cast<int32_t>(lo[2] * nxy + lo[1] * nx + lo[0]);
+      p.lo_z = static_cast<uint16_t>(lo[2]);
+      p.wraps = static_cast<uint16_t>(wraps);
+      return p;
     }
-    p.lo_cell = static_cast<int32_t>(g.index(lo[0], lo[1], lo[2]));
-    p.lo_z = static_cast<uint16_t>(lo[2]);
-    return p;
-  }
+  };
+
+  static Place place(const Vec3& x, const GasGrid& g) { return Placer(g)(x); }
 
   // The upper layer of a place along z (equal to lo_z on a one-cell axis).
   static int hi_z(const Place& p) { return (p.wraps & 4) ? 0 : p.lo_z + 1; }
