@@ -163,15 +163,19 @@ void CfdDem::deposit(GasExchange& ex) {
     const int64_t begin = q * chunk, end = std::min(a.n, (q + 1) * chunk);
     // The kernel places, kept for the gather after the gas step (the
     // positions do not change in between).
+    // Marked in a bit set of the thread's own (the chunks' sets share cache
+    // lines, and marking them per particle made two threads fight over one).
+    uint64_t marks[kMaxLayerWords] = {};
     TrilinearKernel::Place* const place = place_.data();
     const Vec3* const position = a.position;
     for (int64_t i = begin; i < end; ++i) {
       const TrilinearKernel::Place p = placer(position[i]);
       const int lo_z = p.lo_z, hi_z = TrilinearKernel::hi_z(p);
-      touched[lo_z >> 6] |= uint64_t{1} << (lo_z & 63);
-      touched[hi_z >> 6] |= uint64_t{1} << (hi_z & 63);
+      marks[lo_z >> 6] |= uint64_t{1} << (lo_z & 63);
+      marks[hi_z >> 6] |= uint64_t{1} << (hi_z & 63);
       place[i] = p;
     }
+    std::copy(marks, marks + layer_words, touched);
     for (int z = 0; z < nz; ++z)
       if (layer_touched(q, z)) std::fill(grid + z * layer, grid + (z + 1) * layer, DepositCell{});
     for (int64_t i = begin; i < end; ++i) {

@@ -123,6 +123,7 @@ class CfdDem {
   static constexpr int kDepositChunks = 8;
   std::vector<DepositCell> chunk_grid_;
   std::vector<uint64_t> chunk_layers_;  // per chunk, a bit set of the z-layers touched this step
+  static constexpr int kMaxLayerWords = 65536 / 64;  // the constructor refuses more than 65535 layers
   bool layer_touched(int chunk, int z) const {
     const size_t words = static_cast<size_t>((s_.gas.grid.n[2] + 63) / 64);
     return (chunk_layers_[chunk * words + static_cast<size_t>(z >> 6)] >> (z & 63)) & 1;
