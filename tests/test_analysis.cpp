@@ -86,6 +86,20 @@ TEST(FilteredDrag, UniformFieldsGiveRatioOneForEveryFilterAndBin) {
   }
 }
 
+TEST(FilteredDrag, ACellStateOfTheWrongSizeIsRefused) {
+  const GasGrid g = small_grid();
+  FilteredDragSettings s;
+  s.filter_cells = {3};
+  std::vector<GasCellState> cells(static_cast<size_t>(g.cells() - 1));
+  FilteredDragParticles p;
+  try {
+    sample_filtered_drag(p, g, cells, FilteredDragLaw{}, s, 0.0);
+    FAIL() << "a cell state one cell short was accepted";
+  } catch (const SolverError& e) {
+    EXPECT_NE(std::string(e.what()).find(std::to_string(g.cells() - 1) + " cells"), std::string::npos) << e.what();
+  }
+}
+
 TEST(FilteredDrag, NearZeroSlipIsCountedNotNaN) {
   const GasGrid g = small_grid();
   FilteredDragLaw law;

@@ -70,6 +70,9 @@ FilteredDragSample sample_filtered_drag(const FilteredDragParticles& P, const Ga
   out.near_zero.assign(cells_fb, 0);
   const double vp = std::numbers::pi / 6.0 * law.dp * law.dp * law.dp;
 
+  if (nc <= 0 || static_cast<int64_t>(cells.size()) != nc)
+    throw SolverError("filtered drag: the cell state has " + std::to_string(cells.size()) + " cells, the grid " +
+                      std::to_string(nc));
   std::vector<double> phi(static_cast<size_t>(nc)), eps(phi.size()), gradp_y(phi.size());
   std::vector<double> eps_u[3];
   for (auto& f : eps_u) f.resize(phi.size());
