@@ -153,18 +153,18 @@ void CfdDem::deposit(GasExchange& ex) {
   chunk_layers_.assign(static_cast<size_t>(kDepositChunks * layer_words), 0);
   const TrilinearKernel::Placer placer(g);
   // Particles are in the engine's cell order (z slowest), so a chunk touches
-  // only the z-layers of its slab: only those are cleared and summed. The
-  // layers are marked in a bit set of 64-bit words (a store of bytes may
-  // alias anything and would make the compiler reload every invariant).
+  // only the z-layers of its slab: only those are cleared and summed.
 #pragma omp parallel for schedule(static, 1)
   for (int q = 0; q < kDepositChunks; ++q) {
     DepositCell* grid = chunk_grid_.data() + q * cells;
     uint64_t* touched = chunk_layers_.data() + q * layer_words;
     const int64_t begin = q * chunk, end = std::min(a.n, (q + 1) * chunk);
     // The kernel places, kept for the gather after the gas step (the
-    // positions do not change in between).
-    // Marked in a bit set of the thread's own (the chunks' sets share cache
-    // lines, and marking them per particle made two threads fight over one).
+    // positions do not change in between). The chunk's layers are marked in
+    // a bit set on this thread's stack and copied out once: a byte store may
+    // alias anything (the compiler would reload every invariant after it),
+    // and the chunks' shared marks, written per particle, made two threads
+    // fight over one cache line.
     uint64_t marks[kMaxLayerWords] = {};
     TrilinearKernel::Place* const place = place_.data();
     const Vec3* const position = a.position;
