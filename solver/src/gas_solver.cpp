@@ -612,17 +612,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   // Right-hand side b = div(eps_f u*) + d(eps)/dt, made compatible (zero mean).
   Pressure& Pr = *pressure_;
   double* b = Pr.rhs.data();
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-    double s = 0.0;
-#pragma GCC unroll 3
-    for (int d = 0; d < 3; ++d) {
-      const int64_t cp = c + nb.hi[d];
-      const double flux_hi = 0.5 * (eps_new_[cp] + eps_new_[c]) * ustar_[d][cp];
-      const double flux_lo = 0.5 * (eps_new_[c] + eps_new_[c + nb.lo[d]]) * ustar_[d][c];
-      s += (flux_hi - flux_lo) * inv_h;
-    }
-    b[c] = s + (eps_new_[c] - eps_[c]) / dt;
-  });
+  mass_imbalance(ustar_, b);
   const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
 #pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
@@ -699,20 +689,13 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
       u_[d][c] = ustar_[d][c] - coef_[d][c] / eps_f * grad;
     }
   });
-  // Per-cell residuals in a stencil loop (vectorized, no neighbour tables),
-  // then their squares summed.
+  // The same imbalance of the projected field, then its squares summed.
   double* const res = div_.data();  // the explicit terms' scratch, free again
-  const double inv_dt = 1.0 / dt;
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-    double s = 0.0;
-#pragma GCC unroll 3
-    for (int d = 0; d < 3; ++d) {
-      const int64_t cp = c + nb.hi[d], cm = c + nb.lo[d];
-      s += (0.5 * (eps_new_[cp] + eps_new_[c]) * u_[d][cp] - 0.5 * (eps_new_[c] + eps_new_[cm]) * u_[d][c]) * inv_h;
-    }
-    res[c] = s + (eps_new_[c] - eps_[c]) * inv_dt - b_mean;
+  mass_imbalance(u_, res);
+  const double r2 = deterministic_sum<double>(n, [&](int64_t c) {
+    const double r = res[c] - b_mean;
+    return r * r;
   });
-  const double r2 = deterministic_sum<double>(n, [&](int64_t c) { return res[c] * res[c]; });
   report.continuity_residual = b_norm > b_floor ? std::sqrt(r2) / b_norm : 0.0;
 
   eps_.swap(eps_new_);
@@ -733,6 +716,25 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   }
   refresh_cell_state(/*keep_change=*/false);
   return report;
+}
+
+// out_c = div(eps_f velocity)_c + (eps^{n+1}_c - eps^n_c) / dt, 1/s: the
+// pressure equation's right-hand side for u* and the continuity residual for
+// the projected u. A stencil loop (vectorized, no neighbour tables).
+void GasSolver::mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const {
+  const GasGrid& g = s_.grid;
+  const double inv_h = 1.0 / g.h, dt = s_.dt;
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    double s = 0.0;
+#pragma GCC unroll 3
+    for (int d = 0; d < 3; ++d) {
+      const int64_t cp = c + nb.hi[d];
+      const double flux_hi = 0.5 * (eps_new_[cp] + eps_new_[c]) * velocity[d][cp];
+      const double flux_lo = 0.5 * (eps_new_[c] + eps_new_[c + nb.lo[d]]) * velocity[d][c];
+      s += (flux_hi - flux_lo) * inv_h;
+    }
+    out[c] = s + (eps_new_[c] - eps_[c]) / dt;
+  });
 }
 
 // keep_change: leave velocity_change as it is (a field set from outside is

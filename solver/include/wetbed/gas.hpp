@@ -119,6 +119,7 @@ class GasSolver {
   struct Pressure;
   void refresh_cell_state(bool keep_change);
   void explicit_terms(std::vector<double> (&out)[3]);
+  void mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const;
 
   GasSettings s_;
   std::vector<double> eps_;
