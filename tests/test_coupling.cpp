@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <numbers>
 
 #include "wetbed/cfd_dem.hpp"
@@ -195,16 +196,16 @@ std::vector<unsigned char> positions_bytes(const CfdDem& sim) {
   return out;
 }
 
-}  // namespace
-
-TEST(Restart, ContinuesBitwiseLikeAnUninterruptedRun) {
+// Runs 40 gas steps, and 20 then a checkpoint, rewritten by `rewrite`,
+// resumed for 20 more: the resumed run must end bitwise like the other.
+void expect_resume_continues_bitwise(const std::function<StateBlobs(const StateBlobs&)>& rewrite) {
   ParticleInit init;
   const CfdDemSettings s = small_fluidized(0.05, init);
   CfdDem reference(s, init);
   reference.step(40);
   CfdDem first(s, init);
   first.step(20);
-  const StateBlobs state = first.save_state();
+  const StateBlobs state = rewrite(first.save_state());
   CfdDem resumed(s, init);
   resumed.load_state(state);
   resumed.step(20);
@@ -214,36 +215,43 @@ TEST(Restart, ContinuesBitwiseLikeAnUninterruptedRun) {
   EXPECT_EQ(resumed.time(), reference.time());
 }
 
-// Checkpoints written before the coupling kept x_0 - v_0 dt as one array held
-// the start position x_0 and velocity v_0 separately; such a checkpoint
-// still resumes. With v_0 = 0 and x_0 = the stored offset the old items
-// describe the same state, so the run must continue bitwise; and a
-// checkpoint with neither form is refused, naming the missing item.
-TEST(Restart, ACheckpointWithTheOldStartItemsResumesTheSameRun) {
-  ParticleInit init;
-  const CfdDemSettings s = small_fluidized(0.05, init);
-  CfdDem reference(s, init);
-  reference.step(30);
-  CfdDem first(s, init);
-  first.step(15);
-  const StateBlobs state = first.save_state();
-  StateBlobs old_format, neither;
+// The state with dem/start_offset (c = x_0 - v_0 dt) left out and, unless
+// `drop_only`, written as the items of checkpoints from before it:
+// start_position = c and start_velocity = 0 describe the same c.
+StateBlobs without_start_offset(const StateBlobs& state, bool drop_only) {
+  StateBlobs out;
   for (const auto& [name, bytes] : state.items) {
     if (name != "dem/start_offset") {
-      old_format.items.emplace_back(name, bytes);
-      neither.items.emplace_back(name, bytes);
-      continue;
+      out.items.emplace_back(name, bytes);
+    } else if (!drop_only) {
+      out.items.emplace_back("dem/start_position", bytes);
+      out.items.emplace_back("dem/start_velocity", std::vector<unsigned char>(bytes.size(), 0));
     }
-    old_format.items.emplace_back("dem/start_position", bytes);
-    old_format.items.emplace_back("dem/start_velocity", std::vector<unsigned char>(bytes.size(), 0));
   }
-  ASSERT_EQ(old_format.items.size(), state.items.size() + 1) << "the state has no dem/start_offset item";
-  CfdDem resumed(s, init);
-  resumed.load_state(old_format);
-  resumed.step(15);
-  EXPECT_EQ(positions_bytes(resumed), positions_bytes(reference));
-  EXPECT_EQ(resumed.gas().pressure(), reference.gas().pressure());
+  return out;
+}
 
+}  // namespace
+
+TEST(Restart, ContinuesBitwiseLikeAnUninterruptedRun) {
+  expect_resume_continues_bitwise([](const StateBlobs& state) { return state; });
+}
+
+// Checkpoints from before the coupling kept c = x_0 - v_0 dt as one array
+// held x_0 and v_0 separately; such a checkpoint still resumes the same run,
+// and one with neither form is refused, naming the missing item.
+TEST(Restart, ACheckpointWithTheOldStartItemsResumesTheSameRun) {
+  expect_resume_continues_bitwise([](const StateBlobs& state) {
+    StateBlobs old_format = without_start_offset(state, /*drop_only=*/false);
+    EXPECT_EQ(old_format.items.size(), state.items.size() + 1) << "the state has no dem/start_offset item";
+    return old_format;
+  });
+
+  ParticleInit init;
+  const CfdDemSettings s = small_fluidized(0.05, init);
+  CfdDem first(s, init);
+  first.step(5);
+  const StateBlobs neither = without_start_offset(first.save_state(), /*drop_only=*/true);
   CfdDem refused(s, init);
   try {
     refused.load_state(neither);
