@@ -17,8 +17,8 @@ namespace wetbed {
 using detail::deterministic_sum;
 
 // GasCellState's ten doubles (velocity, velocity_change, pressure_gradient,
-// phi, in that order and unpadded) as 4 + 4 + 2 lanes for the gather.
-using CellLanes4 = double __attribute__((vector_size(32)));
+// phi, in that order and unpadded) as 8 + 2 lanes for the gather.
+using CellLanes8 = double __attribute__((vector_size(64)));
 using CellLanes2 = double __attribute__((vector_size(16)));
 static_assert(sizeof(GasCellState) == 10 * sizeof(double) && std::is_standard_layout_v<GasCellState>);
 static_assert(offsetof(GasCellState, velocity_change) == 3 * sizeof(double) &&
@@ -149,35 +149,35 @@ void CfdDem::deposit(GasExchange& ex) {
   const int64_t layer = int64_t{g.n[0]} * g.n[1];
   const int nz = g.n[2];
   const int layer_words = (nz + 63) / 64;
+  // Zero when first sized; the sums below clear what the scatter wrote.
   chunk_grid_.resize(static_cast<size_t>(kDepositChunks * cells));
   chunk_layers_.assign(static_cast<size_t>(kDepositChunks * layer_words), 0);
   const TrilinearKernel::Placer placer(g);
   // Particles are in the engine's cell order (z slowest), so a chunk touches
-  // only the z-layers of its slab: only those are cleared and summed.
+  // only the z-layers of its slab: only those are summed (and cleared).
 #pragma omp parallel for schedule(static, 1)
   for (int q = 0; q < kDepositChunks; ++q) {
     DepositCell* grid = chunk_grid_.data() + q * cells;
     uint64_t* touched = chunk_layers_.data() + q * layer_words;
     const int64_t begin = q * chunk, end = std::min(a.n, (q + 1) * chunk);
     // The kernel places, kept for the gather after the gas step (the
-    // positions do not change in between). The chunk's layers are marked in
-    // a bit set on this thread's stack and copied out once: a byte store may
-    // alias anything (the compiler would reload every invariant after it),
-    // and the chunks' shared marks, written per particle, made two threads
-    // fight over one cache line.
+    // positions do not change in between), and the chunk's z-layers marked
+    // for the sums; then the deposit. The chunk grids start at zero (the
+    // sums below clear them), so no clearing pass runs first. (One fused
+    // pass for places and deposit measured slower: 0.97 against 0.93 of the
+    // old coupling time.) The marks are a bit set on this thread's stack,
+    // copied out once: a byte store may alias anything (the compiler would
+    // reload every invariant after it), and the chunks' shared marks,
+    // written per particle, made two threads fight over one cache line.
     uint64_t marks[kMaxLayerWords] = {};
     TrilinearKernel::Place* const place = place_.data();
-    const Vec3* const position = a.position;
     for (int64_t i = begin; i < end; ++i) {
-      const TrilinearKernel::Place p = placer(position[i]);
+      const TrilinearKernel::Place p = placer(a.position[i]);
       const int lo_z = p.lo_z, hi_z = TrilinearKernel::hi_z(p);
       marks[lo_z >> 6] |= uint64_t{1} << (lo_z & 63);
       marks[hi_z >> 6] |= uint64_t{1} << (hi_z & 63);
       place[i] = p;
     }
-    std::copy(marks, marks + layer_words, touched);
-    for (int z = 0; z < nz; ++z)
-      if (layer_touched(q, z)) std::fill(grid + z * layer, grid + (z + 1) * layer, DepositCell{});
     for (int64_t i = begin; i < end; ++i) {
       const double kv = a.drag_coefficient[i] * inv_v;
       Vec3 v_avg = a.velocity[i];
@@ -190,30 +190,32 @@ void CfdDem::deposit(GasExchange& ex) {
         v_avg = (dx * inv_dt - a.velocity[i]) * inv_sub;
       }
       const Vec3 f = (a.drag_velocity[i] - v_avg) * kv;
-      TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) {
-        DepositCell& d = grid[c];
-        d.phi += w * phi_per_particle;
-        d.beta += w * kv;
-        d.force += f * w;
-      });
+      const DepositCell q_i = {phi_per_particle, kv, f.x, f.y, f.z, 0.0, 0.0, 0.0};
+      TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) { grid[c] += q_i * w; });
+    }
+    std::copy(marks, marks + layer_words, touched);
+  }
+  // The sums, in chunk order. Each chunk cell read is cleared in the same
+  // pass, while its line is in cache: the chunk grids are all zero again for
+  // the next deposit, which then writes into them without a clearing pass.
+#pragma omp parallel for schedule(static)
+  for (int z = 0; z < nz; ++z) {
+    DepositCell* touching[kDepositChunks];
+    int count = 0;
+    for (int q = 0; q < kDepositChunks; ++q)
+      if (layer_touched(q, z)) touching[count++] = chunk_grid_.data() + q * cells + z * layer;
+    for (int64_t in_layer = 0; in_layer < layer; ++in_layer) {
+      DepositCell sum = {};
+      for (int k = 0; k < count; ++k) {
+        sum += touching[k][in_layer];
+        touching[k][in_layer] = DepositCell{};
+      }
+      const int64_t c = z * layer + in_layer;
+      ex.phi[c] = sum[0];
+      ex.beta[c] = sum[1];
+      ex.force[c] = Vec3{sum[2], sum[3], sum[4]};
     }
   }
-#pragma omp parallel for schedule(static) collapse(2)
-  for (int z = 0; z < nz; ++z)
-    for (int64_t in_layer = 0; in_layer < layer; ++in_layer) {
-      const int64_t c = z * layer + in_layer;
-      DepositCell sum;
-      for (int q = 0; q < kDepositChunks; ++q) {
-        if (!layer_touched(q, z)) continue;
-        const DepositCell& d = chunk_grid_[q * cells + c];
-        sum.phi += d.phi;
-        sum.beta += d.beta;
-        sum.force += d.force;
-      }
-      ex.phi[c] = sum.phi;
-      ex.beta[c] = sum.beta;
-      ex.force[c] = sum.force;
-    }
 }
 
 void CfdDem::kick_and_update_drag(bool kick) {
@@ -231,7 +233,10 @@ void CfdDem::kick_and_update_drag(bool kick) {
 // correction), then the drag coefficient and gas velocity of the next one.
 // Two passes: the kernel gather (irregular memory access), then |u - v| and
 // the drag law alone over contiguous arrays, which the compiler vectorizes
-// (the law has no branches and no libm calls, wetbed/fast_math.hpp).
+// (the law has no branches and no libm calls, wetbed/fast_math.hpp). Cutting
+// the passes into L1-sized blocks of particles, so that the scratch arrays
+// never reach memory, measured no faster (0.94 against 0.93 of the old
+// coupling time in alternating runs).
 template <class Drag, bool Corrected>
 void CfdDem::update_drag_coefficients(bool kick) {
   const CouplingArrays a = dem_->coupling_arrays();
@@ -254,31 +259,36 @@ void CfdDem::update_drag_coefficients(bool kick) {
   {
 #pragma omp for schedule(static)
     for (int64_t i = 0; i < a.n; ++i) {
-      // The record's ten doubles in three short vectors: per corner three
-      // vector multiply-adds instead of ten scalar ones, each lane the same
-      // fused w * value + sum as before, in the same corner order.
-      CellLanes4 s0{}, s1{};
-      CellLanes2 s2{};
+      // The record's ten doubles in two vectors: per corner two vector
+      // multiply-adds instead of ten scalar ones, each lane the same fused
+      // w * value + sum, in the same corner order.
+      CellLanes8 s0{};
+      CellLanes2 s1{};
       TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) {
-        CellLanes4 v0, v1;
-        CellLanes2 v2;
+        CellLanes8 v0;
+        CellLanes2 v1;
         std::memcpy(&v0, &cells[c].velocity, sizeof v0);
-        std::memcpy(&v1, &cells[c].velocity_change.y, sizeof v1);
-        std::memcpy(&v2, &cells[c].pressure_gradient.z, sizeof v2);
+        std::memcpy(&v1, &cells[c].pressure_gradient.z, sizeof v1);
         s0 += v0 * w;
         s1 += v1 * w;
-        s2 += v2 * w;
       });
-      const Vec3 u{s0[0], s0[1], s0[2]}, du{s0[3], s1[0], s1[1]}, gradp{s1[2], s1[3], s2[0]};
-      const double phi = s2[1];
-      if (kick && !held) a.velocity[i] += (du * a.drag_coefficient[i] - gradp * vp_) * (dt * inv_m);
+      const Vec3 u{s0[0], s0[1], s0[2]}, du{s0[3], s0[4], s0[5]}, gradp{s0[6], s0[7], s1[0]};
+      const double phi = s1[1];
+      // The new velocity stays in registers: read back from a.velocity after
+      // the store (the arrays may alias, as far as the compiler knows), its
+      // upper half waited on the store buffer in every iteration.
+      Vec3 v = a.velocity[i];
+      if (kick && !held) {
+        v += (du * a.drag_coefficient[i] - gradp * vp_) * (dt * inv_m);
+        a.velocity[i] = v;
+      }
       phi_at[i] = sees_phi ? phi : 0.0;
-      const Vec3 slip = u - a.velocity[i];
+      const Vec3 slip = u - v;
       slip_x[i] = slip.x;
       slip_y[i] = slip.y;
       slip_z[i] = slip.z;
       a.drag_velocity[i] = u;
-      a.start_offset[i] = a.position[i] - a.velocity[i] * dt_particle;
+      a.start_offset[i] = a.position[i] - v * dt_particle;
     }
     // The same static partition as above, so no thread waits for another's particles.
     double* const K = a.drag_coefficient;

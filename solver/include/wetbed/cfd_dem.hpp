@@ -113,13 +113,13 @@ class CfdDem {
   // Per particle: the kernel place, from the deposit to the next gather.
   std::vector<TrilinearKernel::Place> place_;
   // Per particle, between the gather and the drag-law passes of a gas step:
-  // interpolated phi and slip speed |u - v| (m/s).
-  std::vector<double> phi_at_, slip_at_[3];  // per particle: phi and u - v at its place, for the drag law
+  // interpolated phi and u - v (m/s) at its place.
+  std::vector<double> phi_at_, slip_at_[3];
   // Deposition scratch.
-  struct DepositCell {
-    double phi = 0.0, beta = 0.0;
-    Vec3 force;
-  };
+  // Per cell: phi, beta, force x, y, z and three zero lanes, one aligned
+  // 64-byte vector: a corner's deposit is one vector multiply-add into one
+  // cache line instead of five scalar ones into a record straddling two.
+  using DepositCell = double __attribute__((vector_size(64)));
   static constexpr int kDepositChunks = 8;
   std::vector<DepositCell> chunk_grid_;
   std::vector<uint64_t> chunk_layers_;  // per chunk, a bit set of the z-layers touched this step
