@@ -372,3 +372,70 @@ TEST(FluidizedRun, SummaryAndTimeSeriesAreFiniteAndSensible) {
   EXPECT_GT(r.summary.number("Z_final"), 0.0);  // wet: bridges formed
   EXPECT_EQ(r.summary.text_or("physics_variant", ""), "wet-clbv-mikami-coupled");
 }
+
+namespace {
+
+void expect_block_places_match_the_one_point_placer(const GasGrid& g) {
+  SCOPED_TRACE("grid " + std::to_string(g.n[0]) + "x" + std::to_string(g.n[1]) + "x" + std::to_string(g.n[2]));
+  const TrilinearKernel::Placer placer(g);
+  const Vec3 box = g.box();
+  std::vector<Vec3> x;
+  uint64_t state = 12345;
+  const auto uniform = [&] {  // a small LCG: the test needs no library generator
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    return static_cast<double>(state >> 11) * 0x1.0p-53;
+  };
+  for (int i = 0; i < 1000; ++i) x.push_back({uniform() * box.x, uniform() * box.y, uniform() * box.z});
+  // Exactly at cell centres, just below them (s rounds up to an integer),
+  // on the box faces, and far outside (more than one periodic shift).
+  for (int k = 0; k < 5; ++k) {
+    const double c = (k + 0.5) * g.h;
+    x.push_back({c, c, c});
+    x.push_back({std::nextafter(c, 0.0), std::nextafter(c, 0.0), c});
+  }
+  // Points a few ulp below the first cell centre, where s - floor(s) is a
+  // hair below 1 (or, without a fused s = x / h - 0.5, rounds to 1 and the
+  // placer moves the point up onto the centre).
+  double below = 0.5 * g.h;
+  for (int k = 0; k < 16; ++k) {
+    below = std::nextafter(below, 0.0);
+    x.push_back({below, below, below});
+  }
+  // Just past the upper faces: one periodic shift down.
+  x.push_back({box.x + 0.1 * g.h, box.y + 0.3 * g.h, box.z + 0.49 * g.h});
+  x.push_back({0.0, 0.0, 0.0});
+  x.push_back({std::nextafter(box.x, 0.0), std::nextafter(box.y, 0.0), std::nextafter(box.z, 0.0)});
+  x.push_back({-2.3 * box.x, 3.7 * box.y, 0.5 * box.z});
+  for (int i = 0; i < 70; ++i) x.push_back({uniform() * box.x, uniform() * box.y, uniform() * box.z});
+  std::vector<TrilinearKernel::Place> block(x.size());
+  TrilinearKernel::place_all(placer, x.data(), static_cast<int64_t>(x.size()), block.data());
+  for (size_t i = 0; i < x.size(); ++i) {
+    const TrilinearKernel::Place one = placer(x[i]);
+    EXPECT_EQ(0, std::memcmp(one.frac, block[i].frac, sizeof one.frac)) << "point " << i;
+    EXPECT_EQ(one.lo_cell, block[i].lo_cell) << "point " << i;
+    EXPECT_EQ(one.lo_z, block[i].lo_z) << "point " << i;
+    EXPECT_EQ(one.wraps, block[i].wraps) << "point " << i;
+    for (int d = 0; d < 3; ++d) {
+      EXPECT_GE(block[i].frac[d], 0.0);
+      EXPECT_LT(block[i].frac[d], 1.0);
+    }
+  }
+  // A point at a cell centre sits on that cell with zero fractions.
+  const double c = 2.5 * g.h;
+  const TrilinearKernel::Place p = placer({c, c, c});
+  EXPECT_EQ(p.lo_cell, g.index(g.n[0] > 2 ? 2 : 0, 2, 2));
+  EXPECT_EQ(p.frac[1], 0.0);
+}
+
+}  // namespace
+
+TEST(TrilinearKernel, BlockPlacesMatchTheOnePointPlacerBitForBit) {
+  GasGrid g;
+  g.n[0] = 6;
+  g.n[1] = 24;
+  g.n[2] = 6;
+  g.h = 4.45e-4;
+  expect_block_places_match_the_one_point_placer(g);
+  g.n[0] = 1;  // a one-cell axis wraps onto itself
+  expect_block_places_match_the_one_point_placer(g);
+}

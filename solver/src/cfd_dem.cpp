@@ -171,12 +171,11 @@ void CfdDem::deposit(GasExchange& ex) {
     // written per particle, made two threads fight over one cache line.
     uint64_t marks[kMaxLayerWords] = {};
     TrilinearKernel::Place* const place = place_.data();
+    TrilinearKernel::place_all(placer, a.position + begin, std::max<int64_t>(0, end - begin), place + begin);
     for (int64_t i = begin; i < end; ++i) {
-      const TrilinearKernel::Place p = placer(a.position[i]);
-      const int lo_z = p.lo_z, hi_z = TrilinearKernel::hi_z(p);
+      const int lo_z = place[i].lo_z, hi_z = TrilinearKernel::hi_z(place[i]);
       marks[lo_z >> 6] |= uint64_t{1} << (lo_z & 63);
       marks[hi_z >> 6] |= uint64_t{1} << (hi_z & 63);
-      place[i] = p;
     }
     for (int64_t i = begin; i < end; ++i) {
       const double kv = a.drag_coefficient[i] * inv_v;

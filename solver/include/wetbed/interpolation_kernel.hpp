@@ -4,6 +4,7 @@
 // trilinear weights between cell centres, periodic. Using the same weights
 // both ways makes the exchange momentum-consistent: what a particle receives
 // is exactly what the cells give.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 
@@ -68,6 +69,54 @@ struct TrilinearKernel {
       return p;
     }
   };
+
+  // The places of n points, out[i] = Placer(g)(x[i]) bit for bit, in
+  // blocks: the fractions and cell indices in a branch-free loop over short
+  // arrays, which the compiler vectorizes (the one-point placer has a branch
+  // for far-out points and mixed-type stores, and runs scalar), then the
+  // places packed. Points that need more than one periodic shift go through
+  // the one-point placer.
+  static void place_all(const Placer& placer, const Vec3* x, int64_t n, Place* out) {
+    constexpr int64_t kBlock = 64;
+    for (int64_t begin = 0; begin < n; begin += kBlock) {
+      const int64_t count = std::min(kBlock, n - begin);
+      const Vec3* const xb = x + begin;
+      double frac[3][kBlock];
+      int lo[3][kBlock];
+      int far = 0;
+#pragma omp simd reduction(| : far)
+      for (int64_t j = 0; j < count; ++j) {
+#pragma GCC unroll 3
+        for (int d = 0; d < 3; ++d) {
+          const double s = xb[j][d] * placer.inv_h - 0.5;
+          const double f = std::floor(s);
+          int i = static_cast<int>(f);
+          double fr = s - f;
+          const bool up = fr >= 1.0;
+          fr = up ? 0.0 : fr;
+          i += up;
+          i = i < 0 ? i + placer.n[d] : i;
+          i = i >= placer.n[d] ? i - placer.n[d] : i;
+          far |= (i < 0) | (i >= placer.n[d]);
+          frac[d][j] = fr;
+          lo[d][j] = i;
+        }
+      }
+      for (int64_t j = 0; j < count; ++j) {
+        Place& p = out[begin + j];
+        unsigned wraps = 0;
+        for (int d = 0; d < 3; ++d) {
+          p.frac[d] = frac[d][j];
+          wraps |= static_cast<unsigned>(lo[d][j] + 1 == placer.n[d]) << d;
+        }
+        p.lo_cell = static_cast<int32_t>(lo[2][j] * placer.nxy + lo[1][j] * placer.nx + lo[0][j]);
+        p.lo_z = static_cast<uint16_t>(lo[2][j]);
+        p.wraps = static_cast<uint16_t>(wraps);
+      }
+      if (far) [[unlikely]]
+        for (int64_t j = 0; j < count; ++j) out[begin + j] = placer(xb[j]);
+    }
+  }
 
   static Place place(const Vec3& x, const GasGrid& g) { return Placer(g)(x); }
 
