@@ -22,6 +22,9 @@ constexpr double kUlp = 2.220446049250313e-16;
 [[gnu::noinline]] double scalar_exp(double x) { return fast::exp(x); }
 [[gnu::noinline]] double scalar_log(double x) { return fast::log(x); }
 [[gnu::noinline]] double scalar_F(double phi, double re) { return BeetstraDrag::F(phi, re); }
+[[gnu::noinline]] double scalar_wen_yu(double phi, double slip, double dp, GasProperties gas) {
+  return WenYuDrag::coefficient(phi, slip, dp, gas);
+}
 
 }  // namespace
 
@@ -78,4 +81,39 @@ TEST(FastMath, AVectorLoopGivesTheBitsOfScalarCalls) {
   }
   const double e5 = 1.0 - phi[5];
   EXPECT_EQ(f[5], 10.0 * phi[5] / (e5 * e5) + e5 * e5 * (1.0 + 1.5 * std::sqrt(phi[5])));
+}
+
+TEST(FastMath, TheWenYuLawInAVectorLoopGivesTheBitsOfScalarCalls) {
+  // Both regimes (Re below and above 1000) and the Re floor (slip 0).
+  const int n = 1003;
+  const GasProperties gas;
+  const double dp = 1.45e-4;
+  std::vector<double> phi(n), slip(n), k(n);
+  std::mt19937_64 rng(11);
+  for (int i = 0; i < n; ++i) {
+    phi[i] = std::uniform_real_distribution<double>(0.0, 0.6)(rng);
+    slip[i] = std::exp(std::uniform_real_distribution<double>(-20.0, 6.0)(rng));  // Re up to ~5e3
+  }
+  slip[7] = 0.0;
+#pragma omp simd
+  for (int i = 0; i < n; ++i) k[i] = WenYuDrag::coefficient(phi[i], slip[i], dp, gas);
+  int newton = 0;
+  for (int i = 0; i < n; ++i) {
+    EXPECT_EQ(k[i], scalar_wen_yu(phi[i], slip[i], dp, gas)) << i;
+    newton += WenYuDrag::reynolds(phi[i], slip[i], dp, gas) >= 1000.0;
+  }
+  EXPECT_GT(newton, 10);  // the Newton regime was exercised
+  EXPECT_GT(k[7], 0.0);   // the Stokes limit stays finite at zero slip
+  EXPECT_TRUE(std::isfinite(k[7]));
+}
+
+TEST(FastMath, FloorAtAndSelectAreMaxAndConditional) {
+  EXPECT_EQ(fast::floor_at(0.0, 1e-12), 1e-12);
+  EXPECT_EQ(fast::floor_at(5e-13, 1e-12), 1e-12);
+  EXPECT_EQ(fast::floor_at(3.5, 1e-12), 3.5);
+  EXPECT_EQ(fast::floor_at(1e-12, 1e-12), 1e-12);
+  EXPECT_EQ(fast::floor_at(std::nextafter(1e-12, 1.0), 1e-12), std::nextafter(1e-12, 1.0));
+  EXPECT_EQ(fast::select(true, 1.5, -2.0), 1.5);
+  EXPECT_EQ(fast::select(false, 1.5, -2.0), -2.0);
+  EXPECT_TRUE(std::signbit(fast::select(false, 0.0, -0.0)));
 }

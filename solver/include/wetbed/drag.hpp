@@ -29,7 +29,7 @@ struct BeetstraDrag {
     const double stokes = 10.0 * phi / (e * e) + e * e * (1.0 + 1.5 * std::sqrt(phi));
     // The powers through one log and two exps:
     // Re^-0.343 and 10^(3 phi) Re^(-(1 + 4 phi)/2) = exp(3 phi ln 10 - (1 + 4 phi)/2 ln Re).
-    const double re = Re > 1e-12 ? Re : 1e-12;
+    const double re = fast::floor_at(Re, 1e-12);  // Re >= 0: a slip speed is a norm
     const double ln_re = fast::log(re);
     const double re_pow = fast::exp(-0.343 * ln_re);
     const double denominator_term = fast::exp(3.0 * phi * std::numbers::ln10 - 0.5 * (1.0 + 4.0 * phi) * ln_re);
@@ -62,8 +62,11 @@ struct WenYuDrag {
   [[gnu::always_inline]] static double coefficient(double phi, double slip_speed, double dp, const GasProperties& gas) {
     const double eps = 1.0 - phi;
     const double Re = reynolds(phi, slip_speed, dp, gas);
-    const double cd_times_slip = Re < 1000.0 ? 24.0 * gas.mu_g / (eps * gas.rho_g * dp) * (1.0 + 0.15 * fast::pow(Re > 1e-300 ? Re : 1e-300, 0.687))
-                                             : 0.44 * slip_speed;
+    // Both regimes evaluated, one selected (fast::select, fast::floor_at):
+    // written with ?:, GCC made branches of them and the drag loop ran scalar.
+    const double viscous = 24.0 * gas.mu_g / (eps * gas.rho_g * dp) * (1.0 + 0.15 * fast::pow(fast::floor_at(Re, 1e-300), 0.687));
+    const double newton = 0.44 * slip_speed;
+    const double cd_times_slip = fast::select(Re < 1000.0, viscous, newton);
     const double vp = std::numbers::pi / 6.0 * dp * dp * dp;
     return vp * 0.75 * cd_times_slip * gas.rho_g * eps * fast::pow(eps, -2.65) / dp;
   }

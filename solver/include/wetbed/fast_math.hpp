@@ -8,6 +8,7 @@
 // is an explicit std::fma, so a lane of a vector loop and its scalar
 // remainder compute the same bits: results do not depend on how the
 // particles fall into vectors, hence not on the thread count.
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -78,5 +79,20 @@ namespace wetbed::fast {
 
 // x^y = e^(y ln x) for x > 0.
 [[gnu::always_inline]] inline double pow(double x, double y) { return fast::exp(y * fast::log(x)); }
+
+// max(x, floor) for x >= +0 and floor > 0, as an integer max on the bits
+// (non-negative doubles order like their bits). Written as a floating-point
+// select, GCC split a loop body on it (to fold functions of the constant
+// floor), and a split body holding divisions is no longer vectorized.
+[[gnu::always_inline]] inline double floor_at(double x, double floor) {
+  return std::bit_cast<double>(std::max(std::bit_cast<uint64_t>(x), std::bit_cast<uint64_t>(floor)));
+}
+
+// c ? a : b with both a and b computed, as bit masks: GCC sinks the work of
+// an arm used only by a ?: into a branch, which keeps the loop scalar.
+[[gnu::always_inline]] inline double select(bool c, double a, double b) {
+  const uint64_t mask = -static_cast<uint64_t>(c);
+  return std::bit_cast<double>((std::bit_cast<uint64_t>(a) & mask) | (std::bit_cast<uint64_t>(b) & ~mask));
+}
 
 }  // namespace wetbed::fast
