@@ -35,38 +35,53 @@ struct TrilinearKernel {
     explicit Placer(const GasGrid& g)
         : inv_h(1.0 / g.h), n{g.n[0], g.n[1], g.n[2]}, nx(g.n[0]), nxy(int64_t{g.n[0]} * g.n[1]) {}
 
-    [[gnu::always_inline]] Place operator()(const Vec3& x) const {
+    // Along axis d: the lower cell index after at most one periodic shift,
+    // and the fraction towards the upper one. The index is still outside
+    // [0, n) only for a point more than a shift outside the box.
+    [[gnu::always_inline]] int near_lower(double coord, int d, double& frac) const {
+      const double s = coord * inv_h - 0.5;
+      const double f = std::floor(s);
+      int i = static_cast<int>(f);
+      frac = s - f;
+      // s just below an integer rounds up; selects, not branches, so that
+      // the placement loop over particles has no unpredictable jumps.
+      const bool up = frac >= 1.0;
+      frac = up ? 0.0 : frac;
+      i += up;
+      // A point in the box (the engine wraps positions every step) needs
+      // at most one shift (i = -1 below the first cell centre).
+      i = i < 0 ? i + n[d] : i;
+      return i >= n[d] ? i - n[d] : i;
+    }
+
+    // The place of lower indices in [0, n) and their fractions.
+    [[gnu::always_inline]] Place pack(const int lo[3], const double frac[3]) const {
       Place p;
-      int lo[3];
       unsigned wraps = 0;
       for (int d = 0; d < 3; ++d) {
-        const double s = x[d] * inv_h - 0.5;
-        const double f = std::floor(s);
-        int i = static_cast<int>(f);
-        double frac = s - f;
-        // s just below an integer rounds up; selects, not branches, so that
-        // the placement loop over particles has no unpredictable jumps.
-        const bool up = frac >= 1.0;
-        frac = up ? 0.0 : frac;
-        i += up;
-        // A point in the box (the engine wraps positions every step) needs
-        // at most one shift (i = -1 below the first cell centre). The
-        // integer division is kept for points given from further out; for
-        // every point it would cost more than the whole place.
-        i = i < 0 ? i + n[d] : i;
-        i = i >= n[d] ? i - n[d] : i;
-        if (i < 0 || i >= n[d]) [[unlikely]] {
-          i %= n[d];
-          if (i < 0) i += n[d];
-        }
-        lo[d] = i;
-        wraps |= static_cast<unsigned>(i + 1 == n[d]) << d;
-        p.frac[d] = frac;
+        wraps |= static_cast<unsigned>(lo[d] + 1 == n[d]) << d;
+        p.frac[d] = frac[d];
       }
       p.lo_cell = static_cast<int32_t>(lo[2] * nxy + lo[1] * nx + lo[0]);
       p.lo_z = static_cast<uint16_t>(lo[2]);
       p.wraps = static_cast<uint16_t>(wraps);
       return p;
+    }
+
+    [[gnu::always_inline]] Place operator()(const Vec3& x) const {
+      int lo[3];
+      double frac[3];
+      for (int d = 0; d < 3; ++d) {
+        int i = near_lower(x[d], d, frac[d]);
+        // The integer division is kept for points given from further out;
+        // for every point it would cost more than the whole place.
+        if (i < 0 || i >= n[d]) [[unlikely]] {
+          i %= n[d];
+          if (i < 0) i += n[d];
+        }
+        lo[d] = i;
+      }
+      return pack(lo, frac);
     }
   };
 
@@ -88,30 +103,15 @@ struct TrilinearKernel {
       for (int64_t j = 0; j < count; ++j) {
 #pragma GCC unroll 3
         for (int d = 0; d < 3; ++d) {
-          const double s = xb[j][d] * placer.inv_h - 0.5;
-          const double f = std::floor(s);
-          int i = static_cast<int>(f);
-          double fr = s - f;
-          const bool up = fr >= 1.0;
-          fr = up ? 0.0 : fr;
-          i += up;
-          i = i < 0 ? i + placer.n[d] : i;
-          i = i >= placer.n[d] ? i - placer.n[d] : i;
+          const int i = placer.near_lower(xb[j][d], d, frac[d][j]);
           far |= (i < 0) | (i >= placer.n[d]);
-          frac[d][j] = fr;
           lo[d][j] = i;
         }
       }
       for (int64_t j = 0; j < count; ++j) {
-        Place& p = out[begin + j];
-        unsigned wraps = 0;
-        for (int d = 0; d < 3; ++d) {
-          p.frac[d] = frac[d][j];
-          wraps |= static_cast<unsigned>(lo[d][j] + 1 == placer.n[d]) << d;
-        }
-        p.lo_cell = static_cast<int32_t>(lo[2][j] * placer.nxy + lo[1][j] * placer.nx + lo[0][j]);
-        p.lo_z = static_cast<uint16_t>(lo[2][j]);
-        p.wraps = static_cast<uint16_t>(wraps);
+        const int lo_j[3] = {lo[0][j], lo[1][j], lo[2][j]};
+        const double frac_j[3] = {frac[0][j], frac[1][j], frac[2][j]};
+        out[begin + j] = placer.pack(lo_j, frac_j);
       }
       if (far) [[unlikely]]
         for (int64_t j = 0; j < count; ++j) out[begin + j] = placer(xb[j]);
