@@ -1109,7 +1109,7 @@ int bench_accuracy(const std::vector<std::string>& args) {
     std::vector<std::string> ok, bad;
     for (const Row& r : rows) {
       if (r.scene != sc.label || r.axis == "reference" || (r.axis == "sem_tol" && !r.reached)) continue;
-      const std::string item = r.name + " (" + fmt("%.2f", r.speedup) + "x cheaper, error " + fmt("%+.4f", r.error) +
+      const std::string item = r.name + " (" + wetbed_bench::relative_cost(r.speedup) + ", error " + fmt("%+.4f", r.error) +
                                (r.steady ? "" : ", not steady") + ")";
       (r.within ? ok : bad).push_back(item);
     }

@@ -4,6 +4,7 @@
 #include <omp.h>
 
 #include <cstdint>
+#include <cstdio>
 #include <iostream>
 #include <stdexcept>
 #include <string>
@@ -15,6 +16,16 @@ namespace wetbed_bench {
 
 // The whole usage text (bench/main.cpp), printed by --help in any mode.
 const char* usage();
+
+// A cost ratio in words: "1.46x cheaper" for a setting that costs 1/1.46 of
+// the reference, "1.39x dearer" for one that costs 1.39 times as much (a
+// speedup of 0.72 is not "0.72x cheaper").
+inline std::string relative_cost(double speedup) {
+  char b[64];
+  if (speedup >= 1.0 || !(speedup > 0.0)) std::snprintf(b, sizeof b, "%.2fx cheaper", speedup);
+  else std::snprintf(b, sizeof b, "%.2fx dearer", 1.0 / speedup);
+  return b;
+}
 
 inline double arg_double(const std::string& flag, const std::string& v) {
   try {

@@ -18,6 +18,8 @@
 #include <string>
 #include <vector>
 
+#include "../bench/bench_common.hpp"
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -207,6 +209,15 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
   EXPECT_NE(md.find("| fluidized | 2379 | 864 |"), std::string::npos) << md;  // 6 x 24 x 6 cells of 3.07 dp
   // Filtering off takes no samples.
   EXPECT_NE(md.find("| off (filter_cells empty) | 0 |"), std::string::npos) << md;
+}
+
+// The report's lists say what a setting costs against the reference in
+// words; a setting dearer than the reference must not read "0.72x cheaper".
+TEST(BenchAccuracy, RelativeCostSaysCheaperOrDearer) {
+  EXPECT_EQ(wetbed_bench::relative_cost(1.46), "1.46x cheaper");
+  EXPECT_EQ(wetbed_bench::relative_cost(1.0), "1.00x cheaper");
+  EXPECT_EQ(wetbed_bench::relative_cost(0.72), "1.39x dearer");
+  EXPECT_EQ(wetbed_bench::relative_cost(0.5), "2.00x dearer");
 }
 
 TEST(BenchAccuracy, RefusesWithoutGnuplotBeforeRunning) {
