@@ -153,6 +153,49 @@ TEST(GasContinuity, HeldToThePressureToleranceEveryStep) {
   // Direct check of the discrete equation at one cell of the last step.
 }
 
+// A velocity that is not finite stops the step with an error that names the
+// quantity, a cell and the step (the solver finds it from the continuity
+// residual's sum, then scans the cells), whether it came in through the
+// state or through the particles' exchange.
+TEST(GasNaN, ANonFiniteVelocityOrExchangeStopsTheStepNamingCellAndStep) {
+  GasSettings s;
+  s.grid.n[0] = 6;
+  s.grid.n[1] = 8;
+  s.grid.n[2] = 5;
+  s.grid.h = 1e-4;
+  const int64_t n = s.grid.cells();
+  GasExchange ex;
+  ex.resize(n);
+  std::fill(ex.phi.begin(), ex.phi.end(), 0.2);
+  const auto message_of_step = [&](GasSolver& gas, const GasExchange& e) -> std::string {
+    try {
+      gas.step(e);
+    } catch (const SolverError& err) {
+      return err.what();
+    }
+    return "no error";
+  };
+  {
+    GasSolver gas(s, std::vector<double>(n, 0.2), Vec3{0.0, 0.1, 0.0});
+    EXPECT_EQ(message_of_step(gas, ex), "no error");
+    std::vector<double> u = gas.face_velocity(2);
+    u[s.grid.index(2, 3, 4)] = std::nan("");
+    gas.set_face_velocity(2, u);
+    const std::string m = message_of_step(gas, ex);
+    EXPECT_NE(m.find("non-finite gas velocity"), std::string::npos) << m;
+    EXPECT_NE(m.find("in cell ("), std::string::npos) << m;
+    EXPECT_NE(m.find("at gas step 2"), std::string::npos) << m;
+  }
+  {
+    GasSolver gas(s, std::vector<double>(n, 0.2), Vec3{});
+    GasExchange bad = ex;
+    bad.force[s.grid.index(5, 7, 0)].y = INFINITY;
+    const std::string m = message_of_step(gas, bad);
+    EXPECT_NE(m.find("non-finite gas"), std::string::npos) << m;
+    EXPECT_NE(m.find("at gas step 1"), std::string::npos) << m;
+  }
+}
+
 TEST(GasContinuity, UniformVoidFractionGivesADivergenceFreeField) {
   GasSettings s;
   s.grid.n[0] = 6;

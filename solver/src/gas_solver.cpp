@@ -471,6 +471,7 @@ GasSolver::~GasSolver() = default;
 void GasSolver::set_face_velocity(int d, const std::vector<double>& u) {
   if (u.size() != u_[d].size()) throw SolverError("face velocity field has the wrong size");
   u_[d] = u;
+  fluxes_current_ = false;
   refresh_cell_state(/*keep_change=*/true);
 }
 
@@ -483,12 +484,13 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
   const double rho = s_.rho_g, mu = s_.mu_g;
   const double* const eps = eps_.data();
   const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
-  // Face mass flux per rho, M_e = eps_f u_e, and the cell divergence of u.
+  // Face mass flux per rho, M_e = eps_f u_e, and the cell divergence of u:
+  // left by the last step's closing pass (close_step), else made here.
   for (auto& m : mass_) m.resize(static_cast<size_t>(n));
   div_.resize(static_cast<size_t>(n));
   double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
   double* const div = div_.data();
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+  if (!fluxes_current_) for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     double s = 0.0;
 #pragma GCC unroll 3
     for (int e = 0; e < 3; ++e) {
@@ -497,6 +499,7 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
     }
     div[c] = s * inv_h;
   });
+  fluxes_current_ = false;  // out[] and the step's projection change u next
   double* const o[3] = {out[0].data(), out[1].data(), out[2].data()};
   // The axes are compile-time constants (for_each_axis), so the body has no
   // inner loops or tests left and the row interior vectorizes; with runtime
@@ -690,8 +693,8 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     }
   });
   // The same imbalance of the projected field, then its squares summed.
-  double* const res = div_.data();  // the explicit terms' scratch, free again
-  mass_imbalance(u_, res);
+  close_step();
+  const double* const res = residual_.data();
   const double r2 = deterministic_sum<double>(n, [&](int64_t c) {
     const double r = res[c] - b_mean;
     return r * r;
@@ -702,11 +705,11 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   for (int d = 0; d < 3; ++d) explicit_prev_[d].swap(explicit_now_[d]);
   have_prev_ = true;
   ++steps_;
-  int bad = 0;
-#pragma omp parallel for schedule(static) reduction(| : bad)
-  for (int64_t c = 0; c < n; ++c)
-    bad |= !std::isfinite(u_[0][c]) || !std::isfinite(u_[1][c]) || !std::isfinite(u_[2][c]) || !std::isfinite(p_[c]);
-  if (bad) {
+  // A velocity that is not finite makes its cell's residual not finite (it
+  // enters with a factor eps_f >= 1 - phi_max), and so does a pressure, through
+  // the projection; the sum then is not finite either, so the cells are only
+  // scanned when it is not (an overflow of the squares alone finds none).
+  if (!std::isfinite(r2)) {
     for (int64_t c = 0; c < n; ++c) {
       for (int d = 0; d < 3; ++d)
         if (!std::isfinite(u_[d][c]))
@@ -735,6 +738,38 @@ void GasSolver::mass_imbalance(const std::vector<double> (&velocity)[3], double*
     }
     out[c] = s + (eps_new_[c] - eps_[c]) / dt;
   });
+}
+
+// One pass over the projected field, before eps_new_ becomes eps_: the
+// continuity residual (mass_imbalance of u, into residual_) and the next
+// step's face mass fluxes and velocity divergence (explicit_terms' first
+// pass: the same expressions, so bit for bit what that pass would give).
+void GasSolver::close_step() {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  const double inv_h = 1.0 / g.h, dt = s_.dt;
+  residual_.resize(static_cast<size_t>(n));
+  double* const res = residual_.data();
+  const double* const eps_new = eps_new_.data();
+  const double* const eps_old = eps_.data();
+  const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
+  double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
+  double* const div = div_.data();
+  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    double imbalance = 0.0, divergence = 0.0;
+#pragma GCC unroll 3
+    for (int d = 0; d < 3; ++d) {
+      const int64_t cp = c + nb.hi[d];
+      const double flux_hi = 0.5 * (eps_new[cp] + eps_new[c]) * u[d][cp];
+      const double flux_lo = 0.5 * (eps_new[c] + eps_new[c + nb.lo[d]]) * u[d][c];
+      imbalance += (flux_hi - flux_lo) * inv_h;
+      mass[d][c] = flux_lo;
+      divergence += u[d][cp] - u[d][c];
+    }
+    res[c] = imbalance + (eps_new[c] - eps_old[c]) / dt;
+    div[c] = divergence * inv_h;
+  });
+  fluxes_current_ = true;
 }
 
 // keep_change: leave velocity_change as it is (a field set from outside is
@@ -810,6 +845,7 @@ void GasSolver::load_state(const StateBlobs& b) {
   }
   b.get("p", p_);
   b.get("cells", cells_);
+  fluxes_current_ = false;
   have_prev_ = b.get_value<int>("have_prev") != 0;
   steps_ = b.get_value<int64_t>("steps");
 }

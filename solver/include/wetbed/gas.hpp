@@ -120,6 +120,7 @@ class GasSolver {
   void refresh_cell_state(bool keep_change);
   void explicit_terms(std::vector<double> (&out)[3]);
   void mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const;
+  void close_step();
 
   GasSettings s_;
   std::vector<double> eps_;
@@ -132,7 +133,8 @@ class GasSolver {
   std::vector<int32_t> plus_[3], minus_[3];  // periodic neighbours along each axis
   std::unique_ptr<Pressure> pressure_;
   // scratch
-  std::vector<double> eps_new_, explicit_now_[3], ustar_[3], coef_[3], mass_[3], div_;
+  std::vector<double> eps_new_, explicit_now_[3], ustar_[3], coef_[3], mass_[3], div_, residual_;
+  bool fluxes_current_ = false;  // mass_ and div_ are those of eps_ and u_ (close_step)
 };
 
 // The pressure preconditioner's FFTs (gas_solver.cpp). Their plans come from
