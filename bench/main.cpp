@@ -14,6 +14,7 @@
 
 #include "bench_common.hpp"
 #include "wetbed/cfd_dem.hpp"
+#include "wetbed/checkpoint.hpp"
 #include "wetbed/errors.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/scene.hpp"
@@ -39,13 +40,19 @@ dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
   wetbed-bench fluidized --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
                    [--warmup N] [--seed S] [--preconditioner spectral|ic|diagonal]
                    [--no-dem-only]
+  wetbed-bench fluidized --from CHECKPOINT [--steps N] [--threads T] [--warmup N]
+                   [--preconditioner ...] [--no-dem-only]
 
 fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       values, dry unless Bo > 0), started as a run starts: particles at rest,
       gas at the homogeneous slip. N particle steps are timed (default 2000,
       a whole number of gas steps) after the warm-up (default 200). Then, unless
       --no-dem-only, the DEM alone is timed on the same particles for the same
-      N steps. Keys printed: particles, cells, steps, wall_s,
+      N steps. --from CHECKPOINT starts instead from a checkpoint that
+      `wetbed-worker run` wrote for a fluidized scene (its scene, its state):
+      a developed bed, where the particles move, collide and cluster and the
+      DEM costs more than in the first steps from rest (--phi, --Bo, --Lambda
+      and --seed are then refused). Keys printed: particles, cells, steps, wall_s,
       particle_steps_per_s, fraction_dem, fraction_gas, fraction_coupling,
       pressure_iterations_mean, dem_only_particle_steps_per_s,
       coupled_over_dem_only (wall-time ratio),
@@ -53,8 +60,9 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       coupled kernel with zero drag: same trajectory, the kernel's own cost),
       coupled_dem_pass_over_dem_only (the coupled run's DEM time over the DEM
       alone's), neighbor_rebuilds and dem_only_neighbor_rebuilds (Verlet list
-      rebuilds in the timed steps), threads, variant. The DEM-alone runs are
-      best of two.
+      rebuilds in the timed steps), threads, variant, t_start_s (simulated
+      time when the timing starts) and from (the checkpoint, or ""). The
+      DEM-alone runs are best of two.
 
   wetbed-bench fft-wisdom [--grid NXxNYxNZ ...]
 
@@ -126,22 +134,54 @@ int bench_dem(const std::vector<std::string>& args) {
   return 0;
 }
 
+// A string as the inside of a JSON string literal.
+std::string json_escaped(const std::string& text) {
+  std::string out;
+  for (const unsigned char ch : text) {
+    if (ch == '"' || ch == '\\') {
+      out += '\\';
+      out += static_cast<char>(ch);
+    } else if (ch < 0x20) {
+      char b[8];
+      std::snprintf(b, sizeof b, "\\u%04x", ch);
+      out += b;
+    } else {
+      out += static_cast<char>(ch);
+    }
+  }
+  return out;
+}
+
 int bench_fluidized(const std::vector<std::string>& args) {
   CommonArgs c;
   c.warmup = 200;
   bool dem_only = true;
-  std::string preconditioner = "spectral";
+  std::string preconditioner = "spectral", from;
+  bool scene_flags = false;
   const bool run = parse_args(args, c, [&](const std::string& a, const auto& next) {
     if (a == "--preconditioner") preconditioner = next();
     else if (a == "--no-dem-only") dem_only = false;
+    else if (a == "--from") from = next();
     else return false;
     return true;
   });
   if (!run) return 0;
-  const double phi = c.phi, Bo = c.Bo, Lambda = c.Lambda;
-  const int64_t steps = c.steps, warmup = c.warmup, seed = c.seed;
-  const wetbed::Scene scene = wetbed::make_scene(
-      wetbed::Preset::Fluidized, {{"phi", phi}, {"Bo", Bo}, {"Lambda", Lambda}, {"seed", seed}});
+  for (const std::string& a : args)
+    if (a == "--phi" || a == "--Bo" || a == "--Lambda" || a == "--seed") scene_flags = true;
+  if (!from.empty() && scene_flags)
+    throw wetbed::SceneError("--from takes the scene from the checkpoint; drop --phi, --Bo, --Lambda and --seed");
+  const int64_t steps = c.steps, warmup = c.warmup;
+  wetbed::Checkpoint checkpoint;
+  if (!from.empty()) {
+    checkpoint = wetbed::read_checkpoint(from);
+    if (wetbed::parse_scene(checkpoint.scene_toml, from).preset != wetbed::Preset::Fluidized)
+      throw wetbed::SceneError("--from " + from + ": the checkpoint is not of a fluidized scene");
+  }
+  const wetbed::Scene scene =
+      from.empty() ? wetbed::make_scene(wetbed::Preset::Fluidized,
+                                        {{"phi", c.phi}, {"Bo", c.Bo}, {"Lambda", c.Lambda}, {"seed", c.seed}})
+                   : wetbed::parse_scene(checkpoint.scene_toml, from);
+  const double phi = scene.real("phi"), Bo = scene.real("Bo"), Lambda = scene.real("Lambda");
   wetbed::check_time_step(scene);
   wetbed::CfdDemSettings cs = scene.cfd_dem_settings();
   if (preconditioner == "ic") cs.gas.preconditioner = wetbed::PressurePreconditioner::IncompleteCholesky;
@@ -154,11 +194,13 @@ int bench_fluidized(const std::vector<std::string>& args) {
                                                                              scene.real("g"), gp),
                              0.0};
   wetbed::CfdDem sim(cs, wetbed::initial_state(scene));
+  if (!from.empty()) sim.load_state(checkpoint.state);
   const int sub = sim.substeps();
   if (steps % sub != 0 || warmup % sub != 0)
     throw wetbed::SceneError("--steps and --warmup must be whole numbers of gas steps (" + std::to_string(sub) +
                              " particle steps each)");
   sim.step(warmup / sub);
+  const double t_start = sim.time();
   const double dem0 = sim.seconds_dem(), gas0 = sim.seconds_gas(), cpl0 = sim.seconds_coupling();
   const int64_t rebuilds0 = sim.dem().neighbor_rebuilds();
   double iterations = 0.0;
@@ -205,14 +247,14 @@ int bench_fluidized(const std::vector<std::string>& args) {
       "\"pressure_iterations_mean\": %.3g, \"preconditioner\": \"%s\", \"dem_only_particle_steps_per_s\": %.6g, "
       "\"coupled_over_dem_only\": %.4g, \"dem_only_coupled_kernel_particle_steps_per_s\": %.6g, "
       "\"coupled_dem_pass_over_dem_only\": %.4g, \"neighbor_rebuilds\": %lld, \"dem_only_neighbor_rebuilds\": %lld, "
-      "\"threads\": %d, \"variant\": \"%s\"}\n",
+      "\"threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\"}\n",
       phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
       static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
       iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
       dem_only_rate > 0 ? dem_only_rate / rate : 0.0, dem_kernel_rate,
       dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0,
       static_cast<long long>(rebuilds), static_cast<long long>(dem_only_rebuilds), omp_get_max_threads(),
-      sim.dem().variant().c_str());
+      sim.dem().variant().c_str(), t_start, json_escaped(from).c_str());
   return 0;
 }
 

@@ -241,6 +241,32 @@ TEST(BenchCli, FluidizedPrintsOneJsonLineWithTheTimeSplit) {
     EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
 }
 
+// --from times a developed bed: the scene and state of a worker checkpoint
+// (here a small grid stopped after 20 gas steps), not the default scene
+// from rest. The scene flags are refused with it.
+TEST(BenchCli, FluidizedFromACheckpointTimesThatSceneFromItsState) {
+  const fs::path dir = temp_dir();
+  write(dir / "fl.toml", kSmallFluidized);
+  const fs::path ckpt = dir / "fl.ckpt";
+  ASSERT_EQ(run(std::string(WETBED_WORKER) + " run " + (dir / "fl.toml").string() + " --threads 1 --out " +
+                (dir / "x.h5").string() + " --checkpoint " + ckpt.string() + " --stop-after-gas-steps 20"),
+            6);
+  const std::string bench = std::string(WETBED_BENCH) + " fluidized --from " + ckpt.string();
+  const std::string out = run_capture(bench + " --steps 20 --warmup 10 --threads 1 --no-dem-only");
+  EXPECT_NE(out.find("\"cells\": 864"), std::string::npos) << out;
+  EXPECT_EQ(out.find("\"particles\": 64150"), std::string::npos) << out;
+  EXPECT_NE(out.find("\"from\": \"" + ckpt.string() + "\""), std::string::npos) << out;
+  const size_t at = out.find("\"t_start_s\": ");
+  ASSERT_NE(at, std::string::npos) << out;
+  // 20 gas steps in the checkpoint, then the warm-up's one (10 particle steps).
+  EXPECT_NEAR(std::stod(out.substr(at + 13)), 21 * 1e-5, 1e-12) << out;
+  const std::string refused = run_capture(bench + " --phi 0.1 --steps 20");
+  EXPECT_NE(refused.find("--from takes the scene from the checkpoint"), std::string::npos) << refused;
+  const std::string not_a_checkpoint =
+      run_capture(std::string(WETBED_BENCH) + " fluidized --from " + (dir / "fl.toml").string());
+  EXPECT_NE(not_a_checkpoint.find("fl.toml"), std::string::npos) << not_a_checkpoint;
+}
+
 TEST(WorkerCli, AnalysisContractFilteredDragSnapshotsAndXdmf) {
   const fs::path dir = temp_dir();
   write(dir / "wet.toml",
