@@ -49,10 +49,11 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       a whole number of gas steps) after the warm-up (default 200). Then, unless
       --no-dem-only, the DEM alone is timed on the same particles for the same
       N steps. --from CHECKPOINT starts instead from a checkpoint that
-      `wetbed-worker run` wrote for a fluidized scene (its scene, its state):
-      a developed bed, where the particles move, collide and cluster and the
-      DEM costs more than in the first steps from rest (--phi, --Bo, --Lambda
-      and --seed are then refused). Keys printed: particles, cells, steps, wall_s,
+      `wetbed-worker run` wrote for a fluidized scene (its scene, its state;
+      --phi, --Bo, --Lambda and --seed are then refused). From rest the
+      particles barely collide and the DEM is at its cheapest; a checkpoint
+      of a developed bed, where they collide and cluster, times what most
+      of a run costs. Keys printed: particles, cells, steps, wall_s,
       particle_steps_per_s, fraction_dem, fraction_gas, fraction_coupling,
       pressure_iterations_mean, dem_only_particle_steps_per_s,
       coupled_over_dem_only (wall-time ratio),
