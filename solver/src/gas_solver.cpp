@@ -283,6 +283,30 @@ void for_each_cell(const GasGrid& g, Body&& body) {
     }
 }
 
+// Cell c's face fluxes of eps_f u: on its low faces (flux_lo[d], the face
+// mass flux per rho), their imbalance sum_d (flux(c + d) - flux(c)) / h, and
+// the velocity divergence sum_d (u(c + d) - u(c)) (times 1/h by the caller).
+// One definition for the pressure right-hand side, the continuity residual
+// and the explicit terms' mass fluxes, so they stay the same expressions.
+struct CellFluxes {
+  double flux_lo[3];
+  double imbalance = 0.0;
+  double velocity_difference = 0.0;
+};
+[[gnu::always_inline]] inline CellFluxes cell_fluxes(int64_t c, const CellNeighbours& nb, const double* eps,
+                                                     const double* const u[3], double inv_h) {
+  CellFluxes f;
+#pragma GCC unroll 3
+  for (int d = 0; d < 3; ++d) {
+    const int64_t cp = c + nb.hi[d];
+    const double flux_hi = 0.5 * (eps[cp] + eps[c]) * u[d][cp];
+    f.flux_lo[d] = 0.5 * (eps[c] + eps[c + nb.lo[d]]) * u[d][c];
+    f.imbalance += (flux_hi - f.flux_lo[d]) * inv_h;
+    f.velocity_difference += u[d][cp] - u[d][c];
+  }
+  return f;
+}
+
 [[noreturn]] void report_cell(const GasGrid& g, int64_t c, const char* what, double value, int64_t step) {
   std::ostringstream msg;
   msg << "non-finite gas " << what << " in cell (" << c % g.n[0] << ", " << (c / g.n[0]) % g.n[1] << ", "
@@ -479,27 +503,16 @@ void GasSolver::set_face_velocity(int d, const std::vector<double>& u) {
 // -rho_g div(eps u u_d) + div(eps tau)_d, with eps at time n.
 void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
   const GasGrid& g = s_.grid;
-  const int64_t n = g.cells();
   const double inv_h = 1.0 / g.h;
   const double rho = s_.rho_g, mu = s_.mu_g;
   const double* const eps = eps_.data();
   const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
   // Face mass flux per rho, M_e = eps_f u_e, and the cell divergence of u:
-  // left by the last step's closing pass (close_step), else made here.
-  for (auto& m : mass_) m.resize(static_cast<size_t>(n));
-  div_.resize(static_cast<size_t>(n));
-  double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
-  double* const div = div_.data();
-  if (!fluxes_current_) for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-    double s = 0.0;
-#pragma GCC unroll 3
-    for (int e = 0; e < 3; ++e) {
-      mass[e][c] = 0.5 * (eps[c] + eps[c + nb.lo[e]]) * u[e][c];
-      s += u[e][c + nb.hi[e]] - u[e][c];
-    }
-    div[c] = s * inv_h;
-  });
+  // left by the last step's closing pass, else made here.
+  if (!fluxes_current_) face_fluxes<false>(eps_);
   fluxes_current_ = false;  // out[] and the step's projection change u next
+  const double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
+  const double* const div = div_.data();
   double* const o[3] = {out[0].data(), out[1].data(), out[2].data()};
   // The axes are compile-time constants (for_each_axis), so the body has no
   // inner loops or tests left and the row interior vectorizes; with runtime
@@ -693,7 +706,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     }
   });
   // The same imbalance of the projected field, then its squares summed.
-  close_step();
+  face_fluxes<true>(eps_new_);
   const double* const res = residual_.data();
   const double r2 = deterministic_sum<double>(n, [&](int64_t c) {
     const double r = res[c] - b_mean;
@@ -727,49 +740,41 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
 void GasSolver::mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const {
   const GasGrid& g = s_.grid;
   const double inv_h = 1.0 / g.h, dt = s_.dt;
+  const double* const eps_new = eps_new_.data();
+  const double* const eps_old = eps_.data();
+  const double* const v[3] = {velocity[0].data(), velocity[1].data(), velocity[2].data()};
   for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-    double s = 0.0;
-#pragma GCC unroll 3
-    for (int d = 0; d < 3; ++d) {
-      const int64_t cp = c + nb.hi[d];
-      const double flux_hi = 0.5 * (eps_new_[cp] + eps_new_[c]) * velocity[d][cp];
-      const double flux_lo = 0.5 * (eps_new_[c] + eps_new_[c + nb.lo[d]]) * velocity[d][c];
-      s += (flux_hi - flux_lo) * inv_h;
-    }
-    out[c] = s + (eps_new_[c] - eps_[c]) / dt;
+    out[c] = cell_fluxes(c, nb, eps_new, v, inv_h).imbalance + (eps_new[c] - eps_old[c]) / dt;
   });
 }
 
-// One pass over the projected field, before eps_new_ becomes eps_: the
-// continuity residual (mass_imbalance of u, into residual_) and the next
-// step's face mass fluxes and velocity divergence (explicit_terms' first
-// pass: the same expressions, so bit for bit what that pass would give).
-void GasSolver::close_step() {
+// mass_ and div_ for the void fraction eps and the face velocity u_: the
+// explicit terms' first pass. With Residual (the closing pass of a step, eps
+// = eps_new_ before it becomes eps_), the same loop also gives the continuity
+// residual, mass_imbalance of u_, into residual_: one pass over the projected
+// field for both.
+template <bool Residual>
+void GasSolver::face_fluxes(const std::vector<double>& eps_now) {
   const GasGrid& g = s_.grid;
   const int64_t n = g.cells();
   const double inv_h = 1.0 / g.h, dt = s_.dt;
-  residual_.resize(static_cast<size_t>(n));
+  for (auto& m : mass_) m.resize(static_cast<size_t>(n));
+  div_.resize(static_cast<size_t>(n));
+  if constexpr (Residual) residual_.resize(static_cast<size_t>(n));
   double* const res = residual_.data();
-  const double* const eps_new = eps_new_.data();
+  const double* const eps = eps_now.data();
   const double* const eps_old = eps_.data();
   const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
   double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
   double* const div = div_.data();
   for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-    double imbalance = 0.0, divergence = 0.0;
+    const CellFluxes f = cell_fluxes(c, nb, eps, u, inv_h);
 #pragma GCC unroll 3
-    for (int d = 0; d < 3; ++d) {
-      const int64_t cp = c + nb.hi[d];
-      const double flux_hi = 0.5 * (eps_new[cp] + eps_new[c]) * u[d][cp];
-      const double flux_lo = 0.5 * (eps_new[c] + eps_new[c + nb.lo[d]]) * u[d][c];
-      imbalance += (flux_hi - flux_lo) * inv_h;
-      mass[d][c] = flux_lo;
-      divergence += u[d][cp] - u[d][c];
-    }
-    res[c] = imbalance + (eps_new[c] - eps_old[c]) / dt;
-    div[c] = divergence * inv_h;
+    for (int d = 0; d < 3; ++d) mass[d][c] = f.flux_lo[d];
+    div[c] = f.velocity_difference * inv_h;
+    if constexpr (Residual) res[c] = f.imbalance + (eps[c] - eps_old[c]) / dt;
   });
-  fluxes_current_ = true;
+  fluxes_current_ = Residual;
 }
 
 // keep_change: leave velocity_change as it is (a field set from outside is

@@ -120,7 +120,8 @@ class GasSolver {
   void refresh_cell_state(bool keep_change);
   void explicit_terms(std::vector<double> (&out)[3]);
   void mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const;
-  void close_step();
+  template <bool Residual>
+  void face_fluxes(const std::vector<double>& eps_now);
 
   GasSettings s_;
   std::vector<double> eps_;
@@ -134,7 +135,7 @@ class GasSolver {
   std::unique_ptr<Pressure> pressure_;
   // scratch
   std::vector<double> eps_new_, explicit_now_[3], ustar_[3], coef_[3], mass_[3], div_, residual_;
-  bool fluxes_current_ = false;  // mass_ and div_ are those of eps_ and u_ (close_step)
+  bool fluxes_current_ = false;  // mass_ and div_ are those of eps_ and u_ (face_fluxes)
 };
 
 // The pressure preconditioner's FFTs (gas_solver.cpp). Their plans come from
