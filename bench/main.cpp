@@ -173,15 +173,13 @@ int bench_fluidized(const std::vector<std::string>& args) {
     throw wetbed::SceneError("--from takes the scene from the checkpoint; drop --phi, --Bo, --Lambda and --seed");
   const int64_t steps = c.steps, warmup = c.warmup;
   wetbed::Checkpoint checkpoint;
-  if (!from.empty()) {
-    checkpoint = wetbed::read_checkpoint(from);
-    if (wetbed::parse_scene(checkpoint.scene_toml, from).preset != wetbed::Preset::Fluidized)
-      throw wetbed::SceneError("--from " + from + ": the checkpoint is not of a fluidized scene");
-  }
+  if (!from.empty()) checkpoint = wetbed::read_checkpoint(from);
   const wetbed::Scene scene =
       from.empty() ? wetbed::make_scene(wetbed::Preset::Fluidized,
                                         {{"phi", c.phi}, {"Bo", c.Bo}, {"Lambda", c.Lambda}, {"seed", c.seed}})
                    : wetbed::parse_scene(checkpoint.scene_toml, from);
+  if (scene.preset != wetbed::Preset::Fluidized)
+    throw wetbed::SceneError("--from " + from + ": the checkpoint is not of a fluidized scene");
   const double phi = scene.real("phi"), Bo = scene.real("Bo"), Lambda = scene.real("Lambda");
   wetbed::check_time_step(scene);
   wetbed::CfdDemSettings cs = scene.cfd_dem_settings();

@@ -265,6 +265,14 @@ TEST(BenchCli, FluidizedFromACheckpointTimesThatSceneFromItsState) {
   const std::string not_a_checkpoint =
       run_capture(std::string(WETBED_BENCH) + " fluidized --from " + (dir / "fl.toml").string());
   EXPECT_NE(not_a_checkpoint.find("fl.toml"), std::string::npos) << not_a_checkpoint;
+  // A DEM-only scene's checkpoint is refused by name of the reason.
+  write(dir / "hc.toml", "preset = \"homogeneous-cooling\"\nLx = 0.002\nLy = 0.002\nLz = 0.002\nphi = 0.1\n");
+  const fs::path hc_ckpt = dir / "hc.ckpt";
+  ASSERT_EQ(run(std::string(WETBED_WORKER) + " run " + (dir / "hc.toml").string() + " --threads 1 --out " +
+                (dir / "hc.h5").string() + " --checkpoint " + hc_ckpt.string() + " --stop-after-steps 10"),
+            6);
+  const std::string dem_only = run_capture(std::string(WETBED_BENCH) + " fluidized --from " + hc_ckpt.string());
+  EXPECT_NE(dem_only.find("not of a fluidized scene"), std::string::npos) << dem_only;
 }
 
 TEST(WorkerCli, AnalysisContractFilteredDragSnapshotsAndXdmf) {
