@@ -147,10 +147,14 @@ TEST(GasContinuity, HeldToThePressureToleranceEveryStep) {
   for (int n = 1; n <= 40; ++n) {
     const GasStepReport r = gas.step(moving_bump(s.grid, n * s.dt, 0.1));
     ASSERT_GT(r.pressure_iterations, 0);
-    // Recomputed from the new velocity field, independent of the solver's own estimate.
-    EXPECT_LE(r.continuity_residual, 2.0 * s.pressure_tol) << "step " << n << " it " << r.pressure_iterations << " res " << r.pressure_residual;
+    // Recomputed from the new velocity field, independent of the solver's
+    // own estimate: the two must agree, and both meet the tolerance. (A
+    // pinned cell in the default solve left up to 7 times the solver's
+    // residual there, unseen by the solver.)
+    EXPECT_LE(r.continuity_residual, 1.001 * s.pressure_tol) << "step " << n << " it " << r.pressure_iterations;
+    EXPECT_LE(r.pressure_residual, s.pressure_tol) << "step " << n;
+    EXPECT_NEAR(r.continuity_residual, r.pressure_residual, 1e-3 * r.pressure_residual) << "step " << n;
   }
-  // Direct check of the discrete equation at one cell of the last step.
 }
 
 // A velocity that is not finite stops the step with an error that names the

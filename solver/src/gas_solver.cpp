@@ -147,11 +147,10 @@ class SpectralPreconditioner {
           lambda[(static_cast<size_t>(k) * n_[1] + j) * nxh + i] = l;
           if (l > 1e-300 * (a[0] + a[1] + a[2])) lambda_min = std::min(lambda_min, l);
         }
-    // The constant mode (pinned in the matrix) gets the smallest non-zero
-    // eigenvalue, which keeps the preconditioner positive definite.
+    // The constant mode, the operator's null space, is sent to zero.
     const double scale = 1.0 / static_cast<double>(fft_->real_size);
     for (size_t q = 0; q < lambda.size(); ++q)
-      inv_lambda_[q] = static_cast<float>(scale / (lambda[q] > 0.5 * lambda_min ? lambda[q] : lambda_min));
+      inv_lambda_[q] = lambda[q] > 0.5 * lambda_min ? static_cast<float>(scale / lambda[q]) : 0.0f;
   }
 
   template <class M>
@@ -333,10 +332,12 @@ namespace wetbed::gas_detail {
 // preconditioner needs no assembled matrix):
 //   y_c = sum_d [a_lo (x_c - x_{c-d}) + a_hi (x_c - x_{c+d})] / h^2,
 // a_lo = a_f on the low d-face of c, a_hi on the high one (the next cell's
-// low face), so the operator is symmetric. Cell 0 is pinned as in the
-// assembled matrix: its diagonal counts twice. Rows are split over the
-// threads like every stencil loop; each y_c is one cell's own sum, so the
-// result does not depend on the thread count.
+// low face), so the operator is symmetric. It is the singular operator
+// itself, constants in its null space (no pinned cell, unlike the assembled
+// matrix): CG solves the compatible system on the mean-free fields, the
+// spectral preconditioner sending the constant mode to zero. Rows are split
+// over the threads like every stencil loop; each y_c is one cell's own sum,
+// so the result does not depend on the thread count.
 class StencilOperator : public Eigen::EigenBase<StencilOperator> {
  public:
   using Scalar = double;
@@ -357,9 +358,6 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
     for (int d = 0; d < 3; ++d) coef_[d] = g.n[d] == 1 ? nullptr : coef[d].data();
     // Cell 0's diagonal: its low face and the low face of its upper
     // neighbour, cell (1, 0, 0), (0, 1, 0) or (0, 0, 1).
-    pin_diagonal_ = 0.0;
-    for (int d = 0; d < 3; ++d)
-      if (coef_[d]) pin_diagonal_ += coef_[d][0] + coef_[d][g.index(d == 0, d == 1, d == 2)];
   }
 
   // y = alpha A x (accumulate: y += alpha A x).
@@ -368,7 +366,6 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
     const double scale = alpha * inv_h2_;
     if (coef_[0] && coef_[1] && coef_[2]) apply_rows<Accumulate, true>(x, y, scale);
     else apply_rows<Accumulate, false>(x, y, scale);
-    y[0] += scale * pin_diagonal_ * x[0];  // the pin: cell 0's diagonal counts twice
   }
 
  private:
@@ -388,7 +385,7 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
     });
   }
   GasGrid g_;
-  double inv_h2_ = 1.0, pin_diagonal_ = 0.0;
+  double inv_h2_ = 1.0;
   const double* coef_[3] = {nullptr, nullptr, nullptr};
 };
 
@@ -634,10 +631,16 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
   const double b_norm = std::sqrt(deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; }));
 
-  // Matrix values: row c of -L is sum_f a_f p_c - a_f p_nb over its faces.
-  // Cell 0 is pinned by doubling its diagonal: the system becomes positive
-  // definite and, the right-hand side being compatible, the solution is the
-  // singular system's with p'_0 = 0.
+  // Matrix values (the incomplete Cholesky and diagonal preconditioners): row
+  // c of -L is sum_f a_f p_c - a_f p_nb over its faces. Cell 0 is pinned by
+  // doubling its diagonal: the system becomes positive definite and, the
+  // right-hand side being compatible, the solution is the singular system's
+  // with p'_0 = 0. The default matrix-free solve is not pinned: with the pin,
+  // the spectral preconditioner's constant mode (the pinned matrix's lowest
+  // eigenvalue, about a/N) did not match, CG spent about 3 more iterations
+  // per step on it (5 against 8.4 in a developed bed, 2.1 against 5 from
+  // rest), and what it left showed as a continuity residual at cell 0 up to
+  // 7 times the solver's own (StencilOperator).
   const double inv_h2 = inv_h * inv_h;
   const bool assembled = s_.preconditioner != PressurePreconditioner::Spectral;
   if (assembled) std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
@@ -690,7 +693,9 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
       case PressurePreconditioner::IncompleteCholesky: run(Pr.cg_ic, Pr.A); break;
       case PressurePreconditioner::Diagonal: run(Pr.cg_diag, Pr.A); break;
     }
-    for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c];
+    // p'_0 = 0 whichever the solve: the unpinned solution is known up to a constant.
+    const double sol0 = Pr.sol[0];
+    for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c] - sol0;
   } else {
     for (int64_t c = 0; c < n; ++c) p_[c] = 0.0;
   }
