@@ -356,8 +356,6 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
     g_ = g;
     inv_h2_ = 1.0 / (g.h * g.h);
     for (int d = 0; d < 3; ++d) coef_[d] = g.n[d] == 1 ? nullptr : coef[d].data();
-    // Cell 0's diagonal: its low face and the low face of its upper
-    // neighbour, cell (1, 0, 0), (0, 1, 0) or (0, 0, 1).
   }
 
   // y = alpha A x (accumulate: y += alpha A x).
