@@ -8,6 +8,10 @@
 #include <string>
 #include <vector>
 #include <algorithm>
+#include <array>
+#include <utility>
+
+#include <omp.h>
 
 #include "wetbed/drag.hpp"
 #include "wetbed/errors.hpp"
@@ -371,38 +375,77 @@ TEST(PressureFft, ResultsDoNotDependOnWhatWasPlannedBefore) {
   EXPECT_GT(p_scale, 0.0);  // the bump drives a pressure field: the comparison is not of zeros
 }
 
-// The default solve is matrix-free (StencilOperator); the incomplete Cholesky
-// and diagonal preconditioners run on the assembled matrix. The same steps
-// must give the same pressure and velocity whichever is used, down to the
-// solver tolerance: the stencil and the matrix are the same operator.
-TEST(PressureOperator, MatrixFreeAndAssembledSolvesAgree) {
+// The default solve is matrix-free (StencilOperator, SpectralCg); the
+// incomplete Cholesky and diagonal preconditioners run on the assembled
+// matrix with Eigen's CG. The same steps must give the same pressure and
+// velocity whichever is used, down to the solver tolerance: the stencil and
+// the matrix are the same operator. Two grids, one for each way the
+// preconditioner's FFT runs: 8 x 12 x 2 is split into planes and column
+// blocks (and has a two-cell axis, whose two neighbours the matrix merges
+// and the stencil counts both); 7 x 9 x 3 (7 * 9 not a multiple of 4) takes
+// the single 3D plan.
+namespace {
+
+GasSettings bump_settings(int nx, int ny, int nz) {
   GasSettings s;
-  s.grid.n[0] = 8;
-  s.grid.n[1] = 12;
-  s.grid.n[2] = 2;  // a two-cell axis: the matrix merges its two neighbours, the stencil counts both
+  s.grid.n[0] = nx;
+  s.grid.n[1] = ny;
+  s.grid.n[2] = nz;
   s.grid.h = 1e-3 / 8;
   s.dt = 1e-5;
   s.pressure_tol = 1e-13;
   s.pressure_max_iterations = 2000;
   s.mean_pressure_gradient = s.gravity * 2.0;
-  const auto run = [&](PressurePreconditioner pc) {
-    GasSettings t = s;
-    t.preconditioner = pc;
-    GasSolver gas(t, moving_bump(t.grid, 0.0, 0.1).phi, Vec3{0.0, 0.1, 0.0});
-    for (int n = 1; n <= 5; ++n) gas.step(moving_bump(t.grid, n * t.dt, 0.1));
-    return std::make_pair(gas.pressure(), gas.face_velocity(1));
-  };
-  const auto spectral = run(PressurePreconditioner::Spectral);
-  for (const auto pc : {PressurePreconditioner::IncompleteCholesky, PressurePreconditioner::Diagonal}) {
-    const auto other = run(pc);
-    double p_scale = 0.0, p_diff = 0.0, u_diff = 0.0;
-    for (size_t c = 0; c < spectral.first.size(); ++c) {
-      p_scale = std::max(p_scale, std::abs(spectral.first[c]));
-      p_diff = std::max(p_diff, std::abs(spectral.first[c] - other.first[c]));
-      u_diff = std::max(u_diff, std::abs(spectral.second[c] - other.second[c]));
+  return s;
+}
+
+std::pair<std::vector<double>, std::vector<double>> bump_steps(const GasSettings& s, PressurePreconditioner pc) {
+  GasSettings t = s;
+  t.preconditioner = pc;
+  GasSolver gas(t, moving_bump(t.grid, 0.0, 0.1).phi, Vec3{0.0, 0.1, 0.0});
+  for (int n = 1; n <= 5; ++n) gas.step(moving_bump(t.grid, n * t.dt, 0.1));
+  return std::make_pair(gas.pressure(), gas.face_velocity(1));
+}
+
+}  // namespace
+
+TEST(PressureOperator, MatrixFreeAndAssembledSolvesAgree) {
+  for (const auto& n : {std::array<int, 3>{8, 12, 2}, std::array<int, 3>{7, 9, 3}}) {
+    const GasSettings s = bump_settings(n[0], n[1], n[2]);
+    const auto spectral = bump_steps(s, PressurePreconditioner::Spectral);
+    for (const auto pc : {PressurePreconditioner::IncompleteCholesky, PressurePreconditioner::Diagonal}) {
+      const auto other = bump_steps(s, pc);
+      double p_scale = 0.0, p_diff = 0.0, u_diff = 0.0;
+      for (size_t c = 0; c < spectral.first.size(); ++c) {
+        p_scale = std::max(p_scale, std::abs(spectral.first[c]));
+        p_diff = std::max(p_diff, std::abs(spectral.first[c] - other.first[c]));
+        u_diff = std::max(u_diff, std::abs(spectral.second[c] - other.second[c]));
+      }
+      ASSERT_GT(p_scale, 0.0);
+      EXPECT_LT(p_diff, 1e-9 * p_scale) << n[0] << "x" << n[1] << "x" << n[2] << ", preconditioner " << static_cast<int>(pc);
+      EXPECT_LT(u_diff, 1e-9 * 0.1) << n[0] << "x" << n[1] << "x" << n[2] << ", preconditioner " << static_cast<int>(pc);
     }
-    ASSERT_GT(p_scale, 0.0);
-    EXPECT_LT(p_diff, 1e-9 * p_scale) << "preconditioner " << static_cast<int>(pc);
-    EXPECT_LT(u_diff, 1e-9 * 0.1) << "preconditioner " << static_cast<int>(pc);
+  }
+}
+
+// The pressure solve shares its vector passes, its dot products and its
+// FFT pieces out among the threads in pieces fixed by the grid alone, so
+// one and two threads must give the same bits, on the split FFT (8 x 14 x 6:
+// 6 planes, 70 columns in 8 blocks of 8 and a tail block of 6 with a plan of
+// its own) and on the 3D plan (7 x 9 x 3).
+TEST(PressureOperator, TheSpectralSolveDoesNotDependOnTheThreadCount) {
+  for (const auto& n : {std::array<int, 3>{8, 14, 6}, std::array<int, 3>{7, 9, 3}}) {
+    GasSettings s = bump_settings(n[0], n[1], n[2]);
+    s.pressure_tol = 1e-10;
+    omp_set_num_threads(1);
+    const auto one = bump_steps(s, PressurePreconditioner::Spectral);
+    omp_set_num_threads(2);
+    const auto two = bump_steps(s, PressurePreconditioner::Spectral);
+    omp_set_num_threads(1);
+    double p_scale = 0.0;
+    for (double p : one.first) p_scale = std::max(p_scale, std::abs(p));
+    EXPECT_GT(p_scale, 0.0);
+    EXPECT_EQ(one.first, two.first) << n[0] << "x" << n[1] << "x" << n[2];
+    EXPECT_EQ(one.second, two.second) << n[0] << "x" << n[1] << "x" << n[2];
   }
 }

@@ -47,27 +47,51 @@ namespace wetbed::detail {
 // are added in a fixed order at the end: the same sum for every run, with
 // kLanes independent addition chains instead of one (a single chain is bound
 // by the add latency, about 4 cycles per term).
+constexpr int64_t kSumChunk = 2048;
+
+inline int64_t sum_chunks(int64_t n) { return (n + kSumChunk - 1) / kSumChunk; }
+
+// One chunk's sum, [begin, end) in kLanes lanes. f may also write (a fused
+// pass): it is called once per index.
+template <class T, class F>
+T chunk_sum(int64_t begin, int64_t end, F&& f) {
+  constexpr int kLanes = 8;
+  T lane[kLanes]{};
+  int64_t i = begin;
+  for (; i + kLanes <= end; i += kLanes)
+#pragma GCC unroll 8
+    for (int l = 0; l < kLanes; ++l) lane[l] += f(i + l);
+  for (int l = 0; i < end; ++i, ++l) lane[l] += f(i);
+  for (int w = kLanes / 2; w > 0; w /= 2)
+    for (int l = 0; l < w; ++l) lane[l] += lane[l + w];
+  return lane[0];
+}
+
+// The same sum, called by every thread of a parallel region (or outside
+// one): the chunks are shared out, written to partial (sum_chunks(n)
+// entries), and after the loop's barrier every thread adds them in chunk
+// order, so all return the same total. Two team sums in a row need two
+// partial arrays (a thread may still be reading the first when another
+// writes the second).
+template <class T, class F>
+T team_sum(int64_t n, T* partial, F&& f) {
+  const int64_t nchunks = sum_chunks(n);
+#pragma omp for schedule(static)
+  for (int64_t c = 0; c < nchunks; ++c) partial[c] = chunk_sum<T>(c * kSumChunk, std::min(n, (c + 1) * kSumChunk), f);
+  T total{};
+  for (int64_t c = 0; c < nchunks; ++c) total += partial[c];
+  return total;
+}
+
 template <class T, class F>
 T deterministic_sum(int64_t n, F&& f) {
-  constexpr int64_t chunk = 2048;
-  constexpr int kLanes = 8;
-  const int64_t nchunks = (n + chunk - 1) / chunk;
-  std::vector<T> partial(static_cast<size_t>(nchunks), T{});
-#pragma omp parallel for schedule(static)
-  for (int64_t c = 0; c < nchunks; ++c) {
-    T lane[kLanes]{};
-    const int64_t begin = c * chunk, end = std::min(n, (c + 1) * chunk);
-    int64_t i = begin;
-    for (; i + kLanes <= end; i += kLanes)
-#pragma GCC unroll 8
-      for (int l = 0; l < kLanes; ++l) lane[l] += f(i + l);
-    for (int l = 0; i < end; ++i, ++l) lane[l] += f(i);
-    for (int w = kLanes / 2; w > 0; w /= 2)
-      for (int l = 0; l < w; ++l) lane[l] += lane[l + w];
-    partial[static_cast<size_t>(c)] = lane[0];
-  }
+  std::vector<T> partial(static_cast<size_t>(sum_chunks(n)), T{});
   T total{};
-  for (const T& s : partial) total += s;
+#pragma omp parallel
+  {
+    const T t = team_sum<T>(n, partial.data(), f);
+    if (omp_get_thread_num() == 0) total = t;
+  }
   return total;
 }
 

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdlib>
+#include <limits>
 #include <memory>
 #include <string>
 #include <complex>
@@ -48,52 +49,136 @@ struct FftwFree {
   void operator()(void* p) const { fftwf_free(p); }
 };
 
-// The preconditioner's two transforms for an nx x ny x nz grid, on arrays
-// from fftwf_malloc (their alignment, which the plan depends on, is then
-// always the same). Planning starts from the shipped wisdom alone, forgetting
-// whatever earlier plans in the process left: a grid the wisdom covers gets
-// the measured plan, any other grid FFTW_ESTIMATE's, and neither depends on
-// timing or on what the process planned before, so results stay
-// deterministic. Call under fftw_planner_lock().
+// The preconditioner's transform z = F^-1 (s F r) for an nx x ny x nz grid,
+// on arrays from fftwf_malloc (their alignment, which the plans depend on,
+// is then always the same), split so that the threads of a parallel region
+// share it out in pieces that do not depend on the thread count:
+//   1. a 2D real-to-complex transform of every z-plane (y, x),
+//   2. per block of z-columns (kx, ky): the forward transform along z, the
+//      multiplication by s, the backward transform along z, while the block
+//      is in cache,
+//   3. a 2D complex-to-real transform of every z-plane.
+// Each piece is one plan executed on its own part of the arrays (FFTW's
+// new-array execute), so a column or a plane gets the same arithmetic
+// whichever thread runs it. A grid whose planes or column blocks would not
+// start at the plan's 16-byte alignment class (nx * ny not a multiple of 4,
+// or (nx/2 + 1) * ny odd) uses one 3D plan pair on one thread instead.
+//
+// Planning starts from the shipped wisdom alone, forgetting whatever earlier
+// plans in the process left: a grid the wisdom covers gets the measured
+// plans, any other grid FFTW_ESTIMATE's, and neither depends on timing or on
+// what the process planned before, so results stay deterministic. Call
+// under fftw_planner_lock().
 struct PressureTransforms {
   enum class Planning { FromShippedWisdom, Measure };  // Measure: FFTW_PATIENT, for fft-wisdom only
   std::unique_ptr<float[], FftwFree> real;
   std::unique_ptr<std::complex<float>[], FftwFree> spec;
   size_t real_size = 0, spec_size = 0;
-  fftwf_plan forward = nullptr, backward = nullptr;
-  bool from_wisdom = false;
+  bool split = false, from_wisdom = false;
+  // split: plane[0] forward, plane[1] backward; column[tail][direction].
+  fftwf_plan plane[2] = {nullptr, nullptr}, column[2][2] = {{nullptr, nullptr}, {nullptr, nullptr}};
+  fftwf_plan whole[2] = {nullptr, nullptr};  // not split: the 3D pair
+  int n[3] = {1, 1, 1};
+  int64_t plane_real = 0, plane_spec = 0, columns = 0, block = 0, blocks = 0;
 
-  PressureTransforms(const int n[3], Planning planning) {
-    real_size = static_cast<size_t>(n[0]) * n[1] * n[2];
-    spec_size = static_cast<size_t>(n[0] / 2 + 1) * n[1] * n[2];
+  PressureTransforms(const int dims[3], Planning planning) {
+    for (int d = 0; d < 3; ++d) n[d] = dims[d];
+    const int nxh = n[0] / 2 + 1;
+    plane_real = int64_t{n[0]} * n[1];
+    plane_spec = int64_t{nxh} * n[1];
+    real_size = static_cast<size_t>(plane_real * n[2]);
+    spec_size = static_cast<size_t>(plane_spec * n[2]);
+    // Columns in about 10 blocks of an even count (16-byte offsets). Smaller
+    // blocks ran slower on one thread (18 x 72 x 18, one thread: 720 columns
+    // in 10 blocks 0.98-1.0x the 3D plan's time, in 30 blocks 1.08x).
+    columns = plane_spec;
+    block = std::max<int64_t>(2, ((columns + 9) / 10 + 1) / 2 * 2);
+    blocks = (columns + block - 1) / block;
+    split = n[2] > 1 && plane_real % 4 == 0 && plane_spec % 2 == 0;
     real.reset(fftwf_alloc_real(real_size));
     spec.reset(reinterpret_cast<std::complex<float>*>(fftwf_alloc_complex(spec_size)));
-    auto* sp = reinterpret_cast<fftwf_complex*>(spec.get());
-    // Row-major dims (z, y, x): x is the fastest index, as in GasGrid::index.
-    const auto plan = [&](unsigned f) {
-      forward = fftwf_plan_dft_r2c_3d(n[2], n[1], n[0], real.get(), sp, f);
-      backward = fftwf_plan_dft_c2r_3d(n[2], n[1], n[0], sp, real.get(), f);
-    };
     if (planning == Planning::Measure) {
       plan(FFTW_PATIENT);
     } else {
       fftwf_forget_wisdom();
       fftwf_import_wisdom_from_string(kPressureFftWisdom);
       plan(FFTW_ESTIMATE | FFTW_WISDOM_ONLY);
-      from_wisdom = forward && backward;
+      from_wisdom = complete();
       destroy();
       plan(FFTW_ESTIMATE);
       fftwf_forget_wisdom();
     }
-    if (!forward || !backward) throw SolverError("FFTW could not plan the pressure preconditioner's transforms");
+    if (!complete()) throw SolverError("FFTW could not plan the pressure preconditioner's transforms");
   }
   PressureTransforms(const PressureTransforms&) = delete;
   PressureTransforms& operator=(const PressureTransforms&) = delete;
   ~PressureTransforms() { destroy(); }
+
+  // real <- F^-1 (scale F real), by every thread of the enclosing parallel
+  // region (or serially outside one).
+  void apply_in_team(const float* scale) {
+    float* const r = real.get();
+    auto* const sp = reinterpret_cast<fftwf_complex*>(spec.get());
+    std::complex<float>* const sc = spec.get();
+    if (!split) {
+#pragma omp single
+      {
+        fftwf_execute(whole[0]);
+        for (size_t q = 0; q < spec_size; ++q) sc[q] *= scale[q];
+        fftwf_execute(whole[1]);
+      }
+      return;
+    }
+#pragma omp for schedule(static)
+    for (int z = 0; z < n[2]; ++z) fftwf_execute_dft_r2c(plane[0], r + z * plane_real, sp + z * plane_spec);
+#pragma omp for schedule(static)
+    for (int64_t k = 0; k < blocks; ++k) {
+      const int64_t first = k * block;
+      const int tail = first + block > columns;
+      fftwf_execute_dft(column[tail][0], sp + first, sp + first);
+      const int64_t count = std::min(block, columns - first);
+      for (int z = 0; z < n[2]; ++z)
+        for (int64_t q = z * plane_spec + first; q < z * plane_spec + first + count; ++q) sc[q] *= scale[q];
+      fftwf_execute_dft(column[tail][1], sp + first, sp + first);
+    }
+#pragma omp for schedule(static)
+    for (int z = 0; z < n[2]; ++z) fftwf_execute_dft_c2r(plane[1], sp + z * plane_spec, r + z * plane_real);
+  }
+
+ private:
+  void plan(unsigned flags) {
+    float* const r = real.get();
+    auto* const sp = reinterpret_cast<fftwf_complex*>(spec.get());
+    if (!split) {
+      // Row-major dims (z, y, x): x is the fastest index, as in GasGrid::index.
+      whole[0] = fftwf_plan_dft_r2c_3d(n[2], n[1], n[0], r, sp, flags);
+      whole[1] = fftwf_plan_dft_c2r_3d(n[2], n[1], n[0], sp, r, flags);
+      return;
+    }
+    const int dims2[2] = {n[1], n[0]};
+    plane[0] = fftwf_plan_many_dft_r2c(2, dims2, 1, r, nullptr, 1, 0, sp, nullptr, 1, 0, flags);
+    plane[1] = fftwf_plan_many_dft_c2r(2, dims2, 1, sp, nullptr, 1, 0, r, nullptr, 1, 0, flags);
+    const int stride = static_cast<int>(plane_spec);
+    const int64_t tail_count = columns - (blocks - 1) * block;
+    for (int tail = 0; tail < 2; ++tail) {
+      const int count = static_cast<int>(tail ? tail_count : block);
+      if (tail && tail_count == block) break;
+      for (int dir = 0; dir < 2; ++dir)
+        column[tail][dir] = fftwf_plan_many_dft(1, &n[2], count, sp, nullptr, stride, 1, sp, nullptr, stride, 1,
+                                                dir == 0 ? FFTW_FORWARD : FFTW_BACKWARD, flags);
+    }
+  }
+  bool complete() const {
+    if (!split) return whole[0] && whole[1];
+    const bool tail_needed = columns - (blocks - 1) * block != block;
+    return plane[0] && plane[1] && column[0][0] && column[0][1] && (!tail_needed || (column[1][0] && column[1][1]));
+  }
   void destroy() {
-    if (forward) fftwf_destroy_plan(forward);
-    if (backward) fftwf_destroy_plan(backward);
-    forward = backward = nullptr;
+    for (fftwf_plan* p : {&plane[0], &plane[1], &column[0][0], &column[0][1], &column[1][0], &column[1][1], &whole[0],
+                          &whole[1]}) {
+      if (*p) fftwf_destroy_plan(*p);
+      *p = nullptr;
+    }
   }
 };
 
@@ -101,13 +186,9 @@ struct PressureTransforms {
 // constant-coefficient periodic operator (the coefficient a_f averaged per
 // axis), applied with FFTs (PressureTransforms). The true coefficient
 // eps_f^2 / A_f varies only as much as eps and the drag do, so CG needs few
-// iterations whatever the grid size. Implements the interface Eigen's
-// ConjugateGradient expects of a preconditioner.
+// iterations whatever the grid size. SpectralCg's preconditioner.
 class SpectralPreconditioner {
  public:
-  using StorageIndex = int;
-  enum { ColsAtCompileTime = Eigen::Dynamic, MaxColsAtCompileTime = Eigen::Dynamic };
-
   SpectralPreconditioner() = default;
   SpectralPreconditioner(const SpectralPreconditioner&) = delete;
   SpectralPreconditioner& operator=(const SpectralPreconditioner&) = delete;
@@ -131,63 +212,53 @@ class SpectralPreconditioner {
       factor_[d].resize(static_cast<size_t>(modes));
       for (int m = 0; m < modes; ++m) factor_[d][m] = 2.0 - 2.0 * std::cos(two_pi * m / n[d]);
     }
-    lambda_.resize(fft_->spec_size);
     inv_lambda_.resize(fft_->spec_size);
   }
 
   // Mean coefficient per axis (a / h^2, as in the matrix).
   void set_coefficients(const double a[3]) {
     const int nxh = n_[0] / 2 + 1;
-    std::vector<double>& lambda = lambda_;
+    // The smallest non-zero eigenvalue is that of a mode along one axis
+    // (a_d f_d[m]): any other mode adds non-negative terms to one of those,
+    // and a floating-point sum of non-negative terms is at least each term.
+    // The constant mode (all f = 0), the operator's null space, is sent to
+    // zero, like any mode below half the smallest (only round-off could put
+    // one there).
+    const double tiny = 1e-300 * (a[0] + a[1] + a[2]);
     double lambda_min = INFINITY;
-    for (int k = 0; k < n_[2]; ++k)
-      for (int j = 0; j < n_[1]; ++j)
-        for (int i = 0; i < nxh; ++i) {
-          const double l = a[0] * factor_[0][i] + a[1] * factor_[1][j] + a[2] * factor_[2][k];
-          lambda[(static_cast<size_t>(k) * n_[1] + j) * nxh + i] = l;
-          if (l > 1e-300 * (a[0] + a[1] + a[2])) lambda_min = std::min(lambda_min, l);
-        }
-    // The constant mode, the operator's null space, is sent to zero.
+    for (int d = 0; d < 3; ++d)
+      for (size_t m = 1; m < factor_[d].size(); ++m)
+        if (a[d] * factor_[d][m] > tiny) lambda_min = std::min(lambda_min, a[d] * factor_[d][m]);
+    const double floor = 0.5 * lambda_min;
     const double scale = 1.0 / static_cast<double>(fft_->real_size);
-    for (size_t q = 0; q < lambda.size(); ++q)
-      inv_lambda_[q] = lambda[q] > 0.5 * lambda_min ? static_cast<float>(scale / lambda[q]) : 0.0f;
+    const double* const fx = factor_[0].data();
+    float* const inv = inv_lambda_.data();
+#pragma omp parallel for schedule(static) collapse(2)
+    for (int k = 0; k < n_[2]; ++k)
+      for (int j = 0; j < n_[1]; ++j) {
+        const double lyz = a[1] * factor_[1][j] + a[2] * factor_[2][k];
+        float* const row = inv + (static_cast<size_t>(k) * n_[1] + j) * nxh;
+#pragma omp simd
+        for (int i = 0; i < nxh; ++i) {
+          const double l = a[0] * fx[i] + lyz;
+          row[i] = l > floor ? static_cast<float>(scale / l) : 0.0f;
+        }
+      }
   }
 
-  template <class M>
-  SpectralPreconditioner& analyzePattern(const M&) { return *this; }
-  template <class M>
-  SpectralPreconditioner& factorize(const M&) { return *this; }
-  template <class M>
-  SpectralPreconditioner& compute(const M&) { return *this; }
-  Eigen::ComputationInfo info() const { return Eigen::Success; }
-
-  // As Eigen's own preconditioners do: solve() returns an expression and CG's
-  // assignment z = solve(r) calls _solve_impl(r, z), which writes z in place
-  // (no temporary vector of the grid's size per iteration).
-  template <class Rhs>
-  Eigen::Solve<SpectralPreconditioner, Rhs> solve(const Eigen::MatrixBase<Rhs>& r) const {
-    return Eigen::Solve<SpectralPreconditioner, Rhs>(*this, r.derived());
-  }
-  template <class Rhs, class Dest>
-  void _solve_impl(const Rhs& r, Dest& z) const {
-    float* real = fft_->real.get();
-    std::complex<float>* spec = fft_->spec.get();
-    const Eigen::Index n = static_cast<Eigen::Index>(fft_->real_size);
-    for (Eigen::Index c = 0; c < n; ++c) real[c] = static_cast<float>(r.coeff(c));
-    fftwf_execute(fft_->forward);
-    for (size_t q = 0; q < fft_->spec_size; ++q) spec[q] *= inv_lambda_[q];
-    fftwf_execute(fft_->backward);
-    z.resize(n);
-    for (Eigen::Index c = 0; c < n; ++c) z.coeffRef(c) = real[c];
-  }
-  Eigen::Index rows() const { return static_cast<Eigen::Index>(fft_->real_size); }
-  Eigen::Index cols() const { return rows(); }
+  // z = M^-1 r in single precision: r written to input(), transform_in_team()
+  // by every thread of the parallel region, z read from output() (the same
+  // array: the inverse FFT is written back over the input).
+  float* input() { return fft_->real.get(); }
+  const float* output() const { return fft_->real.get(); }
+  int64_t size() const { return static_cast<int64_t>(fft_->real_size); }
+  void transform_in_team() { fft_->apply_in_team(inv_lambda_.data()); }
 
  private:
   int n_[3] = {1, 1, 1};
   std::unique_ptr<PressureTransforms> fft_;
   std::vector<float> inv_lambda_;
-  std::vector<double> factor_[3], lambda_;
+  std::vector<double> factor_[3];
 };
 
 }  // namespace
@@ -250,11 +321,15 @@ __attribute__((always_inline)) inline void for_each_axis(F&& f) {
 // the axes are fully unrolled (#pragma GCC unroll 3). Whether a cell takes
 // the vector or the scalar path depends only on its place in its row, so
 // the results still do not depend on the thread count.
+//
+// for_each_cell_in_team shares the rows out among the threads of the
+// enclosing parallel region (the pressure solve runs in one); for_each_cell
+// opens its own.
 template <class Body>
-void for_each_cell(const GasGrid& g, Body&& body) {
+void for_each_cell_in_team(const GasGrid& g, Body&& body) {
   const int nx = g.n[0], ny = g.n[1], nz = g.n[2];
   const int64_t sy = nx, sz = int64_t{nx} * ny;
-#pragma omp parallel for schedule(static) collapse(2)
+#pragma omp for schedule(static) collapse(2)
   for (int z = 0; z < nz; ++z)
     for (int y = 0; y < ny; ++y) {
       CellNeighbours nb;
@@ -280,6 +355,12 @@ void for_each_cell(const GasGrid& g, Body&& body) {
       nb.hi[0] = -(nx - 1);
       body(row + nx - 1, nb);
     }
+}
+
+template <class Body>
+void for_each_cell(const GasGrid& g, Body&& body) {
+#pragma omp parallel
+  for_each_cell_in_team(g, body);
 }
 
 // Cell c's face fluxes of eps_f u: on its low faces (flux_lo[d], the face
@@ -313,23 +394,8 @@ struct CellFluxes {
   throw SolverError(msg.str());
 }
 
-}  // namespace
-
-namespace gas_detail {
-class StencilOperator;
-}
-}  // namespace wetbed
-
-namespace Eigen::internal {
-template <>
-struct traits<wetbed::gas_detail::StencilOperator> : public traits<SparseMatrix<double>> {};
-}  // namespace Eigen::internal
-
-namespace wetbed::gas_detail {
-
-// -div(a_f grad .) applied cell by cell from the face coefficients, for
-// Eigen's ConjugateGradient as a matrix-free operator (the default spectral
-// preconditioner needs no assembled matrix):
+// -div(a_f grad .) applied cell by cell from the face coefficients, matrix
+// free (the default spectral preconditioner needs no assembled matrix):
 //   y_c = sum_d [a_lo (x_c - x_{c-d}) + a_hi (x_c - x_{c+d})] / h^2,
 // a_lo = a_f on the low d-face of c, a_hi on the high one (the next cell's
 // low face), so the operator is symmetric. It is the singular operator
@@ -338,39 +404,26 @@ namespace wetbed::gas_detail {
 // spectral preconditioner sending the constant mode to zero. Rows are split
 // over the threads like every stencil loop; each y_c is one cell's own sum,
 // so the result does not depend on the thread count.
-class StencilOperator : public Eigen::EigenBase<StencilOperator> {
+class StencilOperator {
  public:
-  using Scalar = double;
-  using RealScalar = double;
-  using StorageIndex = int;
-  enum { ColsAtCompileTime = Eigen::Dynamic, MaxColsAtCompileTime = Eigen::Dynamic, IsRowMajor = false };
-
-  Eigen::Index rows() const { return static_cast<Eigen::Index>(g_.cells()); }
-  Eigen::Index cols() const { return rows(); }
-  template <class Rhs>
-  Eigen::Product<StencilOperator, Rhs, Eigen::AliasFreeProduct> operator*(const Eigen::MatrixBase<Rhs>& x) const {
-    return Eigen::Product<StencilOperator, Rhs, Eigen::AliasFreeProduct>(*this, x.derived());
-  }
-
   void set(const GasGrid& g, const std::vector<double> (&coef)[3]) {
     g_ = g;
     inv_h2_ = 1.0 / (g.h * g.h);
     for (int d = 0; d < 3; ++d) coef_[d] = g.n[d] == 1 ? nullptr : coef[d].data();
   }
 
-  // y = alpha A x (accumulate: y += alpha A x).
-  template <bool Accumulate>
-  void apply(const double* x, double* y, double alpha) const {
-    const double scale = alpha * inv_h2_;
-    if (coef_[0] && coef_[1] && coef_[2]) apply_rows<Accumulate, true>(x, y, scale);
-    else apply_rows<Accumulate, false>(x, y, scale);
+  // y = A x, by the threads of the enclosing parallel region.
+  void apply_in_team(const double* x, double* y) const {
+    if (coef_[0] && coef_[1] && coef_[2]) apply_rows<true>(x, y);
+    else apply_rows<false>(x, y);
   }
 
  private:
   // AllAxes: no one-cell axis, so the loop body has no test and vectorizes.
-  template <bool Accumulate, bool AllAxes>
-  void apply_rows(const double* x, double* y, double scale) const {
-    for_each_cell(g_, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+  template <bool AllAxes>
+  void apply_rows(const double* x, double* y) const {
+    const double scale = inv_h2_;
+    for_each_cell_in_team(g_, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
       double s = 0.0;
 #pragma GCC unroll 3
       for (int d = 0; d < 3; ++d) {
@@ -378,8 +431,7 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
         const double a_lo = coef_[d][c], a_hi = coef_[d][c + nb.hi[d]];
         s += a_lo * (x[c] - x[c + nb.lo[d]]) + a_hi * (x[c] - x[c + nb.hi[d]]);
       }
-      if constexpr (Accumulate) y[c] += scale * s;
-      else y[c] = scale * s;
+      y[c] = scale * s;
     });
   }
   GasGrid g_;
@@ -387,31 +439,87 @@ class StencilOperator : public Eigen::EigenBase<StencilOperator> {
   const double* coef_[3] = {nullptr, nullptr, nullptr};
 };
 
-}  // namespace wetbed::gas_detail
+struct CgOutcome {
+  int iterations = 0;
+  double relative_residual = 0.0;  // |b - A x| / |b|, from the recursively updated residual
+};
 
-// Eigen's hook for StencilOperator * vector (its matrix-free operator
-// pattern): the product evaluates through StencilOperator::apply.
-namespace Eigen::internal {
-template <class Rhs>
-struct generic_product_impl<wetbed::gas_detail::StencilOperator, Rhs, SparseShape, DenseShape, GemvProduct>
-    : generic_product_impl_base<wetbed::gas_detail::StencilOperator, Rhs,
-                                generic_product_impl<wetbed::gas_detail::StencilOperator, Rhs>> {
-  template <class Dest>
-  static void evalTo(Dest& dst, const wetbed::gas_detail::StencilOperator& op, const Rhs& rhs) {
-    const Ref<const VectorXd> x(rhs);
-    Ref<VectorXd> y(dst);
-    op.apply<false>(x.data(), y.data(), 1.0);
-  }
-  template <class Dest>
-  static void scaleAndAddTo(Dest& dst, const wetbed::gas_detail::StencilOperator& op, const Rhs& rhs, const double& alpha) {
-    const Ref<const VectorXd> x(rhs);
-    Ref<VectorXd> y(dst);
-    op.apply<true>(x.data(), y.data(), alpha);
+// Preconditioned conjugate gradients for A x = b with the spectral
+// preconditioner, x holding the initial guess. The algorithm, its stopping
+// test (|r|^2 < tol^2 |b|^2) and its iteration count (the completed
+// direction updates, the last step that converges not counted) are those
+// of Eigen's ConjugateGradient, which the solve used before; the vector
+// operations are fused into four passes per iteration (A p; p.Ap; x, r,
+// |r|^2 and the preconditioner's single-precision input; r.z; p) and run in
+// one parallel region, where Eigen ran them one by one on one thread, and
+// the dot products are team_sum's fixed-chunk sums, so the iterates do not
+// depend on the thread count. The FFTs are shared out the same way
+// (PressureTransforms).
+struct SpectralCg {
+  std::vector<double> r, p, q, partial[2];
+
+  CgOutcome solve(const StencilOperator& A, SpectralPreconditioner& M, const double* b, double b_norm2, double* x,
+                  double tol, int max_iterations) {
+    const int64_t n = M.size();
+    for (auto* v : {&r, &p, &q}) v->resize(static_cast<size_t>(n));
+    for (auto& v : partial) v.resize(static_cast<size_t>(detail::sum_chunks(n)));
+    double* const rr_ = r.data();
+    double* const pp = p.data();
+    double* const qq = q.data();
+    float* const m_in = M.input();
+    const float* const m_out = M.output();
+    const double threshold = std::max(tol * tol * b_norm2, std::numeric_limits<double>::min());
+    CgOutcome out;
+    double residual2 = 0.0;
+#pragma omp parallel
+    {
+      A.apply_in_team(x, qq);
+      double r2 = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) {
+        const double rc = b[c] - qq[c];
+        rr_[c] = rc;
+        m_in[c] = static_cast<float>(rc);
+        return rc * rc;
+      });
+      int it = 0;
+      if (r2 >= threshold) {
+        M.transform_in_team();
+        double rz = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
+          const double z = m_out[c];
+          pp[c] = z;
+          return rr_[c] * z;
+        });
+        while (it < max_iterations) {
+          A.apply_in_team(pp, qq);
+          const double pq = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return pp[c] * qq[c]; });
+          const double alpha = rz / pq;
+          r2 = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
+            x[c] += alpha * pp[c];
+            const double rc = rr_[c] - alpha * qq[c];
+            rr_[c] = rc;
+            m_in[c] = static_cast<float>(rc);
+            return rc * rc;
+          });
+          if (r2 < threshold) break;  // the same decision in every thread: the same r2
+          M.transform_in_team();
+          const double rz_old = rz;
+          rz = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return rr_[c] * double{m_out[c]}; });
+          const double beta = rz / rz_old;
+#pragma omp for schedule(static)
+          for (int64_t c = 0; c < n; ++c) pp[c] = double{m_out[c]} + beta * pp[c];
+          ++it;
+        }
+      }
+      if (omp_get_thread_num() == 0) {
+        out.iterations = it;
+        residual2 = r2;
+      }
+    }
+    out.relative_residual = std::sqrt(residual2 / b_norm2);
+    return out;
   }
 };
-}  // namespace Eigen::internal
 
-namespace wetbed {
+}  // namespace
 
 // The pressure equation's operator and solvers. The default (spectral
 // preconditioner) works matrix-free on StencilOperator. The incomplete
@@ -419,7 +527,6 @@ namespace wetbed {
 // benchmarks, need the assembled matrix: -div(a_f grad .) on the fixed
 // 7-point pattern, its values rewritten every step through precomputed
 // slots, so the pattern and the symbolic analysis are built once.
-using gas_detail::StencilOperator;
 
 struct GasSolver::Pressure {
   using Matrix = Eigen::SparseMatrix<double, Eigen::RowMajor, int>;
@@ -428,7 +535,8 @@ struct GasSolver::Pressure {
   std::vector<double*> slot;  // 7 per row: diagonal, then -x, +x, -y, +y, -z, +z (null when unused)
   Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::IncompleteCholesky<double>> cg_ic;
   Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::DiagonalPreconditioner<double>> cg_diag;
-  Eigen::ConjugateGradient<StencilOperator, Eigen::Lower | Eigen::Upper, SpectralPreconditioner> cg_spectral;
+  SpectralPreconditioner spectral;
+  SpectralCg cg_spectral;
   bool analysed = false;
   Eigen::VectorXd rhs, sol;
 };
@@ -475,7 +583,7 @@ GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi
       }
     }
   }
-  P.cg_spectral.preconditioner().setup(g.n);
+  P.spectral.setup(g.n);
   P.sol = Eigen::VectorXd::Zero(static_cast<int>(n));
   P.rhs = Eigen::VectorXd::Zero(static_cast<int>(n));
   for (int d = 0; d < 3; ++d) {
@@ -627,7 +735,8 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
 #pragma omp parallel for schedule(static)
   for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
-  const double b_norm = std::sqrt(deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; }));
+  const double b_norm2 = deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; });
+  const double b_norm = std::sqrt(b_norm2);
 
   // Matrix values (the incomplete Cholesky and diagonal preconditioners): row
   // c of -L is sum_f a_f p_c - a_f p_nb over its faces. Cell 0 is pinned by
@@ -678,14 +787,16 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     };
     switch (s_.preconditioner) {
       case PressurePreconditioner::Spectral: {
+        // The three sums in one pass: each component is summed in the same
+        // chunks and lanes as a sum of its own.
+        const Vec3 sums = deterministic_sum<Vec3>(n, [&](int64_t c) { return Vec3{coef_[0][c], coef_[1][c], coef_[2][c]}; });
         double mean[3];
-        for (int d = 0; d < 3; ++d) {
-          mean[d] = g.n[d] == 1 ? 0.0
-                                : deterministic_sum<double>(n, [&](int64_t c) { return coef_[d][c]; }) /
-                                      static_cast<double>(n) * inv_h2;
-        }
-        Pr.cg_spectral.preconditioner().set_coefficients(mean);
-        run(Pr.cg_spectral, Pr.op);
+        for (int d = 0; d < 3; ++d) mean[d] = g.n[d] == 1 ? 0.0 : sums[d] / static_cast<double>(n) * inv_h2;
+        Pr.spectral.set_coefficients(mean);
+        const CgOutcome o = Pr.cg_spectral.solve(Pr.op, Pr.spectral, Pr.rhs.data(), b_norm2, Pr.sol.data(), tol,
+                                                 s_.pressure_max_iterations);
+        report.pressure_iterations = o.iterations;
+        report.pressure_residual = o.relative_residual;
         break;
       }
       case PressurePreconditioner::IncompleteCholesky: run(Pr.cg_ic, Pr.A); break;
@@ -693,6 +804,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     }
     // p'_0 = 0 whichever the solve: the unpinned solution is known up to a constant.
     const double sol0 = Pr.sol[0];
+#pragma omp parallel for schedule(static)
     for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c] - sol0;
   } else {
     for (int64_t c = 0; c < n; ++c) p_[c] = 0.0;
