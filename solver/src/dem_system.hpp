@@ -83,15 +83,29 @@ T team_sum(int64_t n, T* partial, F&& f) {
   return total;
 }
 
+// Runs body() by a team of omp_get_max_threads() threads, or directly when
+// that is one: its worksharing loops then run whole in the caller. libgomp
+// charges a team of one about 1.4 us per parallel region and per barrier
+// (measured on the 2-core EPYC); on a small grid a gas step has tens of them
+// and lasts tens of microseconds.
+template <class F>
+void run_in_team(F&& body) {
+  if (omp_get_max_threads() == 1) {
+    body();
+    return;
+  }
+#pragma omp parallel
+  body();
+}
+
 template <class T, class F>
 T deterministic_sum(int64_t n, F&& f) {
   std::vector<T> partial(static_cast<size_t>(sum_chunks(n)), T{});
   T total{};
-#pragma omp parallel
-  {
+  run_in_team([&] {
     const T t = team_sum<T>(n, partial.data(), f);
     if (omp_get_thread_num() == 0) total = t;
-  }
+  });
   return total;
 }
 

@@ -90,7 +90,7 @@ struct PressureTransforms {
     spec_size = static_cast<size_t>(plane_spec * n[2]);
     // Columns in about 10 blocks of an even count (16-byte offsets). Smaller
     // blocks ran slower on one thread (18 x 72 x 18, one thread: 720 columns
-    // in 10 blocks 0.98-1.0x the 3D plan's time, in 30 blocks 1.08x).
+    // in 10 blocks 0.98-1.04x the 3D plan's time, in 30 blocks 1.08x).
     columns = plane_spec;
     block = std::max<int64_t>(2, ((columns + 9) / 10 + 1) / 2 * 2);
     blocks = (columns + block - 1) / block;
@@ -233,17 +233,19 @@ class SpectralPreconditioner {
     const double scale = 1.0 / static_cast<double>(fft_->real_size);
     const double* const fx = factor_[0].data();
     float* const inv = inv_lambda_.data();
-#pragma omp parallel for schedule(static) collapse(2)
-    for (int k = 0; k < n_[2]; ++k)
-      for (int j = 0; j < n_[1]; ++j) {
-        const double lyz = a[1] * factor_[1][j] + a[2] * factor_[2][k];
-        float* const row = inv + (static_cast<size_t>(k) * n_[1] + j) * nxh;
+    detail::run_in_team([&] {
+#pragma omp for schedule(static) collapse(2)
+      for (int k = 0; k < n_[2]; ++k)
+        for (int j = 0; j < n_[1]; ++j) {
+          const double lyz = a[1] * factor_[1][j] + a[2] * factor_[2][k];
+          float* const row = inv + (static_cast<size_t>(k) * n_[1] + j) * nxh;
 #pragma omp simd
-        for (int i = 0; i < nxh; ++i) {
-          const double l = a[0] * fx[i] + lyz;
-          row[i] = l > floor ? static_cast<float>(scale / l) : 0.0f;
+          for (int i = 0; i < nxh; ++i) {
+            const double l = a[0] * fx[i] + lyz;
+            row[i] = l > floor ? static_cast<float>(scale / l) : 0.0f;
+          }
         }
-      }
+    });
   }
 
   // z = M^-1 r in single precision: r written to input(), transform_in_team()
@@ -359,6 +361,10 @@ void for_each_cell_in_team(const GasGrid& g, Body&& body) {
 
 template <class Body>
 void for_each_cell(const GasGrid& g, Body&& body) {
+  if (omp_get_max_threads() == 1) {  // as detail::run_in_team, without the lambda
+    for_each_cell_in_team(g, body);
+    return;
+  }
 #pragma omp parallel
   for_each_cell_in_team(g, body);
 }
@@ -471,8 +477,7 @@ struct SpectralCg {
     const double threshold = std::max(tol * tol * b_norm2, std::numeric_limits<double>::min());
     CgOutcome out;
     double residual2 = 0.0;
-#pragma omp parallel
-    {
+    detail::run_in_team([&] {
       A.apply_in_team(x, qq);
       double r2 = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) {
         const double rc = b[c] - qq[c];
@@ -513,7 +518,7 @@ struct SpectralCg {
         out.iterations = it;
         residual2 = r2;
       }
-    }
+    });
     out.relative_residual = std::sqrt(residual2 / b_norm2);
     return out;
   }
@@ -733,8 +738,10 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   double* b = Pr.rhs.data();
   mass_imbalance(ustar_, b);
   const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
-#pragma omp parallel for schedule(static)
-  for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
+  detail::run_in_team([&] {
+#pragma omp for schedule(static)
+    for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
+  });
   const double b_norm2 = deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; });
   const double b_norm = std::sqrt(b_norm2);
 
@@ -773,8 +780,10 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   if (b_norm > b_floor) {
     const double tol = std::max(s_.pressure_tol, b_floor / b_norm);
     const double p0 = p_[0];
-#pragma omp parallel for schedule(static)
-    for (int64_t c = 0; c < n; ++c) Pr.sol[c] = p_[c] - p0;
+    detail::run_in_team([&] {
+#pragma omp for schedule(static)
+      for (int64_t c = 0; c < n; ++c) Pr.sol[c] = p_[c] - p0;
+    });
     const auto run = [&](auto& cg, const auto& A) {
       cg.setTolerance(tol);
       cg.setMaxIterations(s_.pressure_max_iterations);
@@ -804,8 +813,10 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     }
     // p'_0 = 0 whichever the solve: the unpinned solution is known up to a constant.
     const double sol0 = Pr.sol[0];
-#pragma omp parallel for schedule(static)
-    for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c] - sol0;
+    detail::run_in_team([&] {
+#pragma omp for schedule(static)
+      for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c] - sol0;
+    });
   } else {
     for (int64_t c = 0; c < n; ++c) p_[c] = 0.0;
   }
