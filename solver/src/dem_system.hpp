@@ -98,6 +98,15 @@ void run_in_team(F&& body) {
   body();
 }
 
+// f(i) for every i in [0, n), shared out among a team as run_in_team makes one.
+template <class F>
+void for_each_index(int64_t n, F&& f) {
+  run_in_team([&] {
+#pragma omp for schedule(static)
+    for (int64_t i = 0; i < n; ++i) f(i);
+  });
+}
+
 template <class T, class F>
 T deterministic_sum(int64_t n, F&& f) {
   std::vector<T> partial(static_cast<size_t>(sum_chunks(n)), T{});

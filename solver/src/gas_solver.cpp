@@ -80,6 +80,7 @@ struct PressureTransforms {
   fftwf_plan whole[2] = {nullptr, nullptr};  // not split: the 3D pair
   int n[3] = {1, 1, 1};
   int64_t plane_real = 0, plane_spec = 0, columns = 0, block = 0, blocks = 0;
+  int64_t last_block = 0;  // columns in the last block: block, or fewer (its own plans, column[1])
 
   PressureTransforms(const int dims[3], Planning planning) {
     for (int d = 0; d < 3; ++d) n[d] = dims[d];
@@ -94,6 +95,7 @@ struct PressureTransforms {
     columns = plane_spec;
     block = std::max<int64_t>(2, ((columns + 9) / 10 + 1) / 2 * 2);
     blocks = (columns + block - 1) / block;
+    last_block = columns - (blocks - 1) * block;
     split = n[2] > 1 && plane_real % 4 == 0 && plane_spec % 2 == 0;
     real.reset(fftwf_alloc_real(real_size));
     spec.reset(reinterpret_cast<std::complex<float>*>(fftwf_alloc_complex(spec_size)));
@@ -134,9 +136,9 @@ struct PressureTransforms {
 #pragma omp for schedule(static)
     for (int64_t k = 0; k < blocks; ++k) {
       const int64_t first = k * block;
-      const int tail = first + block > columns;
+      const int tail = k == blocks - 1 && last_block != block;
       fftwf_execute_dft(column[tail][0], sp + first, sp + first);
-      const int64_t count = std::min(block, columns - first);
+      const int64_t count = tail ? last_block : block;
       for (int z = 0; z < n[2]; ++z)
         for (int64_t q = z * plane_spec + first; q < z * plane_spec + first + count; ++q) sc[q] *= scale[q];
       fftwf_execute_dft(column[tail][1], sp + first, sp + first);
@@ -159,10 +161,9 @@ struct PressureTransforms {
     plane[0] = fftwf_plan_many_dft_r2c(2, dims2, 1, r, nullptr, 1, 0, sp, nullptr, 1, 0, flags);
     plane[1] = fftwf_plan_many_dft_c2r(2, dims2, 1, sp, nullptr, 1, 0, r, nullptr, 1, 0, flags);
     const int stride = static_cast<int>(plane_spec);
-    const int64_t tail_count = columns - (blocks - 1) * block;
     for (int tail = 0; tail < 2; ++tail) {
-      const int count = static_cast<int>(tail ? tail_count : block);
-      if (tail && tail_count == block) break;
+      const int count = static_cast<int>(tail ? last_block : block);
+      if (tail && last_block == block) break;
       for (int dir = 0; dir < 2; ++dir)
         column[tail][dir] = fftwf_plan_many_dft(1, &n[2], count, sp, nullptr, stride, 1, sp, nullptr, stride, 1,
                                                 dir == 0 ? FFTW_FORWARD : FFTW_BACKWARD, flags);
@@ -170,8 +171,8 @@ struct PressureTransforms {
   }
   bool complete() const {
     if (!split) return whole[0] && whole[1];
-    const bool tail_needed = columns - (blocks - 1) * block != block;
-    return plane[0] && plane[1] && column[0][0] && column[0][1] && (!tail_needed || (column[1][0] && column[1][1]));
+    return plane[0] && plane[1] && column[0][0] && column[0][1] &&
+           (last_block == block || (column[1][0] && column[1][1]));
   }
   void destroy() {
     for (fftwf_plan* p : {&plane[0], &plane[1], &column[0][0], &column[0][1], &column[1][0], &column[1][1], &whole[0],
@@ -361,12 +362,7 @@ void for_each_cell_in_team(const GasGrid& g, Body&& body) {
 
 template <class Body>
 void for_each_cell(const GasGrid& g, Body&& body) {
-  if (omp_get_max_threads() == 1) {  // as detail::run_in_team, without the lambda
-    for_each_cell_in_team(g, body);
-    return;
-  }
-#pragma omp parallel
-  for_each_cell_in_team(g, body);
+  detail::run_in_team([&] { for_each_cell_in_team(g, body); });
 }
 
 // Cell c's face fluxes of eps_f u: on its low faces (flux_lo[d], the face
@@ -454,9 +450,9 @@ struct CgOutcome {
 // preconditioner, x holding the initial guess. The algorithm, its stopping
 // test (|r|^2 < tol^2 |b|^2) and its iteration count (the completed
 // direction updates, the last step that converges not counted) are those
-// of Eigen's ConjugateGradient, which the solve used before; the vector
-// operations are fused into four passes per iteration (A p; p.Ap; x, r,
-// |r|^2 and the preconditioner's single-precision input; r.z; p) and run in
+// of Eigen's ConjugateGradient, which the solve used before; per iteration
+// the product A p, then the vector operations fused into four passes (p.Ap;
+// x, r, |r|^2 and the preconditioner's single-precision input; r.z; p), run in
 // one parallel region, where Eigen ran them one by one on one thread, and
 // the dot products are team_sum's fixed-chunk sums, so the iterates do not
 // depend on the thread count. The FFTs are shared out the same way
@@ -469,7 +465,7 @@ struct SpectralCg {
     const int64_t n = M.size();
     for (auto* v : {&r, &p, &q}) v->resize(static_cast<size_t>(n));
     for (auto& v : partial) v.resize(static_cast<size_t>(detail::sum_chunks(n)));
-    double* const rr_ = r.data();
+    double* const rv = r.data();
     double* const pp = p.data();
     double* const qq = q.data();
     float* const m_in = M.input();
@@ -481,7 +477,7 @@ struct SpectralCg {
       A.apply_in_team(x, qq);
       double r2 = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) {
         const double rc = b[c] - qq[c];
-        rr_[c] = rc;
+        rv[c] = rc;
         m_in[c] = static_cast<float>(rc);
         return rc * rc;
       });
@@ -491,7 +487,7 @@ struct SpectralCg {
         double rz = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
           const double z = m_out[c];
           pp[c] = z;
-          return rr_[c] * z;
+          return rv[c] * z;
         });
         while (it < max_iterations) {
           A.apply_in_team(pp, qq);
@@ -499,15 +495,15 @@ struct SpectralCg {
           const double alpha = rz / pq;
           r2 = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
             x[c] += alpha * pp[c];
-            const double rc = rr_[c] - alpha * qq[c];
-            rr_[c] = rc;
+            const double rc = rv[c] - alpha * qq[c];
+            rv[c] = rc;
             m_in[c] = static_cast<float>(rc);
             return rc * rc;
           });
           if (r2 < threshold) break;  // the same decision in every thread: the same r2
           M.transform_in_team();
           const double rz_old = rz;
-          rz = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return rr_[c] * double{m_out[c]}; });
+          rz = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return rv[c] * double{m_out[c]}; });
           const double beta = rz / rz_old;
 #pragma omp for schedule(static)
           for (int64_t c = 0; c < n; ++c) pp[c] = double{m_out[c]} + beta * pp[c];
@@ -738,10 +734,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   double* b = Pr.rhs.data();
   mass_imbalance(ustar_, b);
   const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
-  detail::run_in_team([&] {
-#pragma omp for schedule(static)
-    for (int64_t c = 0; c < n; ++c) b[c] = -(b[c] - b_mean);  // solve (-L) p = -b
-  });
+  detail::for_each_index(n, [&](int64_t c) { b[c] = -(b[c] - b_mean); });  // solve (-L) p = -b
   const double b_norm2 = deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; });
   const double b_norm = std::sqrt(b_norm2);
 
@@ -780,10 +773,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   if (b_norm > b_floor) {
     const double tol = std::max(s_.pressure_tol, b_floor / b_norm);
     const double p0 = p_[0];
-    detail::run_in_team([&] {
-#pragma omp for schedule(static)
-      for (int64_t c = 0; c < n; ++c) Pr.sol[c] = p_[c] - p0;
-    });
+    detail::for_each_index(n, [&](int64_t c) { Pr.sol[c] = p_[c] - p0; });
     const auto run = [&](auto& cg, const auto& A) {
       cg.setTolerance(tol);
       cg.setMaxIterations(s_.pressure_max_iterations);
@@ -813,10 +803,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     }
     // p'_0 = 0 whichever the solve: the unpinned solution is known up to a constant.
     const double sol0 = Pr.sol[0];
-    detail::run_in_team([&] {
-#pragma omp for schedule(static)
-      for (int64_t c = 0; c < n; ++c) p_[c] = Pr.sol[c] - sol0;
-    });
+    detail::for_each_index(n, [&](int64_t c) { p_[c] = Pr.sol[c] - sol0; });
   } else {
     for (int64_t c = 0; c < n; ++c) p_[c] = 0.0;
   }
