@@ -1,4 +1,5 @@
 add_library(wetbed_solver STATIC
+  src/balanced_split.cpp
   src/dem_engine.cpp
   src/gas_solver.cpp
   src/cfd_dem.cpp

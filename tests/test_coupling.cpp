@@ -11,6 +11,7 @@
 #include "wetbed/cfd_dem.hpp"
 #include "wetbed/checkpoint.hpp"
 #include "wetbed/drag.hpp"
+#include "wetbed/load_balance.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
@@ -273,6 +274,28 @@ TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
   omp_set_num_threads(1);
   EXPECT_EQ(positions_bytes(one), positions_bytes(two));
   EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1));
+}
+
+// The DEM step, the deposit, its sums, the gather and the gas stencil loops
+// cut their ranges by measured thread speeds (wetbed/load_balance.hpp): the
+// cuts must not change a bit, however lopsided.
+TEST(GasCoupling, ResultsDoNotDependOnHowTheThreadsShareTheWork) {
+  ParticleInit init;
+  const CfdDemSettings s = small_fluidized(0.05, init);
+  omp_set_num_threads(1);
+  CfdDem one(s, init);
+  one.step(20);
+  omp_set_num_threads(2);
+  for (const std::vector<double>& shares : {std::vector<double>{0.85, 0.15}, std::vector<double>{0.2, 0.8}}) {
+    wetbed::set_fixed_thread_shares(shares);
+    CfdDem two(s, init);
+    two.step(20);
+    EXPECT_EQ(positions_bytes(one), positions_bytes(two)) << "thread 0's share " << shares[0];
+    EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1)) << "thread 0's share " << shares[0];
+    EXPECT_EQ(one.gas().pressure(), two.gas().pressure()) << "thread 0's share " << shares[0];
+  }
+  wetbed::set_fixed_thread_shares({});
+  omp_set_num_threads(1);
 }
 
 namespace {

@@ -16,6 +16,7 @@
 #include "wetbed/drag.hpp"
 #include "wetbed/errors.hpp"
 #include "wetbed/gas.hpp"
+#include "wetbed/load_balance.hpp"
 
 using namespace wetbed;
 
@@ -441,11 +442,18 @@ TEST(PressureOperator, TheSpectralSolveDoesNotDependOnTheThreadCount) {
     const auto one = bump_steps(s, PressurePreconditioner::Spectral);
     omp_set_num_threads(2);
     const auto two = bump_steps(s, PressurePreconditioner::Spectral);
+    // The rows, sum chunks, FFT pieces and vector loops are cut by measured
+    // thread speeds (wetbed/load_balance.hpp): lopsided cuts, the same bits.
+    wetbed::set_fixed_thread_shares({0.8, 0.2});
+    const auto lopsided = bump_steps(s, PressurePreconditioner::Spectral);
+    wetbed::set_fixed_thread_shares({});
     omp_set_num_threads(1);
     double p_scale = 0.0;
     for (double p : one.first) p_scale = std::max(p_scale, std::abs(p));
     EXPECT_GT(p_scale, 0.0);
     EXPECT_EQ(one.first, two.first) << n[0] << "x" << n[1] << "x" << n[2];
     EXPECT_EQ(one.second, two.second) << n[0] << "x" << n[1] << "x" << n[2];
+    EXPECT_EQ(one.first, lopsided.first) << n[0] << "x" << n[1] << "x" << n[2] << ", thread 0's share 0.8";
+    EXPECT_EQ(one.second, lopsided.second) << n[0] << "x" << n[1] << "x" << n[2] << ", thread 0's share 0.8";
   }
 }

@@ -8,6 +8,7 @@
 #include <cstring>
 
 #include "wetbed/errors.hpp"
+#include "wetbed/load_balance.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
@@ -87,15 +88,22 @@ TEST(Threads, ResultsIdenticalForOneAndTwoThreads) {
       v["liquid_model"] = std::string(physics);
     }
     const RunResult one = run_gas(v, 1);
-    const RunResult two = run_gas(v, 2);
-    const auto same = [](const std::vector<Vec3>& a, const std::vector<Vec3>& b) {
-      return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(Vec3)) == 0;
-    };
-    EXPECT_TRUE(same(one.final_state.position, two.final_state.position)) << physics;
-    EXPECT_TRUE(same(one.final_state.velocity, two.final_state.velocity)) << physics;
-    EXPECT_TRUE(same(one.final_state.angular_velocity, two.final_state.angular_velocity)) << physics;
-    EXPECT_EQ(one.timeseries.kinetic_energy, two.timeseries.kinetic_energy) << physics;
-    EXPECT_EQ(one.timeseries.bridges, two.timeseries.bridges) << physics;
+    // The step's particle ranges follow measured thread speeds
+    // (wetbed/load_balance.hpp): even and lopsided cuts must agree too.
+    for (double share0 : {-1.0, 0.9}) {
+      if (share0 > 0) wetbed::set_fixed_thread_shares({share0, 1.0 - share0});
+      const RunResult two = run_gas(v, 2);
+      wetbed::set_fixed_thread_shares({});
+      const auto same = [](const std::vector<Vec3>& a, const std::vector<Vec3>& b) {
+        return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(Vec3)) == 0;
+      };
+      const std::string what = std::string(physics) + (share0 > 0 ? ", thread 0's share 0.9" : ", measured shares");
+      EXPECT_TRUE(same(one.final_state.position, two.final_state.position)) << what;
+      EXPECT_TRUE(same(one.final_state.velocity, two.final_state.velocity)) << what;
+      EXPECT_TRUE(same(one.final_state.angular_velocity, two.final_state.angular_velocity)) << what;
+      EXPECT_EQ(one.timeseries.kinetic_energy, two.timeseries.kinetic_energy) << what;
+      EXPECT_EQ(one.timeseries.bridges, two.timeseries.bridges) << what;
+    }
   }
   omp_set_num_threads(2);
 }

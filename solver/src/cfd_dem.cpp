@@ -9,6 +9,7 @@
 #include <numbers>
 #include <sstream>
 
+#include "balanced_split.hpp"
 #include "dem_system.hpp"  // deterministic_sum
 #include "wetbed/errors.hpp"
 
@@ -31,6 +32,10 @@ using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 }  // namespace
 
+struct CfdDem::LoopSplits {
+  detail::BalancedSplit scatter, sums, gather;
+};
+
 int substeps_for(double dt_gas, double dt_particle) {
   const double r = dt_gas / dt_particle;
   const long k = std::lround(r);
@@ -43,7 +48,8 @@ int substeps_for(double dt_gas, double dt_particle) {
   return static_cast<int>(k);
 }
 
-CfdDem::CfdDem(const CfdDemSettings& settings, const ParticleInit& init) : s_(settings) {
+CfdDem::CfdDem(const CfdDemSettings& settings, const ParticleInit& init)
+    : s_(settings), splits_(std::make_unique<LoopSplits>()) {
   const Material& m = s_.dem.material;
   vp_ = m.volume();
   mass_ = m.mass();
@@ -124,7 +130,9 @@ void CfdDem::step(int64_t gas_steps) {
 // each chunk scatters into its own grid (no atomics, cache-resident), and the
 // grids are then summed per cell in chunk order. The chunks do not depend on
 // the thread count, so neither do the sums; more threads than chunks leave
-// the extra threads idle in this loop.
+// the extra threads idle in this loop. Each thread takes a contiguous run of
+// chunks (then of z-layers for the sums, of particles for the gather), cut
+// by the threads' measured speeds (balanced_split.hpp).
 void CfdDem::deposit(GasExchange& ex) {
   const CouplingArrays a = dem_->coupling_arrays();
   const GasGrid& g = s_.gas.grid;
@@ -155,66 +163,82 @@ void CfdDem::deposit(GasExchange& ex) {
   const TrilinearKernel::Placer placer(g);
   // Particles are in the engine's cell order (z slowest), so a chunk touches
   // only the z-layers of its slab: only those are summed (and cleared).
-#pragma omp parallel for schedule(static, 1)
-  for (int q = 0; q < kDepositChunks; ++q) {
-    DepositCell* grid = chunk_grid_.data() + q * cells;
-    uint64_t* touched = chunk_layers_.data() + q * layer_words;
-    const int64_t begin = q * chunk, end = std::min(a.n, (q + 1) * chunk);
-    // The kernel places, kept for the gather after the gas step (the
-    // positions do not change in between), and the chunk's z-layers marked
-    // for the sums; then the deposit. The chunk grids start at zero (the
-    // sums below clear them), so no clearing pass runs first. (One fused
-    // pass for places and deposit measured slower: 0.97 against 0.93 of the
-    // old coupling time.) The marks are a bit set on this thread's stack,
-    // copied out once: a byte store may alias anything (the compiler would
-    // reload every invariant after it), and the chunks' shared marks,
-    // written per particle, made two threads fight over one cache line.
-    uint64_t marks[kMaxLayerWords] = {};
-    TrilinearKernel::Place* const place = place_.data();
-    TrilinearKernel::place_all(placer, a.position + begin, std::max<int64_t>(0, end - begin), place + begin);
-    for (int64_t i = begin; i < end; ++i) {
-      const int lo_z = place[i].lo_z, hi_z = TrilinearKernel::hi_z(place[i]);
-      marks[lo_z >> 6] |= uint64_t{1} << (lo_z & 63);
-      marks[hi_z >> 6] |= uint64_t{1} << (hi_z & 63);
-    }
-    for (int64_t i = begin; i < end; ++i) {
-      const double kv = a.drag_coefficient[i] * inv_v;
-      Vec3 v_avg = a.velocity[i];
-      if (moving) {
-        Vec3 dx = a.position[i] - a.start_offset[i];
-        // Minimum image by selects (no branches; the same values as
-        // wrap_delta: d - L * 1, d - L * 0 and d - L * (-1) are exact).
-        for (int d = 0; d < 3; ++d)
-          dx[d] -= box[d] * static_cast<double>((dx[d] > half_box[d]) - (dx[d] < -half_box[d]));
-        v_avg = (dx * inv_dt - a.velocity[i]) * inv_sub;
+  detail::BalancedSplit& scatter_split = splits_->scatter;
+  scatter_split.begin(omp_get_max_threads());
+#pragma omp parallel
+  {
+    const double started = omp_get_wtime();
+    const auto [first_chunk, end_chunk] = scatter_split.range(kDepositChunks, 1);
+    for (int q = static_cast<int>(first_chunk); q < end_chunk; ++q) {
+      DepositCell* grid = chunk_grid_.data() + q * cells;
+      uint64_t* touched = chunk_layers_.data() + q * layer_words;
+      const int64_t begin = q * chunk, end = std::min(a.n, (q + 1) * chunk);
+      // The kernel places, kept for the gather after the gas step (the
+      // positions do not change in between), and the chunk's z-layers marked
+      // for the sums; then the deposit. The chunk grids start at zero (the
+      // sums below clear them), so no clearing pass runs first. (One fused
+      // pass for places and deposit measured slower: 0.97 against 0.93 of the
+      // old coupling time.) The marks are a bit set on this thread's stack,
+      // copied out once: a byte store may alias anything (the compiler would
+      // reload every invariant after it), and the chunks' shared marks,
+      // written per particle, made two threads fight over one cache line.
+      uint64_t marks[kMaxLayerWords] = {};
+      TrilinearKernel::Place* const place = place_.data();
+      TrilinearKernel::place_all(placer, a.position + begin, std::max<int64_t>(0, end - begin), place + begin);
+      for (int64_t i = begin; i < end; ++i) {
+        const int lo_z = place[i].lo_z, hi_z = TrilinearKernel::hi_z(place[i]);
+        marks[lo_z >> 6] |= uint64_t{1} << (lo_z & 63);
+        marks[hi_z >> 6] |= uint64_t{1} << (hi_z & 63);
       }
-      const Vec3 f = (a.drag_velocity[i] - v_avg) * kv;
-      const DepositCell q_i = {phi_per_particle, kv, f.x, f.y, f.z, 0.0, 0.0, 0.0};
-      TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) { grid[c] += q_i * w; });
+      for (int64_t i = begin; i < end; ++i) {
+        const double kv = a.drag_coefficient[i] * inv_v;
+        Vec3 v_avg = a.velocity[i];
+        if (moving) {
+          Vec3 dx = a.position[i] - a.start_offset[i];
+          // Minimum image by selects (no branches; the same values as
+          // wrap_delta: d - L * 1, d - L * 0 and d - L * (-1) are exact).
+          for (int d = 0; d < 3; ++d)
+            dx[d] -= box[d] * static_cast<double>((dx[d] > half_box[d]) - (dx[d] < -half_box[d]));
+          v_avg = (dx * inv_dt - a.velocity[i]) * inv_sub;
+        }
+        const Vec3 f = (a.drag_velocity[i] - v_avg) * kv;
+        const DepositCell q_i = {phi_per_particle, kv, f.x, f.y, f.z, 0.0, 0.0, 0.0};
+        TrilinearKernel::for_each_corner(place_[i], g, [&](int64_t c, double w) { grid[c] += q_i * w; });
+      }
+      std::copy(marks, marks + layer_words, touched);
     }
-    std::copy(marks, marks + layer_words, touched);
+    scatter_split.record(omp_get_wtime() - started);
   }
+  scatter_split.rebalance();
   // The sums, in chunk order. Each chunk cell read is cleared in the same
   // pass, while its line is in cache: the chunk grids are all zero again for
   // the next deposit, which then writes into them without a clearing pass.
-#pragma omp parallel for schedule(static)
-  for (int z = 0; z < nz; ++z) {
-    DepositCell* touching[kDepositChunks];
-    int count = 0;
-    for (int q = 0; q < kDepositChunks; ++q)
-      if (layer_touched(q, z)) touching[count++] = chunk_grid_.data() + q * cells + z * layer;
-    for (int64_t in_layer = 0; in_layer < layer; ++in_layer) {
-      DepositCell sum = {};
-      for (int k = 0; k < count; ++k) {
-        sum += touching[k][in_layer];
-        touching[k][in_layer] = DepositCell{};
+  detail::BalancedSplit& sum_split = splits_->sums;
+  sum_split.begin(omp_get_max_threads());
+#pragma omp parallel
+  {
+    const double started = omp_get_wtime();
+    const auto [first_layer, end_layer] = sum_split.range(nz, 1);
+    for (int z = static_cast<int>(first_layer); z < end_layer; ++z) {
+      DepositCell* touching[kDepositChunks];
+      int count = 0;
+      for (int q = 0; q < kDepositChunks; ++q)
+        if (layer_touched(q, z)) touching[count++] = chunk_grid_.data() + q * cells + z * layer;
+      for (int64_t in_layer = 0; in_layer < layer; ++in_layer) {
+        DepositCell sum = {};
+        for (int k = 0; k < count; ++k) {
+          sum += touching[k][in_layer];
+          touching[k][in_layer] = DepositCell{};
+        }
+        const int64_t c = z * layer + in_layer;
+        ex.phi[c] = sum[0];
+        ex.beta[c] = sum[1];
+        ex.force[c] = Vec3{sum[2], sum[3], sum[4]};
       }
-      const int64_t c = z * layer + in_layer;
-      ex.phi[c] = sum[0];
-      ex.beta[c] = sum[1];
-      ex.force[c] = Vec3{sum[2], sum[3], sum[4]};
     }
+    sum_split.record(omp_get_wtime() - started);
   }
+  sum_split.rebalance();
 }
 
 void CfdDem::kick_and_update_drag(bool kick) {
@@ -254,10 +278,14 @@ void CfdDem::update_drag_coefficients(bool kick) {
   double* const slip_x = slip_at_[0].data();
   double* const slip_y = slip_at_[1].data();
   double* const slip_z = slip_at_[2].data();
+  detail::BalancedSplit& gather_split = splits_->gather;
+  gather_split.begin(omp_get_max_threads());
 #pragma omp parallel
   {
-#pragma omp for schedule(static)
-    for (int64_t i = 0; i < a.n; ++i) {
+    const double started = omp_get_wtime();
+    // One range for both passes: no thread waits for another's particles.
+    const auto [first, end] = gather_split.range(a.n, 16);
+    for (int64_t i = first; i < end; ++i) {
       // The record's ten doubles in two vectors: per corner two vector
       // multiply-adds instead of ten scalar ones, each lane the same fused
       // w * value + sum, in the same corner order.
@@ -277,8 +305,14 @@ void CfdDem::update_drag_coefficients(bool kick) {
       // the store (the arrays may alias, as far as the compiler knows), its
       // upper half waited on the store buffer in every iteration.
       Vec3 v = a.velocity[i];
+      // The multiply-adds here and in start_offset are written out: left to
+      // the compiler, whether a lane was fused changed with unrelated edits
+      // of this function (the y and z lanes of start_offset, vectorised as a
+      // pair, were not fused, the x lane was), and with it the results' last
+      // bits.
       if (kick && !held) {
-        v += (du * a.drag_coefficient[i] - gradp * vp_) * (dt * inv_m);
+        const double K = a.drag_coefficient[i], scale = dt * inv_m;
+        for (int d = 0; d < 3; ++d) v[d] = std::fma(std::fma(-gradp[d], vp_, du[d] * K), scale, v[d]);
         a.velocity[i] = v;
       }
       phi_at[i] = sees_phi ? phi : 0.0;
@@ -287,19 +321,22 @@ void CfdDem::update_drag_coefficients(bool kick) {
       slip_y[i] = slip.y;
       slip_z[i] = slip.z;
       a.drag_velocity[i] = u;
-      a.start_offset[i] = a.position[i] - v * dt_particle;
+      const Vec3 x = a.position[i];
+      a.start_offset[i] = Vec3{std::fma(-v.x, dt_particle, x.x), std::fma(-v.y, dt_particle, x.y),
+                               std::fma(-v.z, dt_particle, x.z)};
     }
-    // The same static partition as above, so no thread waits for another's particles.
     double* const K = a.drag_coefficient;
-#pragma omp for simd schedule(static)
-    for (int64_t i = 0; i < a.n; ++i) {
+#pragma omp simd
+    for (int64_t i = first; i < end; ++i) {
       // |u - v| here rather than in the gather: the square root vectorizes.
       const double slip = norm(Vec3{slip_x[i], slip_y[i], slip_z[i]});
       double k = Drag::coefficient(phi_at[i], slip, dp, gp);
       if constexpr (Corrected) k *= s_.drag_correction * dry_filtered_drag_correction(phi_at[i]);
       K[i] = k;
     }
+    gather_split.record(omp_get_wtime() - started);
   }
+  gather_split.rebalance();
 }
 
 CoupledDiagnostics CfdDem::diagnostics() const {

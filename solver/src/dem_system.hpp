@@ -33,6 +33,7 @@
 #include <type_traits>
 #include <vector>
 
+#include "balanced_split.hpp"
 #include "wetbed/cohesion.hpp"
 #include "wetbed/contact_normal_linear.hpp"
 #include "wetbed/contact_tangential_coulomb.hpp"
@@ -78,6 +79,19 @@ T team_sum(int64_t n, T* partial, F&& f) {
   const int64_t nchunks = sum_chunks(n);
 #pragma omp for schedule(static)
   for (int64_t c = 0; c < nchunks; ++c) partial[c] = chunk_sum<T>(c * kSumChunk, std::min(n, (c + 1) * kSumChunk), f);
+  T total{};
+  for (int64_t c = 0; c < nchunks; ++c) total += partial[c];
+  return total;
+}
+
+// The same sum with the chunks cut among the threads by a split's measured
+// speeds (balanced_split.hpp): the chunks, and so the total, are the same.
+template <class T, class F>
+T team_sum(int64_t n, T* partial, F&& f, BalancedSplit& split) {
+  const int64_t nchunks = sum_chunks(n);
+  for_range_in_team(split, nchunks, 1, [&](int64_t c) {
+    partial[c] = chunk_sum<T>(c * kSumChunk, std::min(n, (c + 1) * kSumChunk), f);
+  });
   T total{};
   for (int64_t c = 0; c < nchunks; ++c) total += partial[c];
   return total;
@@ -553,7 +567,10 @@ class DemSystem final : public DemEngine {
   // The fused step: forces at x(n) from the half-step velocities, then
   // v(n+1/2) = v(n-1/2) + a(n) dt and x(n+1) = x(n) + v(n+1/2) dt, written to
   // the second buffers (neighbours still read the old ones). Returns the
-  // largest speed; checks every new value for NaN/Inf.
+  // largest speed; checks every new value for NaN/Inf. Each thread takes a
+  // contiguous run of particles sized by its measured speed
+  // (balanced_split.hpp): a particle's update reads only the old buffers, so
+  // the cuts change no value.
   double advance() {
     const double dt = s_.dt;
     const double w_scale = inv_inertia_ * dt;
@@ -565,27 +582,34 @@ class DemSystem final : public DemEngine {
     double vmax2 = 0.0;
     int bad = 0;
     const LiveHistory live{this};
-#pragma omp parallel for schedule(static) reduction(max : vmax2) reduction(| : bad)
-    for (int64_t i = 0; i < n_; ++i) {
-      const ParticleForce pf = particle_force(i, live);
-      Vec3 force = pf.force;
-      if constexpr (Coupled) {
-        force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
+    advance_split_.begin(omp_get_max_threads());
+#pragma omp parallel reduction(max : vmax2) reduction(| : bad)
+    {
+      const double started = omp_get_wtime();
+      const auto [begin, end] = advance_split_.range(n_, 16);
+      for (int64_t i = begin; i < end; ++i) {
+        const ParticleForce pf = particle_force(i, live);
+        Vec3 force = pf.force;
+        if constexpr (Coupled) {
+          force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
+        }
+        const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
+        const Vec3 x = wrap(x_[i] + v * dt);
+        v_next_[i] = v;
+        x_next_[i] = x;
+        bool ok = all_finite(x) && all_finite(v);
+        if constexpr (Friction) {
+          const Vec3 w = w_[i] + pf.torque * w_scale;
+          w_next_[i] = w;
+          ok = ok && all_finite(w);
+        }
+        if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
+        vmax2 = std::max(vmax2, norm2(v));
+        bad |= !ok;
       }
-      const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
-      const Vec3 x = wrap(x_[i] + v * dt);
-      v_next_[i] = v;
-      x_next_[i] = x;
-      bool ok = all_finite(x) && all_finite(v);
-      if constexpr (Friction) {
-        const Vec3 w = w_[i] + pf.torque * w_scale;
-        w_next_[i] = w;
-        ok = ok && all_finite(w);
-      }
-      if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
-      vmax2 = std::max(vmax2, norm2(v));
-      bad |= !ok;
+      advance_split_.record(omp_get_wtime() - started);
     }
+    advance_split_.rebalance();
     if (bad) report_non_finite();
     x_.swap(x_next_);
     v_.swap(v_next_);
@@ -922,6 +946,7 @@ class DemSystem final : public DemEngine {
   // Particles (structure of arrays, cell-sorted). v_, w_ at half steps.
   std::vector<Vec3> x_, v_, w_;
   std::vector<Vec3> x_next_, v_next_, w_next_;
+  BalancedSplit advance_split_;  // the fused step's particle ranges per thread
   std::vector<int32_t> id_, index_of_id_;
   std::vector<double> free_liquid_, liquid_next_;
   // Coupled variants: gas velocity at the particle (m/s) and drag coefficient

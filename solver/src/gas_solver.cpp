@@ -17,6 +17,7 @@
 #include <sstream>
 #include <type_traits>
 
+#include "balanced_split.hpp"
 #include "dem_system.hpp"  // deterministic_sum
 #include "wetbed/errors.hpp"
 #include "wetbed/gas.hpp"
@@ -118,7 +119,7 @@ struct PressureTransforms {
 
   // real <- F^-1 (scale F real), by every thread of the enclosing parallel
   // region (or serially outside one).
-  void apply_in_team(const float* scale) {
+  void apply_in_team(const float* scale, detail::BalancedSplit& cuts) {
     float* const r = real.get();
     auto* const sp = reinterpret_cast<fftwf_complex*>(spec.get());
     std::complex<float>* const sc = spec.get();
@@ -131,10 +132,10 @@ struct PressureTransforms {
       }
       return;
     }
-#pragma omp for schedule(static)
-    for (int z = 0; z < n[2]; ++z) fftwf_execute_dft_r2c(plane[0], r + z * plane_real, sp + z * plane_spec);
-#pragma omp for schedule(static)
-    for (int64_t k = 0; k < blocks; ++k) {
+    detail::for_range_in_team(cuts, n[2], 1, [&](int64_t z) {
+      fftwf_execute_dft_r2c(plane[0], r + z * plane_real, sp + z * plane_spec);
+    });
+    detail::for_range_in_team(cuts, blocks, 1, [&](int64_t k) {
       const int64_t first = k * block;
       const int tail = k == blocks - 1 && last_block != block;
       fftwf_execute_dft(column[tail][0], sp + first, sp + first);
@@ -142,9 +143,10 @@ struct PressureTransforms {
       for (int z = 0; z < n[2]; ++z)
         for (int64_t q = z * plane_spec + first; q < z * plane_spec + first + count; ++q) sc[q] *= scale[q];
       fftwf_execute_dft(column[tail][1], sp + first, sp + first);
-    }
-#pragma omp for schedule(static)
-    for (int z = 0; z < n[2]; ++z) fftwf_execute_dft_c2r(plane[1], sp + z * plane_spec, r + z * plane_real);
+    });
+    detail::for_range_in_team(cuts, n[2], 1, [&](int64_t z) {
+      fftwf_execute_dft_c2r(plane[1], sp + z * plane_spec, r + z * plane_real);
+    });
   }
 
  private:
@@ -255,7 +257,7 @@ class SpectralPreconditioner {
   float* input() { return fft_->real.get(); }
   const float* output() const { return fft_->real.get(); }
   int64_t size() const { return static_cast<int64_t>(fft_->real_size); }
-  void transform_in_team() { fft_->apply_in_team(inv_lambda_.data()); }
+  void transform_in_team(detail::BalancedSplit& split) { fft_->apply_in_team(inv_lambda_.data(), split); }
 
  private:
   int n_[3] = {1, 1, 1};
@@ -328,41 +330,62 @@ __attribute__((always_inline)) inline void for_each_axis(F&& f) {
 // for_each_cell_in_team shares the rows out among the threads of the
 // enclosing parallel region (the pressure solve runs in one); for_each_cell
 // opens its own.
+// Row r = z * ny + y of the grid, cell by cell.
 template <class Body>
-void for_each_cell_in_team(const GasGrid& g, Body&& body) {
+[[gnu::always_inline]] inline void for_each_cell_of_row(const GasGrid& g, int64_t r, Body& body) {
   const int nx = g.n[0], ny = g.n[1], nz = g.n[2];
   const int64_t sy = nx, sz = int64_t{nx} * ny;
-#pragma omp for schedule(static) collapse(2)
-  for (int z = 0; z < nz; ++z)
-    for (int y = 0; y < ny; ++y) {
-      CellNeighbours nb;
-      nb.lo[1] = y == 0 ? (ny - 1) * sy : -sy;
-      nb.hi[1] = y == ny - 1 ? -(ny - 1) * sy : sy;
-      nb.lo[2] = z == 0 ? (nz - 1) * sz : -sz;
-      nb.hi[2] = z == nz - 1 ? -(nz - 1) * sz : sz;
-      const int64_t row = z * sz + y * sy;
-      if (nx < 3) {
-        for (int x = 0; x < nx; ++x) {
-          nb.lo[0] = x == 0 ? nx - 1 : -1;
-          nb.hi[0] = x == nx - 1 ? -(nx - 1) : 1;
-          body(row + x, nb);
-        }
-        continue;
-      }
-      nb.lo[0] = nx - 1;
-      nb.hi[0] = 1;
-      body(row, nb);
-      nb.lo[0] = -1;
-#pragma omp simd
-      for (int x = 1; x < nx - 1; ++x) body(row + x, nb);
-      nb.hi[0] = -(nx - 1);
-      body(row + nx - 1, nb);
+  const int z = static_cast<int>(r / ny), y = static_cast<int>(r % ny);
+  CellNeighbours nb;
+  nb.lo[1] = y == 0 ? (ny - 1) * sy : -sy;
+  nb.hi[1] = y == ny - 1 ? -(ny - 1) * sy : sy;
+  nb.lo[2] = z == 0 ? (nz - 1) * sz : -sz;
+  nb.hi[2] = z == nz - 1 ? -(nz - 1) * sz : sz;
+  const int64_t row = r * nx;
+  if (nx < 3) {
+    for (int x = 0; x < nx; ++x) {
+      nb.lo[0] = x == 0 ? nx - 1 : -1;
+      nb.hi[0] = x == nx - 1 ? -(nx - 1) : 1;
+      body(row + x, nb);
     }
+    return;
+  }
+  nb.lo[0] = nx - 1;
+  nb.hi[0] = 1;
+  body(row, nb);
+  nb.lo[0] = -1;
+#pragma omp simd
+  for (int x = 1; x < nx - 1; ++x) body(row + x, nb);
+  nb.hi[0] = -(nx - 1);
+  body(row + nx - 1, nb);
+}
+
+template <class Body>
+void for_each_cell_in_team(const GasGrid& g, Body&& body) {
+  const int64_t rows = int64_t{g.n[1]} * g.n[2];
+#pragma omp for schedule(static)
+  for (int64_t r = 0; r < rows; ++r) for_each_cell_of_row(g, r, body);
 }
 
 template <class Body>
 void for_each_cell(const GasGrid& g, Body&& body) {
   detail::run_in_team([&] { for_each_cell_in_team(g, body); });
+}
+
+// The rows cut by a split's measured thread speeds (balanced_split.hpp; no
+// cell depends on another's result in the same loop, so the cuts change no
+// value), in the enclosing region or in one of its own.
+template <class Body>
+void for_each_cell_in_team(const GasGrid& g, detail::BalancedSplit& split, Body&& body) {
+  detail::for_range_in_team(split, int64_t{g.n[1]} * g.n[2], 1,
+                            [&](int64_t r) __attribute__((always_inline)) { for_each_cell_of_row(g, r, body); });
+}
+
+template <class Body>
+void for_each_cell(const GasGrid& g, detail::BalancedSplit& split, Body&& body) {
+  split.begin(omp_get_max_threads());
+  detail::run_in_team([&] { for_each_cell_in_team(g, split, body); });
+  split.rebalance();
 }
 
 // Cell c's face fluxes of eps_f u: on its low faces (flux_lo[d], the face
@@ -415,17 +438,17 @@ class StencilOperator {
   }
 
   // y = A x, by the threads of the enclosing parallel region.
-  void apply_in_team(const double* x, double* y) const {
-    if (coef_[0] && coef_[1] && coef_[2]) apply_rows<true>(x, y);
-    else apply_rows<false>(x, y);
+  void apply_in_team(const double* x, double* y, detail::BalancedSplit& split) const {
+    if (coef_[0] && coef_[1] && coef_[2]) apply_rows<true>(x, y, split);
+    else apply_rows<false>(x, y, split);
   }
 
  private:
   // AllAxes: no one-cell axis, so the loop body has no test and vectorizes.
   template <bool AllAxes>
-  void apply_rows(const double* x, double* y) const {
+  void apply_rows(const double* x, double* y, detail::BalancedSplit& split) const {
     const double scale = inv_h2_;
-    for_each_cell_in_team(g_, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    for_each_cell_in_team(g_, split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
       double s = 0.0;
 #pragma GCC unroll 3
       for (int d = 0; d < 3; ++d) {
@@ -459,6 +482,7 @@ struct CgOutcome {
 // (PressureTransforms).
 struct SpectralCg {
   std::vector<double> r, p, q, partial[2];
+  detail::BalancedSplit split;  // every loop of the solve is cut by it
 
   CgOutcome solve(const StencilOperator& A, SpectralPreconditioner& M, const double* b, double b_norm2, double* x,
                   double tol, int max_iterations) {
@@ -473,25 +497,26 @@ struct SpectralCg {
     const double threshold = std::max(tol * tol * b_norm2, std::numeric_limits<double>::min());
     CgOutcome out;
     double residual2 = 0.0;
+    split.begin(omp_get_max_threads());
     detail::run_in_team([&] {
-      A.apply_in_team(x, qq);
+      A.apply_in_team(x, qq, split);
       double r2 = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) {
         const double rc = b[c] - qq[c];
         rv[c] = rc;
         m_in[c] = static_cast<float>(rc);
         return rc * rc;
-      });
+      }, split);
       int it = 0;
       if (r2 >= threshold) {
-        M.transform_in_team();
+        M.transform_in_team(split);
         double rz = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
           const double z = m_out[c];
           pp[c] = z;
           return rv[c] * z;
-        });
+        }, split);
         while (it < max_iterations) {
-          A.apply_in_team(pp, qq);
-          const double pq = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return pp[c] * qq[c]; });
+          A.apply_in_team(pp, qq, split);
+          const double pq = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return pp[c] * qq[c]; }, split);
           const double alpha = rz / pq;
           r2 = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
             x[c] += alpha * pp[c];
@@ -499,14 +524,13 @@ struct SpectralCg {
             rv[c] = rc;
             m_in[c] = static_cast<float>(rc);
             return rc * rc;
-          });
+          }, split);
           if (r2 < threshold) break;  // the same decision in every thread: the same r2
-          M.transform_in_team();
+          M.transform_in_team(split);
           const double rz_old = rz;
-          rz = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return rv[c] * double{m_out[c]}; });
+          rz = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return rv[c] * double{m_out[c]}; }, split);
           const double beta = rz / rz_old;
-#pragma omp for schedule(static)
-          for (int64_t c = 0; c < n; ++c) pp[c] = double{m_out[c]} + beta * pp[c];
+          detail::for_range_in_team(split, n, 16, [&](int64_t c) { pp[c] = double{m_out[c]} + beta * pp[c]; });
           ++it;
         }
       }
@@ -515,6 +539,7 @@ struct SpectralCg {
         residual2 = r2;
       }
     });
+    split.rebalance();
     out.relative_residual = std::sqrt(residual2 / b_norm2);
     return out;
   }
@@ -528,6 +553,10 @@ struct SpectralCg {
 // benchmarks, need the assembled matrix: -div(a_f grad .) on the fixed
 // 7-point pattern, its values rewritten every step through precomputed
 // slots, so the pattern and the symbolic analysis are built once.
+
+struct GasSolver::RowSplit {
+  detail::BalancedSplit split;
+};
 
 struct GasSolver::Pressure {
   using Matrix = Eigen::SparseMatrix<double, Eigen::RowMajor, int>;
@@ -543,7 +572,7 @@ struct GasSolver::Pressure {
 };
 
 GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi0, const Vec3& initial_velocity)
-    : s_(settings), pressure_(std::make_unique<Pressure>()) {
+    : s_(settings), pressure_(std::make_unique<Pressure>()), row_split_(std::make_unique<RowSplit>()) {
   const GasGrid& g = s_.grid;
   const int64_t n = g.cells();
   if (static_cast<int64_t>(phi0.size()) != n) throw SolverError("initial phi field has the wrong size");
@@ -622,7 +651,7 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
   // inner loops or tests left and the row interior vectorizes; with runtime
   // axis loops GCC gave up on this loop ("two or more consecutive inner
   // loops") and ran it scalar.
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     for_each_axis([&](auto D) __attribute__((always_inline)) {
       constexpr int d = D;
       const double* const ud = u[d];
@@ -711,7 +740,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
     double* const ustar[3] = {ustar_[0].data(), ustar_[1].data(), ustar_[2].data()};
     double* const coef[3] = {coef_[0].data(), coef_[1].data(), coef_[2].data()};
     const double body_d[3] = {body.x, body.y, body.z};
-    for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
       for_each_axis([&](auto D) __attribute__((always_inline)) {
         constexpr int d = D;
         const int64_t cm = c + nb.lo[d];
@@ -809,7 +838,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   }
 
   // Projection, then the continuity check on the new field.
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
 #pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) {
       const int64_t cm = c + nb.lo[d];
@@ -856,7 +885,7 @@ void GasSolver::mass_imbalance(const std::vector<double> (&velocity)[3], double*
   const double* const eps_new = eps_new_.data();
   const double* const eps_old = eps_.data();
   const double* const v[3] = {velocity[0].data(), velocity[1].data(), velocity[2].data()};
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     out[c] = cell_fluxes(c, nb, eps_new, v, inv_h).imbalance + (eps_new[c] - eps_old[c]) / dt;
   });
 }
@@ -880,7 +909,7 @@ void GasSolver::face_fluxes(const std::vector<double>& eps_now) {
   const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
   double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
   double* const div = div_.data();
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     const CellFluxes f = cell_fluxes(c, nb, eps, u, inv_h);
 #pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) mass[d][c] = f.flux_lo[d];
@@ -895,7 +924,7 @@ void GasSolver::face_fluxes(const std::vector<double>& eps_now) {
 void GasSolver::refresh_cell_state(bool keep_change) {
   const GasGrid& g = s_.grid;
   const double inv_2h = 0.5 / g.h;
-  for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
     GasCellState& cs = cells_[c];
     const Vec3 old = cs.velocity;
 #pragma GCC unroll 3

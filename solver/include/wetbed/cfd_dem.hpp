@@ -129,6 +129,10 @@ class CfdDem {
     return (chunk_layers_[chunk * words + static_cast<size_t>(z >> 6)] >> (z & 63)) & 1;
   }
   GasExchange exchange_;
+  // Per-thread ranges of the deposit, its sums and the gather
+  // (solver/src/balanced_split.hpp).
+  struct LoopSplits;
+  std::unique_ptr<LoopSplits> splits_;
   double sec_dem_ = 0.0, sec_gas_ = 0.0, sec_coupling_ = 0.0;
 };
 

@@ -133,6 +133,9 @@ class GasSolver {
   std::vector<GasCellState> cells_;
   std::vector<int32_t> plus_[3], minus_[3];  // periodic neighbours along each axis
   std::unique_ptr<Pressure> pressure_;
+  // Per-thread cell-row ranges of the step's stencil loops (solver/src/balanced_split.hpp).
+  struct RowSplit;
+  std::unique_ptr<RowSplit> row_split_;
   // scratch
   std::vector<double> eps_new_, explicit_now_[3], ustar_[3], coef_[3], mass_[3], div_, residual_;
   bool fluxes_current_ = false;  // mass_ and div_ are those of eps_ and u_ (face_fluxes)

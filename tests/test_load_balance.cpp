@@ -1,0 +1,99 @@
+// BalancedSplit (solver/src/balanced_split.hpp): per-thread ranges of the
+// solver's independent loops, cut by measured thread speeds.
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <vector>
+
+#include "balanced_split.hpp"
+#include "wetbed/load_balance.hpp"
+
+using wetbed::detail::BalancedSplit;
+
+namespace {
+
+// Every thread's range for a team of `threads`, as range() gives them.
+std::vector<std::pair<int64_t, int64_t>> ranges(const BalancedSplit& split, int threads, int64_t n, int64_t align) {
+  std::vector<std::pair<int64_t, int64_t>> out(static_cast<size_t>(threads));
+#pragma omp parallel num_threads(threads)
+  out[static_cast<size_t>(omp_get_thread_num())] = split.range(n, align);
+  return out;
+}
+
+// One call where thread t takes seconds_per_item[t] per unit of its share.
+void timed_call(BalancedSplit& split, const std::vector<double>& seconds_per_share) {
+  const int threads = static_cast<int>(seconds_per_share.size());
+  split.begin(threads);
+  const std::vector<double> shares = split.shares();
+#pragma omp parallel num_threads(threads)
+  split.record(shares[static_cast<size_t>(omp_get_thread_num())] * seconds_per_share[static_cast<size_t>(omp_get_thread_num())]);
+  split.rebalance();
+}
+
+}  // namespace
+
+TEST(BalancedSplit, RangesTileTheLoopWithAlignedCuts) {
+  omp_set_dynamic(0);
+  for (int threads : {1, 2, 3, 4}) {
+    for (int64_t n : {int64_t{0}, int64_t{5}, int64_t{64150}, int64_t{1296}}) {
+      BalancedSplit split;
+      split.begin(threads);
+      const auto r = ranges(split, threads, n, 16);
+      int64_t next = 0;
+      for (int t = 0; t < threads; ++t) {
+        EXPECT_EQ(r[t].first, next) << threads << " threads, n = " << n << ", thread " << t;
+        EXPECT_LE(r[t].first, r[t].second);
+        if (t + 1 < threads) {
+          EXPECT_EQ(r[t].second % 16, 0) << "cut not aligned";
+        }
+        next = r[t].second;
+      }
+      EXPECT_EQ(next, n) << threads << " threads, n = " << n;
+    }
+  }
+  // Even shares to begin with: 64150 particles in 16s on two threads.
+  BalancedSplit split;
+  split.begin(2);
+  EXPECT_EQ(ranges(split, 2, 64150, 16)[0].second, 32080);
+}
+
+TEST(BalancedSplit, SharesMoveToTheMeasuredSpeeds) {
+  omp_set_dynamic(0);
+  BalancedSplit split;
+  // Thread 0 takes twice as long per unit of work: it should end with 1/3.
+  for (int k = 0; k < 20; ++k) timed_call(split, {2.0, 1.0});
+  EXPECT_NEAR(split.shares()[0], 1.0 / 3.0, 1e-4);
+  EXPECT_NEAR(split.shares()[1], 2.0 / 3.0, 1e-4);
+  // Half steps: after one call from even shares the share is halfway, 0.4167.
+  BalancedSplit one;
+  timed_call(one, {2.0, 1.0});
+  EXPECT_NEAR(one.shares()[0], 0.5 * (0.5 + 1.0 / 3.0), 1e-12);
+  // A thread a hundred times slower keeps the floor, 0.25 / threads.
+  BalancedSplit slow;
+  for (int k = 0; k < 30; ++k) timed_call(slow, {100.0, 1.0, 1.0, 1.0});
+  EXPECT_GE(slow.shares()[0], 0.0625 / 1.1);
+  EXPECT_LT(slow.shares()[0], 0.07);
+  // A call with nothing measured leaves the shares as they were.
+  const double before = split.shares()[0];
+  split.begin(2);
+  split.rebalance();
+  EXPECT_DOUBLE_EQ(split.shares()[0], before);
+  // A new team size starts from even shares again.
+  split.begin(3);
+  EXPECT_DOUBLE_EQ(split.shares()[0], 1.0 / 3.0);
+}
+
+TEST(BalancedSplit, FixedSharesOverrideTheMeasuredOnes) {
+  omp_set_dynamic(0);
+  wetbed::set_fixed_thread_shares({3.0, 1.0});
+  BalancedSplit split;
+  for (int k = 0; k < 5; ++k) timed_call(split, {1.0, 1.0});
+  EXPECT_DOUBLE_EQ(split.shares()[0], 0.75);
+  EXPECT_EQ(ranges(split, 2, 1000, 1)[0].second, 750);
+  // Not for another team size: even there.
+  split.begin(4);
+  EXPECT_DOUBLE_EQ(split.shares()[0], 0.25);
+  wetbed::set_fixed_thread_shares({});
+  split.begin(2);
+  EXPECT_DOUBLE_EQ(split.shares()[0], 0.5) << "measured shares start even again";
+}
