@@ -35,7 +35,10 @@ dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       velocities of rms 0.1 m/s per component, dt 1e-6 s. Timed: N steps after
       the warm-up (default N = 2000, warm-up 100). Keys printed: particles,
       steps, wall_s, particle_steps_per_s, contacts_per_particle,
-      bridges_per_particle, threads, variant, neighbor_rebuilds.
+      bridges_per_particle, threads, variant, neighbor_rebuilds,
+      dem_thread_shares (the fraction of the particles each thread took in
+      the last step, cut by the threads' measured speeds: uneven fractions
+      mean uneven cores).
 
   wetbed-bench fluidized --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
                    [--warmup N] [--seed S] [--preconditioner spectral|ic|diagonal]
@@ -61,7 +64,8 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       coupled kernel with zero drag: same trajectory, the kernel's own cost),
       coupled_dem_pass_over_dem_only (the coupled run's DEM time over the DEM
       alone's), neighbor_rebuilds and dem_only_neighbor_rebuilds (Verlet list
-      rebuilds in the timed steps), threads, variant, t_start_s (simulated
+      rebuilds in the timed steps), dem_thread_shares (as for dem, the
+      coupled run's), threads, variant, t_start_s (simulated
       time when the timing starts) and from (the checkpoint, or ""). The
       DEM-alone runs are best of two.
 
@@ -97,6 +101,17 @@ accuracy  Speed against error: the fluidized reference scene (phi 0.05, dry and
       timed per physics variant (default 2000). Progress on stderr.
 )";
 
+// Numbers as a JSON array, four decimals: "[0.5123, 0.4877]".
+std::string json_numbers(const std::vector<double>& values) {
+  std::string out = "[";
+  char buf[32];
+  for (size_t i = 0; i < values.size(); ++i) {
+    std::snprintf(buf, sizeof buf, "%s%.4f", i ? ", " : "", values[i]);
+    out += buf;
+  }
+  return out + "]";
+}
+
 int bench_dem(const std::vector<std::string>& args) {
   CommonArgs c;
   double skin = -1.0;
@@ -127,11 +142,12 @@ int bench_dem(const std::vector<std::string>& args) {
       "{\"bench\": \"dem\", \"phi\": %g, \"Bo\": %g, \"Lambda\": %g, \"particles\": %lld, \"steps\": %lld, "
       "\"wall_s\": %.6f, \"particle_steps_per_s\": %.6g, \"contacts_per_particle\": %.6g, "
       "\"bridges_per_particle\": %.6g, \"threads\": %d, \"variant\": \"%s\", \"neighbor_rebuilds\": %lld, "
-      "\"cutoff_over_dp\": %.4g}\n",
+      "\"cutoff_over_dp\": %.4g, \"dem_thread_shares\": %s}\n",
       phi, Bo, Lambda, static_cast<long long>(engine->particle_count()), static_cast<long long>(steps), wall,
       n * static_cast<double>(steps) / wall, 2.0 * static_cast<double>(d.contacts) / n,
       2.0 * static_cast<double>(d.bridges) / n, omp_get_max_threads(), engine->variant().c_str(),
-      static_cast<long long>(engine->neighbor_rebuilds() - rebuilds0), engine->cutoff() / scene.real("dp"));
+      static_cast<long long>(engine->neighbor_rebuilds() - rebuilds0), engine->cutoff() / scene.real("dp"),
+      json_numbers(engine->thread_shares()).c_str());
   return 0;
 }
 
@@ -246,14 +262,14 @@ int bench_fluidized(const std::vector<std::string>& args) {
       "\"pressure_iterations_mean\": %.3g, \"preconditioner\": \"%s\", \"dem_only_particle_steps_per_s\": %.6g, "
       "\"coupled_over_dem_only\": %.4g, \"dem_only_coupled_kernel_particle_steps_per_s\": %.6g, "
       "\"coupled_dem_pass_over_dem_only\": %.4g, \"neighbor_rebuilds\": %lld, \"dem_only_neighbor_rebuilds\": %lld, "
-      "\"threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\"}\n",
+      "\"threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\", \"dem_thread_shares\": %s}\n",
       phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
       static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
       iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
       dem_only_rate > 0 ? dem_only_rate / rate : 0.0, dem_kernel_rate,
       dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0,
       static_cast<long long>(rebuilds), static_cast<long long>(dem_only_rebuilds), omp_get_max_threads(),
-      sim.dem().variant().c_str(), t_start, json_escaped(from).c_str());
+      sim.dem().variant().c_str(), t_start, json_escaped(from).c_str(), json_numbers(sim.dem().thread_shares()).c_str());
   return 0;
 }
 

@@ -262,6 +262,10 @@ TEST(Restart, ACheckpointWithTheOldStartItemsResumesTheSameRun) {
   }
 }
 
+// Two threads against one: with the shares the threads measure, and with
+// lopsided fixed ones. The DEM step, the deposit, its sums, the gather and
+// the gas loops cut their ranges by the threads' speeds
+// (wetbed/load_balance.hpp): no cut may change a bit.
 TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
   ParticleInit init;
   const CfdDemSettings s = small_fluidized(0.05, init);
@@ -269,30 +273,15 @@ TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
   CfdDem one(s, init);
   one.step(20);
   omp_set_num_threads(2);
-  CfdDem two(s, init);
-  two.step(20);
-  omp_set_num_threads(1);
-  EXPECT_EQ(positions_bytes(one), positions_bytes(two));
-  EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1));
-}
-
-// The DEM step, the deposit, its sums, the gather and the gas stencil loops
-// cut their ranges by measured thread speeds (wetbed/load_balance.hpp): the
-// cuts must not change a bit, however lopsided.
-TEST(GasCoupling, ResultsDoNotDependOnHowTheThreadsShareTheWork) {
-  ParticleInit init;
-  const CfdDemSettings s = small_fluidized(0.05, init);
-  omp_set_num_threads(1);
-  CfdDem one(s, init);
-  one.step(20);
-  omp_set_num_threads(2);
-  for (const std::vector<double>& shares : {std::vector<double>{0.85, 0.15}, std::vector<double>{0.2, 0.8}}) {
+  for (const std::vector<double>& shares :
+       {std::vector<double>{}, std::vector<double>{0.85, 0.15}, std::vector<double>{0.2, 0.8}}) {
     wetbed::set_fixed_thread_shares(shares);
     CfdDem two(s, init);
     two.step(20);
-    EXPECT_EQ(positions_bytes(one), positions_bytes(two)) << "thread 0's share " << shares[0];
-    EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1)) << "thread 0's share " << shares[0];
-    EXPECT_EQ(one.gas().pressure(), two.gas().pressure()) << "thread 0's share " << shares[0];
+    const std::string cuts = shares.empty() ? "measured shares" : "thread 0's share " + std::to_string(shares[0]);
+    EXPECT_EQ(positions_bytes(one), positions_bytes(two)) << cuts;
+    EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1)) << cuts;
+    EXPECT_EQ(one.gas().pressure(), two.gas().pressure()) << cuts;
   }
   wetbed::set_fixed_thread_shares({});
   omp_set_num_threads(1);

@@ -116,11 +116,29 @@ TEST(WorkerCli, UsageErrorsExitTwo) {
   EXPECT_EQ(run(std::string(WETBED_WORKER) + " keys"), 0);
 }
 
+namespace {
+
+// "dem_thread_shares": [a, b] for a two-thread bench: two fractions in
+// (0, 1) that add up to 1 (to the four printed decimals).
+void expect_two_thread_shares(const std::string& out) {
+  const std::string key = "\"dem_thread_shares\": [";
+  const size_t at = out.find(key);
+  ASSERT_NE(at, std::string::npos) << out;
+  double a = 0.0, b = 0.0;
+  ASSERT_EQ(std::sscanf(out.c_str() + at + key.size(), "%lf, %lf]", &a, &b), 2) << out;
+  EXPECT_GT(a, 0.0);
+  EXPECT_GT(b, 0.0);
+  EXPECT_NEAR(a + b, 1.0, 2e-4) << out;
+}
+
+}  // namespace
+
 TEST(BenchCli, DemPrintsOneJsonLine) {
   const std::string out = run_capture(std::string(WETBED_BENCH) + " dem --phi 0.05 --steps 20 --warmup 5 --threads 2");
   for (const char* k : {"\"particles\": 64150", "\"steps\": 20", "\"wall_s\"", "\"particle_steps_per_s\"",
                         "\"contacts_per_particle\"", "\"bridges_per_particle\""})
     EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
+  expect_two_thread_shares(out);
 }
 
 namespace {
@@ -239,6 +257,7 @@ TEST(BenchCli, FluidizedPrintsOneJsonLineWithTheTimeSplit) {
   for (const char* k : {"\"particles\": 64150", "\"cells\": 23328", "\"fraction_gas\"", "\"fraction_coupling\"",
                         "\"fraction_dem\"", "\"particle_steps_per_s\""})
     EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
+  expect_two_thread_shares(out);
 }
 
 // --from times a developed bed: the scene and state of a worker checkpoint

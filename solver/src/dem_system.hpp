@@ -228,6 +228,7 @@ class DemSystem final : public DemEngine {
   int64_t steps_done() const override { return steps_; }
   int64_t particle_count() const override { return n_; }
   int64_t neighbor_rebuilds() const override { return rebuilds_; }
+  std::vector<double> thread_shares() const override { return advance_split_.shares(); }
   double cutoff() const override { return cutoff_; }
 
   std::string variant() const override {

@@ -106,6 +106,10 @@ class DemEngine {
   // Total pair force (N, gravity excluded) on one particle at the current state.
   virtual Vec3 force_of(int64_t id) const = 0;
   virtual int64_t neighbor_rebuilds() const = 0;
+  // The fraction of the particles each thread took in the last step: cut by
+  // the threads' measured speeds (wetbed/load_balance.hpp), so uneven
+  // fractions mean uneven cores. Empty before the first step.
+  virtual std::vector<double> thread_shares() const = 0;
   virtual double cutoff() const = 0;
   // "dry", "dry-frictionless", "wet-clbv-mikami", ... : the compiled variant.
   virtual std::string variant() const = 0;
