@@ -21,9 +21,9 @@ std::vector<std::pair<int64_t, int64_t>> ranges(const BalancedSplit& split, int 
 }
 
 // One call where thread t takes seconds_per_item[t] per unit of its share.
-void timed_call(BalancedSplit& split, const std::vector<double>& seconds_per_share) {
+void timed_call(BalancedSplit& split, const std::vector<double>& seconds_per_share, int64_t items = 1000) {
   const int threads = static_cast<int>(seconds_per_share.size());
-  split.begin(threads);
+  split.begin(threads, items);
   const std::vector<double> shares = split.shares();
 #pragma omp parallel num_threads(threads)
   split.record(shares[static_cast<size_t>(omp_get_thread_num())] * seconds_per_share[static_cast<size_t>(omp_get_thread_num())]);
@@ -37,7 +37,7 @@ TEST(BalancedSplit, RangesTileTheLoopWithAlignedCuts) {
   for (int threads : {1, 2, 3, 4}) {
     for (int64_t n : {int64_t{0}, int64_t{5}, int64_t{64150}, int64_t{1296}}) {
       BalancedSplit split;
-      split.begin(threads);
+      split.begin(threads, n);
       const auto r = ranges(split, threads, n, 16);
       int64_t next = 0;
       for (int t = 0; t < threads; ++t) {
@@ -53,7 +53,7 @@ TEST(BalancedSplit, RangesTileTheLoopWithAlignedCuts) {
   }
   // Even shares to begin with: 64150 particles in 16s on two threads.
   BalancedSplit split;
-  split.begin(2);
+  split.begin(2, 64150);
   EXPECT_EQ(ranges(split, 2, 64150, 16)[0].second, 32080);
 }
 
@@ -75,12 +75,27 @@ TEST(BalancedSplit, SharesMoveToTheMeasuredSpeeds) {
   EXPECT_LT(slow.shares()[0], 0.07);
   // A call with nothing measured leaves the shares as they were.
   const double before = split.shares()[0];
-  split.begin(2);
+  split.begin(2, 1000);
   split.rebalance();
   EXPECT_DOUBLE_EQ(split.shares()[0], before);
   // A new team size starts from even shares again.
-  split.begin(3);
+  split.begin(3, 1000);
   EXPECT_DOUBLE_EQ(split.shares()[0], 1.0 / 3.0);
+}
+
+// Fewer than four items per thread: even cuts, not adapted (a thread whose
+// range came out empty would time as infinitely fast).
+TEST(BalancedSplit, CoarseLoopsKeepEvenCuts) {
+  omp_set_dynamic(0);
+  BalancedSplit split;
+  for (int k = 0; k < 10; ++k) timed_call(split, {2.0, 1.0}, /*items=*/7);
+  EXPECT_DOUBLE_EQ(split.shares()[0], 0.5);
+  // With enough items the same timings move the shares ...
+  for (int k = 0; k < 10; ++k) timed_call(split, {2.0, 1.0}, /*items=*/8);
+  EXPECT_LT(split.shares()[0], 0.34);
+  // ... and a coarse loop after them starts even again.
+  split.begin(2, 7);
+  EXPECT_DOUBLE_EQ(split.shares()[0], 0.5);
 }
 
 TEST(BalancedSplit, FixedSharesOverrideTheMeasuredOnes) {
@@ -91,9 +106,9 @@ TEST(BalancedSplit, FixedSharesOverrideTheMeasuredOnes) {
   EXPECT_DOUBLE_EQ(split.shares()[0], 0.75);
   EXPECT_EQ(ranges(split, 2, 1000, 1)[0].second, 750);
   // Not for another team size: even there.
-  split.begin(4);
+  split.begin(4, 1000);
   EXPECT_DOUBLE_EQ(split.shares()[0], 0.25);
   wetbed::set_fixed_thread_shares({});
-  split.begin(2);
+  split.begin(2, 1000);
   EXPECT_DOUBLE_EQ(split.shares()[0], 0.5) << "measured shares start even again";
 }

@@ -30,14 +30,20 @@ const std::vector<double>& fixed_thread_shares();
 
 class BalancedSplit {
  public:
-  // Prepares the split for a team of `threads` (outside the region, before
-  // every use: a changed team size starts again from even shares).
-  void begin(int threads) {
+  // Prepares the split for a team of `threads` and a loop of `items`
+  // iterations (outside the region, before every use: a changed team size
+  // starts again from even shares). Below kMinItemsPerThread items per
+  // thread the cuts stay even and are not adapted: with a chunk or two per
+  // thread, a thread whose range came out empty would time as infinitely
+  // fast and take the work back from the others, call after call.
+  static constexpr int64_t kMinItemsPerThread = 4;
+  void begin(int threads, int64_t items) {
     const std::vector<double>& fixed = fixed_thread_shares();
+    coarse_ = items < kMinItemsPerThread * threads;
     fixed_ = static_cast<int>(fixed.size()) == threads;
     if (fixed_) {
       set_shares(fixed);
-    } else if (static_cast<int>(share_.size()) != threads || was_fixed_) {
+    } else if (static_cast<int>(share_.size()) != threads || was_fixed_ || coarse_) {
       set_shares(std::vector<double>(static_cast<size_t>(threads), 1.0 / threads));
     }
     was_fixed_ = fixed_;
@@ -70,7 +76,7 @@ class BalancedSplit {
   // speed, for a thread that was briefly descheduled.
   void rebalance() {
     const int threads = static_cast<int>(share_.size());
-    if (threads < 2 || fixed_) return;
+    if (threads < 2 || fixed_ || coarse_) return;
     double speed_sum = 0.0;
     for (int t = 0; t < threads; ++t) {
       if (!(seconds_[t].value > 0.0)) return;  // nothing measurable this time
@@ -115,7 +121,7 @@ class BalancedSplit {
   };
   std::vector<double> share_, cumulative_, scratch_;
   std::vector<Padded> seconds_;
-  bool fixed_ = false, was_fixed_ = false;
+  bool fixed_ = false, was_fixed_ = false, coarse_ = false;
 };
 
 // Inside a parallel region (or outside one, serially): f(i) for the calling

@@ -164,7 +164,7 @@ void CfdDem::deposit(GasExchange& ex) {
   // Particles are in the engine's cell order (z slowest), so a chunk touches
   // only the z-layers of its slab: only those are summed (and cleared).
   detail::BalancedSplit& scatter_split = splits_->scatter;
-  scatter_split.begin(omp_get_max_threads());
+  scatter_split.begin(omp_get_max_threads(), kDepositChunks);
 #pragma omp parallel
   {
     const double started = omp_get_wtime();
@@ -214,7 +214,7 @@ void CfdDem::deposit(GasExchange& ex) {
   // pass, while its line is in cache: the chunk grids are all zero again for
   // the next deposit, which then writes into them without a clearing pass.
   detail::BalancedSplit& sum_split = splits_->sums;
-  sum_split.begin(omp_get_max_threads());
+  sum_split.begin(omp_get_max_threads(), nz);
 #pragma omp parallel
   {
     const double started = omp_get_wtime();
@@ -279,7 +279,7 @@ void CfdDem::update_drag_coefficients(bool kick) {
   double* const slip_y = slip_at_[1].data();
   double* const slip_z = slip_at_[2].data();
   detail::BalancedSplit& gather_split = splits_->gather;
-  gather_split.begin(omp_get_max_threads());
+  gather_split.begin(omp_get_max_threads(), a.n);
 #pragma omp parallel
   {
     const double started = omp_get_wtime();

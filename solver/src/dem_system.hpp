@@ -583,7 +583,7 @@ class DemSystem final : public DemEngine {
     double vmax2 = 0.0;
     int bad = 0;
     const LiveHistory live{this};
-    advance_split_.begin(omp_get_max_threads());
+    advance_split_.begin(omp_get_max_threads(), n_);
 #pragma omp parallel reduction(max : vmax2) reduction(| : bad)
     {
       const double started = omp_get_wtime();

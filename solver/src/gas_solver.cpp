@@ -383,7 +383,7 @@ void for_each_cell_in_team(const GasGrid& g, detail::BalancedSplit& split, Body&
 
 template <class Body>
 void for_each_cell(const GasGrid& g, detail::BalancedSplit& split, Body&& body) {
-  split.begin(omp_get_max_threads());
+  split.begin(omp_get_max_threads(), int64_t{g.n[1]} * g.n[2]);
   detail::run_in_team([&] { for_each_cell_in_team(g, split, body); });
   split.rebalance();
 }
@@ -436,6 +436,8 @@ class StencilOperator {
     inv_h2_ = 1.0 / (g.h * g.h);
     for (int d = 0; d < 3; ++d) coef_[d] = g.n[d] == 1 ? nullptr : coef[d].data();
   }
+
+  int64_t rows() const { return int64_t{g_.n[1]} * g_.n[2]; }
 
   // y = A x, by the threads of the enclosing parallel region.
   void apply_in_team(const double* x, double* y, detail::BalancedSplit& split) const {
@@ -497,7 +499,9 @@ struct SpectralCg {
     const double threshold = std::max(tol * tol * b_norm2, std::numeric_limits<double>::min());
     CgOutcome out;
     double residual2 = 0.0;
-    split.begin(omp_get_max_threads());
+    // Its loops have rows, cells, sum chunks, planes or column blocks as
+    // items; the shares are measured over all of them, the rows decide.
+    split.begin(omp_get_max_threads(), int64_t{A.rows()});
     detail::run_in_team([&] {
       A.apply_in_team(x, qq, split);
       double r2 = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) {
