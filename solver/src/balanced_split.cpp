@@ -12,13 +12,8 @@ std::vector<double>& fixed_shares_store() {
 }
 }  // namespace
 
-void set_fixed_thread_shares(std::vector<double> shares) {
-  double total = 0.0;
-  for (double s : shares) total += s;
-  if (total > 0.0)
-    for (double& s : shares) s /= total;
-  fixed_shares_store() = std::move(shares);
-}
+// Stored as given: BalancedSplit normalises whatever shares it is set to.
+void set_fixed_thread_shares(std::vector<double> shares) { fixed_shares_store() = std::move(shares); }
 
 namespace detail {
 const std::vector<double>& fixed_thread_shares() { return fixed_shares_store(); }

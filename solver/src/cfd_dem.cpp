@@ -163,12 +163,7 @@ void CfdDem::deposit(GasExchange& ex) {
   const TrilinearKernel::Placer placer(g);
   // Particles are in the engine's cell order (z slowest), so a chunk touches
   // only the z-layers of its slab: only those are summed (and cleared).
-  detail::BalancedSplit& scatter_split = splits_->scatter;
-  scatter_split.begin(omp_get_max_threads(), kDepositChunks);
-#pragma omp parallel
-  {
-    const double started = omp_get_wtime();
-    const auto [first_chunk, end_chunk] = scatter_split.range(kDepositChunks, 1);
+  detail::for_each_range(splits_->scatter, kDepositChunks, 1, [&](int64_t first_chunk, int64_t end_chunk) {
     for (int q = static_cast<int>(first_chunk); q < end_chunk; ++q) {
       DepositCell* grid = chunk_grid_.data() + q * cells;
       uint64_t* touched = chunk_layers_.data() + q * layer_words;
@@ -207,18 +202,11 @@ void CfdDem::deposit(GasExchange& ex) {
       }
       std::copy(marks, marks + layer_words, touched);
     }
-    scatter_split.record(omp_get_wtime() - started);
-  }
-  scatter_split.rebalance();
+  });
   // The sums, in chunk order. Each chunk cell read is cleared in the same
   // pass, while its line is in cache: the chunk grids are all zero again for
   // the next deposit, which then writes into them without a clearing pass.
-  detail::BalancedSplit& sum_split = splits_->sums;
-  sum_split.begin(omp_get_max_threads(), nz);
-#pragma omp parallel
-  {
-    const double started = omp_get_wtime();
-    const auto [first_layer, end_layer] = sum_split.range(nz, 1);
+  detail::for_each_range(splits_->sums, nz, 1, [&](int64_t first_layer, int64_t end_layer) {
     for (int z = static_cast<int>(first_layer); z < end_layer; ++z) {
       DepositCell* touching[kDepositChunks];
       int count = 0;
@@ -236,9 +224,7 @@ void CfdDem::deposit(GasExchange& ex) {
         ex.force[c] = Vec3{sum[2], sum[3], sum[4]};
       }
     }
-    sum_split.record(omp_get_wtime() - started);
-  }
-  sum_split.rebalance();
+  });
 }
 
 void CfdDem::kick_and_update_drag(bool kick) {
@@ -278,13 +264,8 @@ void CfdDem::update_drag_coefficients(bool kick) {
   double* const slip_x = slip_at_[0].data();
   double* const slip_y = slip_at_[1].data();
   double* const slip_z = slip_at_[2].data();
-  detail::BalancedSplit& gather_split = splits_->gather;
-  gather_split.begin(omp_get_max_threads(), a.n);
-#pragma omp parallel
-  {
-    const double started = omp_get_wtime();
-    // One range for both passes: no thread waits for another's particles.
-    const auto [first, end] = gather_split.range(a.n, 16);
+  // One range for both passes: no thread waits for another's particles.
+  detail::for_each_range(splits_->gather, a.n, 16, [&](int64_t first, int64_t end) {
     for (int64_t i = first; i < end; ++i) {
       // The record's ten doubles in two vectors: per corner two vector
       // multiply-adds instead of ten scalar ones, each lane the same fused
@@ -334,9 +315,7 @@ void CfdDem::update_drag_coefficients(bool kick) {
       if constexpr (Corrected) k *= s_.drag_correction * dry_filtered_drag_correction(phi_at[i]);
       K[i] = k;
     }
-    gather_split.record(omp_get_wtime() - started);
-  }
-  gather_split.rebalance();
+  });
 }
 
 CoupledDiagnostics CfdDem::diagnostics() const {

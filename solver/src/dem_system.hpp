@@ -112,6 +112,22 @@ void run_in_team(F&& body) {
   body();
 }
 
+// body(first, end) by every thread of a team that run_in_team makes, on the
+// thread's range of [0, items) as the split cuts it (cuts at multiples of
+// align); the time on the range is recorded and the split rebalanced after
+// the team (balanced_split.hpp).
+template <class Body>
+void for_each_range(BalancedSplit& split, int64_t items, int64_t align, Body&& body) {
+  split.begin(omp_get_max_threads(), items);
+  run_in_team([&] {
+    const double started = omp_get_wtime();
+    const auto [first, end] = split.range(items, align);
+    body(first, end);
+    split.record(omp_get_wtime() - started);
+  });
+  split.rebalance();
+}
+
 // f(i) for every i in [0, n), shared out among a team as run_in_team makes one.
 template <class F>
 void for_each_index(int64_t n, F&& f) {

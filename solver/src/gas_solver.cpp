@@ -360,32 +360,21 @@ template <class Body>
   body(row + nx - 1, nb);
 }
 
-template <class Body>
-void for_each_cell_in_team(const GasGrid& g, Body&& body) {
-  const int64_t rows = int64_t{g.n[1]} * g.n[2];
-#pragma omp for schedule(static)
-  for (int64_t r = 0; r < rows; ++r) for_each_cell_of_row(g, r, body);
-}
-
-template <class Body>
-void for_each_cell(const GasGrid& g, Body&& body) {
-  detail::run_in_team([&] { for_each_cell_in_team(g, body); });
-}
-
 // The rows cut by a split's measured thread speeds (balanced_split.hpp; no
 // cell depends on another's result in the same loop, so the cuts change no
-// value), in the enclosing region or in one of its own.
+// value): in the enclosing region, then a barrier.
 template <class Body>
 void for_each_cell_in_team(const GasGrid& g, detail::BalancedSplit& split, Body&& body) {
   detail::for_range_in_team(split, int64_t{g.n[1]} * g.n[2], 1,
                             [&](int64_t r) __attribute__((always_inline)) { for_each_cell_of_row(g, r, body); });
 }
 
+// The same in a team of its own (detail::for_each_range).
 template <class Body>
 void for_each_cell(const GasGrid& g, detail::BalancedSplit& split, Body&& body) {
-  split.begin(omp_get_max_threads(), int64_t{g.n[1]} * g.n[2]);
-  detail::run_in_team([&] { for_each_cell_in_team(g, split, body); });
-  split.rebalance();
+  detail::for_each_range(split, int64_t{g.n[1]} * g.n[2], 1, [&](int64_t first, int64_t end) {
+    for (int64_t r = first; r < end; ++r) for_each_cell_of_row(g, r, body);
+  });
 }
 
 // Cell c's face fluxes of eps_f u: on its low faces (flux_lo[d], the face
@@ -785,7 +774,7 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   const bool assembled = s_.preconditioner != PressurePreconditioner::Spectral;
   if (assembled) std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
   // Each row writes only its own entries (merged neighbours share a slot of the same row).
-  if (assembled) for_each_cell(g, [&](int64_t c, const CellNeighbours& nb) {
+  if (assembled) for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) {
     double diag = 0.0;
     for (int d = 0; d < 3; ++d) {
       if (g.n[d] == 1) continue;
