@@ -125,6 +125,15 @@ bool is_lease_id(const std::string& s) {
   return true;
 }
 
+// Digits only, no sign, into a non-negative int64.
+bool parse_decimal(const std::string& s, int64_t& out) {
+  if (s.empty() || s.size() > 18) return false;
+  for (char c : s)
+    if (c < '0' || c > '9') return false;
+  out = std::stoll(s);
+  return true;
+}
+
 // Removes the staged uploads of a job (all, or all but `keep`'s).
 void remove_staged(const fs::path& data_dir, const JobName& j, const std::string& only_lease = "") {
   if (!only_lease.empty()) {
@@ -459,11 +468,56 @@ Core::Core(Config config, Store store) : config_(std::move(config)), store_(std:
       }
     }
   }
+  remove_stale_staged_uploads();
 }
 
 int64_t Core::expire_leases() {
   std::lock_guard lock(lease_mu_);
-  return store_.expire_leases(now_ms());
+  return expire_leases_locked(now_ms());
+}
+
+int64_t Core::expire_leases_locked(int64_t now) {
+  std::vector<ExpiredLease> ended;
+  const int64_t count = store_.expire_leases(now, &ended);
+  for (const ExpiredLease& e : ended) {
+    remove_staged(config_.data_dir, {e.sweep_id, e.index}, e.lease_id);
+    forget_upload(e.lease_id);
+  }
+  return count;
+}
+
+// Staged uploads ("INDEX.lease-ID.h5") whose lease is not its job's current
+// one: left by a server stopped before the lease ended (its expiry, a
+// failure or a completion deletes them otherwise). None can be used again.
+void Core::remove_stale_staged_uploads() {
+  std::error_code ec;
+  const fs::path root = config_.data_dir / "results";
+  if (!fs::is_directory(root, ec)) return;
+  for (const auto& folder : fs::directory_iterator(root, ec)) {
+    int64_t sweep_id = 0;
+    const std::string sweep = folder.path().filename().string();
+    if (!parse_decimal(sweep, sweep_id)) continue;
+    std::error_code inner;
+    for (const auto& e : fs::directory_iterator(folder.path(), inner)) {
+      const std::string file = e.path().filename().string();
+      const size_t mark = file.find(".lease-");
+      int64_t index = 0;
+      if (mark == std::string::npos || file.size() < mark + 7 + 3 || file.compare(file.size() - 3, 3, ".h5") != 0 ||
+          !parse_decimal(file.substr(0, mark), index))
+        continue;
+      const std::string lease_id = file.substr(mark + 7, file.size() - 3 - (mark + 7));
+      bool current = false;
+      try {
+        const JobRecord j = store_.get_job_at(sweep_id, index);
+        current = j.state == JobState::Leased && j.lease_id == lease_id;
+      } catch (const NotFound&) {
+      }
+      if (!current) {
+        std::error_code rm;
+        fs::remove(e.path(), rm);
+      }
+    }
+  }
 }
 
 void Core::record_upload(const std::string& lease_id, const Upload& u) {
@@ -477,6 +531,21 @@ bool Core::find_upload(const std::string& lease_id, Upload& out) {
   if (it == uploads_.end()) return false;
   out = it->second;
   return true;
+}
+
+void Core::release_unsent_lease(const std::string& lease_id, const std::string& why) {
+  try {
+    std::lock_guard lock(lease_mu_);
+    store_.release_job(lease_id, now_ms(), limited("the server could not send the lease: " + why, kMaxReasonBytes));
+  } catch (const std::exception& e) {
+    // The lease then expires as any unanswered one does.
+    std::cerr << "wetbed-server: giving back lease " << lease_id << ": " << e.what() << std::endl;
+  }
+}
+
+void Core::forget_upload(const std::string& lease_id) {
+  std::lock_guard lock(uploads_mu_);
+  uploads_.erase(lease_id);
 }
 
 void Core::forget_uploads(int64_t sweep_id, int64_t index) {
@@ -732,25 +801,29 @@ grpc::Status WorkerServiceImpl::LeaseJob(grpc::ServerContext* ctx, const pb::Lea
       {
         std::lock_guard lock(core_.lease_mutex());
         const int64_t now = now_ms();
-        store.expire_leases(now);
+        core_.expire_leases_locked(now);
         lease = store.lease_job(w, now, cfg.lease_ms);
       }
       if (lease) {
-        pb::Lease* l = resp->mutable_lease();
-        l->set_lease_id(lease->lease_id);
-        l->set_job(job_name(lease->job.sweep_id, lease->job.index));
-        int32_t interval = 0;
-        fill_lease_times(cfg, lease->expires_at_ms, l->mutable_expire_time(), &interval);
-        l->set_heartbeat_interval_seconds(interval);
-        l->set_attempt_number(lease->attempt_number);
-        l->set_checkpoint_every_seconds(lease->job.checkpoint_every_s);
-        if (const auto& c = lease->job.checkpoint) {
-          pb::CheckpointInfo* info = l->mutable_checkpoint();
-          info->set_simulated_time_s(c->sim_time);
-          info->set_size_bytes(c->size);
-          info->set_sha256(c->sha256);
-        }
-        *resp->mutable_job() = job_message(store, lease->job, pb::JOB_VIEW_FULL);
+        core_.answer_lease_or_release(lease->lease_id, [&] {
+          pb::Lease* l = resp->mutable_lease();
+          l->set_lease_id(lease->lease_id);
+          l->set_job(job_name(lease->job.sweep_id, lease->job.index));
+          int32_t interval = 0;
+          fill_lease_times(cfg, lease->expires_at_ms, l->mutable_expire_time(), &interval);
+          l->set_heartbeat_interval_seconds(interval);
+          l->set_attempt_number(lease->attempt_number);
+          l->set_checkpoint_every_seconds(lease->job.checkpoint_every_s);
+          if (const auto& c = lease->job.checkpoint) {
+            pb::CheckpointInfo* info = l->mutable_checkpoint();
+            info->set_simulated_time_s(c->sim_time);
+            info->set_size_bytes(c->size);
+            info->set_sha256(c->sha256);
+          }
+          *resp->mutable_job() = job_message(store, lease->job, pb::JOB_VIEW_FULL);
+          // A caller gone while the job was leased (its deadline passed) never sees the answer.
+          if (ctx->IsCancelled()) fail(grpc::StatusCode::CANCELLED, "the caller went away before the lease was sent");
+        });
         return;
       }
       const auto left = deadline - std::chrono::steady_clock::now();
@@ -795,13 +868,18 @@ grpc::Status WorkerServiceImpl::UploadResult(grpc::ServerContext* ctx, grpc::Ser
     const fs::path tmp = staged.string() + ".tmp." + new_lease_id();
     const Received got = receive_file(ctx, reader, msg, h, tmp);
     RemoveOnExit remove_tmp(tmp);
-    check_lease(find_job(store, n), h.lease_id(), now_ms());  // it may have expired while streaming
-    if (::rename(tmp.c_str(), staged.c_str()) != 0) throw std::runtime_error(sys_error("rename", tmp));
-    remove_tmp.release();
+    {
+      // Under the lease lock: an expiry cannot come between the check and the
+      // rename (it deletes the lease's upload, which would then arrive after).
+      std::lock_guard lock(core_.lease_mutex());
+      check_lease(find_job(store, n), h.lease_id(), now_ms());  // it may have expired while streaming
+      if (::rename(tmp.c_str(), staged.c_str()) != 0) throw std::runtime_error(sys_error("rename", tmp));
+      remove_tmp.release();
+      core_.record_upload(h.lease_id(), {n.sweep_id, n.index, got.size, got.sha256});
+    }
     fsync_dir(staged.parent_path());
     const int64_t received = got.size;
     const std::string& digest = got.sha256;
-    core_.record_upload(h.lease_id(), {n.sweep_id, n.index, received, digest});
     resp->set_size_bytes(received);
     resp->set_sha256(digest);
   });
@@ -880,6 +958,7 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
       check_lease(find_job(store, n), lease_id, now_ms());
     } catch (const RpcError&) {
       remove_staged(cfg.data_dir, n, lease_id);  // a stale lease's upload is never used
+      core_.forget_upload(lease_id);
       throw;
     }
     const fs::path staged = cfg.data_dir / staged_rel(n, lease_id);
@@ -924,6 +1003,7 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
         if (current.checkpoint) checkpoint_rel = current.checkpoint->path;
       } catch (const RpcError&) {
         remove_staged(cfg.data_dir, n, lease_id);
+        core_.forget_upload(lease_id);
         throw;
       }
       if (progress) store.heartbeat(lease_id, *progress, now, cfg.lease_ms);
@@ -965,6 +1045,7 @@ grpc::Status WorkerServiceImpl::FailJob(grpc::ServerContext* ctx, const pb::Fail
       j = store.fail_job(req->lease_id(), reason, req->retryable(), now);
     }
     remove_staged(cfg.data_dir, n, req->lease_id());
+    core_.forget_upload(req->lease_id());
     *resp = job_message(store, j, pb::JOB_VIEW_FULL);
   });
 }
@@ -987,6 +1068,7 @@ grpc::Status WorkerServiceImpl::ReleaseJob(grpc::ServerContext* ctx, const pb::R
       j = store.release_job(req->lease_id(), now, limited(req->reason(), kMaxReasonBytes));
     }
     remove_staged(cfg.data_dir, n, req->lease_id());
+    core_.forget_upload(req->lease_id());
     *resp = job_message(store, j, pb::JOB_VIEW_FULL);
   });
 }

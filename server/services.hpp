@@ -58,6 +58,9 @@ class Core {
 
   // Expires leases (under the lease mutex); how many expired.
   int64_t expire_leases();
+  // The same with lease_mutex() held by the caller. The uploads of the
+  // expired leases are deleted: a stale lease's result is never used.
+  int64_t expire_leases_locked(int64_t now_ms);
 
   // Shutting down: long polls return, new calls are answered UNAVAILABLE.
   void stop() { stopping_ = true; }
@@ -81,8 +84,30 @@ class Core {
   void record_upload(const std::string& lease_id, const Upload& u);
   bool find_upload(const std::string& lease_id, Upload& out);
   void forget_uploads(int64_t sweep_id, int64_t index);
+  void forget_upload(const std::string& lease_id);
+
+  // Builds the answer to a LeaseJob that has leased `lease_id` (committed).
+  // If that fails, the lease goes back at once (the attempt "released", not
+  // counted) and the error is rethrown: a worker that never heard of its
+  // lease would otherwise leave the job leased until the lease expired, and
+  // the expiry would count as an attempt.
+  template <class Answer>
+  void answer_lease_or_release(const std::string& lease_id, Answer&& answer) {
+    try {
+      answer();
+    } catch (const std::exception& e) {
+      release_unsent_lease(lease_id, e.what());
+      throw;
+    } catch (...) {
+      release_unsent_lease(lease_id, "unknown error");
+      throw;
+    }
+  }
+  void release_unsent_lease(const std::string& lease_id, const std::string& why);
 
  private:
+  void remove_stale_staged_uploads();
+
   Config config_;
   Store store_;
   std::mutex lease_mu_;

@@ -973,17 +973,20 @@ int64_t Store::extend_leases(int64_t until_ms) {
   });
 }
 
-int64_t Store::expire_leases(int64_t now_ms) {
-  return impl_->write([&](sqlite3* db) {
+int64_t Store::expire_leases(int64_t now_ms, std::vector<ExpiredLease>* ended) {
+  // Reported only once committed: a lease whose expiry did not commit is
+  // still current, and its upload still needed.
+  std::vector<ExpiredLease> done = impl_->write([&](sqlite3* db) {
     struct Expired {
       int64_t job_id, attempts, max_attempts;
       bool cancel_requested;
       std::string lease_id;
+      int64_t sweep_id, index;
     };
     std::vector<Expired> expired;
     {
       Stmt q(db,
-             "SELECT j.id, j.attempts, s.max_attempts, j.cancel_requested, j.lease_id "
+             "SELECT j.id, j.attempts, s.max_attempts, j.cancel_requested, j.lease_id, j.sweep_id, j.job_index "
              "FROM jobs j JOIN sweeps s ON s.id = j.sweep_id "
              "WHERE j.state = 'LEASED' AND j.lease_expires_at <= ? ORDER BY j.id");
       q.bind(now_ms);
@@ -994,6 +997,8 @@ int64_t Store::expire_leases(int64_t now_ms) {
         e.max_attempts = q.next_i64();
         e.cancel_requested = q.next_bool();
         e.lease_id = q.next_text();
+        e.sweep_id = q.next_i64();
+        e.index = q.next_i64();
         expired.push_back(std::move(e));
       }
     }
@@ -1016,8 +1021,13 @@ int64_t Store::expire_leases(int64_t now_ms) {
                  now_ms);
       }
     }
-    return static_cast<int64_t>(expired.size());
+    std::vector<ExpiredLease> out;
+    for (const Expired& e : expired) out.push_back({e.sweep_id, e.index, e.lease_id});
+    return out;
   });
+  const auto count = static_cast<int64_t>(done.size());
+  if (ended) *ended = std::move(done);
+  return count;
 }
 
 std::string Store::record_checkpoint(const std::string& lease_id, const CheckpointRecord& c, int64_t now_ms) {

@@ -219,6 +219,12 @@ struct Lease {
   JobRecord job;  // as leased (state LEASED)
 };
 
+// A lease that expire_leases() ended, and its job.
+struct ExpiredLease {
+  int64_t sweep_id = 0, index = 0;
+  std::string lease_id;
+};
+
 struct HeartbeatReply {
   bool cancelled = false;  // stop: the job or its sweep was cancelled
   int64_t expires_at_ms = 0;
@@ -317,8 +323,9 @@ class Store {
   // Every LEASED job whose lease expired (expiry <= now): the attempt "lease
   // expired"; requeued while attempts < max_attempts, else FAILED ("lease
   // expired N times (max_attempts M)"); CANCELLED if a cancel was requested.
-  // Returns how many leases expired.
-  int64_t expire_leases(int64_t now_ms);
+  // Returns how many leases expired; `expired`, when given, receives them
+  // (their uploads are of no further use: the caller deletes them).
+  int64_t expire_leases(int64_t now_ms, std::vector<ExpiredLease>* expired = nullptr);
   // Every LEASED job's lease runs at least until `until_ms`: called at start,
   // so that workers that kept running while the server was down can
   // heartbeat (and deliver) before their leases are judged. Returns how many

@@ -29,7 +29,9 @@
 
 #include "convert.hpp"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "services.hpp"
 #include "sha256_stream.hpp"
+#include "store.hpp"
 #include "spec_toml.hpp"
 #include "tokens.hpp"
 #include "wetbed/scene.hpp"
@@ -980,6 +982,11 @@ TEST(Server, ACompletionWithAStaleLeaseIsRefusedAndExactlyOneResultIsKept) {
   EXPECT_EQ(b.lease().job(), job);
   EXPECT_EQ(b.lease().attempt_number(), 2);
 
+  // A's upload went with its lease: nothing is left of it on disk.
+  std::vector<std::string> left;
+  for (const auto& e : fs::directory_iterator(data / "results" / "1")) left.push_back(e.path().filename().string());
+  EXPECT_EQ(left, std::vector<std::string>{});
+
   pb::Job done;
   expect_status(c.complete(a.lease().lease_id(), job, bytes_a, &done), grpc::StatusCode::FAILED_PRECONDITION,
                 {"lease"});
@@ -1268,6 +1275,105 @@ TEST(ServerParts, StreamedSha256MatchesTheOneShotDigestAtEveryBlockBoundary) {
   EXPECT_EQ(wetbed::Sha256Stream().hex_digest(), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
   EXPECT_TRUE(wetbed::is_sha256_hex(wetbed::sha256_hex("x")));
   EXPECT_FALSE(wetbed::is_sha256_hex(std::string(64, 'A')));
+}
+
+namespace server_core {
+using wetbed::server::Config;
+using wetbed::server::Core;
+using wetbed::JobState;
+using wetbed::Store;
+using wetbed::WorkerInfo;
+constexpr int64_t kNow = 1'700'000'000'000;
+
+Store store_with_jobs(const fs::path& data, int jobs) {
+  Store s = Store::open(data);
+  std::string toml = "name = \"parts\"\n[scene]\npreset = \"binary-collision\"\n[sweep]\nnormal_speed = [";
+  for (int i = 0; i < jobs; ++i) toml += (i ? ", " : "") + std::to_string(i + 1) + ".0";
+  toml += "]\n";
+  EXPECT_EQ(s.submit_sweep("", toml, "parts", 100, kNow).job_count, jobs);
+  return s;
+}
+}  // namespace server_core
+
+// A LeaseJob whose answer cannot be built gives the lease back at once: the
+// job is queued again and the attempt does not count (it would otherwise
+// expire with the lease, as an attempt).
+TEST(ServerParts, ALeaseWhoseAnswerFailsGoesBackWithoutCountingAnAttempt) {
+  using namespace server_core;
+  TempDir dir;
+  Core core(Config{dir.path()}, store_with_jobs(dir.path(), 1));
+  WorkerInfo w;
+  w.worker = "w";
+  const int64_t now = wetbed::server::now_ms();  // the server releases at its clock's time
+  const auto lease = core.store().lease_job(w, now, 60'000);
+  ASSERT_TRUE(lease);
+  EXPECT_THROW(core.answer_lease_or_release(lease->lease_id, [] { throw std::runtime_error("no memory"); }),
+               std::runtime_error);
+  const auto job = core.store().get_job_at(lease->job.sweep_id, lease->job.index);
+  EXPECT_EQ(job.state, JobState::Queued);
+  EXPECT_EQ(job.attempts, 0);
+  const auto attempts = core.store().list_attempts(job.id);
+  ASSERT_EQ(attempts.size(), 1u);
+  EXPECT_EQ(attempts[0].outcome, "released");
+  EXPECT_NE(attempts[0].message.find("no memory"), std::string::npos) << attempts[0].message;
+  // An answer that is built keeps its lease.
+  const auto again = core.store().lease_job(w, wetbed::server::now_ms(), 60'000);
+  ASSERT_TRUE(again);
+  core.answer_lease_or_release(again->lease_id, [] {});
+  EXPECT_EQ(core.store().get_job_at(again->job.sweep_id, again->job.index).state, JobState::Leased);
+}
+
+// At start the server deletes staged uploads whose lease is not the job's
+// current one (a server stopped before their lease ended left them), and
+// keeps the current lease's upload and every finished result.
+TEST(ServerParts, StartingDeletesStagedUploadsOfLeasesThatAreNotCurrent) {
+  using namespace server_core;
+  TempDir dir;
+  std::string current;
+  {
+    Store s = store_with_jobs(dir.path(), 2);
+    WorkerInfo w;
+    w.worker = "w";
+    const auto lease = s.lease_job(w, kNow, 60'000);
+    ASSERT_TRUE(lease);
+    ASSERT_EQ(lease->job.index, 0);
+    current = lease->lease_id;
+  }
+  const fs::path results = dir.path() / "results" / "1";
+  fs::create_directories(results);
+  const std::vector<std::string> kept = {"0.lease-" + current + ".h5", "1.h5", "notes.txt"};
+  const std::vector<std::string> gone = {"0.lease-0123456789abcdef0123456789abcdef.h5",
+                                         "1.lease-" + current + ".h5", "7.lease-" + current + ".h5"};
+  for (const auto& f : kept) std::ofstream(results / f) << "x";
+  for (const auto& f : gone) std::ofstream(results / f) << "x";
+  Core core(Config{dir.path()}, Store::open(dir.path()));
+  for (const auto& f : kept) EXPECT_TRUE(fs::exists(results / f)) << f;
+  for (const auto& f : gone) EXPECT_FALSE(fs::exists(results / f)) << f;
+}
+
+// An expired lease's upload is deleted with the expiry (and forgotten).
+TEST(ServerParts, ExpiringALeaseDeletesItsUpload) {
+  using namespace server_core;
+  TempDir dir;
+  Core core(Config{dir.path()}, store_with_jobs(dir.path(), 1));
+  WorkerInfo w;
+  w.worker = "w";
+  const auto lease = core.store().lease_job(w, kNow, 1000);
+  ASSERT_TRUE(lease);
+  const fs::path staged = dir.path() / "results" / "1" / ("0.lease-" + lease->lease_id + ".h5");
+  fs::create_directories(staged.parent_path());
+  std::ofstream(staged) << "result";
+  core.record_upload(lease->lease_id, {1, 0, 6, wetbed::sha256_hex("result")});
+  {
+    std::lock_guard lock(core.lease_mutex());
+    EXPECT_EQ(core.expire_leases_locked(kNow + 999), 0);
+    EXPECT_TRUE(fs::exists(staged));
+    EXPECT_EQ(core.expire_leases_locked(kNow + 1000), 1);
+  }
+  EXPECT_FALSE(fs::exists(staged));
+  Core::Upload up;
+  EXPECT_FALSE(core.find_upload(lease->lease_id, up));
+  EXPECT_EQ(core.store().get_job_at(1, 0).state, JobState::Queued);
 }
 
 TEST(ServerParts, ResourceNamesAreCanonical) {
