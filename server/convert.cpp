@@ -270,8 +270,14 @@ bool set_scene_field(pb::Scene* scene, const std::string& key, const SceneValue&
       else return false;
       return true;
     case FieldDescriptor::CPPTYPE_INT64:
-      if (const auto* i = std::get_if<int64_t>(&v)) r->SetInt64(scene, f, *i);
-      else return false;
+      if (const auto* i = std::get_if<int64_t>(&v)) {
+        r->SetInt64(scene, f, *i);
+      } else if (const auto* d = std::get_if<double>(&v);
+                 d && *d == std::trunc(*d) && std::abs(*d) < 9.2e18) {  // Nx = 36.0: the solver takes it
+        r->SetInt64(scene, f, static_cast<int64_t>(*d));
+      } else {
+        return false;
+      }
       return true;
     case FieldDescriptor::CPPTYPE_BOOL:
       if (const auto* b = std::get_if<bool>(&v)) r->SetBool(scene, f, *b);

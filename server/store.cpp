@@ -1011,13 +1011,21 @@ int64_t Store::expire_leases(int64_t now_ms, std::vector<ExpiredLease>* ended) {
       } else if (e.attempts < e.max_attempts) {
         to_queued(db, e.job_id, std::string("lease expired"), 0, now_ms);
       } else {
-        Stmt n(db, "SELECT COUNT(*) FROM attempts WHERE job_id = ? AND outcome = 'lease expired'");
-        n.bind(e.job_id);
+        // The expiries among the attempts that used up this budget: the
+        // last `attempts` counted ones (a release does not count, and a
+        // retry started the budget again).
+        Stmt n(db,
+               "SELECT COUNT(*) FROM (SELECT outcome FROM attempts WHERE job_id = ? AND outcome != 'released' "
+               "ORDER BY number DESC LIMIT ?) WHERE outcome = 'lease expired'");
+        n.bind(e.job_id, e.attempts);
         n.step();
         const int64_t times = n.next_i64();
+        const std::string max = std::to_string(e.max_attempts);
         to_final(db, e.job_id, JobState::Failed,
-                 "lease expired " + std::to_string(times) + (times == 1 ? " time" : " times") +
-                     " (max_attempts " + std::to_string(e.max_attempts) + ")",
+                 times >= e.attempts ? "lease expired " + std::to_string(times) + (times == 1 ? " time" : " times") +
+                                           " (max_attempts " + max + ")"
+                                     : "lease expired on the last of " + max + " attempts (" + std::to_string(times) +
+                                           " expired, the others failed; max_attempts " + max + ")",
                  now_ms);
       }
     }
@@ -1058,7 +1066,7 @@ CancelResult Store::cancel_sweep(int64_t sweep_id, int64_t now_ms) {
     Stmt(db, "UPDATE sweeps SET cancelled = 1 WHERE id = ?").bind(sweep_id).run();
     CancelResult r;
     r.cancelled = Stmt(db,
-                       "UPDATE jobs SET state = 'CANCELLED', updated_at = ?, finished_at = ? "
+                       "UPDATE jobs SET state = 'CANCELLED', failure_reason = NULL, updated_at = ?, finished_at = ? "
                        "WHERE sweep_id = ? AND state = 'QUEUED'")
                       .bind(now_ms, now_ms, sweep_id)
                       .run();
@@ -1098,6 +1106,10 @@ JobRecord Store::retry_job(int64_t job_id, int64_t now_ms) {
          "progress_slip_sem = NULL, progress_at = NULL, finished_at = NULL, updated_at = ? WHERE id = ?")
         .bind(now_ms, job_id)
         .run();
+    // A job retried in a cancelled sweep runs: the sweep's state follows its
+    // jobs again (the others stay CANCELLED, so it ends CANCELLED unless all
+    // of them are retried and succeed).
+    Stmt(db, "UPDATE sweeps SET cancelled = 0 WHERE id = ?").bind(j.sweep_id).run();
     return job_by_id(db, job_id);
   });
 }

@@ -168,16 +168,24 @@ double power_of_ten(double e) {
   return std::pow(10.0, e);
 }
 
+// a + (b - a) t, or, where b - a overflows (a and b near +-1.8e308 of
+// opposite signs), a (1 - t) + b t, which stays finite.
+double point_between(double a, double b, double t) {
+  const double span = b - a;
+  return std::isfinite(span) ? a + span * t : a * (1.0 - t) + b * t;
+}
+
 // n points from a to b inclusive; the last is b exactly.
 std::vector<double> linspace(double a, double b, int64_t n) {
   std::vector<double> v;
   v.reserve(static_cast<size_t>(n));
   for (int64_t i = 0; i < n; ++i)
-    v.push_back(i == n - 1 && n > 1 ? b : n == 1 ? a : a + (b - a) * static_cast<double>(i) / static_cast<double>(n - 1));
+    v.push_back(i == n - 1 && n > 1 ? b : n == 1 ? a : point_between(a, b, static_cast<double>(i) / static_cast<double>(n - 1)));
   return v;
 }
 
-std::vector<SceneValue> spaced_values(const toml::table& t, const std::string& key, const std::string& loc) {
+std::vector<SceneValue> spaced_values(const toml::table& t, const std::string& key, const std::string& loc,
+                                      int64_t& spaced_total) {
   const std::string what = "sweep axis '" + key + "'";
   const bool lin = t.contains("linspace");
   if (t.size() != 1 || (!lin && !t.contains("logspace")))
@@ -197,6 +205,14 @@ std::vector<SceneValue> spaced_values(const toml::table& t, const std::string& k
   if (!lin && (std::abs(*lo) > 300 || std::abs(*hi) > 300))
     throw SweepError(loc + what + ": logspace exponents must be within -300..300 (values 10^a .. 10^b), got " +
                      node_text(*a));
+  // The values are made here, before the job count is known: a budget over
+  // the whole file keeps a short file with many long axes from taking
+  // gigabytes of memory only to be refused as too large.
+  spaced_total += *n;
+  if (spaced_total > kSpaceCountMax)
+    throw SweepError(loc + what + ": " + fn + " n = " + std::to_string(*n) + " brings the sweep's linspace/logspace "
+                     "values to " + std::to_string(spaced_total) + "; at most " + std::to_string(kSpaceCountMax) +
+                     " are allowed in all");
   std::vector<SceneValue> out;
   for (double x : linspace(*lo, *hi, *n)) out.emplace_back(lin ? x : power_of_ten(x));
   return out;
@@ -204,10 +220,10 @@ std::vector<SceneValue> spaced_values(const toml::table& t, const std::string& k
 
 // ---- reading the file ----------------------------------------------------
 
-SweepAxis read_axis(const std::string& key, const toml::node& n, const std::string& loc) {
+SweepAxis read_axis(const std::string& key, const toml::node& n, const std::string& loc, int64_t& spaced_total) {
   SweepAxis axis{key, {}};
   if (const toml::table* t = n.as_table()) {
-    axis.values = spaced_values(*t, key, loc);
+    axis.values = spaced_values(*t, key, loc, spaced_total);
   } else if (const toml::array* a = n.as_array()) {
     for (size_t i = 0; i < a->size(); ++i)
       axis.values.push_back(scene_value((*a)[i], loc, "sweep axis '" + key + "' value " + std::to_string(i)));
@@ -264,6 +280,7 @@ void read_points(const toml::node& n, SweepSpec& spec, const std::string& loc) {
 
 void read_sweep(const toml::table& t, SweepSpec& spec) {
   const toml::node* points = nullptr;
+  int64_t spaced_total = 0;
   for (const auto& [key, node] : in_file_order(t, &spec.lines, "sweep.")) {
     const std::string loc = at(spec, "sweep." + key);
     if (key == "mode") {
@@ -276,7 +293,7 @@ void read_sweep(const toml::table& t, SweepSpec& spec) {
       points = node;
     } else {
       check_axis_key(key, spec.preset, loc);
-      spec.axes.push_back(read_axis(key, *node, loc));
+      spec.axes.push_back(read_axis(key, *node, loc, spaced_total));
     }
   }
   if (spec.mode == "list" && !spec.axes.empty())
@@ -332,8 +349,8 @@ void read_top(const toml::table& tbl, SweepSpec& spec) {
     } else if (key == "priority") {
       spec.priority = integer_field(*node, key, loc);
     } else if (key == "checkpoint_every") {
-      const auto v = node->value<double>();  // integers too
-      if (!v || node->is_boolean())
+      const auto v = number_of(*node);  // integers too, however large (value<double> refuses inexact ones)
+      if (!v)
         throw SweepError(loc + "'checkpoint_every' = " + node_text(*node) + " has the wrong type: expected a number of minutes");
       spec.checkpoint_every_min = *v;
     } else if (key == "scene") {

@@ -86,7 +86,7 @@ struct SweepJob {
 inline constexpr int64_t kMaxAttemptsMin = 1, kMaxAttemptsMax = 100;
 inline constexpr int64_t kPriorityMin = -1000, kPriorityMax = 1000;
 inline constexpr int64_t kReplicatesMin = 1, kReplicatesMax = 1000;
-inline constexpr int64_t kSpaceCountMax = 100000;  // n of linspace / logspace
+inline constexpr int64_t kSpaceCountMax = 100000;  // n of a linspace / logspace, and their sum over the file
 inline constexpr size_t kNameMaxBytes = 200;
 
 // Parses and checks a sweep file (structure, types, key names, ranges of the

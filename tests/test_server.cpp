@@ -1376,6 +1376,20 @@ TEST(ServerParts, ExpiringALeaseDeletesItsUpload) {
   EXPECT_EQ(core.store().get_job_at(1, 0).state, JobState::Queued);
 }
 
+// The solver takes an integer key written as a whole float (Nx = 36.0); the
+// sweep's typed spec must carry it too (it was left out, and a resubmitted
+// spec ran the default).
+TEST(ServerParts, AWholeFloatForAnIntegerKeyIsInTheTypedSpec) {
+  const auto spec = wetbed::parse_sweep(
+      "name = \"t\"\n[scene]\npreset = \"fluidized\"\nNx = 9.0\nNy = 36\nNz = 9.0\n", "s.toml");
+  pb::SweepSpec out;
+  wetbed::server::fill_spec(spec, &out);
+  ASSERT_TRUE(out.base().has_nx());
+  EXPECT_EQ(out.base().nx(), 9);
+  EXPECT_EQ(out.base().ny(), 36);
+  EXPECT_EQ(out.base().nz(), 9);
+}
+
 TEST(ServerParts, ResourceNamesAreCanonical) {
   using wetbed::server::parse_job_name;
   using wetbed::server::parse_sweep_name;

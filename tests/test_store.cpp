@@ -567,6 +567,58 @@ TEST_F(StoreTest, CancellingASweepCancelsQueuedJobsAndTellsLeasedOnes) {
   EXPECT_THROW(s.cancel_sweep(other + 1, kT0), NotFound);
 }
 
+// A requeued job's last failure is not its cancel reason.
+TEST_F(StoreTest, CancellingASweepClearsTheLastFailureOfTheJobsItCancels) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1]", 0, 3));
+  const auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(s.fail_job(l->lease_id, "disk full on node", true, kT0 + 1).failure_reason, "disk full on node");
+  s.cancel_sweep(sweep, kT0 + 2);
+  const JobRecord j = s.get_job(l->job.id);
+  EXPECT_EQ(j.state, JobState::Cancelled);
+  EXPECT_TRUE(j.failure_reason.empty()) << j.failure_reason;
+}
+
+// A job retried in a cancelled sweep runs, so the sweep is no longer marked
+// cancelled (its state then follows its jobs).
+TEST_F(StoreTest, RetryingAJobOfACancelledSweepClearsTheSweepsCancelMark) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1, 0.2]"));
+  s.cancel_sweep(sweep, kT0 + 1);
+  ASSERT_TRUE(s.get_sweep(sweep).cancelled);
+  const auto jobs = all_jobs(s, sweep);
+  s.retry_job(jobs[0].id, kT0 + 2);
+  EXPECT_FALSE(s.get_sweep(sweep).cancelled);
+  EXPECT_EQ(s.count_jobs(sweep), (StateCounts{1, 0, 0, 0, 1}));
+}
+
+// The expiry that ends the budget counts the expiries of this budget only:
+// not those before a retry, and the message says when failures used it up too.
+TEST_F(StoreTest, AnExpiryThatEndsTheBudgetCountsOnlyThatBudgetsExpiries) {
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1]", 0, 2));
+  int64_t now = kT0;
+  const auto expire_one = [&] {
+    const auto l = s.lease_job(kWorkerA, now, 1000);
+    ASSERT_TRUE(l.has_value());
+    now += 1000;
+    ASSERT_EQ(s.expire_leases(now), 1);
+  };
+  expire_one();
+  expire_one();
+  const int64_t job = all_jobs(s, sweep).at(0).id;
+  EXPECT_EQ(s.get_job(job).failure_reason, "lease expired 2 times (max_attempts 2)");
+  s.retry_job(job, now);
+  const auto l = s.lease_job(kWorkerA, now, 1000);
+  ASSERT_TRUE(l.has_value());
+  s.fail_job(l->lease_id, "node lost", true, now + 1);
+  expire_one();
+  const JobRecord j = s.get_job(job);
+  EXPECT_EQ(j.state, JobState::Failed);
+  EXPECT_EQ(j.failure_reason, "lease expired on the last of 2 attempts (1 expired, the others failed; max_attempts 2)");
+}
+
 TEST_F(StoreTest, RetryRequeuesFailedAndCancelledJobsWithAFreshBudget) {
   Store s = open();
   const int64_t sweep = submit(s, sweep_toml("[0.1, 0.2, 0.3]", 0, 1));

@@ -310,6 +310,32 @@ TEST(SweepErrors, BadSpacedValues) {
   expect_contains(error_of(fluidized("Bo = { range = [0, 1, 2] }\n")), {"s.toml:6", "{ linspace = [a, b, n] }"});
 }
 
+// The spaced values are made while parsing: more than kSpaceCountMax of them
+// in all is refused there, however few jobs the file would give.
+TEST(SweepErrors, SpacedValuesHaveABudgetOverTheWholeFile) {
+  const SweepSpec one = parse_sweep(fluidized("Bo = { linspace = [0, 1, 100000] }\n"), "s.toml");
+  EXPECT_EQ(one.axes[0].values.size(), 100000u);
+  try {
+    parse_sweep(fluidized("Bo = { linspace = [0, 1, 60000] }\nphi = { linspace = [0.1, 0.2, 40001] }\n"), "s.toml");
+    ADD_FAILURE() << "expected a SweepError";
+  } catch (const SweepError& e) {
+    expect_contains(e.what(), {"s.toml:7", "sweep axis 'phi'", "n = 40001", "to 100001", "at most 100000"});
+  }
+}
+
+// a + (b - a) t overflows for a and b of opposite signs near the largest
+// double; the points stay finite (and are refused later for their value,
+// not as nan).
+TEST(SweepFile, LinspaceOverTheWholeDoubleRangeStaysFinite) {
+  const SweepSpec spec = parse_sweep(fluidized("Bo = { linspace = [-1e308, 1e308, 3] }\n"), "s.toml");
+  ASSERT_EQ(spec.axes[0].values.size(), 3u);
+  EXPECT_EQ(std::get<double>(spec.axes[0].values[0]), -1e308);
+  EXPECT_EQ(std::get<double>(spec.axes[0].values[1]), 0.0);
+  EXPECT_EQ(std::get<double>(spec.axes[0].values[2]), 1e308);
+  const std::string msg = error_of(fluidized("Bo = { linspace = [-1e308, 1e308, 3] }\n"));
+  EXPECT_EQ(msg.find("nan"), std::string::npos) << msg;
+}
+
 TEST(SweepErrors, MissingOrBadPreset) {
   expect_contains(error_of("name = \"t\"\n[scene]\nphi = 0.1\n"),
                   {"s.toml:2", "[scene] key 'preset' is missing", "\"fluidized\""});
@@ -352,6 +378,10 @@ TEST(SweepErrors, CheckpointEveryTypeAndRange) {
                   {"s.toml:2", "'checkpoint_every'", "wrong type", "minutes"});
   expect_contains(error_of("name = \"t\"\ncheckpoint_every = true\n[scene]\npreset = \"fluidized\"\n"),
                   {"s.toml:2", "wrong type"});
+  // An integer no double holds exactly is a number out of range, not a wrong type.
+  const std::string big = error_of("name = \"t\"\ncheckpoint_every = 9007199254740993\n[scene]\npreset = \"fluidized\"\n");
+  expect_contains(big, {"s.toml:2", "out of range"});
+  EXPECT_EQ(big.find("wrong type"), std::string::npos) << big;
 }
 
 TEST(SweepErrors, ListModeRules) {
@@ -399,7 +429,9 @@ TEST(SweepLimit, HugeCartesianIsRefusedBeforeExpanding) {
 
 TEST(SweepLimit, CountSaturatesInsteadOfOverflowing) {
   std::string body;
-  for (const char* k : {"Bo", "phi", "mu_pp", "kt"}) body += std::string(k) + " = { linspace = [0.1, 0.2, 100000] }\n";
+  // 20000^5 = 3.2e21 > 9.2e18, within the file's budget of 100000 spaced values.
+  for (const char* k : {"Bo", "phi", "mu_pp", "kt", "theta"})
+    body += std::string(k) + " = { linspace = [0.1, 0.2, 20000] }\n";
   const SweepSpec spec = parse_sweep(fluidized(body));
   EXPECT_EQ(sweep_job_count(spec), std::numeric_limits<int64_t>::max());
   EXPECT_THROW(expand_sweep(spec), SweepTooLarge);
