@@ -81,8 +81,8 @@ Results: the upload and the completion are retried on transient errors for about
 minutes; a result that still cannot be delivered stays in the work folder, named in the log.
 Slurm: SLURM_JOB_ID (SLURM_ARRAY_JOB_ID in an array) and SLURM_ARRAY_TASK_ID are recorded
 with every attempt.
-Exit codes: 0 ok (stopped by signal, --once or --idle-exit), 2 usage error, 5 cannot reach
-the server or the token was refused.
+Exit codes: 0 ok (stopped by signal, --once or --idle-exit), 2 usage error, 5 the server
+refused the token. An unreachable server is retried every second (until a signal or --idle-exit).
 )";
 
 namespace {

@@ -1,7 +1,8 @@
 #!/bin/bash
 # wetbed workers as a Slurm job array: a template for sites that write their
 # own batch files. `wetbed workers slurm --dry-run` prints the script wetbed
-# itself would submit; this one is the same, with every choice commented.
+# itself would submit; this one does the same, with every choice commented,
+# and also takes the token from a file (WETBED_WORKER_TOKEN_FILE).
 #
 # Submit (the token goes in the environment, never on a command line):
 #   export WETBED_WORKER_TOKEN="$(cat ~/.wetbed/worker.token)"   # a 0600 file
@@ -39,8 +40,10 @@ else
 fi
 threads=${SLURM_CPUS_PER_TASK:-1}
 export OMP_NUM_THREADS=$threads OMP_PROC_BIND=close OMP_PLACES=cores
-# Node-local scratch for the result and checkpoint files before upload.
-work_dir="${TMPDIR:-/tmp}/wetbed-worker-${SLURM_JOB_ID}"
+# No --work-dir: the worker keeps result and checkpoint files before upload in
+# its own folder under $TMPDIR (node-local scratch) and removes it at exit (a
+# result it could not deliver stays there, named in the log); a
+# folder given with --work-dir is never removed, so every task would leave one.
 # exec, so that the worker itself receives SIGUSR1 (walltime) and SIGTERM (scancel).
 exec wetbed-worker serve --server "$WETBED_SERVER" "${token_args[@]}" --threads "$threads" \
-  --idle-exit 300 --work-dir "$work_dir"
+  --idle-exit 300
