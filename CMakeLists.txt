@@ -39,6 +39,25 @@ find_package(GTest REQUIRED)
 
 add_compile_definitions(WETBED_VERSION="${PROJECT_VERSION}")
 
+# The build's identity (solver_build()): the commit, and a hash of what else
+# decides the machine code: compiler, flags and, with -march=native, the
+# building CPU. Regenerated at every build (cmake/build_id.cmake).
+set(WETBED_HOST_CPU "")
+if(WETBED_NATIVE AND EXISTS /proc/cpuinfo)
+  file(STRINGS /proc/cpuinfo cpu_lines REGEX "^(model name|flags)" LIMIT_COUNT 2)
+  string(JOIN ";" WETBED_HOST_CPU ${cpu_lines})
+endif()
+string(TOUPPER "${CMAKE_BUILD_TYPE}" build_type_upper)
+set(WETBED_BUILD_CONFIG
+    "${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION} ${CMAKE_BUILD_TYPE} ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${build_type_upper}} native=${WETBED_NATIVE} ${WETBED_HOST_CPU}")
+set(WETBED_BUILD_ID_HEADER ${CMAKE_BINARY_DIR}/generated/wetbed_build_id.hpp)
+add_custom_target(wetbed_build_id
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUT=${WETBED_BUILD_ID_HEADER}
+          "-DCONFIG=${WETBED_BUILD_CONFIG}" -P ${CMAKE_SOURCE_DIR}/cmake/build_id.cmake
+  BYPRODUCTS ${WETBED_BUILD_ID_HEADER}
+  COMMENT "wetbed build identity"
+  VERBATIM)
+
 enable_testing()
 add_subdirectory(solver)
 add_subdirectory(worker)

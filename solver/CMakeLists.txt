@@ -14,7 +14,8 @@ add_library(wetbed_solver STATIC
   src/run.cpp
   src/scene.cpp
 )
-target_include_directories(wetbed_solver PUBLIC include PRIVATE src)
+target_include_directories(wetbed_solver PUBLIC include PRIVATE src ${CMAKE_BINARY_DIR}/generated)
+add_dependencies(wetbed_solver wetbed_build_id)
 target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX PRIVATE tomlplusplus::tomlplusplus PkgConfig::HDF5 PkgConfig::FFTW Eigen3::Eigen)
 # GCC 12 reports false 'maybe-uninitialized' warnings inside its own AVX-512
 # intrinsics when Eigen is inlined with -march=native.

@@ -1,6 +1,7 @@
 // Gas-particle coupling (verification.md, gas and coupling table): single
 // particle settling, homogeneous suspension slip, mixture momentum, restart.
 #include <gtest/gtest.h>
+#include <hdf5.h>
 #include <omp.h>
 
 #include <cmath>
@@ -373,6 +374,107 @@ TEST(Restart, ACheckpointOfAnotherSceneIsRefused) {
   third.restart_path = ckpt;
   EXPECT_NO_THROW(run_scene(small_fluidized_scene(0.0012), third));
   std::remove(ckpt.c_str());
+}
+
+namespace {
+
+// Replaces the file's root text attribute `name` (as another build would have written it).
+void set_root_text_attribute(const std::string& path, const char* name, const std::string& value) {
+  const hid_t file = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+  ASSERT_GE(file, 0);
+  if (H5Aexists(file, name) > 0) H5Adelete(file, name);
+  const hid_t type = H5Tcopy(H5T_C_S1);
+  H5Tset_size(type, value.size());
+  const hid_t space = H5Screate(H5S_SCALAR);
+  const hid_t attr = H5Acreate2(file, name, type, space, H5P_DEFAULT, H5P_DEFAULT);
+  EXPECT_GE(H5Awrite(attr, type, value.data()), 0);
+  H5Aclose(attr);
+  H5Sclose(space);
+  H5Tclose(type);
+  H5Fclose(file);
+}
+
+}  // namespace
+
+// A checkpoint records the build that wrote it; another build's (or one
+// that recorded none) is refused, since a resume is bitwise equal to an
+// uninterrupted run only on one build, unless any build is allowed.
+TEST(Restart, ACheckpointOfAnotherBuildIsRefusedUnlessAnyBuildIsAllowed) {
+  const std::string ckpt = ::testing::TempDir() + "wetbed-restart-build-" + std::to_string(::getpid()) + ".h5";
+  RunOptions first;
+  first.checkpoint_path = ckpt;
+  first.stop_after_gas_steps = 3;
+  run_scene(small_fluidized_scene(0.001), first);
+  EXPECT_EQ(read_checkpoint_header(ckpt).solver_build, solver_build());
+  EXPECT_EQ(solver_build().rfind(solver_version() + "+", 0), 0u) << solver_build();
+  const std::string scene_toml = small_fluidized_scene(0.001).to_toml();
+  EXPECT_NO_THROW(read_restart_checkpoint(ckpt, scene_toml));
+  set_root_text_attribute(ckpt, "solver_build", solver_version() + "+0123456789ab.00000000 cpu avx2");
+  try {
+    read_restart_checkpoint(ckpt, scene_toml);
+    FAIL() << "expected a SolverError";
+  } catch (const SolverError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("0123456789ab"), std::string::npos) << what;
+    EXPECT_NE(what.find(solver_build()), std::string::npos) << what;
+    EXPECT_NE(what.find("--restart-any-build"), std::string::npos) << what;
+  }
+  RunOptions any;
+  any.restart_path = ckpt;
+  EXPECT_THROW(run_scene(small_fluidized_scene(0.001), any), SolverError);
+  any.restart_any_build = true;
+  const RunResult resumed = run_scene(small_fluidized_scene(0.001), any);
+  EXPECT_FALSE(resumed.interrupted);
+  EXPECT_EQ(resumed.summary.text_or("solver_build", ""), solver_build());
+  std::remove(ckpt.c_str());
+}
+
+// The clamped cells are reported per sample: none in a dilute bed, many in a
+// bed at phi 0.29 with phi_max 0.3 (the deposited phi scatters around the mean).
+TEST(FluidizedRun, TheTimeSeriesCountsTheCellsClampedToPhiMax) {
+  const RunResult dilute = run_scene(small_fluidized_scene(0.0006));
+  ASSERT_EQ(dilute.timeseries.phi_clamped_cells.size(), dilute.timeseries.time.size());
+  for (int64_t c : dilute.timeseries.phi_clamped_cells) EXPECT_EQ(c, 0);
+  EXPECT_EQ(dilute.summary.number("phi_clamped_cells_max"), 0.0);
+  Scene dense = small_fluidized_scene(0.0006);
+  dense.values["phi"] = 0.29;
+  dense.values["phi_max"] = 0.3;
+  const RunResult r = run_scene(dense);
+  ASSERT_EQ(r.timeseries.phi_clamped_cells.size(), r.timeseries.time.size());
+  const int64_t cells = 6 * 24 * 6;
+  int64_t most = 0;
+  for (int64_t c : r.timeseries.phi_clamped_cells) {
+    EXPECT_GE(c, 0);
+    EXPECT_LE(c, cells);
+    most = std::max(most, c);
+  }
+  EXPECT_GT(most, 0);
+  EXPECT_EQ(r.summary.number("phi_clamped_cells_max"), static_cast<double>(most));
+}
+
+// The gas starts at the slip where the drag the particles feel balances
+// their buoyant weight: with a coarse-grid correction that is the corrected
+// drag (it was the uncorrected law's, 8 % too little at phi 0.05).
+TEST(FluidizedRun, TheInitialSlipBalancesTheCorrectedDrag) {
+  for (const char* correction : {"none", "dry-filtered"}) {
+    SCOPED_TRACE(correction);
+    Scene scene = small_fluidized_scene(0.0003);
+    scene.values["drag_correction"] = std::string(correction);
+    const RunResult r = run_scene(scene);
+    const double dp = scene.real("dp"), rho_p = scene.real("rho_p"), g = scene.real("g");
+    const GasProperties gp{scene.real("rho_g"), scene.real("mu_g")};
+    const double vp = std::numbers::pi / 6.0 * dp * dp * dp;
+    const double h = scene.real("cell_size");  // the box is Nx x Ny x Nz cells of this size
+    const double box = static_cast<double>(scene.integer("Nx") * scene.integer("Ny") * scene.integer("Nz")) * h * h * h;
+    const double phi = r.summary.number("particles") * vp / box;
+    const double weight = vp * (rho_p - (phi * rho_p + (1.0 - phi) * gp.rho_g)) * g;
+    // The gas of the first sample (t = 0, uniform; the particles' stored
+    // half-step velocity is already -g_eff dt_p / 2, so the sampled slip is
+    // 1.5e-5 off). The uncorrected start of a corrected scene was 7.5 % off.
+    const double slip = r.timeseries.gas_velocity_favre.front().y;
+    const double factor = std::string(correction) == "none" ? 1.0 : dry_filtered_drag_correction(phi);
+    EXPECT_NEAR(factor * BeetstraDrag::coefficient(phi, slip, dp, gp) * slip / weight, 1.0, 1e-9);
+  }
 }
 
 TEST(FluidizedRun, SummaryAndTimeSeriesAreFiniteAndSensible) {

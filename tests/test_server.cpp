@@ -1285,6 +1285,12 @@ using wetbed::Store;
 using wetbed::WorkerInfo;
 constexpr int64_t kNow = 1'700'000'000'000;
 
+Config config_at(const fs::path& data) {
+  Config c;
+  c.data_dir = data;
+  return c;
+}
+
 Store store_with_jobs(const fs::path& data, int jobs) {
   Store s = Store::open(data);
   std::string toml = "name = \"parts\"\n[scene]\npreset = \"binary-collision\"\n[sweep]\nnormal_speed = [";
@@ -1301,7 +1307,7 @@ Store store_with_jobs(const fs::path& data, int jobs) {
 TEST(ServerParts, ALeaseWhoseAnswerFailsGoesBackWithoutCountingAnAttempt) {
   using namespace server_core;
   TempDir dir;
-  Core core(Config{dir.path()}, store_with_jobs(dir.path(), 1));
+  Core core(config_at(dir.path()), store_with_jobs(dir.path(), 1));
   WorkerInfo w;
   w.worker = "w";
   const int64_t now = wetbed::server::now_ms();  // the server releases at its clock's time
@@ -1346,7 +1352,7 @@ TEST(ServerParts, StartingDeletesStagedUploadsOfLeasesThatAreNotCurrent) {
                                          "1.lease-" + current + ".h5", "7.lease-" + current + ".h5"};
   for (const auto& f : kept) std::ofstream(results / f) << "x";
   for (const auto& f : gone) std::ofstream(results / f) << "x";
-  Core core(Config{dir.path()}, Store::open(dir.path()));
+  Core core(config_at(dir.path()), Store::open(dir.path()));
   for (const auto& f : kept) EXPECT_TRUE(fs::exists(results / f)) << f;
   for (const auto& f : gone) EXPECT_FALSE(fs::exists(results / f)) << f;
 }
@@ -1355,7 +1361,7 @@ TEST(ServerParts, StartingDeletesStagedUploadsOfLeasesThatAreNotCurrent) {
 TEST(ServerParts, ExpiringALeaseDeletesItsUpload) {
   using namespace server_core;
   TempDir dir;
-  Core core(Config{dir.path()}, store_with_jobs(dir.path(), 1));
+  Core core(config_at(dir.path()), store_with_jobs(dir.path(), 1));
   WorkerInfo w;
   w.worker = "w";
   const auto lease = core.store().lease_job(w, kNow, 1000);

@@ -79,9 +79,11 @@ TEST(WorkerCli, BinaryCollisionResultFileContract) {
     EXPECT_TRUE(has_attr(f, ds, "units")) << ds;
     EXPECT_TRUE(has_attr(f, ds, "description")) << ds;
   }
+  // scene_hash and solver_build too: DEM-only results had no scene_hash.
   for (const char* a : {"restitution", "contact_time_s", "captured", "restitution_units", "scene_toml",
-                        "solver_version", "wall_seconds", "particle_steps"})
+                        "solver_version", "solver_build", "scene_hash", "wall_seconds", "particle_steps"})
     EXPECT_TRUE(has_attr(f, "/summary", a)) << a;
+  EXPECT_TRUE(has_attr(f, "/", "solver_build"));
   EXPECT_NEAR(read_attr_double(f, "/summary", "restitution"), 0.9, 0.01);
   EXPECT_NEAR(read_attr_double(f, "/summary", "contact_time_s"), 7.85e-5, 2e-6);
   H5Fclose(f);
@@ -345,7 +347,7 @@ TEST(WorkerCli, AnalysisContractFilteredDragSnapshotsAndXdmf) {
   for (const char* a : {"slip_over_vt_mean", "slip_over_vt_std", "slip_over_vt_sem", "steady_start_s", "t_end_s",
                         "stop_reason", "Z_mean", "Z_std", "agglomerate_mean_size", "agglomerate_weighted_size",
                         "domain_limited", "v_t", "wall_seconds", "particle_steps", "solver_version", "scene_toml",
-                        "scene_hash"}) {
+                        "scene_hash", "solver_build"}) {
     EXPECT_TRUE(has_attr(f, "/summary", a)) << a;
     EXPECT_TRUE(has_attr(f, "/summary", (std::string(a) + "_units").c_str())) << a;
     EXPECT_TRUE(has_attr(f, "/summary", (std::string(a) + "_description").c_str())) << a;

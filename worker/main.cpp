@@ -36,7 +36,8 @@ const char* kUsage = R"(wetbed-worker: run wetbed scenes
 
 Usage:
   wetbed-worker run SCENE.toml --out RESULT.h5 [--threads N] [--quiet]
-                [--checkpoint FILE] [--checkpoint-every SECONDS] [--restart FILE]
+                [--checkpoint FILE] [--checkpoint-every SECONDS] [--restart FILE
+                [--restart-any-build]]
   wetbed-worker serve [--server ADDR] [--token-file FILE] [--threads N] ...
   wetbed-worker keys [PRESET]
   wetbed-worker --help | --version
@@ -50,7 +51,7 @@ run     Runs one scene locally (no server) and writes the HDF5 result file:
         momentum, contacts, bridges, Z, liquid_total, max_overlap_over_dp; gas
         presets add slip, slip_over_vt, gas_velocity_favre,
         particle_velocity_mean, granular_temperature, pressure_iterations,
-        pressure_residual, continuity_residual), /final (position, velocity,
+        pressure_residual, continuity_residual, phi_clamped_cells), /final (position, velocity,
         angular_velocity in particle id order) and /summary attributes (for
         binary collisions: restitution, contact_time_s, captured; for gas
         presets: v_t, slip_over_vt_final, timings). Every item has units and
@@ -63,9 +64,14 @@ run     Runs one scene locally (no server) and writes the HDF5 result file:
         --checkpoint FILE         where checkpoints go (default RESULT.h5.checkpoint)
         --checkpoint-every S      write one every S seconds of wall time
         --restart FILE            continue from a checkpoint; the scene must be
-                                  the same except t_end. The result equals an
-                                  uninterrupted run's, bitwise for the same
-                                  thread count.
+                                  the same except t_end, and the checkpoint of
+                                  the same build (solver_build: version, commit,
+                                  compiler and flags, CPU vector level). The
+                                  result equals an uninterrupted run's bit for
+                                  bit, for any thread count.
+        --restart-any-build       also take a checkpoint of another build of the
+                                  same version (the result is then not bitwise
+                                  equal to an uninterrupted run of either).
         Signals: SIGUSR1 writes a checkpoint at the next gas step (DEM-only
         scenes: the next output sample); SIGINT or SIGTERM write one and stop
         (exit code 6).
@@ -101,7 +107,7 @@ void print_progress(const wetbed::Progress& p, bool tty) {
 int cmd_run(const std::vector<std::string>& args) {
   std::string scene_path, out_path, checkpoint_path, restart_path;
   int threads = 0;
-  bool quiet = false;
+  bool quiet = false, restart_any_build = false;
   double checkpoint_every = 0.0;
   int64_t stop_after = -1, stop_after_steps = -1;
   for (size_t i = 0; i < args.size(); ++i) {
@@ -109,6 +115,7 @@ int cmd_run(const std::vector<std::string>& args) {
     if (a == "--out" && i + 1 < args.size()) out_path = args[++i];
     else if (a == "--checkpoint" && i + 1 < args.size()) checkpoint_path = args[++i];
     else if (a == "--restart" && i + 1 < args.size()) restart_path = args[++i];
+    else if (a == "--restart-any-build") restart_any_build = true;
     else if (a == "--checkpoint-every" && i + 1 < args.size()) {
       try {
         checkpoint_every = std::stod(args[++i]);
@@ -169,6 +176,7 @@ int cmd_run(const std::vector<std::string>& args) {
     opt.checkpoint_path = checkpoint_path.empty() ? out_path + ".checkpoint" : checkpoint_path;
     opt.checkpoint_interval_s = checkpoint_every;
     opt.restart_path = restart_path;
+    opt.restart_any_build = restart_any_build;
     opt.stop_after_gas_steps = stop_after;
     opt.stop_after_steps = stop_after_steps;
     opt.checkpoint_requested = [] {
@@ -261,7 +269,7 @@ int main(int argc, char** argv) {
     return kExitOk;
   }
   if (cmd == "--version") {
-    std::cout << "wetbed-worker " << wetbed::solver_version() << "\n";
+    std::cout << "wetbed-worker " << wetbed::solver_version() << " (build " << wetbed::solver_build() << ")\n";
     return kExitOk;
   }
   if (cmd == "run") return cmd_run(args);

@@ -84,6 +84,7 @@ Checkpoint read(const std::string& path, bool with_state) {
       throw SolverError(path + ": not a wetbed checkpoint (format attribute differs)");
     cp.scene_toml = h5::read_attr_string(file, "scene_toml");
     cp.solver_version = h5::read_attr_string(file, "solver_version");
+    if (H5Aexists(file, "solver_build") > 0) cp.solver_build = h5::read_attr_string(file, "solver_build");
     if (!with_state) return cp;
     h5::Handle g(H5Gopen2(file, "state", H5P_DEFAULT), H5Gclose);
     std::istringstream names(item_names(g));

@@ -58,6 +58,10 @@ void write_timeseries(hid_t file, const TimeSeries& ts, size_t particles) {
            "relative residual of the pressure equation at the sampled gas step");
   write_if(g, "continuity_residual", ts.continuity_residual, "1",
            "|div(eps u) + d(eps)/dt| over its value before the projection (2-norms), sampled gas step");
+  if (!ts.phi_clamped_cells.empty())
+    h5::dataset(g, "phi_clamped_cells", ts.phi_clamped_cells, "1",
+                "cells whose deposited phi exceeded phi_max and was clamped, at the sampled gas step "
+                "(-1: not recorded)");
 }
 
 void write_final(hid_t file, const ParticleSnapshot& s) {
@@ -196,6 +200,7 @@ void h5::write_atomically(const std::string& path, const std::string& format, vo
       h5::Handle file(created, H5Fclose);
       h5::attr_string(file, "format", format);
       h5::attr_string(file, "solver_version", solver_version());
+      h5::attr_string(file, "solver_build", solver_build());
       fill(file, context);
       // HDF5 writes its cached metadata here and at the close: a failure in
       // either (a full disk) must not let the file replace a good one.

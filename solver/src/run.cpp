@@ -7,12 +7,22 @@
 
 #include "wetbed/errors.hpp"
 #include "run_common.hpp"
+#include "wetbed_build_id.hpp"  // generated: WETBED_BUILD_COMMIT, WETBED_BUILD_CONFIG_HASH
 #include "wetbed/sha256.hpp"
 #include "wetbed/presets.hpp"
 
 namespace wetbed {
 
 std::string solver_version() { return WETBED_VERSION; }
+
+std::string solver_build() {
+  __builtin_cpu_init();
+  const char* isa = __builtin_cpu_supports("avx512f") ? "avx512"
+                    : __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") ? "avx2"
+                    : __builtin_cpu_supports("avx") ? "avx"
+                                                     : "sse2";
+  return std::string(WETBED_VERSION) + "+" + WETBED_BUILD_COMMIT + "." + WETBED_BUILD_CONFIG_HASH + " cpu " + isa;
+}
 
 std::string scene_hash(const std::string& scene_toml) {
   return sha256_hex(scene_toml + "solver_version = \"" + solver_version() + "\"\n");
@@ -71,6 +81,7 @@ void TimeSeries::append_gas(const CoupledDiagnostics& d, const GasStepReport& r,
   pressure_iterations.push_back(r.pressure_iterations);
   pressure_residual.push_back(r.pressure_residual);
   continuity_residual.push_back(r.continuity_residual);
+  phi_clamped_cells.push_back(r.phi_clamped_cells);
 }
 
 template <class Archive, class Series>
@@ -92,6 +103,7 @@ void visit_columns(Archive& ar, Series& ts) {
   ar.items("ts/pressure_iterations", ts.pressure_iterations);
   ar.items("ts/pressure_residual", ts.pressure_residual);
   ar.items("ts/continuity_residual", ts.continuity_residual);
+  ar.items("ts/phi_clamped_cells", ts.phi_clamped_cells);
 }
 
 void TimeSeries::save(StateBlobs& b) const {
@@ -100,7 +112,18 @@ void TimeSeries::save(StateBlobs& b) const {
 }
 
 void TimeSeries::load(const StateBlobs& b) {
-  LoadArchive ar{b};
+  // A checkpoint of an older build (taken with --restart-any-build) has no
+  // clamped-cell column: its samples read -1, not recorded.
+  StateBlobs patched;
+  const StateBlobs* from = &b;
+  if (!b.has("ts/phi_clamped_cells")) {
+    patched = b;
+    std::vector<double> gas_samples;  // one per gas sample (none for DEM-only series)
+    b.get("ts/slip_over_vt", gas_samples);
+    patched.put("ts/phi_clamped_cells", std::vector<int64_t>(gas_samples.size(), -1));
+    from = &patched;
+  }
+  LoadArchive ar{*from};
   visit_columns(ar, *this);
 }
 
@@ -179,7 +202,9 @@ void record_common(Summary& s, const Scene& sc, const DemEngine& e, double wall,
   s.set("physics_variant", e.variant(), "", "compiled DEM kernel");
   s.set("threads", static_cast<int64_t>(omp_get_max_threads()), "1", "OpenMP threads");
   s.set("solver_version", solver_version(), "", "wetbed solver version");
+  s.set("solver_build", solver_build(), "", "the build that ran it: version+commit.config-hash, and the CPU's vector level");
   s.set("scene_toml", sc.to_toml(), "", "the full scene as run, defaults filled in");
+  s.set("scene_hash", scene_hash(sc.to_toml()), "", "SHA-256 of the canonical scene text plus the solver version");
 }
 
 namespace {
@@ -200,13 +225,18 @@ std::string without_t_end(const std::string& toml) {
 
 }  // namespace
 
-Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml) {
+Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml, bool any_build) {
   Checkpoint cp = read_checkpoint(path);
   if (without_t_end(cp.scene_toml) != without_t_end(scene_toml))
     throw SceneError(path + ": the checkpoint belongs to another scene (only t_end may differ)");
   if (cp.solver_version != solver_version())
     throw SolverError(path + ": written by solver " + cp.solver_version + ", this is " + solver_version() +
                       "; restart with the same version");
+  if (!any_build && cp.solver_build != solver_build())
+    throw SolverError(path + ": written by build '" + (cp.solver_build.empty() ? "unrecorded" : cp.solver_build) +
+                      "', this is '" + solver_build() +
+                      "'; a resumed run is bitwise equal to an uninterrupted one only on the same build and CPU "
+                      "type (accept it anyway with --restart-any-build)");
   return cp;
 }
 
@@ -235,7 +265,7 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
   if (!opt.restart_path.empty()) {
     if (!checkpoints)
       throw SceneError(opt.restart_path + ": " + preset_name(scene.preset) + " scenes have no checkpoints to restart from");
-    const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml);
+    const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build);
     engine->load_state(cp.state);
     res.timeseries.load(cp.state);
   } else {

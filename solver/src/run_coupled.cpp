@@ -21,7 +21,7 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-Vec3 initial_gas_velocity(const Scene& sc) {
+Vec3 initial_gas_velocity(const Scene& sc, double drag_correction) {
   if (sc.preset != Preset::Fluidized) return Vec3{};
   // Gas at the homogeneous-suspension slip of the domain phi (physics.md section 3).
   const GasProperties gp{sc.real("rho_g"), sc.real("mu_g")};
@@ -29,8 +29,20 @@ Vec3 initial_gas_velocity(const Scene& sc) {
   const Vec3 box{sc.real("Lx"), sc.real("Ly"), sc.real("Lz")};
   const double phi =
       static_cast<double>(particle_count_for(sc.real("phi"), box, dp)) * sc.material().volume() / (box.x * box.y * box.z);
-  const double slip = sc.text("drag_law") == "beetstra" ? homogeneous_slip<BeetstraDrag>(phi, dp, rho_p, g, gp)
-                                                        : homogeneous_slip<WenYuDrag>(phi, dp, rho_p, g, gp);
+  const bool beetstra = sc.text("drag_law") == "beetstra";
+  // With a coarse-grid correction the particles feel factor x the law's drag
+  // (CfdDem: drag_correction H_dry(phi)); the balance is then at the slip
+  // where the law's drag is the buoyant weight over the factor.
+  const double factor = drag_correction * dry_filtered_drag_correction(phi);
+  if (factor > 0.0) {
+    const double rho_mix = phi * rho_p + (1.0 - phi) * gp.rho_g;
+    const double weight = sc.material().volume() * (rho_p - rho_mix) * g;  // N, buoyant weight per particle
+    const double slip = beetstra ? slip_for_force<BeetstraDrag>(weight / factor, phi, dp, gp)
+                                 : slip_for_force<WenYuDrag>(weight / factor, phi, dp, gp);
+    return {0.0, slip, 0.0};
+  }
+  const double slip = beetstra ? homogeneous_slip<BeetstraDrag>(phi, dp, rho_p, g, gp)
+                               : homogeneous_slip<WenYuDrag>(phi, dp, rho_p, g, gp);
   return {0.0, slip, 0.0};
 }
 
@@ -144,7 +156,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   res.scene = scene;
   const auto t0 = Clock::now();
   CfdDemSettings cs = scene.cfd_dem_settings();
-  cs.initial_gas_velocity = initial_gas_velocity(scene);
+  cs.initial_gas_velocity = initial_gas_velocity(scene, cs.drag_correction);
   CfdDem sim(cs, initial_state(scene));
   const double dp = cs.dem.material.dp;
   const double v_t = scene.terminal_velocity();
@@ -179,7 +191,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   };
 
   if (!opt.restart_path.empty()) {
-    const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml);
+    const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build);
     sim.load_state(cp.state);
     res.timeseries.load(cp.state);
     load_samples(cp.state, fd_samples, agglomerate_samples, snapshots);
@@ -319,8 +331,6 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   s.set("domain_limited", int64_t{agg.domain_limited ? 1 : 0}, "1",
         "1 when an agglomerate spanned the periodic box (connected to its own image) in the window "
         "(or in the last sample when none fell in it)");
-  s.set("scene_hash", scene_hash(scene_toml), "",
-        "SHA-256 of the canonical scene text plus the solver version");
   if (filtering) {
     res.has_filtered_drag = true;
     res.filtered_drag = reduce_filtered_drag(fd_samples, window_start, fd_settings, cs.gas.grid, dp);
@@ -331,6 +341,10 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   for (int64_t it : ts.pressure_iterations) iters += static_cast<double>(it);
   s.set("pressure_iterations_mean", ts.pressure_iterations.empty() ? 0.0 : iters / ts.pressure_iterations.size(), "1",
         "mean CG iterations of the sampled gas steps");
+  int64_t clamped_max = 0;
+  for (int64_t c : ts.phi_clamped_cells) clamped_max = std::max(clamped_max, c);
+  s.set("phi_clamped_cells_max", clamped_max, "1",
+        "most cells clamped to phi_max in one sampled gas step (0: phi_max was never reached in a sample)");
   return res;
 }
 

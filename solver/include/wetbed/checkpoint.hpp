@@ -11,6 +11,7 @@ namespace wetbed {
 struct Checkpoint {
   std::string scene_toml;      // canonical scene text of the run
   std::string solver_version;  // of the writer; a restart needs the same
+  std::string solver_build;    // of the writer ("" if not recorded); a bitwise restart needs the same
   StateBlobs state;
 };
 

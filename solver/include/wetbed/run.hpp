@@ -33,6 +33,9 @@ struct TimeSeries {
   std::vector<int64_t> pressure_iterations;  // CG iterations of the last gas step
   std::vector<double> pressure_residual;     // relative residual of the last gas step
   std::vector<double> continuity_residual;   // relative continuity defect of the last gas step
+  // Cells whose deposited phi passed phi_max and was clamped, in the sampled
+  // gas step (-1: not recorded, a run resumed from an older build's checkpoint).
+  std::vector<int64_t> phi_clamped_cells;
 
   void append(double t, const DemDiagnostics& d, double dp);
   void append_gas(const CoupledDiagnostics& d, const GasStepReport& r, double v_t);
@@ -91,6 +94,10 @@ struct RunOptions {
   std::function<void(const std::string&, double)> checkpoint_written;
   // Continue from this checkpoint instead of the initial state.
   std::string restart_path;
+  // Accept a checkpoint of another build of the same solver version (another
+  // commit, compiler, flags or CPU type): the run continues, but its result
+  // is then not bitwise equal to an uninterrupted run of either build.
+  bool restart_any_build = false;
   // Test hook: stop (as if interrupted) after this many gas steps in this process.
   int64_t stop_after_gas_steps = -1;
   // The same for DEM-only scenes: after at least this many particle steps
@@ -125,13 +132,20 @@ struct RunResult {
 
 RunResult run_scene(const Scene& scene, const RunOptions& options = {});
 // The checkpoint at `path`, refused (SceneError, SolverError) unless it was
-// written by this solver version for this scene; only t_end may differ (a
-// run may be extended). run_scene reads a restart file through it; a worker
+// written by this solver version and build (solver_build(); any build of
+// the version with `any_build`) for this scene; only t_end may differ (a run
+// may be extended). run_scene reads a restart file through it; a worker
 // checks a downloaded checkpoint with it before resuming.
-Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml);
+Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml, bool any_build = false);
 // The gas presets' loop (run_scene dispatches to it).
 RunResult run_coupled_scene(const Scene& scene, const RunOptions& options);
 
 std::string solver_version();
+// The build that made these bits: "VERSION+COMMIT.CONFIG cpu ISA", COMMIT the
+// source commit ("-dirty" with uncommitted changes), CONFIG a hash of the
+// compiler, its flags and (with -march=native) the building CPU, ISA the
+// vector level of the CPU running it (FFTW picks its kernels by it). A
+// resumed run is bitwise equal to an uninterrupted one only on one build.
+std::string solver_build();
 
 }  // namespace wetbed
