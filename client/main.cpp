@@ -1,6 +1,7 @@
 // wetbed: the command-line client. Talks to wetbed-server only through the
 // gRPC API in proto/ (service.md "Flow", step 6).
 #include <fcntl.h>
+#include <google/protobuf/util/time_util.h>
 #include <grpcpp/grpcpp.h>
 #include <spawn.h>
 #include <sys/stat.h>
@@ -40,7 +41,7 @@ namespace fs = std::filesystem;
 const char* kUsage = R"(wetbed: submit and follow wetbed sweeps
 
 Usage:
-  wetbed [--server ADDR] [--token TOKEN | --token-file FILE] [--tls-ca FILE] COMMAND ...
+  wetbed [--server ADDR] [--token TOKEN | --token-file FILE] [--tls-ca FILE] [--json] COMMAND ...
 
 Commands:
   submit SWEEP.toml [--request-id ID]   submit a sweep file; prints the sweep name
@@ -59,7 +60,17 @@ Commands:
                 [--dry-run]           start N workers as one Slurm job array (--help for more)
   plot SWEEP --x AXIS --y QUANTITY -o FILE.png
                                         QUANTITY from the summary (e.g. slip_over_vt_mean); error
-                                        bars from QUANTITY's _std partner when present (gnuplot)
+                                        bars from QUANTITY's _std partner when present (gnuplot).
+                                        AXIS: a swept key, or a product of powers of swept keys:
+                                        'Bo*Lambda^0.25', 'Bo Lambda^0.25', 'Bo/phi^-0.5'
+
+--json (before the command or among its words): machine-readable JSON on stdout instead of
+tables and text; errors stay text on stderr, exit codes are the same. One JSON document per
+command (submit: sweep, jobs, duplicate_request; status: {"sweeps": [...]}, a sweep with its
+"jobs", or a job with its "attempts"; cancel, retry: the sweep or job; results: as --format json;
+download: {"files": [...]} with job, path, status written|unchanged|skipped|error, bytes, sha256;
+plot: file and points), except watch: one JSON object per line per update (newline-delimited).
+Times are RFC 3339 strings (UTC), absent ones null; NaN and infinity are null. Not for workers.
 
 Options take their value as the next word or after '=' (--format=csv).
 Names: a sweep is "sweeps/N" or just N; a job is "sweeps/N/jobs/K".
@@ -75,6 +86,7 @@ not match its checksum, 7 a local file could not be written or already exists wi
 
 struct Cli {
   std::string server, token, tls_ca;
+  bool json = false;  // global --json
   std::unique_ptr<pb::SweepService::Stub> stub;
   void context(grpc::ClientContext& ctx, int seconds = 30) const {
     ctx.AddMetadata("authorization", "Bearer " + token);
@@ -131,6 +143,8 @@ int usage_error(const CommandSpec& spec, const std::string& message) {
 
 // Splits a command's words into positionals and options; prints the
 // refusal and returns nothing on a usage error. "--" ends the options.
+// Every command also takes --json (the global option, given after the
+// command), as a switch.
 std::optional<ParsedArgs> parse_command(const CommandSpec& spec, const std::vector<std::string>& words) {
   const auto fail = [&](const std::string& message) {
     usage_error(spec, message);
@@ -155,7 +169,7 @@ std::optional<ParsedArgs> parse_command(const CommandSpec& spec, const std::vect
       value = w.substr(eq + 1);
       inline_value = true;
     }
-    if (spec.switches.count(flag)) {
+    if (spec.switches.count(flag) || flag == "--json") {
       if (inline_value) return fail(flag + " takes no value ('" + w + "')");
       p.switches.insert(flag);
       continue;
@@ -176,6 +190,9 @@ std::optional<ParsedArgs> parse_command(const CommandSpec& spec, const std::vect
   if (p.positionals.size() < spec.min_positionals) return fail(spec.missing);
   return p;
 }
+
+// Whether the command prints JSON: --json before or after the command.
+bool json_output(const Cli& c, const ParsedArgs& p) { return c.json || p.has("--json"); }
 
 // ---- names and values ------------------------------------------------------
 
@@ -248,6 +265,47 @@ std::string json_value(const pb::SweepValue& v) {
   }
 }
 
+// A JSON object built key by key, on one line; values are JSON text. Keys
+// keep the order they were added in.
+class JsonObject {
+ public:
+  JsonObject& raw(const std::string& key, const std::string& json) {
+    body_ += (body_.empty() ? "" : ", ") + json_string(key) + ": " + json;
+    return *this;
+  }
+  JsonObject& str(const std::string& key, const std::string& s) { return raw(key, json_string(s)); }
+  JsonObject& num(const std::string& key, double x) { return raw(key, json_number(x)); }
+  JsonObject& integer(const std::string& key, int64_t n) { return raw(key, std::to_string(n)); }
+  JsonObject& boolean(const std::string& key, bool b) { return raw(key, b ? "true" : "false"); }
+  std::string text() const { return "{" + body_ + "}"; }
+
+ private:
+  std::string body_;
+};
+
+std::string json_array(const std::vector<std::string>& items) {
+  std::string out = "[";
+  for (size_t i = 0; i < items.size(); ++i) out += (i ? ", " : "") + items[i];
+  return out + "]";
+}
+
+// A protobuf map as a JSON object with its keys sorted (a protobuf map's
+// own order is unspecified).
+template <class Map, class Value>
+std::string json_map(const Map& m, Value value) {
+  std::vector<std::string> keys;
+  for (const auto& kv : m) keys.push_back(kv.first);
+  std::sort(keys.begin(), keys.end());
+  JsonObject o;
+  for (const auto& k : keys) o.raw(k, value(m.at(k)));
+  return o.text();
+}
+
+// RFC 3339 in UTC ("2024-05-01T12:00:00.250Z"); null when not set.
+std::string json_time(bool has, const google::protobuf::Timestamp& t) {
+  return has ? json_string(google::protobuf::util::TimeUtil::ToString(t)) : "null";
+}
+
 // Checked number parsing for options: the whole word must be the number.
 std::optional<double> parse_double(const std::string& s) {
   if (s.empty()) return std::nullopt;
@@ -289,6 +347,121 @@ grpc::Status all_jobs(const Cli& c, const std::string& sweep, std::vector<pb::Jo
   return grpc::Status::OK;
 }
 
+// ---- JSON forms of the API's resources (--json) ------------------------------
+
+std::string counts_json(const pb::JobCounts& n) {
+  return JsonObject()
+      .integer("total", n.total())
+      .integer("queued", n.queued())
+      .integer("leased", n.leased())
+      .integer("running", n.running())
+      .integer("succeeded", n.succeeded())
+      .integer("failed", n.failed())
+      .integer("cancelled", n.cancelled())
+      .text();
+}
+
+JsonObject sweep_json(const pb::Sweep& s) {
+  std::vector<std::string> keys;
+  for (const auto& k : s.axis_keys()) keys.push_back(json_string(k));
+  JsonObject o;
+  o.str("name", s.name())
+      .str("display_name", s.display_name())
+      .str("state", pb::Sweep::State_Name(s.state()))
+      .raw("job_counts", counts_json(s.job_counts()))
+      .raw("axis_keys", json_array(keys))
+      .integer("max_attempts", s.max_attempts())
+      .integer("priority", s.priority())
+      .num("checkpoint_every", s.checkpoint_every())
+      .str("request_id", s.request_id())
+      .raw("create_time", json_time(s.has_create_time(), s.create_time()))
+      .raw("update_time", json_time(s.has_update_time(), s.update_time()));
+  return o;
+}
+
+std::string optional_json(bool has, double x) { return has ? json_number(x) : "null"; }
+
+std::string progress_json(const pb::Job& j) {
+  if (!j.has_progress()) return "null";
+  const pb::Progress& g = j.progress();
+  return JsonObject()
+      .num("fraction", g.fraction())
+      .num("simulated_time_s", g.simulated_time_s())
+      .num("t_end_s", g.t_end_s())
+      .raw("slip_over_vt", optional_json(g.has_slip_over_vt(), g.slip_over_vt()))
+      .raw("slip_over_vt_sem", optional_json(g.has_slip_over_vt_sem(), g.slip_over_vt_sem()))
+      .boolean("steady", g.steady())
+      .num("wall_seconds", g.wall_seconds())
+      .raw("update_time", json_time(g.has_update_time(), g.update_time()))
+      .text();
+}
+
+// The result's numbers, units, file size and checksum (texts such as
+// scene_toml are left out); null without a result.
+std::string result_json(const pb::Job& j) {
+  if (!j.has_result()) return "null";
+  const pb::ResultSummary& r = j.result();
+  return JsonObject()
+      .raw("numbers", json_map(r.numbers(), [](double x) { return json_number(x); }))
+      .raw("units", json_map(r.units(), [](const std::string& u) { return json_string(u); }))
+      .integer("file_size_bytes", r.file_size_bytes())
+      .str("file_sha256", r.file_sha256())
+      .text();
+}
+
+// "SUCCEEDED", "LEASE_EXPIRED", ...; "RUNNING" for an attempt not ended.
+std::string outcome_name(const pb::Attempt& at) {
+  if (at.outcome() == pb::ATTEMPT_OUTCOME_UNSPECIFIED && !at.has_end_time()) return "RUNNING";
+  std::string n = pb::AttemptOutcome_Name(at.outcome());
+  const std::string prefix = "ATTEMPT_OUTCOME_";
+  return n.rfind(prefix, 0) == 0 ? n.substr(prefix.size()) : n;
+}
+
+std::string attempt_json(const pb::Attempt& at) {
+  return JsonObject()
+      .integer("number", at.number())
+      .str("outcome", outcome_name(at))
+      .str("message", at.message())
+      .str("worker_id", at.worker_id())
+      .str("host", at.host())
+      .raw("slurm_job_id", at.has_slurm_job_id() ? json_string(at.slurm_job_id()) : "null")
+      .raw("slurm_array_task_id", at.has_slurm_array_task_id() ? json_string(at.slurm_array_task_id()) : "null")
+      .raw("start_time", json_time(at.has_start_time(), at.start_time()))
+      .raw("end_time", json_time(at.has_end_time(), at.end_time()))
+      .num("start_simulated_time_s", at.start_simulated_time_s())
+      .num("end_simulated_time_s", at.end_simulated_time_s())
+      .boolean("resumed_from_checkpoint", at.resumed_from_checkpoint())
+      .text();
+}
+
+// One job; with `full`, also its scene and attempts (JOB_VIEW_FULL).
+std::string job_json(const pb::Job& j, bool full) {
+  JsonObject o;
+  o.str("name", j.name())
+      .integer("index", j.index())
+      .str("state", state_name(j.state()))
+      .raw("point", json_map(j.point(), [](const pb::SweepValue& v) { return json_value(v); }))
+      .integer("replicate", j.replicate())
+      .integer("seed", j.seed())
+      .integer("attempt_count", j.attempt_count())
+      .integer("max_attempts", j.max_attempts())
+      .integer("resumed_attempts", j.resumed_attempts())
+      .raw("checkpoint_simulated_time_s",
+           optional_json(j.has_checkpoint_simulated_time_s(), j.checkpoint_simulated_time_s()))
+      .str("failure_reason", j.failure_reason())
+      .raw("progress", progress_json(j))
+      .raw("result", result_json(j))
+      .str("scene_hash", j.scene_hash())
+      .raw("create_time", json_time(j.has_create_time(), j.create_time()))
+      .raw("update_time", json_time(j.has_update_time(), j.update_time()));
+  if (full) {
+    std::vector<std::string> attempts;
+    for (const auto& at : j.attempts()) attempts.push_back(attempt_json(at));
+    o.raw("attempts", json_array(attempts)).str("scene_toml", j.scene_toml());
+  }
+  return o.text();
+}
+
 // ---- submit ------------------------------------------------------------------
 
 const CommandSpec kSubmit{"submit", "SWEEP.toml [--request-id ID]", {"--request-id"}, {}, 1, 1, "needs a sweep file"};
@@ -315,9 +488,20 @@ int cmd_submit(const Cli& c, const std::vector<std::string>& a) {
   c.context(ctx, 120);
   const grpc::Status st = c.stub->SubmitSweep(&ctx, req, &resp);
   if (!st.ok()) return exit_for(st);
-  // The first line is parsed by scripts (the sweep name is its first word).
-  std::cout << resp.sweep().name() << (resp.duplicate_request() ? " (already submitted)" : "") << "  "
-            << resp.sweep().job_counts().total() << " jobs\n";
+  if (json_output(c, *p)) {
+    std::cout << JsonObject()
+                     .str("sweep", resp.sweep().name())
+                     .str("display_name", resp.sweep().display_name())
+                     .integer("jobs", resp.sweep().job_counts().total())
+                     .boolean("duplicate_request", resp.duplicate_request())
+                     .str("request_id", req.request_id())
+                     .text()
+              << "\n";
+  } else {
+    // The first line is parsed by scripts (the sweep name is its first word).
+    std::cout << resp.sweep().name() << (resp.duplicate_request() ? " (already submitted)" : "") << "  "
+              << resp.sweep().job_counts().total() << " jobs\n";
+  }
   // The hash as request id also means an unchanged file never becomes a new
   // sweep; say how to get one when that is what was meant.
   if (resp.duplicate_request()) {
@@ -338,7 +522,8 @@ void print_counts(const pb::JobCounts& n) {
             << n.succeeded() << " succeeded, " << n.failed() << " failed, " << n.cancelled() << " cancelled";
 }
 
-int status_all(const Cli& c) {
+int status_all(const Cli& c, bool json) {
+  std::vector<std::string> rows;  // --json
   std::string token;
   do {
     pb::ListSweepsRequest req;
@@ -350,6 +535,10 @@ int status_all(const Cli& c) {
     const grpc::Status st = c.stub->ListSweeps(&ctx, req, &resp);
     if (!st.ok()) return exit_for(st);
     for (const auto& s : resp.sweeps()) {
+      if (json) {
+        rows.push_back(sweep_json(s).text());
+        continue;
+      }
       std::cout << std::left << std::setw(12) << s.name() << std::setw(24) << s.display_name() << std::setw(10)
                 << pb::Sweep::State_Name(s.state()) << " ";
       print_counts(s.job_counts());
@@ -357,13 +546,18 @@ int status_all(const Cli& c) {
     }
     token = resp.next_page_token();
   } while (!token.empty());
+  if (json) std::cout << JsonObject().raw("sweeps", json_array(rows)).text() << "\n";
   return 0;
 }
 
-int status_job(const Cli& c, const std::string& name) {
+int status_job(const Cli& c, const std::string& name, bool json) {
   pb::Job j;
   const grpc::Status st = get_job(c, name, &j);
   if (!st.ok()) return exit_for(st);
+  if (json) {
+    std::cout << job_json(j, true) << "\n";
+    return 0;
+  }
   std::cout << j.name() << "  " << state_name(j.state()) << "  attempts " << j.attempt_count() << " of "
             << j.max_attempts() << "\n";
   for (const auto& [k, v] : j.point()) std::cout << "  " << k << " = " << value_text(v) << "\n";
@@ -388,7 +582,7 @@ int status_job(const Cli& c, const std::string& name) {
   return 0;
 }
 
-int status_sweep(const Cli& c, const std::string& name) {
+int status_sweep(const Cli& c, const std::string& name, bool json) {
   pb::GetSweepRequest req;
   req.set_name(sweep_name(name));
   pb::Sweep s;
@@ -396,6 +590,15 @@ int status_sweep(const Cli& c, const std::string& name) {
   c.context(ctx);
   const grpc::Status st = c.stub->GetSweep(&ctx, req, &s);
   if (!st.ok()) return exit_for(st);
+  if (json) {
+    std::vector<pb::Job> jobs;
+    const grpc::Status js = all_jobs(c, s.name(), jobs, pb::JOB_VIEW_BASIC);
+    if (!js.ok()) return exit_for(js);
+    std::vector<std::string> rows;
+    for (const auto& j : jobs) rows.push_back(job_json(j, false));
+    std::cout << sweep_json(s).raw("jobs", json_array(rows)).text() << "\n";
+    return 0;
+  }
   std::cout << s.name() << "  " << s.display_name() << "  " << pb::Sweep::State_Name(s.state()) << "\n  ";
   print_counts(s.job_counts());
   std::cout << "\n";
@@ -414,9 +617,10 @@ int status_sweep(const Cli& c, const std::string& name) {
 int cmd_status(const Cli& c, const std::vector<std::string>& a) {
   const auto p = parse_command(kStatus, a);
   if (!p) return 2;
-  if (p->positionals.empty()) return status_all(c);
+  const bool json = json_output(c, *p);
+  if (p->positionals.empty()) return status_all(c, json);
   const std::string& name = p->positionals[0];
-  return is_job(name) ? status_job(c, name) : status_sweep(c, name);
+  return is_job(name) ? status_job(c, name, json) : status_sweep(c, name, json);
 }
 
 // ---- watch -------------------------------------------------------------------
@@ -448,8 +652,39 @@ std::optional<double> watch_interval(const ParsedArgs& p) {
   return s;
 }
 
-// Draws one frame; returns whether every job has finished.
-bool draw_watch(const std::vector<pb::Job>& jobs, bool tty, int64_t& failed) {
+// One update as a line of JSON (watch --json).
+void watch_json_line(const std::string& sweep, const std::vector<pb::Job>& jobs, int64_t done, int64_t failed,
+                     double overall) {
+  std::vector<std::string> rows;
+  for (const auto& j : jobs) {
+    const bool finished = j.state() == pb::Job::SUCCEEDED || j.state() == pb::Job::FAILED ||
+                          j.state() == pb::Job::CANCELLED;
+    const pb::Progress& g = j.progress();
+    rows.push_back(JsonObject()
+                       .str("job", j.name())
+                       .str("state", state_name(j.state()))
+                       .num("fraction", finished ? 1.0 : g.fraction())
+                       .raw("slip_over_vt", optional_json(g.has_slip_over_vt(), g.slip_over_vt()))
+                       .raw("slip_over_vt_sem", optional_json(g.has_slip_over_vt_sem(), g.slip_over_vt_sem()))
+                       .str("failure_reason", j.failure_reason())
+                       .text());
+  }
+  std::cout << JsonObject()
+                   .str("sweep", sweep)
+                   .integer("total", static_cast<int64_t>(jobs.size()))
+                   .integer("finished", done)
+                   .integer("failed", failed)
+                   .num("fraction", overall)
+                   .boolean("done", done == static_cast<int64_t>(jobs.size()))
+                   .raw("jobs", json_array(rows))
+                   .text()
+            << "\n"
+            << std::flush;
+}
+
+// Draws one frame (or, with json, writes one line); returns whether every
+// job has finished.
+bool draw_watch(const std::string& sweep, const std::vector<pb::Job>& jobs, bool tty, bool json, int64_t& failed) {
   int64_t done = 0;
   failed = 0;
   double total_fraction = 0.0;
@@ -469,6 +704,10 @@ bool draw_watch(const std::vector<pb::Job>& jobs, bool tty, int64_t& failed) {
     o << "\n";
   }
   const double overall = jobs.empty() ? 1.0 : total_fraction / static_cast<double>(jobs.size());
+  if (json) {
+    watch_json_line(sweep, jobs, done, failed, overall);
+    return done == static_cast<int64_t>(jobs.size());
+  }
   o << "overall " << bar(overall, 40) << " " << done << "/" << jobs.size() << " finished\n";
   if (tty) std::cout << "\x1b[2J\x1b[H";
   std::cout << o.str() << std::flush;
@@ -481,7 +720,8 @@ int cmd_watch(const Cli& c, const std::vector<std::string>& a) {
   const std::optional<double> interval = watch_interval(*p);
   if (!interval) return 2;
   const std::string name = sweep_name(p->positionals[0]);
-  const bool tty = isatty(STDOUT_FILENO);
+  const bool json = json_output(c, *p);
+  const bool tty = !json && isatty(STDOUT_FILENO);
   using Clock = std::chrono::steady_clock;
   std::optional<Clock::time_point> failing_since;
   bool reached = false;
@@ -504,7 +744,7 @@ int cmd_watch(const Cli& c, const std::vector<std::string>& a) {
     reached = true;
     failing_since.reset();
     int64_t failed = 0;
-    if (draw_watch(jobs, tty, failed)) return failed > 0 ? 1 : 0;
+    if (draw_watch(name, jobs, tty, json, failed)) return failed > 0 ? 1 : 0;
     std::this_thread::sleep_for(std::chrono::duration<double>(*interval));
   }
 }
@@ -524,8 +764,12 @@ void print_results_json(const std::vector<pb::Job>& jobs) {
     const auto& j = jobs[r];
     std::cout << (r ? ",\n " : "\n ") << "{\"job\": " << json_string(j.name())
               << ", \"state\": " << json_string(state_name(j.state()));
-    for (const auto& [k, v] : j.point()) std::cout << ", " << json_string(k) << ": " << json_value(v);
-    for (const auto& [k, v] : j.result().numbers()) std::cout << ", " << json_string(k) << ": " << json_number(v);
+    // Keys sorted within the point and within the numbers: a protobuf map's
+    // order is unspecified and may change from run to run.
+    const std::string point = json_map(j.point(), [](const pb::SweepValue& v) { return json_value(v); });
+    const std::string numbers = json_map(j.result().numbers(), [](double x) { return json_number(x); });
+    for (const std::string* o : {&point, &numbers})
+      if (o->size() > 2) std::cout << ", " << o->substr(1, o->size() - 2);
     std::cout << "}";
   }
   std::cout << "\n]\n";
@@ -571,9 +815,12 @@ void print_results_table(const std::vector<pb::Job>& jobs, bool csv) {
 int cmd_results(const Cli& c, const std::vector<std::string>& a) {
   const auto p = parse_command(kResults, a);
   if (!p) return 2;
-  const std::string format = p->value("--format", "table");
+  const bool json = json_output(c, *p);
+  const std::string format = p->value("--format", json ? "json" : "table");
   if (format != "table" && format != "csv" && format != "json")
     return usage_error(kResults, "--format = '" + format + "': must be table, csv or json");
+  if (json && format != "json")
+    return usage_error(kResults, "--json and --format " + format + " conflict: give one of them");
   std::vector<pb::Job> jobs;
   const grpc::Status st = all_jobs(c, sweep_name(p->positionals[0]), jobs, pb::JOB_VIEW_FULL);
   if (!st.ok()) return exit_for(st);
@@ -669,17 +916,43 @@ int fetch_result(const Cli& c, const pb::Job& j, std::string& data, std::string&
   return 0;
 }
 
-// Downloads one job's result into dir; returns an exit code.
-int download_job(const Cli& c, const pb::Job& j, const fs::path& dir, bool overwrite) {
+// What download did with one job's file, for --json.
+struct Downloaded {
+  std::string job, state, path;
+  std::string status;  // written, unchanged, skipped (no result) or error
+  std::optional<int64_t> bytes;
+  std::string sha256;
+  int exit_code = 0;
+  std::string json() const {
+    return JsonObject()
+        .str("job", job)
+        .str("state", state)
+        .raw("path", path.empty() ? "null" : json_string(path))
+        .str("status", status)
+        .raw("bytes", bytes ? std::to_string(*bytes) : "null")
+        .raw("sha256", sha256.empty() ? "null" : json_string(sha256))
+        .integer("exit_code", exit_code)
+        .text();
+  }
+};
+
+// Downloads one job's result into dir; returns an exit code. Prints the
+// text line unless json; fills `d` either way.
+int download_job(const Cli& c, const pb::Job& j, const fs::path& dir, bool overwrite, bool json, Downloaded& d) {
   std::string base = j.name();
   for (char& ch : base)
     if (ch == '/') ch = '-';
   const fs::path out = dir / (base + ".h5");
+  d.job = j.name();
+  d.state = state_name(j.state());
+  d.path = out.string();
+  d.status = "error";
   // A file already there: downloading the same again is harmless, replacing
   // one that differs (a result of another server, or edited) needs to be
   // asked for. Its SHA-256 against the job's record decides before any
   // transfer; a record without one is compared after the download.
   std::optional<std::string> old_sha;
+  int64_t old_size = 0;
   std::error_code ec;
   const fs::file_status existing = fs::status(out, ec);
   if (fs::exists(existing)) {
@@ -689,11 +962,15 @@ int download_job(const Cli& c, const pb::Job& j, const fs::path& dir, bool overw
       return 7;
     }
     old_sha = wetbed::sha256_hex(old);
+    old_size = static_cast<int64_t>(old.size());
   }
   const auto keep_existing = [&](const std::string& new_sha) -> std::optional<int> {
     if (!old_sha) return std::nullopt;
     if (*old_sha == new_sha) {
-      std::cout << out.string() << " unchanged\n";
+      d.status = "unchanged";
+      d.bytes = old_size;
+      d.sha256 = *old_sha;
+      if (!json) std::cout << out.string() << " unchanged\n";
       return 0;
     }
     if (overwrite) return std::nullopt;
@@ -711,7 +988,10 @@ int download_job(const Cli& c, const pb::Job& j, const fs::path& dir, bool overw
     std::cerr << "wetbed download: " << err << "\n";
     return 7;
   }
-  std::cout << out.string() << "  " << data.size() << " bytes  sha256 " << sha << "\n";
+  d.status = "written";
+  d.bytes = static_cast<int64_t>(data.size());
+  d.sha256 = sha;
+  if (!json) std::cout << out.string() << "  " << data.size() << " bytes  sha256 " << sha << "\n";
   return 0;
 }
 
@@ -729,6 +1009,7 @@ int cmd_download(const Cli& c, const std::vector<std::string>& a) {
   if (!p) return 2;
   const std::string& name = p->positionals[0];
   const fs::path dir = p->value("-o", ".");
+  const bool json = json_output(c, *p);
   std::vector<pb::Job> jobs;
   if (is_job(name)) {
     pb::Job j;
@@ -748,7 +1029,25 @@ int cmd_download(const Cli& c, const std::vector<std::string>& a) {
   if (!skipped.empty())
     std::cerr << "wetbed download: skipped " << skipped.size() << (skipped.size() == 1 ? " job" : " jobs")
               << " without a result (" << skipped_states(skipped) << ")\n";
-  if (ready.empty()) return 0;
+  std::vector<Downloaded> done;
+  for (const auto& j : skipped) {
+    Downloaded d;
+    d.job = j.name();
+    d.state = state_name(j.state());
+    d.status = "skipped";
+    done.push_back(d);
+  }
+  // One document for the whole command, written once every file is done.
+  const auto print_json = [&] {
+    if (!json) return;
+    std::vector<std::string> rows;
+    for (const auto& d : done) rows.push_back(d.json());
+    std::cout << JsonObject().str("dir", dir.string()).raw("files", json_array(rows)).text() << "\n";
+  };
+  if (ready.empty()) {
+    print_json();
+    return 0;
+  }
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (ec || !fs::is_directory(dir)) {
@@ -757,8 +1056,16 @@ int cmd_download(const Cli& c, const std::vector<std::string>& a) {
     return 7;
   }
   int rc = 0;
-  for (const auto& j : ready)
-    if (const int r = download_job(c, j, dir, p->has("--overwrite")); r != 0) rc = r;
+  for (const auto& j : ready) {
+    Downloaded d;
+    if (const int r = download_job(c, j, dir, p->has("--overwrite"), json, d); r != 0) {
+      rc = r;
+      d.status = "error";
+      d.exit_code = r;
+    }
+    done.push_back(d);
+  }
+  print_json();
   return rc;
 }
 
@@ -770,6 +1077,7 @@ const CommandSpec kRetry{"retry", "JOB", {}, {}, 1, 1, "needs a job name (sweeps
 int cmd_cancel(const Cli& c, const std::vector<std::string>& a) {
   const auto p = parse_command(kCancel, a);
   if (!p) return 2;
+  const bool json = json_output(c, *p);
   const std::string& name = p->positionals[0];
   grpc::ClientContext ctx;
   c.context(ctx);
@@ -779,13 +1087,15 @@ int cmd_cancel(const Cli& c, const std::vector<std::string>& a) {
     req.set_name(name);
     pb::Job j;
     st = c.stub->CancelJob(&ctx, req, &j);
-    if (st.ok()) std::cout << j.name() << " " << state_name(j.state()) << "\n";
+    if (st.ok() && json) std::cout << job_json(j, false) << "\n";
+    else if (st.ok()) std::cout << j.name() << " " << state_name(j.state()) << "\n";
   } else {
     pb::CancelSweepRequest req;
     req.set_name(sweep_name(name));
     pb::Sweep s;
     st = c.stub->CancelSweep(&ctx, req, &s);
-    if (st.ok()) std::cout << s.name() << " " << pb::Sweep::State_Name(s.state()) << "\n";
+    if (st.ok() && json) std::cout << sweep_json(s).text() << "\n";
+    else if (st.ok()) std::cout << s.name() << " " << pb::Sweep::State_Name(s.state()) << "\n";
   }
   return st.ok() ? 0 : exit_for(st);
 }
@@ -802,7 +1112,8 @@ int cmd_retry(const Cli& c, const std::vector<std::string>& a) {
   c.context(ctx);
   const grpc::Status st = c.stub->RetryJob(&ctx, req, &j);
   if (!st.ok()) return exit_for(st);
-  std::cout << j.name() << " " << state_name(j.state()) << "\n";
+  if (json_output(c, *p)) std::cout << job_json(j, false) << "\n";
+  else std::cout << j.name() << " " << state_name(j.state()) << "\n";
   return 0;
 }
 
@@ -875,6 +1186,7 @@ int run_gnuplot(const std::string& script) {
 
 struct PlotPoint {
   double x, y, err;
+  std::string job;
 };
 
 std::optional<double> numeric(const pb::SweepValue& v) {
@@ -892,6 +1204,92 @@ std::string error_key(const std::string& y) {
   return y + "_std";
 }
 
+// plot --x: a product of powers of swept keys, "Bo*Lambda^0.25",
+// "Bo Lambda^0.25" (a space multiplies), "Bo/phi^-0.5". A factor is a key
+// ([A-Za-z_][A-Za-z0-9_]*) with an optional exponent '^' NUMBER (sign,
+// decimals and an e-exponent allowed, optionally in parentheses); '/'
+// divides by the next factor. A plain key is the one-factor case.
+struct AxisFactor {
+  std::string key;
+  double power = 1.0;  // as written
+  bool divide = false;
+};
+
+// The factors, or nothing with `error` saying what is wrong where.
+std::optional<std::vector<AxisFactor>> parse_axis(const std::string& s, std::string& error) {
+  const size_t n = s.size();
+  size_t i = 0;
+  const auto fail = [&](size_t pos, const std::string& what) {
+    error = what + (pos >= n ? std::string(" at the end") : " at character " + std::to_string(pos + 1) + " ('" + s.substr(pos) + "')");
+    return std::optional<std::vector<AxisFactor>>();
+  };
+  const auto is_alpha = [](char ch) { return std::isalpha(static_cast<unsigned char>(ch)) || ch == '_'; };
+  const auto is_digit = [](char ch) { return std::isdigit(static_cast<unsigned char>(ch)) != 0; };
+  const auto skip_spaces = [&] {
+    const size_t from = i;
+    while (i < n && s[i] == ' ') ++i;
+    return i > from;
+  };
+  std::vector<AxisFactor> factors;
+  bool divide = false;
+  skip_spaces();
+  for (;;) {
+    if (i >= n || !is_alpha(s[i])) return fail(i, "expected a swept key");
+    AxisFactor f;
+    const size_t key_start = i;
+    while (i < n && (is_alpha(s[i]) || is_digit(s[i]))) ++i;
+    f.key = s.substr(key_start, i - key_start);
+    f.divide = divide;
+    bool spaced = skip_spaces();
+    const bool has_power = i < n && s[i] == '^';
+    if (has_power) {
+      ++i;
+      skip_spaces();
+      const bool paren = i < n && s[i] == '(';
+      if (paren) {
+        ++i;
+        skip_spaces();
+      }
+      const size_t num_start = i;
+      if (i < n && (s[i] == '+' || s[i] == '-')) ++i;
+      size_t digits = 0;
+      while (i < n && is_digit(s[i])) ++i, ++digits;
+      if (i < n && s[i] == '.') {
+        ++i;
+        while (i < n && is_digit(s[i])) ++i, ++digits;
+      }
+      if (digits == 0) return fail(num_start, "expected a number after '^'");
+      if (i < n && (s[i] == 'e' || s[i] == 'E')) {
+        size_t k = i + 1;
+        if (k < n && (s[k] == '+' || s[k] == '-')) ++k;
+        const size_t exp_digits_start = k;
+        while (k < n && is_digit(s[k])) ++k;
+        if (k > exp_digits_start) i = k;
+      }
+      const std::optional<double> power = parse_double(s.substr(num_start, i - num_start));
+      if (!power || !std::isfinite(*power)) return fail(num_start, "the exponent is out of range");
+      f.power = *power;
+      if (paren) {
+        skip_spaces();
+        if (i >= n || s[i] != ')') return fail(i, "expected ')'");
+        ++i;
+      }
+      spaced = skip_spaces();
+    }
+    factors.push_back(f);
+    if (i >= n) return factors;
+    if (s[i] == '*' || s[i] == '/') {
+      divide = s[i] == '/';
+      ++i;
+      skip_spaces();
+    } else if (spaced) {
+      divide = false;
+    } else {
+      return fail(i, has_power ? "expected '*', '/' or a space" : "expected '*', '/', '^' or a space");
+    }
+  }
+}
+
 int cmd_plot(const Cli& c, const std::vector<std::string>& a) {
   const auto p = parse_command(kPlot, a);
   if (!p) return 2;
@@ -901,20 +1299,56 @@ int cmd_plot(const Cli& c, const std::vector<std::string>& a) {
   const std::pair<const char*, std::string> checked[] = {{"--x", x}, {"--y", y}, {"-o", out}};
   for (const auto& [flag, v] : checked)
     if (has_control_char(v)) return usage_error(kPlot, std::string(flag) + " contains a control character");
+  std::string parse_error;
+  const std::optional<std::vector<AxisFactor>> factors = parse_axis(x, parse_error);
+  if (!factors) return usage_error(kPlot, "--x '" + x + "': " + parse_error);
   std::vector<pb::Job> jobs;
   const grpc::Status st = all_jobs(c, sweep_name(p->positionals[0]), jobs, pb::JOB_VIEW_FULL);
   if (!st.ok()) return exit_for(st);
+  // Every key must be one the sweep varies (its jobs' points).
+  std::set<std::string> keys;
+  for (const auto& j : jobs)
+    for (const auto& kv : j.point()) keys.insert(kv.first);
+  for (const auto& f : *factors) {
+    if (keys.count(f.key)) continue;
+    std::string list;
+    for (const auto& k : keys) list += (list.empty() ? "" : ", ") + k;
+    return usage_error(kPlot, "--x '" + x + "': '" + f.key + "' is not a swept key of this sweep (its axis keys: " +
+                                  (list.empty() ? std::string("none") : list) + ")");
+  }
   const std::string err_key = error_key(y);
   std::vector<PlotPoint> points;
   for (const auto& j : jobs) {
-    auto px = j.point().find(x);
     auto py = j.result().numbers().find(y);
-    if (px == j.point().end() || py == j.result().numbers().end() || !std::isfinite(py->second)) continue;
-    const std::optional<double> xv = numeric(px->second);
-    if (!xv) return usage_error(kPlot, "axis '" + x + "' is not a number (" + value_text(px->second) + ")");
+    if (py == j.result().numbers().end() || !std::isfinite(py->second)) continue;
+    // x = product of the factors' powers, left to right; a power of 1 is
+    // the value itself (a plain key plots its values unchanged).
+    double xv = 1.0;
+    std::string values;  // "Bo = 1, Lambda = 0" for messages
+    bool complete = true;
+    for (const auto& f : *factors) {
+      auto px = j.point().find(f.key);
+      if (px == j.point().end()) {
+        complete = false;
+        break;
+      }
+      const std::optional<double> v = numeric(px->second);
+      if (!v) return usage_error(kPlot, "axis '" + f.key + "' is not a number (" + value_text(px->second) + ")");
+      if (*v < 0 && f.power != std::floor(f.power))
+        return usage_error(kPlot, j.name() + ": --x '" + x + "' needs " + f.key + " = " + shortest(*v) +
+                                      " to the power " + shortest(f.power) +
+                                      ", which is not a real number (a non-integer power of a negative value)");
+      const double t = f.power == 1.0 ? *v : std::pow(*v, f.power);
+      xv = f.divide ? xv / t : xv * t;  // 1 * t is t exactly
+      values += (values.empty() ? "" : ", ") + f.key + " = " + shortest(*v);
+    }
+    if (!complete) continue;
+    if (!std::isfinite(xv))
+      return usage_error(kPlot, j.name() + ": --x '" + x + "' is " + shortest(xv) + " (" + values +
+                                    "), not a finite number");
     auto pe = j.result().numbers().find(err_key);
     const double e = pe == j.result().numbers().end() || !std::isfinite(pe->second) ? 0.0 : pe->second;
-    points.push_back({*xv, py->second, e});
+    points.push_back({xv, py->second, e, j.name()});
   }
   if (points.empty()) {
     std::cerr << "wetbed plot: no finished job has axis '" << x << "' and summary value '" << y << "'\n";
@@ -926,8 +1360,8 @@ int cmd_plot(const Cli& c, const std::vector<std::string>& a) {
   for (const auto& pt : points) data += shortest(pt.x) + " " + shortest(pt.y) + " " + shortest(pt.err) + "\n";
   TempFile data_file("wetbed-plot"), script_file("wetbed-plot");
   data_file.write(data);
-  // noenhanced: names such as slip_over_vt_mean are shown as typed, not
-  // with subscripts.
+  // noenhanced: names such as slip_over_vt_mean (and Lambda^0.25) are shown
+  // as typed, not with subscripts and superscripts.
   script_file.write("set terminal png size 900,600 noenhanced\nset output " + gp_quote(out) + "\nset xlabel " +
                     gp_quote(x) + "\nset ylabel " + gp_quote(y) + "\nset grid\nplot " + gp_quote(data_file.path()) +
                     " using 1:2:3 with yerrorbars pt 7 title " + gp_quote(y + " (error bars: " + err_key + ")") +
@@ -938,7 +1372,21 @@ int cmd_plot(const Cli& c, const std::vector<std::string>& a) {
               << (rc == 127 ? "; is the gnuplot-nox package installed?" : "") << ")\n";
     return 7;
   }
-  std::cout << out << "  " << points.size() << " points\n";
+  if (json_output(c, *p)) {
+    std::vector<std::string> rows;
+    for (const auto& pt : points)
+      rows.push_back(JsonObject().str("job", pt.job).num("x", pt.x).num("y", pt.y).num("error", pt.err).text());
+    std::cout << JsonObject()
+                     .str("file", out)
+                     .str("x", x)
+                     .str("y", y)
+                     .str("error", err_key)
+                     .raw("points", json_array(rows))
+                     .text()
+              << "\n";
+  } else {
+    std::cout << out << "  " << points.size() << " points\n";
+  }
   return 0;
 }
 
@@ -964,6 +1412,15 @@ std::optional<int> parse_globals(std::vector<std::string>& args, Cli& c, Globals
     if (inline_value) {
       value = flag.substr(eq + 1);
       flag = flag.substr(0, eq);
+    }
+    if (flag == "--json") {
+      if (inline_value) {
+        std::cerr << "wetbed: --json takes no value ('" << args[0] << "')\n\n" << kUsage;
+        return 2;
+      }
+      c.json = true;
+      args.erase(args.begin());
+      continue;
     }
     if (!kValueFlags.count(flag)) {
       std::cerr << "wetbed: unknown option '" << args[0] << "'\n\n" << kUsage;
@@ -1052,7 +1509,16 @@ int run(int argc, char** argv) {
   }
   const std::string cmd = args[0];
   args.erase(args.begin());
-  if (cmd == "workers") return run_workers(args, g, argv[0]);
+  if (cmd == "workers") {
+    // workers slurm reports what sbatch said, as text; a script reads its
+    // exit code.
+    if (c.json) {
+      std::cerr << "wetbed workers: --json is not supported (workers slurm prints sbatch's answer as text; "
+                   "its exit code says whether the array was submitted)\n";
+      return 2;
+    }
+    return run_workers(args, g, argv[0]);
+  }
   for (const auto& a : args) {
     if (a == "--") break;
     if (a == "--help" || a == "-h") {

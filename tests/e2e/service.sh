@@ -8,7 +8,8 @@
 # restarted -> the sweep and its results are still there; idempotent
 # resubmission; a malformed sweep is refused with line and key; a checkpoint
 # on SIGTERM with checkpoint_every = 0; a result delivered after the server
-# was down when the job ended; --work-dir left in place.
+# was down when the job ended; --work-dir left in place; the client's --json
+# output of each command, and plot --x with a power of a key and its refusals.
 set -euo pipefail
 BIN=$(cd "$1" && pwd)
 WORK=$(mktemp -d /tmp/wetbed-e2e.XXXXXX)
@@ -44,6 +45,26 @@ export WETBED_TOKEN=$(cat "$DATA/client.token")
 [ "$(stat -c %a "$DATA/client.token")" = 600 ] || fail "client.token is not mode 0600"
 CLIENT="$BIN/wetbed"
 
+# jcheck WHAT FILE CODE [ARGS...]: runs the Python CODE with d = the JSON
+# document in FILE (strict: NaN or Infinity refused) and, for newline-delimited
+# JSON, lines = its lines parsed; ARGS are sys.argv[3:]. Fails with WHAT and
+# the file when CODE raises (an assert).
+jcheck() {
+  local what=$1 file=$2
+  shift 2
+  /usr/bin/python3 -c '
+import json, os, subprocess, sys
+def strict(name): raise ValueError("not JSON: " + name)
+text = open(sys.argv[1]).read()
+try:
+    d = json.loads(text, parse_constant=strict)
+    lines = [d]
+except json.JSONDecodeError:
+    d = None
+    lines = [json.loads(l, parse_constant=strict) for l in text.splitlines()]
+exec(sys.argv[2])' "$file" "$@" || fail "$what: $(head -c 3000 "$file")"
+}
+
 # Waits (up to 10 s) until a job of sweep $1 is leased or running.
 wait_running() {
   for _ in $(seq 1 100); do
@@ -73,11 +94,22 @@ preset = "binary-collision"
 [sweep]
 normal_speed = [0.1, 0.2]
 TOML
-OUT=$("$CLIENT" submit "$WORK/pairs.toml")
-SWEEP=$(echo "$OUT" | awk '{print $1}')
-[ "$SWEEP" = "sweeps/1" ] || fail "unexpected sweep name: $OUT"
+"$CLIENT" --json submit "$WORK/pairs.toml" > "$WORK/submit.json"
+SWEEP=$(/usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["sweep"])' < "$WORK/submit.json") ||
+  fail "submit --json: $(cat "$WORK/submit.json")"
+[ "$SWEEP" = "sweeps/1" ] || fail "unexpected sweep name: $(cat "$WORK/submit.json")"
+# The job count is the number of points in the sweep file.
+SUBMIT_CHECK='
+import tomllib
+points = len(tomllib.load(open(sys.argv[3], "rb"))["sweep"]["normal_speed"])
+assert points == 2 and d["jobs"] == points, (d, points)
+assert d["display_name"] == "pairs" and d["duplicate_request"] is (sys.argv[4] == "again"), d
+assert len(d["request_id"]) == 64, d'
+jcheck "submit --json" "$WORK/submit.json" "$SUBMIT_CHECK" "$WORK/pairs.toml" first
 AGAIN=$("$CLIENT" submit "$WORK/pairs.toml")
 echo "$AGAIN" | grep -q "sweeps/1 (already submitted)" || fail "resubmission not idempotent: $AGAIN"
+"$CLIENT" submit "$WORK/pairs.toml" --json > "$WORK/submit2.json" 2> /dev/null
+jcheck "submit --json again" "$WORK/submit2.json" "$SUBMIT_CHECK" "$WORK/pairs.toml" again
 
 start_worker W1 worker1.log --idle-exit 3
 timeout 120 "$CLIENT" watch "$SWEEP" --interval 0.5 > "$WORK/watch.log" || fail "watch did not end cleanly: $(tail -5 "$WORK/watch.log")"
@@ -89,6 +121,76 @@ head -1 "$WORK/results.csv" | grep -q "restitution" || fail "results lack restit
 wait "$W1" || true
 "$CLIENT" plot "$SWEEP" --x normal_speed --y restitution -o "$WORK/plot.png" > /dev/null || fail "plot"
 [ "$(head -c 4 "$WORK/plot.png" | od -An -c | tr -d ' ')" = "211PNG" ] || fail "plot is not a PNG"
+
+# --- --json: machine-readable output of each command -------------------------
+"$CLIENT" --json watch "$SWEEP" --interval 0.1 > "$WORK/watch.json" || fail "watch --json: $(cat "$WORK/watch.json")"
+jcheck "watch --json" "$WORK/watch.json" '
+last = lines[-1]
+assert last["sweep"] == "sweeps/1" and last["done"] is True, last
+assert last["total"] == last["finished"] == 2 and last["failed"] == 0 and last["fraction"] == 1, last
+assert [j["state"] for j in last["jobs"]] == ["SUCCEEDED", "SUCCEEDED"], last'
+"$CLIENT" --json status > "$WORK/status-all.json"
+jcheck "status --json" "$WORK/status-all.json" '
+assert [s["name"] for s in d["sweeps"]] == ["sweeps/1"], d
+assert d["sweeps"][0]["job_counts"]["succeeded"] == 2, d'
+"$CLIENT" status "$SWEEP" --json > "$WORK/status.json"
+jcheck "status SWEEP --json" "$WORK/status.json" '
+import datetime
+assert d["name"] == "sweeps/1" and d["state"] == "SUCCEEDED" and d["axis_keys"] == ["normal_speed"], d
+n = d["job_counts"]
+assert n["succeeded"] == n["total"] == len(d["jobs"]) == 2 and n["queued"] == n["failed"] == 0, n
+assert all(j["state"] == "SUCCEEDED" and j["result"]["file_size_bytes"] > 0 for j in d["jobs"]), d["jobs"]
+assert sorted(j["point"]["normal_speed"] for j in d["jobs"]) == [0.1, 0.2], d["jobs"]
+datetime.datetime.fromisoformat(d["create_time"].replace("Z", "+00:00"))'
+"$CLIENT" --json status "$SWEEP/jobs/1" > "$WORK/status-job.json"
+jcheck "status JOB --json" "$WORK/status-job.json" '
+assert d["name"] == "sweeps/1/jobs/1" and d["state"] == "SUCCEEDED" and d["point"] == {"normal_speed": 0.2}, d
+assert [a["outcome"] for a in d["attempts"]] == ["SUCCEEDED"] and d["attempts"][0]["end_time"], d["attempts"]
+assert "binary-collision" in d["scene_toml"] and d["result"]["numbers"]["restitution"] > 0, d'
+"$CLIENT" --json results "$SWEEP" > "$WORK/results.json"
+"$CLIENT" results "$SWEEP" --format json | cmp -s - "$WORK/results.json" || fail "results --json differs from --format json"
+jcheck "results --json" "$WORK/results.json" '
+assert [r["job"] for r in d] == ["sweeps/1/jobs/0", "sweeps/1/jobs/1"], d
+assert all(r["state"] == "SUCCEEDED" and 0 < r["restitution"] <= 1 for r in d), d'
+set +e
+MSG=$("$CLIENT" --json results "$SWEEP" --format csv 2>&1); RC=$?
+set -e
+[ "$RC" = 2 ] && echo "$MSG" | grep -q -- "--json and --format csv" || fail "results --json --format csv: exit $RC ($MSG)"
+# download: the sha256 of each file is that of the file written; again: unchanged.
+DL_CHECK='
+for f in d["files"]:
+    sha = subprocess.check_output(["sha256sum", f["path"]]).split()[0].decode()
+    assert f["status"] == sys.argv[3] and f["state"] == "SUCCEEDED" and f["exit_code"] == 0, f
+    assert f["sha256"] == sha and f["bytes"] == os.path.getsize(f["path"]) > 0, (f, sha)
+assert sorted(os.path.basename(f["path"]) for f in d["files"]) == ["sweeps-1-jobs-0.h5", "sweeps-1-jobs-1.h5"], d'
+"$CLIENT" --json download "$SWEEP" -o "$WORK/dl-json" > "$WORK/dl.json" || fail "download --json"
+jcheck "download --json" "$WORK/dl.json" "$DL_CHECK" written
+"$CLIENT" download "$SWEEP" -o "$WORK/dl-json" --json > "$WORK/dl2.json" || fail "download --json again"
+jcheck "download --json again" "$WORK/dl2.json" "$DL_CHECK" unchanged
+# plot --x with a power of the (only) swept key: x is normal_speed squared.
+"$CLIENT" --json plot "$SWEEP" --x 'normal_speed^2' --y restitution -o "$WORK/plot2.png" > "$WORK/plot.json" ||
+  fail "plot --x normal_speed^2"
+[ "$(head -c 4 "$WORK/plot2.png" | od -An -c | tr -d ' ')" = "211PNG" ] || fail "plot normal_speed^2 is not a PNG"
+jcheck "plot --json" "$WORK/plot.json" '
+rows = {r["job"]: r for r in json.load(open(sys.argv[3]))}
+assert d["file"].endswith("plot2.png") and d["x"] == "normal_speed^2" and len(d["points"]) == 2, d
+for p in d["points"]:
+    r = rows[p["job"]]
+    assert abs(p["x"] - r["normal_speed"] ** 2) < 1e-15 and p["y"] == r["restitution"], (p, r)
+assert d["points"][0]["x"] < d["points"][1]["x"], d' "$WORK/results.json"
+set +e
+MSG=$("$CLIENT" plot "$SWEEP" --x 'normal_speed*Bo^0.25' --y restitution -o "$WORK/bad.png" 2>&1); RC=$?
+set -e
+[ "$RC" = 2 ] && echo "$MSG" | grep -q "'Bo' is not a swept key.*normal_speed" || fail "plot unknown key: exit $RC ($MSG)"
+set +e
+MSG=$("$CLIENT" plot "$SWEEP" --x 'normal_speed^*2' --y restitution -o "$WORK/bad.png" 2>&1); RC=$?
+set -e
+[ "$RC" = 2 ] && echo "$MSG" | grep -q "expected a number after '^' at character 14" || fail "plot malformed: exit $RC ($MSG)"
+[ ! -e "$WORK/bad.png" ] || fail "a refused plot wrote its file"
+set +e
+"$CLIENT" --json workers slurm --server "$ADDR" --count 1 --dry-run > /dev/null 2>&1; RC=$?
+set -e
+[ "$RC" = 2 ] || fail "workers slurm --json: exit $RC"
 
 # --- malformed input is refused and changes nothing -----------------------
 printf 'name = "bad"\n[scene]\npreset = "binary-collision"\nmu_pp = 20\n' > "$WORK/bad.toml"
@@ -125,15 +227,29 @@ timeout 180 "$CLIENT" watch "$SLOW" --interval 0.5 > "$WORK/watch2.log" || fail 
 "$CLIENT" status "$SLOW/jobs/0" > "$WORK/job.log"
 grep -q "SUCCEEDED" "$WORK/job.log" || fail "slow job: $(cat "$WORK/job.log")"
 [ "$(grep -c "attempt " "$WORK/job.log")" = 2 ] || fail "expected two attempts: $(cat "$WORK/job.log")"
+"$CLIENT" --json status "$SLOW/jobs/0" > "$WORK/job.json"
+jcheck "status --json of the killed worker's job" "$WORK/job.json" '
+assert d["state"] == "SUCCEEDED" and d["attempt_count"] == 2, d
+assert [a["outcome"] for a in d["attempts"]] == ["LEASE_EXPIRED", "SUCCEEDED"], d["attempts"]
+assert d["attempts"][0]["end_time"] <= d["attempts"][1]["start_time"], d["attempts"]
+assert d["attempts"][0]["worker_id"] != d["attempts"][1]["worker_id"], d["attempts"]'
 [ "$(ls "$DATA"/results/*/* 2>/dev/null | wc -l)" -ge 3 ] || fail "result files: $(ls -R "$DATA/results")"
 
 # --- cancel reaches a running worker ---------------------------------------
 CANC=$("$CLIENT" submit --request-id cancel-case "$WORK/slow.toml" | awk '{print $1}')
 start_worker W4 worker4.log --once
 wait_running "$CANC"
-"$CLIENT" cancel "$CANC/jobs/0" > /dev/null || fail "cancel"
+"$CLIENT" cancel "$CANC/jobs/0" --json > "$WORK/cancel.json" || fail "cancel"
+# A leased job is cancelled at the worker's next heartbeat: the answer may
+# still show it leased or running.
+jcheck "cancel --json" "$WORK/cancel.json" '
+assert d["name"] == sys.argv[3] + "/jobs/0" and d["state"] in ("LEASED", "RUNNING", "CANCELLED"), d' "$CANC"
 wait_exit "$W4" 30 || fail "the worker did not stop after cancel"
 "$CLIENT" status "$CANC/jobs/0" | grep -q CANCELLED || fail "cancelled job: $("$CLIENT" status "$CANC/jobs/0")"
+"$CLIENT" status "$CANC/jobs/0" --json > "$WORK/cancelled.json"
+jcheck "status --json of the cancelled job" "$WORK/cancelled.json" '
+assert d["state"] == "CANCELLED" and d["failure_reason"] and d["result"] is None, d
+assert [a["outcome"] for a in d["attempts"]] == ["CANCELLED"], d["attempts"]'
 
 # --- SIGTERM: the worker gives the job back and exits ----------------------
 TERM_SWEEP=$("$CLIENT" submit --request-id term-case "$WORK/slow.toml" | awk '{print $1}')
