@@ -320,7 +320,9 @@ TEST(DenseBed, ImplicitDragHoldsTheClusterThatExplicitDragCannot) {
   EXPECT_FALSE(std::isfinite(run_dense_bed(b, false, 400, &u_explicit))) << "explicit drag should diverge";
   const double max_speed = run_dense_bed(b, true, 2000, &u_implicit);
   ASSERT_TRUE(std::isfinite(max_speed));
-  EXPECT_NEAR(u_implicit / steady_bed_velocity(b), 1.0, 1e-3);
+  const double u = steady_bed_velocity(b);
+  EXPECT_NEAR(u_implicit / u, 1.0, 1e-3);
+  EXPECT_LE(max_speed, u * 1.001);  // monotone here too (docs/gas-model.md says so)
 }
 
 // The pressure preconditioner's FFT plans: measured plans shipped as wisdom
