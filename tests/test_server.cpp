@@ -1299,6 +1299,13 @@ Store store_with_jobs(const fs::path& data, int jobs) {
   EXPECT_EQ(s.submit_sweep("", toml, "parts", 100, kNow).job_count, jobs);
   return s;
 }
+
+// The next queued job, leased by worker "w".
+std::optional<wetbed::Lease> lease_one(Store& s, int64_t now, int64_t lease_ms) {
+  WorkerInfo w;
+  w.worker = "w";
+  return s.lease_job(w, now, lease_ms);
+}
 }  // namespace server_core
 
 // A LeaseJob whose answer cannot be built gives the lease back at once: the
@@ -1308,10 +1315,8 @@ TEST(ServerParts, ALeaseWhoseAnswerFailsGoesBackWithoutCountingAnAttempt) {
   using namespace server_core;
   TempDir dir;
   Core core(config_at(dir.path()), store_with_jobs(dir.path(), 1));
-  WorkerInfo w;
-  w.worker = "w";
   const int64_t now = wetbed::server::now_ms();  // the server releases at its clock's time
-  const auto lease = core.store().lease_job(w, now, 60'000);
+  const auto lease = lease_one(core.store(), now, 60'000);
   ASSERT_TRUE(lease);
   EXPECT_THROW(core.answer_lease_or_release(lease->lease_id, [] { throw std::runtime_error("no memory"); }),
                std::runtime_error);
@@ -1323,7 +1328,7 @@ TEST(ServerParts, ALeaseWhoseAnswerFailsGoesBackWithoutCountingAnAttempt) {
   EXPECT_EQ(attempts[0].outcome, "released");
   EXPECT_NE(attempts[0].message.find("no memory"), std::string::npos) << attempts[0].message;
   // An answer that is built keeps its lease.
-  const auto again = core.store().lease_job(w, wetbed::server::now_ms(), 60'000);
+  const auto again = lease_one(core.store(), wetbed::server::now_ms(), 60'000);
   ASSERT_TRUE(again);
   core.answer_lease_or_release(again->lease_id, [] {});
   EXPECT_EQ(core.store().get_job_at(again->job.sweep_id, again->job.index).state, JobState::Leased);
@@ -1338,9 +1343,7 @@ TEST(ServerParts, StartingDeletesStagedUploadsOfLeasesThatAreNotCurrent) {
   std::string current;
   {
     Store s = store_with_jobs(dir.path(), 2);
-    WorkerInfo w;
-    w.worker = "w";
-    const auto lease = s.lease_job(w, kNow, 60'000);
+    const auto lease = lease_one(s, kNow, 60'000);
     ASSERT_TRUE(lease);
     ASSERT_EQ(lease->job.index, 0);
     current = lease->lease_id;
@@ -1362,9 +1365,7 @@ TEST(ServerParts, ExpiringALeaseDeletesItsUpload) {
   using namespace server_core;
   TempDir dir;
   Core core(config_at(dir.path()), store_with_jobs(dir.path(), 1));
-  WorkerInfo w;
-  w.worker = "w";
-  const auto lease = core.store().lease_job(w, kNow, 1000);
+  const auto lease = lease_one(core.store(), kNow, 1000);
   ASSERT_TRUE(lease);
   const fs::path staged = dir.path() / "results" / "1" / ("0.lease-" + lease->lease_id + ".h5");
   fs::create_directories(staged.parent_path());
