@@ -576,7 +576,14 @@ grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::S
         invalid_argument("one of spec or sweep_toml is required");
     }
     const bool typed = req->source_case() == pb::SubmitSweepRequest::kSpec;
-    const std::string& toml = typed ? generated : req->sweep_toml();
+    // A text that starts with the typed spec's marker line (copied from an
+    // error message, say) is still a text: the marker becomes another
+    // comment of one line, so that the sweep keeps its text (GetSweep shows
+    // none for a typed spec) and every line keeps its number.
+    if (!typed && is_spec_toml(req->sweep_toml()))
+      generated = "# a sweep file (sent as text; it began with the typed spec's marker)\n" +
+                  req->sweep_toml().substr(std::string(kSpecTomlMarker).size());
+    const std::string& toml = typed || !generated.empty() ? generated : req->sweep_toml();
     if (static_cast<int64_t>(toml.size()) > cfg.max_sweep_toml_bytes)
       fail(grpc::StatusCode::RESOURCE_EXHAUSTED, std::string(typed ? "the spec as a sweep file" : "sweep_toml") +
                                                      " is " + std::to_string(toml.size()) +

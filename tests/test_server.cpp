@@ -696,6 +696,22 @@ TEST(Server, TheSameTypedSpecTwiceWithOneRequestIdReturnsTheSameSweep) {
   EXPECT_EQ(c.sweep_count(), 2);
 }
 
+// A text sweep file that starts with the typed spec's marker line (copied
+// from an error message) keeps its text, and its lines keep their numbers.
+TEST(Server, ATextSweepThatStartsWithTheSpecMarkerKeepsItsText) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  const std::string marker = wetbed::server::kSpecTomlMarker;
+  const pb::Sweep s = c.submit_ok(marker + "name = \"m\"\n[scene]\npreset = \"binary-collision\"\n");
+  EXPECT_FALSE(s.sweep_toml().empty());
+  EXPECT_NE(s.sweep_toml().find("name = \"m\""), std::string::npos) << s.sweep_toml();
+  EXPECT_FALSE(wetbed::server::is_spec_toml(s.sweep_toml()));
+  pb::SubmitSweepResponse resp;
+  const grpc::Status bad = c.submit(marker + "name = \"m\"\n[scene]\npreset = \"binary-collision\"\nmu_pp = 20.0\n", &resp);
+  expect_status(bad, grpc::StatusCode::INVALID_ARGUMENT, {":5:", "'mu_pp'"});
+}
+
 TEST(Server, AnInvalidTypedSpecNamesTheKeyAndTheLineOfItsSweepFile) {
   TempDir dir;
   START_SERVER(server, dir.path() / "data");
