@@ -1,11 +1,14 @@
-// Hard cases for the coupled solver (physics.md section 6): dense beds, a
+// Hard cases for the coupled solver (physics.md section 6): dense beds (phi
+// 0.3, 0.5 and 0.6, the local phi of dense clusters), a
 // denser gas, particles on periodic faces and overlapping at the start, and a
 // poisoned value. Each must run with finite, bounded outputs or stop with a
 // message naming what went wrong. (The DEM-only hard cases live beside the
 // DEM tests: stiff contacts, the time-step limit, LT liquid over long runs.)
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "wetbed/cfd_dem.hpp"
 #include "wetbed/errors.hpp"
@@ -22,7 +25,7 @@ Scene dense_scene(double phi) {
                                         {"Ny", int64_t{16}},
                                         {"Nz", int64_t{4}},
                                         {"phi", phi},
-                                        {"t_end", 0.002},
+                                        {"t_end", 0.01},
                                         {"output_every", int64_t{100}},
                                         {"filter_cells", std::string("3")},
                                         {"filter_every", 0.001}});
@@ -46,9 +49,25 @@ TEST_P(DenseFluidization, RunsWithBoundedOverlapsEnergyAndDrag) {
     EXPECT_LT(ts.slip_over_vt[k], 2.0);
   }
   for (double b : r.filtered_drag.beta_over_micro) EXPECT_TRUE(std::isfinite(b));
+  // Drag bounded: the bed stays balanced for the whole 0.01 s (100 gas steps
+  // of 1e-4 s, many drag relaxation times: explicit drag would diverge within
+  // a few at phi 0.6). The slip stays within 10 % of the homogeneous start
+  // (measured: within 2.5 %), and the particles, held up by the gas, do not
+  // gain a mean velocity (measured: 2e-6 to 3.4e-6 m/s, the half-step offset
+  // g_eff dt_p / 2).
+  double most_v = 0.0;
+  for (size_t k = 0; k < ts.size(); ++k) {
+    most_v = std::max(most_v, norm(ts.particle_velocity_mean[k]));
+    EXPECT_NEAR(ts.slip_over_vt[k] / ts.slip_over_vt.front(), 1.0, 0.1) << "sample " << k;
+  }
+  EXPECT_LT(most_v, 1e-3 * r.summary.number("v_t"));
+  std::printf("phi %.2f: %zu samples to t = %.4f s, slip/v_t first %.4f last %.4f, max |<v_p>| %.3e m/s, "
+              "clamped max %.0f\n",
+              phi, ts.size(), ts.time.back(), ts.slip_over_vt.front(), ts.slip_over_vt.back(), most_v,
+              r.summary.number("phi_clamped_cells_max"));
 }
 
-INSTANTIATE_TEST_SUITE_P(Phi, DenseFluidization, ::testing::Values(0.3, 0.5));
+INSTANTIATE_TEST_SUITE_P(Phi, DenseFluidization, ::testing::Values(0.3, 0.5, 0.6));
 
 // The study's strongest cohesion, Bo 200 with Lambda 0.015, in a small box
 // (9.2 x 36.8 x 9.2 dp, 298 particles): the bridges soon join most particles
@@ -144,6 +163,7 @@ TEST(CoupledNaN, PoisonedVelocityStopsNamingParticleAndStep) {
     const std::string msg = e.what();
     EXPECT_NE(msg.find("particle 5"), std::string::npos) << msg;
     EXPECT_NE(msg.find("step"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("non-finite velocity"), std::string::npos) << msg;  // the quantity
   }
 }
 

@@ -110,6 +110,23 @@ TEST(WorkerCli, TooLargeTimeStepExitsThreeWithTheLimit) {
   EXPECT_NE(msg.find("t_c / 10 = 7.841e-07"), std::string::npos) << msg;
 }
 
+// A run the solver cannot continue stops at once with exit 4, naming the
+// step, and writes no result: dt_p of 0.7 t_c (allowed on purpose) lets pairs
+// pass through each other within a few steps.
+TEST(WorkerCli, ASolverErrorExitsFourNamingTheStepAndWritesNoResult) {
+  const fs::path dir = temp_dir();
+  write(dir / "blow.toml",
+        "preset = \"homogeneous-cooling\"\nphi = 0.3\nLx = 0.003\nLy = 0.003\nLz = 0.003\ndt_p = 5.5e-5\n"
+        "allow_large_dt = true\nt_end = 0.2\n");
+  const std::string cmd = std::string(WETBED_WORKER) + " run " + (dir / "blow.toml").string() + " --out " +
+                          (dir / "blow.h5").string() + " --quiet";
+  EXPECT_EQ(run(cmd), 4);
+  const std::string msg = run_capture(cmd);
+  EXPECT_NE(msg.find("solver error"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("step "), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(dir / "blow.h5"));
+}
+
 TEST(WorkerCli, UsageErrorsExitTwo) {
   EXPECT_EQ(run(std::string(WETBED_WORKER)), 2);
   EXPECT_EQ(run(std::string(WETBED_WORKER) + " run"), 2);

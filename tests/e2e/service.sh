@@ -205,6 +205,33 @@ WETBED_TOKEN=wrong "$CLIENT" status > /dev/null 2>&1; RC=$?
 set -e
 [ "$RC" = 5 ] || fail "wrong token: exit $RC"
 
+# --- a job the solver cannot continue fails at once, with the solver's message --
+cat > "$WORK/blow.toml" <<'TOML'
+name = "blow"
+max_attempts = 3
+[scene]
+preset = "homogeneous-cooling"
+phi = 0.3
+Lx = 0.003
+Ly = 0.003
+Lz = 0.003
+dt_p = 5.5e-5
+allow_large_dt = true
+t_end = 0.2
+TOML
+BLOW=$("$CLIENT" submit "$WORK/blow.toml" | awk '{print $1}')
+start_worker WB workerb.log --once
+set +e
+timeout 60 "$CLIENT" watch "$BLOW" --interval 0.2 > "$WORK/watchb.log"
+RC=$?
+set -e
+[ "$RC" = 1 ] || fail "watch of a failed sweep: exit $RC (expected 1): $(tail -3 "$WORK/watchb.log")"
+"$CLIENT" --json status "$BLOW/jobs/0" > "$WORK/blow.json"
+jcheck "status --json of the solver-error job" "$WORK/blow.json" '
+assert d["state"] == "FAILED", d["state"]
+assert d["attempt_count"] == 1, d  # a solver error is not retried
+assert "solver error" in d["failure_reason"] and "step " in d["failure_reason"], d["failure_reason"]'
+
 # --- a worker killed mid-job: the lease expires, another worker finishes --
 cat > "$WORK/slow.toml" <<'TOML'
 name = "slow"
