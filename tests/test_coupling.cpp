@@ -188,12 +188,19 @@ TEST(GasCoupling, ContinuityHeldEveryStepOfAFluidizedRun) {
   CfdDemSettings s = small_fluidized(0.05, init);
   s.gas.pressure_tol = 1e-9;
   CfdDem sim(s, init);
+  double most = 0.0;
   for (int k = 0; k < 60; ++k) {
     sim.step();
     const GasStepReport& r = sim.last_gas_report();
-    ASSERT_LE(r.continuity_residual, 2.0 * s.gas.pressure_tol) << "gas step " << k;
+    most = std::max(most, r.continuity_residual / s.gas.pressure_tol);
     ASSERT_EQ(r.phi_clamped_cells, 0);
   }
+  // The projected field's defect is the CG's final residual (|r| < tol |b|),
+  // so it is held to the tolerance itself, as in the gas-only tests
+  // (measured: 0.23 tol at most).
+  std::printf("coupled continuity: largest residual %.4f x pressure_tol\n", most);
+  EXPECT_LE(most, 1.001);
+  EXPECT_GT(most, 0.0);
 }
 
 namespace {
