@@ -49,7 +49,14 @@ TEST(FilteredDrag, UniformFieldsGiveRatioOneForEveryFilterAndBin) {
   FilteredDragLaw law;
   FilteredDragSettings s;
   s.filter_cells = {1, 3, 5, 7, 9};
-  for (double phi : {0.04, 0.12, 0.31}) {
+  const int nb = s.bins();
+  ASSERT_EQ(nb, 26);  // 0.65 / 0.025
+  // One uniform snapshot at the centre of every phi bin: together they fill
+  // every bin of every filter, each with the 200 particles of its snapshot.
+  const int n_particles = 200;
+  std::vector<FilteredDragSample> samples;
+  for (int b = 0; b < nb; ++b) {
+    const double phi = (b + 0.5) * s.bin_width;
     std::vector<GasCellState> cells(static_cast<size_t>(g.cells()));
     const Vec3 u{0.01, 0.4, -0.02};
     for (auto& c : cells) {
@@ -59,7 +66,7 @@ TEST(FilteredDrag, UniformFieldsGiveRatioOneForEveryFilterAndBin) {
     }
     FilteredDragParticles p;
     const Vec3 L = g.box();
-    for (int i = 0; i < 200; ++i) {
+    for (int i = 0; i < n_particles; ++i) {
       const double a = 0.618034 * i;
       p.position.push_back({std::fmod(a, 1.0) * L.x, std::fmod(1.7 * a, 1.0) * L.y, std::fmod(2.3 * a, 1.0) * L.z});
       const Vec3 v{0.0, 0.05 * std::sin(a), 0.001 * i};
@@ -67,22 +74,22 @@ TEST(FilteredDrag, UniformFieldsGiveRatioOneForEveryFilterAndBin) {
       p.drag_coefficient.push_back(law.K(phi, norm(u - v)));
       p.gas_velocity.push_back(u);
     }
-    const FilteredDragSample smp = sample_filtered_drag(p, g, cells, law, s, 1.0);
-    const FilteredDragTable t = reduce_filtered_drag({smp}, 0.0, s, g, law.dp);
-    const int nb = s.bins();
-    int filled = 0;
-    for (size_t f = 0; f < s.filter_cells.size(); ++f)
-      for (int b = 0; b < nb; ++b) {
-        const size_t q = f * static_cast<size_t>(nb) + static_cast<size_t>(b);
-        if (t.count[q] == 0) continue;
-        ++filled;
-        EXPECT_NEAR(t.beta_over_micro[q], 1.0, 1e-12) << "phi " << phi << " filter " << s.filter_cells[f];
-        // beta = phi K / V_p for the law at the sampled slip: positive and finite.
-        EXPECT_GT(t.beta[q], 0.0);
-      }
-    EXPECT_EQ(filled, static_cast<int>(s.filter_cells.size()));  // one phi bin per filter
-    const int bin = static_cast<int>(phi / s.bin_width);
-    EXPECT_NEAR(t.beta_over_micro_inf[static_cast<size_t>(bin)], 1.0, 1e-12);
+    samples.push_back(sample_filtered_drag(p, g, cells, law, s, 1.0));
+  }
+  const FilteredDragTable t = reduce_filtered_drag(samples, 0.0, s, g, law.dp);
+  ASSERT_EQ(t.count.size(), s.filter_cells.size() * static_cast<size_t>(nb));
+  ASSERT_EQ(t.beta_over_micro_inf.size(), static_cast<size_t>(nb));
+  for (int b = 0; b < nb; ++b) {
+    const double phi = (b + 0.5) * s.bin_width;
+    for (size_t f = 0; f < s.filter_cells.size(); ++f) {
+      const size_t q = f * static_cast<size_t>(nb) + static_cast<size_t>(b);
+      ASSERT_EQ(t.count[q], n_particles) << "phi " << phi << " filter " << s.filter_cells[f];
+      EXPECT_NEAR(t.beta_over_micro[q], 1.0, 1e-12) << "phi " << phi << " filter " << s.filter_cells[f];
+      // beta = phi K / V_p for the law at the sampled slip: positive and finite.
+      EXPECT_GT(t.beta[q], 0.0) << "phi " << phi << " filter " << s.filter_cells[f];
+      EXPECT_TRUE(std::isfinite(t.beta[q])) << "phi " << phi << " filter " << s.filter_cells[f];
+    }
+    EXPECT_NEAR(t.beta_over_micro_inf[static_cast<size_t>(b)], 1.0, 1e-12) << "phi " << phi;
   }
 }
 

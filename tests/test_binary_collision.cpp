@@ -153,6 +153,9 @@ TEST(WetCollision, ForceAtContactIsPiRGammaTimesExpBPlusC) {
   init.velocity = {Vec3{}, Vec3{}};
   auto e = make_dem_engine(s, init);
   const double r = 0.5 * dp;
+  // Mikami at contact, study reading, Lambda 0.015, theta 0: V = 4 pi Lambda / 3 = 0.06283185307,
+  // e^B + C with B = -0.019 ln V + 0.48, C = 0.0042 ln V + 0.078: 1.703318776 + 0.0663773689
+  // (tests/test_force_laws.cpp, Mikami.StudyCoefficientsLambda0015).
   const double expected = std::numbers::pi * r * s.liquid.surface_tension * 1.76969614513736;
   EXPECT_NEAR(e->force_of(0).x, expected, 1e-8 * expected);  // pulled towards +x, its partner
   EXPECT_NEAR(e->force_of(1).x, -expected, 1e-8 * expected);
@@ -162,6 +165,7 @@ TEST(WetCollision, ForceAtContactIsPiRGammaTimesExpBPlusC) {
 TEST(WetCollision, BridgeRupturesAtTheLianGapNotBefore) {
   const DemSettings s = wet_settings();
   const double dp = s.material.dp, r = 0.5 * dp;
+  // Lian rupture gap over r at theta 0: V^(1/3), V = 4 pi 0.015 / 3 (Lambda 0.015).
   const double h_c = 0.39755140207189854;
   ParticleInit init;
   init.position = {Vec3{0.001, 0.0015, 0.0015}, Vec3{0.001 + dp * (1 - 1e-9), 0.0015, 0.0015}};

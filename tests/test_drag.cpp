@@ -1,6 +1,7 @@
-// verification.md, gas and coupling table: drag laws against hand-computed
-// values at several (phi, Re), the single-particle terminal velocity and the
-// homogeneous-suspension force-balance slip of Table 1.
+// verification.md, gas and coupling table: drag laws against golden values
+// at several (phi, Re), computed from physics.md's formulas (see below), the
+// single-particle terminal velocity and the homogeneous-suspension
+// force-balance slip of Table 1.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -15,6 +16,15 @@ constexpr double kDp = 1.45e-4;
 const GasProperties kGas{2.28, 2.5e-5};
 }  // namespace
 
+// Golden values: physics.md section 3's formulas evaluated in double
+// precision (Python 3, ** for the powers), independently of the code's
+// fast::log/exp. Beetstra:
+//   F = 10 phi/(1-phi)^2 + (1-phi)^2 (1 + 1.5 phi^0.5)                       ("Stokes" part)
+//     + 0.413 Re/(24 (1-phi)^2) [1/(1-phi) + 3 phi (1-phi) + 8.4 Re^-0.343]
+//                               / [1 + 10^(3 phi) Re^(-(1 + 4 phi)/2)]      (inertial part)
+// (phi, Re) = (0.05, 1): 1.759224323 + 0.07583478386; (0.10, 6.7): 2.428784637 + 0.5365475437;
+// (0.30, 20): 7.015025059 + 2.748432009; (0.55, 0.5): 27.58826086 + 0.004242210538;
+// (0, 6.7): 1 + 0.4469817224 (the single-particle Re_t of Table 1).
 TEST(Beetstra, GoldenValuesOfF) {
   EXPECT_NEAR(BeetstraDrag::F(0.05, 1.0), 1.8350591068145097, 1e-13);
   EXPECT_NEAR(BeetstraDrag::F(0.10, 6.7), 2.965332180634511, 1e-13);
@@ -31,6 +41,12 @@ TEST(Beetstra, StokesLimitAtZeroSlipIsFinite) {
   EXPECT_TRUE(std::isfinite(BeetstraDrag::coefficient(0.4, 0.0, kDp, kGas)));
 }
 
+// Wen & Yu, K = (V_p/phi) beta = V_p 0.75 C_d rho_g eps |slip| eps^-2.65 / dp,
+// Re = eps rho_g |slip| dp / mu_g, C_d = 24/Re (1 + 0.15 Re^0.687) below Re 1000,
+// else 0.44; dp 1.45e-4 m (V_p = 1.5962563e-12 m^3), rho_g 2.28, mu_g 2.5e-5.
+// (phi, slip) = (0.05, 0.35 m/s): Re 4.39698, C_d 7.722910820; (0.30, 0.10): Re 0.92568,
+// C_d 29.61496544; (0.10, 100): Re 1190.16, C_d 0.44. Same evaluation as above (the last
+// value is Python's 9.855604634187968e-07, 2e-22 from the one written, within 1e-18).
 TEST(WenYu, GoldenValuesOfTheCoefficient) {
   EXPECT_NEAR(WenYuDrag::coefficient(0.05, 0.35, kDp, kGas), 5.537781966302275e-08, 1e-20);
   EXPECT_NEAR(WenYuDrag::coefficient(0.30, 0.10, kDp, kGas), 1.0042230862990797e-07, 1e-20);

@@ -1,5 +1,7 @@
-// Golden values of the force laws (hand-computed from physics.md's formulas
-// and Table 1) and the contact-law building blocks.
+// Golden values of the force laws (computed from physics.md's formulas and
+// Table 1 in double precision with Python 3, math.log/exp and ** for the
+// powers; the inputs and intermediate values are given at each test) and
+// the contact-law building blocks.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -12,6 +14,9 @@
 
 using namespace wetbed;
 
+// m = rho_p pi dp^3 / 6 = 1600 pi (1.45e-4)^3 / 6 = 2.5540101076134e-9 kg; head-on contact,
+// m_eff = m/2, zeta = gamma_n / (2 m_eff): t_c = pi / sqrt(kn/m_eff - zeta^2) = 7.8453686762e-5 s
+// (kn 2.05, gamma_n 3.43e-6), e = exp(-zeta t_c) = 0.8999984764.
 TEST(Material, Table1DerivedFigures) {
   const Material m;
   EXPECT_NEAR(m.mass(), 2.5540101076e-9, 1e-18);
@@ -25,6 +30,10 @@ TEST(Material, OverdampedContactHasNoCollisionTime) {
   EXPECT_TRUE(std::isinf(collision_time(m)));
 }
 
+// Mikami (study reading): V = 4 pi Lambda / 3, A = -1.1 V^-0.53, B = (-0.34 ln V - 0.96)
+// theta^2 - 0.019 ln V + 0.48, C = 0.0042 ln V + 0.078, f/(pi r gamma) = exp(A h + B) + C,
+// h_c = (1 + 0.5 theta) V^(1/3). Lambda 0.015, theta 0: V = 0.06283185307, e^B = 1.703318776,
+// C = 0.0663773689, so e^B + C = 1.76969614513736 at contact; at h = 0.2, e^(0.2 A + B) + C.
 TEST(Mikami, StudyCoefficientsLambda0015) {
   const double V = 4.0 * std::numbers::pi * 0.015 / 3.0;
   const auto law = MikamiBridgeLaw::from_volume(V, 0.0, MikamiCoefficients::Study);
@@ -38,6 +47,8 @@ TEST(Mikami, StudyCoefficientsLambda0015) {
   EXPECT_NEAR(law.force_over_pi_r_gamma(0.2), 0.7227229816451785, 1e-12);
 }
 
+// Lambda 0.0015, theta 0: V = 0.006283185307, A = -16.15687462, e^B = 1.779491565,
+// C = 0.05670651151, h_c = V^(1/3) = 0.1845270149.
 TEST(Mikami, StudyCoefficientsLambda00015) {
   const double V = 4.0 * std::numbers::pi * 0.0015 / 3.0;
   const auto law = MikamiBridgeLaw::from_volume(V, 0.0, MikamiCoefficients::Study);
@@ -46,6 +57,8 @@ TEST(Mikami, StudyCoefficientsLambda00015) {
   EXPECT_NEAR(law.rupture_h, 0.18452701486440287, 1e-14);
 }
 
+// Public reading, Lambda 0.015, theta 0: B = -0.0082 ln V + 0.48 = 0.5026918036,
+// C = 0.0018 ln V + 0.078 = 0.07301887238; e^B + C = 1.653165283 + 0.07301887238.
 TEST(Mikami, PublicReadingIsLog10OfTheStudy) {
   const double V = 4.0 * std::numbers::pi * 0.015 / 3.0;
   const auto pub = MikamiBridgeLaw::from_volume(V, 0.0, MikamiCoefficients::Public);
@@ -57,6 +70,8 @@ TEST(Mikami, PublicReadingIsLog10OfTheStudy) {
   EXPECT_DOUBLE_EQ(pub.rupture_h, study.rupture_h);
 }
 
+// Lambda 0.015, theta 0.5 rad: B = (-0.34 ln V - 0.96) 0.25 - 0.019 ln V + 0.48 = 0.5277984844,
+// h_c = 1.25 V^(1/3) = 0.4969392526, e^B + C = 1.695196197 + 0.0663773689.
 TEST(Mikami, ContactAngleEntersBAndRuptureGap) {
   const double V = 4.0 * std::numbers::pi * 0.015 / 3.0;
   const auto law = MikamiBridgeLaw::from_volume(V, 0.5, MikamiCoefficients::Study);
@@ -65,6 +80,8 @@ TEST(Mikami, ContactAngleEntersBAndRuptureGap) {
   EXPECT_NEAR(law.force_over_pi_r_gamma(0.0), 1.7615735656602107, 1e-12);
 }
 
+// Willett, Lambda 0.015, theta 0: F/(pi R gamma) = 2 cos(theta) / (1 + 2.1 S+ + 10 S+^2),
+// S+ = h / (2 sqrt(V)) = 0.3989422804 at h = 0.2; h_c as for Mikami (Lian).
 TEST(Willett, ClosedFormEqualSpheres) {
   const double V = 4.0 * std::numbers::pi * 0.015 / 3.0;
   const auto law = WillettBridgeLaw::from_volume(V, 0.0, MikamiCoefficients::Study);

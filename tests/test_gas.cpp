@@ -24,11 +24,12 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
-GasSettings square_grid(int n, double L, double dt) {
+// n x n cells in the x-y plane, nz along z (the 2-D vortex extruded along z).
+GasSettings square_grid(int n, double L, double dt, int nz = 1) {
   GasSettings s;
   s.grid.n[0] = n;
   s.grid.n[1] = n;
-  s.grid.n[2] = 1;
+  s.grid.n[2] = nz;
   s.grid.h = L / n;
   s.dt = dt;
   s.gravity = Vec3{};
@@ -37,60 +38,125 @@ GasSettings square_grid(int n, double L, double dt) {
   return s;
 }
 
-// 2-D Taylor-Green vortex u = U sin kx cos ky, v = -U cos kx sin ky sampled
-// on the staggered faces (discretely divergence-free).
+// 2-D Taylor-Green vortex u = U sin kx cos ky, v = -U cos kx sin ky, w = 0
+// sampled on the staggered faces (discretely divergence-free), the same in
+// every z-layer.
 void set_taylor_green(GasSolver& gas, double U, double k, double t_factor) {
   const GasGrid& g = gas.grid();
   std::vector<double> u(static_cast<size_t>(g.cells())), v(u.size());
-  for (int j = 0; j < g.n[1]; ++j)
-    for (int i = 0; i < g.n[0]; ++i) {
-      const int64_t c = g.index(i, j, 0);
-      u[c] = U * t_factor * std::sin(k * i * g.h) * std::cos(k * (j + 0.5) * g.h);
-      v[c] = -U * t_factor * std::cos(k * (i + 0.5) * g.h) * std::sin(k * j * g.h);
-    }
+  for (int l = 0; l < g.n[2]; ++l)
+    for (int j = 0; j < g.n[1]; ++j)
+      for (int i = 0; i < g.n[0]; ++i) {
+        const int64_t c = g.index(i, j, l);
+        u[c] = U * t_factor * std::sin(k * i * g.h) * std::cos(k * (j + 0.5) * g.h);
+        v[c] = -U * t_factor * std::cos(k * (i + 0.5) * g.h) * std::sin(k * j * g.h);
+      }
   gas.set_face_velocity(0, u);
   gas.set_face_velocity(1, v);
 }
 
+// Relative 2-norm error of all three face components against the vortex
+// scaled by factor (w must stay zero).
 double taylor_green_error(const GasSolver& gas, double U, double k, double factor) {
   const GasGrid& g = gas.grid();
   double err2 = 0.0, ref2 = 0.0;
-  for (int j = 0; j < g.n[1]; ++j)
-    for (int i = 0; i < g.n[0]; ++i) {
-      const int64_t c = g.index(i, j, 0);
-      const double u = U * factor * std::sin(k * i * g.h) * std::cos(k * (j + 0.5) * g.h);
-      const double v = -U * factor * std::cos(k * (i + 0.5) * g.h) * std::sin(k * j * g.h);
-      err2 += std::pow(gas.face_velocity(0)[c] - u, 2) + std::pow(gas.face_velocity(1)[c] - v, 2);
-      ref2 += u * u + v * v;
-    }
+  for (int l = 0; l < g.n[2]; ++l)
+    for (int j = 0; j < g.n[1]; ++j)
+      for (int i = 0; i < g.n[0]; ++i) {
+        const int64_t c = g.index(i, j, l);
+        const double u = U * factor * std::sin(k * i * g.h) * std::cos(k * (j + 0.5) * g.h);
+        const double v = -U * factor * std::cos(k * (i + 0.5) * g.h) * std::sin(k * j * g.h);
+        err2 += std::pow(gas.face_velocity(0)[c] - u, 2) + std::pow(gas.face_velocity(1)[c] - v, 2) +
+                std::pow(gas.face_velocity(2)[c], 2);
+        ref2 += u * u + v * v;
+      }
   return std::sqrt(err2 / ref2);
 }
 
 struct TaylorGreen {
   double L = 1e-3, U = 0.01, rho = 2.28, mu = 2.5e-5;
+  // One period across the box along x and y: |k|^2 = 2 k^2, so the velocity
+  // decays as exp(-2 nu k^2 t) and the energy as exp(-4 nu k^2 t).
   double k() const { return 2.0 * kPi / L; }
   double nu() const { return mu / rho; }
+  double reynolds() const { return U * L / nu(); }
 };
 
-}  // namespace
+struct TaylorGreenDecay {
+  double rate_ratio;      // measured energy decay rate over 4 nu k^2
+  double field_error;     // relative error against the vortex decayed by exp(-2 nu k^2 t)
+  double pressure_error;  // relative error of p' against -rho U^2 F^2 (cos 2kx + cos 2ky) / 4
+};
 
-TEST(TaylorGreen, EnergyDecayRateWithinOnePercentOnAFineGrid) {
-  const TaylorGreen tg;
-  GasSettings s = square_grid(48, tg.L, 2e-6);
+TaylorGreenDecay run_taylor_green(const TaylorGreen& tg, int n, int nz, double dt, int steps) {
+  GasSettings s = square_grid(n, tg.L, dt, nz);
   GasSolver gas(s, std::vector<double>(static_cast<size_t>(s.grid.cells()), 0.0), Vec3{});
   set_taylor_green(gas, tg.U, tg.k(), 1.0);
   const double e0 = gas.kinetic_energy();
-  const int steps = 300;
-  for (int n = 0; n < steps; ++n) gas.step([&] {
-      GasExchange ex;
-      ex.resize(s.grid.cells());
-      return ex;
-    }());
+  GasExchange ex;
+  ex.resize(s.grid.cells());
+  for (int step = 0; step < steps; ++step) gas.step(ex);
   const double t = steps * s.dt;
+  const double exact = 4.0 * tg.nu() * tg.k() * tg.k();
   const double rate = -std::log(gas.kinetic_energy() / e0) / t;
-  const double exact = 4.0 * tg.nu() * tg.k() * tg.k();  // energy decays at twice the velocity rate
-  std::printf("Taylor-Green 48^2: energy decay rate %.6g 1/s, exact %.6g, ratio %.5f\n", rate, exact, rate / exact);
-  EXPECT_NEAR(rate / exact, 1.0, 0.01) << "rate " << rate << " 1/s, exact " << exact;
+  const double err = taylor_green_error(gas, tg.U, tg.k(), std::exp(-2.0 * tg.nu() * tg.k() * tg.k() * t));
+  // p' has p'_0 = 0; the vortex's pressure p = rho U^2 F^2 (cos 2kx + cos 2ky) / 4,
+  // F = exp(-2 nu k^2 t), at the cell centres, shifted likewise.
+  const GasGrid& g = gas.grid();
+  const double F2 = std::exp(-4.0 * tg.nu() * tg.k() * tg.k() * t);
+  const auto p_exact = [&](int64_t c) {
+    const double x = (static_cast<double>(c % g.n[0]) + 0.5) * g.h;
+    const double y = (static_cast<double>((c / g.n[0]) % g.n[1]) + 0.5) * g.h;
+    return 0.25 * tg.rho * tg.U * tg.U * F2 * (std::cos(2 * tg.k() * x) + std::cos(2 * tg.k() * y));
+  };
+  double pe2 = 0.0, pr2 = 0.0;
+  for (int64_t c = 0; c < g.cells(); ++c) {
+    const double pe = p_exact(c) - p_exact(0);
+    pe2 += std::pow(gas.pressure()[c] - pe, 2);
+    pr2 += pe * pe;
+  }
+  const double p_err = std::sqrt(pe2 / pr2);
+  std::printf("Taylor-Green %d^2 x %d, Re %.3g: energy decay rate %.6g 1/s, exact %.6g, ratio %.5f; "
+              "velocity error %.3e, pressure error %.3e\n",
+              n, nz, tg.reynolds(), rate, exact, rate / exact, err, p_err);
+  return {rate / exact, err, p_err};
+}
+
+}  // namespace
+
+// Re 0.9 (U = 0.01 m/s) on 48^2 cells, 300 steps of 2 us (energy down by
+// e^-1.04). Measured: rate ratio 0.99857 (docs/gas-model.md: within 0.15 %),
+// velocity error 7.4e-4 (that rate error over the run, 0.0014 x 2 nu k^2 t),
+// pressure error 1.1e-3.
+TEST(TaylorGreen, EnergyDecayRateWithinHalfAPercentOnAFineGrid) {
+  const TaylorGreen tg;
+  const TaylorGreenDecay d = run_taylor_green(tg, 48, 1, 2e-6, 300);
+  EXPECT_NEAR(d.rate_ratio, 1.0, 0.005);
+  EXPECT_LT(d.field_error, 2e-3);
+  EXPECT_LT(d.pressure_error, 3e-3);
+}
+
+// Re 91 (U = 1 m/s): the advection term is 14 times the viscous one (U k
+// against nu k^2) and only the pressure balances it, as it does for the
+// analytic vortex, an exact Navier-Stokes solution. The velocity alone cannot
+// tell (the vortex also solves the Stokes equations): the pressure, which is
+// zero without advection, must be the vortex's. Also extruded along z (4
+// cells) so that the third axis and the 3-D pressure solve take part (w must
+// stay zero). Measured: the same ratio 0.99857, velocity error 7.4e-4 and
+// pressure error 1.08e-3 as at Re 0.9, on both grids (the discrete advection
+// of the sampled vortex is a discrete gradient, which the projection removes);
+// against the vortex's pressure half a step and a step earlier the error is
+// 2.8e-3 and 4.5e-3, so the bound also fixes the pressure's time level.
+TEST(TaylorGreen, AdvectionDominatedVortexIsBalancedByThePressure) {
+  TaylorGreen tg;
+  tg.U = 1.0;
+  ASSERT_GT(tg.reynolds(), 90.0);
+  for (int nz : {1, 4}) {
+    const TaylorGreenDecay d = run_taylor_green(tg, 48, nz, 2e-6, 300);
+    EXPECT_NEAR(d.rate_ratio, 1.0, 0.005) << "nz " << nz;
+    EXPECT_LT(d.field_error, 2e-3) << "nz " << nz;
+    EXPECT_LT(d.pressure_error, 3e-3) << "nz " << nz;
+  }
 }
 
 TEST(TaylorGreen, SecondOrderInSpace) {
@@ -155,11 +221,95 @@ TEST(GasContinuity, HeldToThePressureToleranceEveryStep) {
     // Recomputed from the new velocity field, independent of the solver's
     // own estimate: the two must agree, and both meet the tolerance. (A
     // pinned cell in the default solve left up to 7 times the solver's
-    // residual there, unseen by the solver.)
+    // residual there, unseen by the solver.) Measured: they differ by up to
+    // 4.6e-4 of the residual (round-off of a defect near 1e-11 of the source
+    // on the later steps), so 1e-4 would be too tight.
     EXPECT_LE(r.continuity_residual, 1.001 * s.pressure_tol) << "step " << n << " it " << r.pressure_iterations;
     EXPECT_LE(r.pressure_residual, s.pressure_tol) << "step " << n;
     EXPECT_NEAR(r.continuity_residual, r.pressure_residual, 1e-3 * r.pressure_residual) << "step " << n;
   }
+}
+
+// The continuity defect recomputed here from the public fields, not taken
+// from the solver's report: (eps^{n+1} - eps^n) / dt + div(eps_f u^{n+1}),
+// eps_f the mean of the two cells, over the same quantity for u*, as
+// GasStepReport::continuity_residual is defined. Without drag (beta = 0)
+// A_f = rho eps_f / dt, so the projection is u = u* - (dt / rho) grad p' and
+// u* follows from u and p'.
+TEST(GasContinuity, RecomputedDefectMeetsThePressureTolerance) {
+  GasSettings s;
+  s.grid.n[0] = 8;
+  s.grid.n[1] = 12;
+  s.grid.n[2] = 6;
+  s.grid.h = 1e-3 / 8;
+  s.dt = 1e-5;
+  s.pressure_tol = 1e-9;
+  s.mean_pressure_gradient = s.gravity * 2.0;
+  const GasGrid& g = s.grid;
+  const int64_t n = g.cells();
+  GasSolver gas(s, moving_bump(g, 0.0, 0.1).phi, Vec3{0.0, 0.1, 0.0});
+  const auto neighbour = [&](int64_t c, int d, int step) {
+    int ijk[3] = {static_cast<int>(c % g.n[0]), static_cast<int>((c / g.n[0]) % g.n[1]),
+                  static_cast<int>(c / (int64_t{g.n[0]} * g.n[1]))};
+    ijk[d] = (ijk[d] + step + g.n[d]) % g.n[d];
+    return g.index(ijk[0], ijk[1], ijk[2]);
+  };
+  double worst = 0.0, worst_vs_report = 0.0;
+  for (int step = 1; step <= 40; ++step) {
+    const std::vector<double> eps_old = gas.eps();
+    const GasExchange ex = moving_bump(g, step * s.dt, 0.1);
+    const GasStepReport r = gas.step(ex);
+    const std::vector<double>& eps = gas.eps();
+    const std::vector<double>& p = gas.pressure();
+    for (int64_t c = 0; c < n; ++c) ASSERT_DOUBLE_EQ(eps[c], 1.0 - ex.phi[c]);  // no clamping
+    std::vector<double> defect(static_cast<size_t>(n)), source(defect.size());
+    double deps_dt2 = 0.0;
+    for (int64_t c = 0; c < n; ++c) {
+      double div_u = 0.0, div_ustar = 0.0;
+      for (int d = 0; d < 3; ++d) {
+        // Faces: the low d-face of c (velocity u[c]) and of its +d neighbour.
+        const std::vector<double>& u = gas.face_velocity(d);
+        const int64_t lo = neighbour(c, d, -1), hi = neighbour(c, d, +1);
+        const double eps_lo = 0.5 * (eps[c] + eps[lo]), eps_hi = 0.5 * (eps[hi] + eps[c]);
+        const double ustar_lo = u[c] + s.dt / s.rho_g * (p[c] - p[lo]) / g.h;
+        const double ustar_hi = u[hi] + s.dt / s.rho_g * (p[hi] - p[c]) / g.h;
+        div_u += (eps_hi * u[hi] - eps_lo * u[c]) / g.h;
+        div_ustar += (eps_hi * ustar_hi - eps_lo * ustar_lo) / g.h;
+      }
+      const double deps_dt = (eps[c] - eps_old[c]) / s.dt;
+      deps_dt2 += deps_dt * deps_dt;
+      defect[c] = deps_dt + div_u;
+      source[c] = deps_dt + div_ustar;
+    }
+    // The solver removes the mean of the source (a periodic box cannot
+    // change its gas volume) from both; the bump keeps its mean at 0.2, so
+    // that mean is round-off here (measured up to 4e-12 of the rms).
+    double mean = 0.0;
+    for (double b : source) mean += b / static_cast<double>(n);
+    double defect2 = 0.0, source2 = 0.0;
+    for (int64_t c = 0; c < n; ++c) {
+      defect2 += std::pow(defect[c] - mean, 2);
+      source2 += std::pow(source[c] - mean, 2);
+    }
+    const double rms_source = std::sqrt(source2 / static_cast<double>(n));
+    ASSERT_LT(std::abs(mean), 1e-10 * rms_source) << "step " << step;
+    // d(eps)/dt of the moving bump is 11 1/s rms; u*, predicted from the
+    // last step's u, meets most of it and leaves a source of 0.34 1/s (18 on
+    // the first step): far above round-off.
+    ASSERT_GT(std::sqrt(deps_dt2 / static_cast<double>(n)), 5.0) << "step " << step;
+    ASSERT_GT(rms_source, 0.1) << "step " << step;
+    const double rel = std::sqrt(defect2 / source2);
+    worst = std::max(worst, rel / s.pressure_tol);
+    worst_vs_report = std::max(worst_vs_report, std::abs(rel - r.continuity_residual) / r.continuity_residual);
+    // CG stops just below the tolerance (up to 0.997 of it on steps 4 to 7),
+    // and the defect equals CG's residual to round-off (4.6e-4 of itself,
+    // HeldToThePressureToleranceEveryStep): the same 1.001 as there. The
+    // report computes this very quantity: measured agreement 8e-6.
+    EXPECT_LE(rel, 1.001 * s.pressure_tol) << "step " << step << ", the solver reports " << r.continuity_residual;
+    EXPECT_NEAR(rel, r.continuity_residual, 1e-4 * r.continuity_residual) << "step " << step;
+  }
+  std::printf("recomputed continuity defect: largest %.4g x pressure_tol; differs from the report by %.3g of itself\n",
+              worst, worst_vs_report);
 }
 
 // A velocity that is not finite stops the step with an error that names the
@@ -425,8 +575,13 @@ TEST(PressureOperator, MatrixFreeAndAssembledSolvesAgree) {
         u_diff = std::max(u_diff, std::abs(spectral.second[c] - other.second[c]));
       }
       ASSERT_GT(p_scale, 0.0);
+      // At pressure_tol 1e-13 the pressures differ by up to 4.6e-10 of their
+      // largest value (the diagonal preconditioner on 8 x 12 x 2; a residual
+      // of 1e-13 bounds the error only up to the condition number) and the
+      // velocities by up to 2.9e-14 m/s (the pressure difference times dt /
+      // rho_g over h): bounds 1e-9 and 1e-12 m/s.
       EXPECT_LT(p_diff, 1e-9 * p_scale) << n[0] << "x" << n[1] << "x" << n[2] << ", preconditioner " << static_cast<int>(pc);
-      EXPECT_LT(u_diff, 1e-9 * 0.1) << n[0] << "x" << n[1] << "x" << n[2] << ", preconditioner " << static_cast<int>(pc);
+      EXPECT_LT(u_diff, 1e-12) << n[0] << "x" << n[1] << "x" << n[2] << ", preconditioner " << static_cast<int>(pc);
     }
   }
 }

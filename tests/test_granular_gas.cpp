@@ -5,6 +5,7 @@
 #include <omp.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 
 #include "wetbed/errors.hpp"
@@ -63,19 +64,37 @@ TEST(GranularGas, ElasticFrictionlessGasConservesEnergy) {
   auto v = small_gas(0.2);
   v["gamma_n"] = 0.0;
   v["friction"] = false;
-  v["t_end"] = 0.01;
+  v["t_end"] = 0.08;  // 8e4 steps, 801 samples; about 2e5 collisions among the 2005 particles
   const RunResult r = run_gas(v);
   const TimeSeries& ts = r.timeseries;
-  const double e0 = ts.kinetic_energy[0] + ts.elastic_energy[0];
-  double max_dev = 0.0;
-  for (size_t k = 0; k < ts.size(); ++k)
-    max_dev = std::max(max_dev, std::abs(ts.kinetic_energy[k] + ts.elastic_energy[k] - e0) / e0);
-  // Leapfrog: bounded error of order (omega dt)^2 over the few pairs in
-  // contact at a time, no drift.
+  // The frictionless kernel ran (spins are then not integrated at all, so a
+  // check of the rotational energy could not fail; this one can, if the
+  // scene's friction = false were not honoured).
+  EXPECT_EQ(r.summary.text_or("physics_variant", ""), "dry-frictionless");
+  ASSERT_GT(ts.contacts.back(), 100) << "the test needs collisions";
+  const auto total = [&](size_t k) { return ts.kinetic_energy[k] + ts.rotational_energy[k] + ts.elastic_energy[k]; };
+  const double e0 = total(0);
+  const double n = static_cast<double>(ts.size());
+  double max_dev = 0.0, st = 0.0, sd = 0.0, stt = 0.0, stde = 0.0;
+  for (size_t k = 0; k < ts.size(); ++k) {
+    const double d = (total(k) - e0) / e0, t = ts.time[k];
+    max_dev = std::max(max_dev, std::abs(d));
+    st += t;
+    sd += d;
+    stt += t * t;
+    stde += t * d;
+  }
+  // Least-squares slope of the relative energy error, times the run length.
+  const double drift = (n * stde - st * sd) / (n * stt - st * st) * (ts.time.back() - ts.time.front());
+  std::printf("elastic gas over %.3g s: max |E - E0| / E0 %.3e, fitted drift %.3e\n", ts.time.back(), max_dev, drift);
+  // Leapfrog (symplectic): each collision leaves an energy error of either
+  // sign, so E(t) is a random walk plus a bounded in-contact oscillation
+  // (residual about the fit about 8e-6), with no systematic drift. Measured
+  // on seeds 3 to 7: max deviation 2.5e-5 to 5.6e-5 (4.7e-5 here), fitted
+  // drift -3.3e-5 to +3.9e-5 (-3.3e-5 here). A systematic error per
+  // collision of 1e-3 of its pair's energy would give a drift of order 0.2.
   EXPECT_LT(max_dev, 2e-4);
-  const double e_end = ts.kinetic_energy.back() + ts.elastic_energy.back();
-  EXPECT_NEAR(e_end, e0, 1e-4 * e0);
-  EXPECT_DOUBLE_EQ(ts.rotational_energy.back(), 0.0);
+  EXPECT_LT(std::abs(drift), 1e-4);
 }
 
 TEST(Threads, ResultsIdenticalForOneAndTwoThreads) {
