@@ -469,3 +469,33 @@ TEST(AgglomerateWindow, AveragesTheWindowOrFallsBackToTheLastSample) {
   EXPECT_EQ(empty.mean_size, 0.0);
   EXPECT_FALSE(empty.domain_limited);
 }
+
+// largest_spans_width is the spec's test: the largest agglomerate across x
+// or z. A vertical span, or one of another agglomerate, sets only
+// domain_limited.
+TEST(AgglomerateWindow, TheLargestSpanningTheWidthIsToldApartFromAnySpan) {
+  const auto sample = [](double t, bool x, bool y, bool z, bool any) {
+    AgglomerateSample a;
+    a.time = t;
+    a.stats.spans[0] = x;
+    a.stats.spans[1] = y;
+    a.stats.spans[2] = z;
+    a.stats.domain_limited = any;
+    return a;
+  };
+  const AgglomerateWindow vertical = average_agglomerates({sample(0.1, false, true, false, true)}, 0.0);
+  EXPECT_TRUE(vertical.domain_limited);
+  EXPECT_FALSE(vertical.largest_spans_width);
+  const AgglomerateWindow other = average_agglomerates({sample(0.1, false, false, false, true)}, 0.0);
+  EXPECT_TRUE(other.domain_limited);
+  EXPECT_FALSE(other.largest_spans_width);
+  for (bool along_x : {true, false}) {
+    const AgglomerateWindow width =
+        average_agglomerates({sample(0.1, false, false, false, false), sample(0.2, along_x, false, !along_x, true)}, 0.0);
+    EXPECT_TRUE(width.largest_spans_width) << along_x;
+    EXPECT_TRUE(width.domain_limited);
+  }
+  // Outside the window it does not count.
+  EXPECT_FALSE(average_agglomerates({sample(0.1, true, false, false, true), sample(0.2, false, false, false, false)}, 0.15)
+                   .largest_spans_width);
+}

@@ -90,6 +90,7 @@ TEST(StrongestCohesion, Bond200RunsAndIsFlaggedDomainLimited) {
   const RunResult r = run_scene(s);
   const TimeSeries& ts = r.timeseries;
   EXPECT_EQ(r.summary.number("domain_limited"), 1.0);
+  EXPECT_EQ(r.summary.number("largest_spans_width"), 1.0);  // physics.md's own test: the largest spans the width
   const double n = r.summary.number("particles");
   // Most particles end up in the spanning agglomerate.
   EXPECT_GT(r.summary.number("agglomerate_weighted_size"), 0.5 * n);

@@ -364,7 +364,7 @@ TEST(WorkerCli, AnalysisContractFilteredDragSnapshotsAndXdmf) {
   for (const char* a : {"slip_over_vt_mean", "slip_over_vt_std", "slip_over_vt_sem", "steady_start_s", "t_end_s",
                         "stop_reason", "Z_mean", "Z_std", "agglomerate_mean_size", "agglomerate_weighted_size",
                         "domain_limited", "v_t", "wall_seconds", "particle_steps", "solver_version", "scene_toml",
-                        "scene_hash", "solver_build"}) {
+                        "scene_hash", "solver_build", "largest_spans_width", "phi_clamped_cells_max"}) {
     EXPECT_TRUE(has_attr(f, "/summary", a)) << a;
     EXPECT_TRUE(has_attr(f, "/summary", (std::string(a) + "_units").c_str())) << a;
     EXPECT_TRUE(has_attr(f, "/summary", (std::string(a) + "_description").c_str())) << a;

@@ -256,6 +256,7 @@ AgglomerateWindow average_agglomerates(const std::vector<AgglomerateSample>& sam
     w.mean_size += a.stats.mean_size;
     w.weighted_size += a.stats.weighted_size;
     w.domain_limited = w.domain_limited || a.stats.domain_limited;
+    w.largest_spans_width = w.largest_spans_width || a.stats.spans[0] || a.stats.spans[2];
   };
   for (const AgglomerateSample& a : samples)
     if (a.time >= window_start) add(a);

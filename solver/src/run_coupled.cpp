@@ -328,6 +328,9 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
         "(the last sample when none fell in the window)");
   s.set("agglomerate_samples", agg.samples, "1",
         "agglomerate samples averaged (spaced agglomerate_every; 1, the last, when none fell in the window)");
+  s.set("largest_spans_width", int64_t{agg.largest_spans_width ? 1 : 0}, "1",
+        "1 when the largest agglomerate spanned the box width (x or z: connected to its own image) in the window "
+        "(or in the last sample when none fell in it); physics.md's domain-limited test");
   s.set("domain_limited", int64_t{agg.domain_limited ? 1 : 0}, "1",
         "1 when an agglomerate spanned the periodic box (connected to its own image) in the window "
         "(or in the last sample when none fell in it)");

@@ -66,6 +66,10 @@ struct AgglomerateWindow {
   double weighted_size = 0.0;
   int64_t samples = 0;
   bool domain_limited = false;
+  // physics.md's own test: the largest agglomerate spans the width (x or z;
+  // y is the vertical) in some sample. domain_limited also counts the other
+  // agglomerates and the vertical axis (docs/analysis.md).
+  bool largest_spans_width = false;
 };
 AgglomerateWindow average_agglomerates(const std::vector<AgglomerateSample>& samples, double window_start);
 
