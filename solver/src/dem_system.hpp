@@ -752,6 +752,12 @@ class DemSystem final : public DemEngine {
         std::ostringstream msg;
         msg << "box length L" << "xyz"[k] << " = " << box_[k] << " m is below twice the interaction cut-off ("
             << 2.0 * cutoff_ << " m = 2 (dp + rupture gap + skin)); enlarge the box";
+        // Only liquid transfer grows the cut-off during a run: a particle
+        // collecting liquid makes longer bridges possible.
+        if (steps_ > 0)
+          msg << " (at step " << steps_ << ", t = " << time_
+              << " s: liquid transfer moved enough liquid onto some particles that a bridge could now reach "
+              << max_rupture_h() * radius_ << " m; the box fitted at the start)";
         throw SceneError(msg.str());
       }
       ncell_[k] = std::max(1, static_cast<int>(std::floor(box_[k] / cutoff_)));
