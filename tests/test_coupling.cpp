@@ -344,6 +344,7 @@ TEST(Restart, ACheckpointedRunEndsExactlyLikeAnUninterruptedOne) {
   second.restart_path = ckpt;
   const RunResult resumed = run_scene(scene, second);
   ASSERT_FALSE(resumed.interrupted);
+  EXPECT_EQ(resumed.summary.find("resumed_from_build"), nullptr);  // the same build
   EXPECT_EQ(resumed.final_state.position, reference.final_state.position);
   EXPECT_EQ(resumed.final_state.velocity, reference.final_state.velocity);
   EXPECT_EQ(resumed.timeseries.time, reference.timeseries.time);
@@ -430,10 +431,21 @@ TEST(Restart, ACheckpointOfAnotherBuildIsRefusedUnlessAnyBuildIsAllowed) {
   any.restart_path = ckpt;
   EXPECT_THROW(run_scene(small_fluidized_scene(0.001), any), SolverError);
   any.restart_any_build = true;
-  const RunResult resumed = run_scene(small_fluidized_scene(0.001), any);
+  // Stopped again, by this build: the record of the other build goes on in
+  // its checkpoint, and the final result still names it.
+  const std::string ckpt2 = ckpt + ".2";
+  any.checkpoint_path = ckpt2;
+  any.stop_after_gas_steps = 2;
+  EXPECT_TRUE(run_scene(small_fluidized_scene(0.001), any).interrupted);
+  EXPECT_EQ(read_checkpoint_header(ckpt2).solver_build, solver_build());
+  RunOptions last;
+  last.restart_path = ckpt2;  // this build's checkpoint: no --restart-any-build needed
+  const RunResult resumed = run_scene(small_fluidized_scene(0.001), last);
   EXPECT_FALSE(resumed.interrupted);
   EXPECT_EQ(resumed.summary.text_or("solver_build", ""), solver_build());
+  EXPECT_NE(resumed.summary.text_or("resumed_from_build", "").find("0123456789ab"), std::string::npos);
   std::remove(ckpt.c_str());
+  std::remove(ckpt2.c_str());
 }
 
 // The clamped cells are reported per sample: none in a dilute bed, many in a

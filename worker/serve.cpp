@@ -449,10 +449,18 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
     check_time_step(scene);
     if (!opt.restart_path.empty()) {
       // The whole checkpoint, against this job's scene: one that cannot be
-      // used (another scene, another solver, unreadable) restarts the job
-      // from t = 0 rather than failing it.
+      // used (another scene, another solver version, unreadable) restarts
+      // the job from t = 0 rather than failing it. One of another build of
+      // this version is used: hours of a job are worth more than bitwise
+      // equality, and the result records the other build
+      // (/summary/resumed_from_build).
+      opt.restart_any_build = true;
       try {
-        read_restart_checkpoint(opt.restart_path, scene.to_toml());
+        const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene.to_toml(), /*any_build=*/true);
+        if (cp.solver_build != solver_build())
+          std::cerr << "wetbed-worker: resuming " << lease.job() << " from a checkpoint of build '"
+                    << (cp.solver_build.empty() ? "unrecorded" : cp.solver_build) << "' with build '" << solver_build()
+                    << "': the result will not be bitwise equal to an uninterrupted run\n";
       } catch (const std::exception& e) {
         std::cerr << "wetbed-worker: the checkpoint of " << lease.job() << " cannot be used (" << e.what()
                   << "); starting from t = 0\n";

@@ -207,6 +207,30 @@ void record_common(Summary& s, const Scene& sc, const DemEngine& e, double wall,
   s.set("scene_hash", scene_hash(sc.to_toml()), "", "SHA-256 of the canonical scene text plus the solver version");
 }
 
+void BuildProvenance::from_checkpoint(const Checkpoint& cp) {
+  resumed_from.clear();
+  if (cp.state.has("run/resumed_from_build")) {
+    std::vector<char> text;
+    cp.state.get("run/resumed_from_build", text);
+    resumed_from.assign(text.begin(), text.end());
+  }
+  if (cp.solver_build != solver_build()) {
+    const std::string other = cp.solver_build.empty() ? "unrecorded" : cp.solver_build;
+    resumed_from += (resumed_from.empty() ? "" : "; ") + other;
+  }
+}
+
+void BuildProvenance::save(StateBlobs& b) const {
+  b.put("run/resumed_from_build", std::vector<char>(resumed_from.begin(), resumed_from.end()));
+}
+
+void BuildProvenance::record(Summary& s) const {
+  if (!resumed_from.empty())
+    s.set("resumed_from_build", resumed_from, "",
+          "builds of checkpoints this run resumed from that were not its own: the result is not bitwise equal to "
+          "an uninterrupted run of either");
+}
+
 namespace {
 
 // Scenes match for a restart when they differ at most in t_end.
@@ -262,12 +286,14 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
   // history) and the time series so far, as in the coupled loop.
   const bool checkpoints = has_checkpoints(scene.preset);
   const std::string scene_toml = scene.to_toml();
+  BuildProvenance provenance;
   if (!opt.restart_path.empty()) {
     if (!checkpoints)
       throw SceneError(opt.restart_path + ": " + preset_name(scene.preset) + " scenes have no checkpoints to restart from");
     const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build);
     engine->load_state(cp.state);
     res.timeseries.load(cp.state);
+    provenance.from_checkpoint(cp);
   } else {
     res.timeseries.append(engine->time(), engine->diagnostics(), dp);
   }
@@ -275,6 +301,7 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
     if (!checkpoints || opt.checkpoint_path.empty()) return;
     StateBlobs b = engine->save_state();
     res.timeseries.save(b);
+    provenance.save(b);
     write_checkpoint(opt.checkpoint_path, scene_toml, b);
     if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, engine->time());
   };
@@ -319,6 +346,7 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
 
   res.final_state = engine->snapshot();
   record_common(res.summary, scene, *engine, wall, stop);
+  provenance.record(res.summary);
   const TimeSeries& ts = res.timeseries;
   const double n = static_cast<double>(engine->particle_count());
   record_end_state(res.summary, ts, n);

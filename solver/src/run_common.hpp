@@ -10,6 +10,17 @@
 namespace wetbed {
 
 void record_common(Summary& s, const Scene& sc, const DemEngine& e, double wall, const std::string& stop);
+
+// The builds a run resumed from when they were not its own (solver_build()):
+// kept in its checkpoints, so that a chain of resumes keeps the record, and
+// written to the summary (resumed_from_build), since such a result is not
+// bitwise equal to an uninterrupted run.
+struct BuildProvenance {
+  std::string resumed_from;  // "; "-separated builds, "" when every resume was on this build
+  void from_checkpoint(const Checkpoint& cp);
+  void save(StateBlobs& b) const;
+  void record(Summary& s) const;
+};
 void record_end_state(Summary& s, const TimeSeries& ts, double n);
 
 // Calls write() when a checkpoint is due: the run is about to stop

@@ -190,8 +190,10 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
         {sim.time(), analyse_agglomerates(sim.dem().particle_count(), sim.dem().bridge_list(), p.position, box_m)});
   };
 
+  BuildProvenance provenance;
   if (!opt.restart_path.empty()) {
     const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build);
+    provenance.from_checkpoint(cp);
     sim.load_state(cp.state);
     res.timeseries.load(cp.state);
     load_samples(cp.state, fd_samples, agglomerate_samples, snapshots);
@@ -203,6 +205,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
     if (opt.checkpoint_path.empty()) return;
     StateBlobs b = sim.save_state();
     res.timeseries.save(b);
+    provenance.save(b);
     save_samples(b, fd_samples, agglomerate_samples, snapshots);
     write_checkpoint(opt.checkpoint_path, scene_toml, b);
     if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, sim.time());
@@ -263,6 +266,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   res.final_state = sim.dem().snapshot();
   Summary& s = res.summary;
   record_common(s, scene, sim.dem(), wall, stop);
+  provenance.record(s);
   const TimeSeries& ts = res.timeseries;
   const double n = static_cast<double>(sim.dem().particle_count());
   record_end_state(s, ts, n);
