@@ -20,6 +20,7 @@ packages=(
   gnuplot-nox                               # wetbed plot
   python3-grpcio python3-protobuf           # the end-to-end test with a client that is not ours
   python3-h5py python3-numpy                # end-to-end tests compare result files
+  openssl                                   # TLS tests make a self-signed certificate (they fail without it when CI is set)
   slurmctld slurmd slurm-client munge       # the Slurm test's private one-node cluster (tests/e2e/slurm.sh)
 )
 

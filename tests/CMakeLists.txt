@@ -47,6 +47,21 @@ target_link_libraries(test_sweep PRIVATE wetbed_sweep)
 target_compile_definitions(test_sweep PRIVATE WETBED_EXAMPLES="${PROJECT_SOURCE_DIR}/examples")
 # Hard cases (physics.md section 6): quick enough for the default suite; `ctest -L hard` runs them alone.
 wetbed_test(test_hard_cases hard)
+# The DEM-only hard cases of section 6 live beside the DEM tests (label unit);
+# these entries put them under `ctest -L hard` too (the default suite then runs
+# them twice: as Suite.Test and as hard.Suite.Test). Each must report exactly
+# one passed test, so a filter that matches nothing (a renamed test) fails.
+add_test(NAME hard.TimeStep.StiffContactRunsWithTheSmallerStep COMMAND $<TARGET_FILE:test_binary_collision>
+         --gtest_filter=TimeStep.StiffContactRunsWithTheSmallerStep)
+add_test(NAME hard.TimeStep.RefusedAboveATenthOfTheCollisionTimeWithTheLimit COMMAND $<TARGET_FILE:test_binary_collision>
+         --gtest_filter=TimeStep.RefusedAboveATenthOfTheCollisionTimeWithTheLimit)
+add_test(NAME hard.LiquidTransfer.TotalLiquidConservedOverALongRun COMMAND $<TARGET_FILE:test_granular_gas>
+         --gtest_filter=LiquidTransfer.TotalLiquidConservedOverALongRun)
+set_tests_properties(hard.TimeStep.StiffContactRunsWithTheSmallerStep
+                     hard.TimeStep.RefusedAboveATenthOfTheCollisionTimeWithTheLimit
+                     hard.LiquidTransfer.TotalLiquidConservedOverALongRun
+                     PROPERTIES LABELS hard ENVIRONMENT OMP_NUM_THREADS=1
+                     PASS_REGULAR_EXPRESSION "\\[  PASSED  \\] 1 test\\.")
 wetbed_test(test_store)
 # The test also opens the database file directly (schema version, WAL, a second writer).
 find_package(SQLite3 REQUIRED)

@@ -1585,7 +1585,13 @@ TEST(Server, TlsWithACertificateAndKey) {
   const std::string cmd = "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost "
                           "-addext subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout " +
                           key.string() + " -out " + cert.string() + " > /dev/null 2>&1";
-  if (std::system(cmd.c_str()) != 0) GTEST_SKIP() << "no openssl command to make a test certificate";
+  if (std::system(cmd.c_str()) != 0) {
+    // Skipped on a developer's machine; in CI (CI set) a missing openssl is a
+    // broken setup (scripts/setup.sh installs it), not a reason to skip.
+    if (std::getenv("CI") != nullptr)
+      FAIL() << "openssl could not make a test certificate (CI is set; scripts/setup.sh installs openssl)";
+    GTEST_SKIP() << "no openssl command to make a test certificate";
+  }
   START_SERVER(server, dir.path() / "data",
                std::vector<std::string>{"--tls-cert", cert.string(), "--tls-key", key.string()});
   grpc::SslCredentialsOptions ssl;

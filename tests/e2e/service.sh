@@ -9,7 +9,11 @@
 # resubmission; a malformed sweep is refused with line and key; a checkpoint
 # on SIGTERM with checkpoint_every = 0; a result delivered after the server
 # was down when the job ended; --work-dir left in place; the client's --json
-# output of each command, and plot --x with a power of a key and its refusals.
+# output of each command, and plot --x with a power of a key and its refusals;
+# download's refusals: a job without a result (exit 4), a stored file that fails
+# its checksum (6, nothing written), a file already there with other content
+# (7, kept, unless --overwrite; identical content is left unchanged); TLS (fails
+# instead of skipping without openssl when CI is set).
 set -euo pipefail
 BIN=$(cd "$1" && pwd)
 WORK=$(mktemp -d /tmp/wetbed-e2e.XXXXXX)
@@ -278,6 +282,98 @@ jcheck "status --json of the cancelled job" "$WORK/cancelled.json" '
 assert d["state"] == "CANCELLED" and d["failure_reason"] and d["result"] is None, d
 assert [a["outcome"] for a in d["attempts"]] == ["CANCELLED"], d["attempts"]'
 
+# --- download's refusals: a job without a result (exit 4), a stored file that
+# no longer matches its checksum (6), a file already there with other content
+# (7 unless --overwrite). No worker runs here; $SWEEP's two jobs SUCCEEDED and
+# $WORK/dl holds their files as first downloaded.
+for case in "$CANC/jobs/0:CANCELLED" "$BLOW/jobs/0:FAILED"; do
+  job=${case%:*} state=${case#*:}
+  set +e
+  MSG=$("$CLIENT" download "$job" -o "$WORK/dl-none" 2>&1); RC=$?
+  set -e
+  [ "$RC" = 4 ] && echo "$MSG" | grep -q "$job is $state: no result to download" ||
+    fail "download of the $state job $job: exit $RC (expected 4) ($MSG)"
+done
+[ ! -e "$WORK/dl-none" ] || fail "a download without a result made its folder: $(ls -A "$WORK/dl-none")"
+
+# 6: one byte flipped in the middle of the server's copy of $SWEEP/jobs/1 (same
+# size, so only the checksum can tell). Nothing is written: neither the file
+# nor a temporary one, and a file already there is kept even with --overwrite.
+STORED=$DATA/results/${SWEEP#sweeps/}/1.h5
+[ -f "$STORED" ] || fail "no stored result at $STORED: $(ls -R "$DATA/results")"
+cp "$STORED" "$WORK/stored-1.h5"
+/usr/bin/python3 -c '
+import os, sys
+n = os.path.getsize(sys.argv[1])
+with open(sys.argv[1], "r+b") as f:
+    f.seek(n // 2)
+    b = f.read(1)
+    f.seek(n // 2)
+    f.write(bytes([b[0] ^ 0xFF]))' "$STORED"
+[ "$(stat -c %s "$STORED")" = "$(stat -c %s "$WORK/stored-1.h5")" ] || fail "the corruption changed the stored file's size"
+! cmp -s "$STORED" "$WORK/stored-1.h5" || fail "the stored file was not corrupted"
+set +e
+MSG=$("$CLIENT" download "$SWEEP/jobs/1" -o "$WORK/dl-bad" 2>&1); RC=$?
+set -e
+[ "$RC" = 6 ] && echo "$MSG" | grep -q "$SWEEP/jobs/1: the file does not match its checksum.*nothing written" ||
+  fail "download of a corrupted result: exit $RC (expected 6) ($MSG)"
+[ -d "$WORK/dl-bad" ] && [ -z "$(ls -A "$WORK/dl-bad")" ] ||
+  fail "a download that failed its checksum left files: $(ls -A "$WORK/dl-bad" 2>&1)"
+set +e
+"$CLIENT" --json download "$SWEEP/jobs/1" -o "$WORK/dl-bad" > "$WORK/dl-bad.json" 2> /dev/null; RC=$?
+set -e
+[ "$RC" = 6 ] || fail "download --json of a corrupted result: exit $RC (expected 6)"
+jcheck "download --json of a corrupted result" "$WORK/dl-bad.json" '
+[f] = d["files"]
+assert f["job"] == "sweeps/1/jobs/1" and f["status"] == "error" and f["exit_code"] == 6, f'
+[ -z "$(ls -A "$WORK/dl-bad")" ] || fail "download --json of a corrupted result left files: $(ls -A "$WORK/dl-bad")"
+printf 'an older file\n' > "$WORK/dl-bad/sweeps-1-jobs-1.h5"
+OLD_SHA=$(sha256sum < "$WORK/dl-bad/sweeps-1-jobs-1.h5")
+set +e
+MSG=$("$CLIENT" download "$SWEEP/jobs/1" -o "$WORK/dl-bad" --overwrite 2>&1); RC=$?
+set -e
+[ "$RC" = 6 ] || fail "download --overwrite of a corrupted result: exit $RC (expected 6) ($MSG)"
+[ "$(sha256sum < "$WORK/dl-bad/sweeps-1-jobs-1.h5")" = "$OLD_SHA" ] ||
+  fail "a download that failed its checksum replaced the file already there"
+[ "$(ls -A "$WORK/dl-bad")" = sweeps-1-jobs-1.h5 ] || fail "a failed download left files: $(ls -A "$WORK/dl-bad")"
+# Restored: later cases (and the restart) see the job's file as uploaded.
+cat "$WORK/stored-1.h5" > "$STORED"
+"$CLIENT" download "$SWEEP/jobs/1" -o "$WORK/dl-restored" > /dev/null || fail "download after restoring the stored file"
+cmp -s "$WORK/dl-restored/sweeps-1-jobs-1.h5" "$WORK/dl/sweeps-1-jobs-1.h5" || fail "the restored result differs"
+
+# 7: a file of the same name with other content is kept, and the command exits
+# 7, unless --overwrite; a sweep's other files are still written.
+D7=$WORK/dl-exists
+mkdir -p "$D7"
+printf 'not the result\n' > "$D7/sweeps-1-jobs-0.h5"
+OLD_SHA=$(sha256sum < "$D7/sweeps-1-jobs-0.h5")
+set +e
+MSG=$("$CLIENT" download "$SWEEP/jobs/0" -o "$D7" 2>&1); RC=$?
+set -e
+[ "$RC" = 7 ] && echo "$MSG" | grep -q "sweeps-1-jobs-0.h5 exists with other content; not replaced (use --overwrite" ||
+  fail "download over a different file: exit $RC (expected 7) ($MSG)"
+[ "$(sha256sum < "$D7/sweeps-1-jobs-0.h5")" = "$OLD_SHA" ] || fail "download replaced a different file without --overwrite"
+set +e
+MSG=$("$CLIENT" download "$SWEEP" -o "$D7" 2>&1); RC=$?
+set -e
+[ "$RC" = 7 ] || fail "download of the sweep over a different file: exit $RC (expected 7) ($MSG)"
+[ "$(sha256sum < "$D7/sweeps-1-jobs-0.h5")" = "$OLD_SHA" ] ||
+  fail "download of the sweep replaced a different file without --overwrite"
+cmp -s "$D7/sweeps-1-jobs-1.h5" "$WORK/dl/sweeps-1-jobs-1.h5" || fail "the sweep's other file was not written: $MSG"
+"$CLIENT" download "$SWEEP/jobs/0" -o "$D7" --overwrite > "$WORK/dl-over.log" ||
+  fail "download --overwrite: $(cat "$WORK/dl-over.log")"
+cmp -s "$D7/sweeps-1-jobs-0.h5" "$WORK/dl/sweeps-1-jobs-0.h5" || fail "download --overwrite did not write the result"
+jcheck "download --overwrite matches the recorded checksum" "$WORK/status.json" '
+sha = subprocess.check_output(["sha256sum", sys.argv[3]]).split()[0].decode()
+[job] = [j for j in d["jobs"] if j["name"] == "sweeps/1/jobs/0"]
+assert job["result"]["file_sha256"] == sha, (job["result"], sha)' "$D7/sweeps-1-jobs-0.h5"
+INODE=$(stat -c %i:%Y "$D7/sweeps-1-jobs-0.h5")
+MSG=$("$CLIENT" download "$SWEEP/jobs/0" -o "$D7") || fail "download of identical content: $MSG"
+[ "$MSG" = "$D7/sweeps-1-jobs-0.h5 unchanged" ] || fail "download of identical content: $MSG"
+[ "$(stat -c %i:%Y "$D7/sweeps-1-jobs-0.h5")" = "$INODE" ] || fail "download of identical content rewrote the file"
+[ "$(ls -A "$D7" | tr '\n' ' ')" = "sweeps-1-jobs-0.h5 sweeps-1-jobs-1.h5 " ] ||
+  fail "download left other files: $(ls -A "$D7")"
+
 # --- SIGTERM: the worker gives the job back and exits ----------------------
 TERM_SWEEP=$("$CLIENT" submit --request-id term-case "$WORK/slow.toml" | awk '{print $1}')
 start_worker W5 worker5.log
@@ -385,7 +481,12 @@ protoc -I "$SRC/proto" --python_out="$WORK/py" --grpc_out="$WORK/py" \
 /usr/bin/python3 "$SRC/tests/e2e/python_client.py" "$WORK/py" "$ADDR" "$WETBED_TOKEN" || fail "python client"
 
 # --- TLS: a server with a certificate; the client and a worker verify it ------
-if command -v openssl > /dev/null; then
+# Without openssl the case is skipped, except in CI (CI set), where
+# scripts/setup.sh has installed it and its absence is a broken setup.
+if ! command -v openssl > /dev/null; then
+  [ -z "${CI+set}" ] || fail "openssl is missing (CI is set; scripts/setup.sh installs it): the TLS case cannot run"
+  echo "e2e service: TLS case skipped (no openssl)"
+else
   openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost \
     -addext subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout "$WORK/tls.key" -out "$WORK/tls.crt" > /dev/null 2>&1
   TLS_ADDR=127.0.0.1:$((PORT + 1))
