@@ -10,12 +10,14 @@
 //   substeps  5, 10, 20 particle steps per gas step (dt_g = substeps dt_p);
 //   correction the 9.2 dp grid with H_dry and (wet scenes) H_wet = c_wet H_dry;
 //             the uncorrected 9.2 dp grid is the grid ladder's last row;
-//   sem_tol   0.04, 0.02, 0.01, 0.005.
+//   sem_tol   8, 4, 2 and 1.2 times the SEM of the whole reference run (wet
+//             rows stop no earlier than sem_min_time 0.5 s).
 // The reference is the finest setting of every ladder at once (2.04 dp cells,
 // t_c / 100, 5 sub-steps, no correction). It runs twice as long as the other
-// rows (2 t_end): its SEM is the yardstick of every error, and a reference
-// still short of a steady window would leave none; its cost is compared at
-// t_end (from its progress trace), the simulated time of the other rows. The error of a
+// rows (2 t_end), for the sem_tol rows; its statistics and cost in the table
+// are those of its first t_end (statistics from that prefix of its time
+// series, cost from its progress trace), the window of the other rows, so
+// that a bed that still drifts is compared over the same span. The error of a
 // setting is its steady mean slip / v_t minus the reference's, shown with both
 // runs' standard errors (batch means, autocorrelation accounted for) so that a
 // discretisation error can be told from noise: sigma = sqrt(SEM^2 + SEM_ref^2).
@@ -91,7 +93,14 @@ using Clock = std::chrono::steady_clock;
 constexpr double kCoarseOverDp = 9.2;
 const double kCellDivisors[] = {4.5, 3.0, 2.0, 1.5, 1.0};
 constexpr int kGridLevels = 5;
-const double kSemTols[] = {0.04, 0.02, 0.01, 0.005};
+// sem_tol rows: tolerances as multiples of the whole reference run's SEM
+// (fixed tolerances were all above the SEM of the first steady sample, so
+// every row cut at the same sample). 8, 4, 2: halvings; 1.2: near the SEM of
+// the whole run, which its end reaches.
+const double kSemTolFactors[] = {8.0, 4.0, 2.0, 1.2};
+// Wet rows wait this long before sem_tol may stop them (sem_min_time, as
+// docs/analysis.md advises for wet scenes: the agglomeration transient).
+constexpr double kWetSemMinTime = 0.5;
 constexpr double kRefFactor = 2.0;  // the reference runs to kRefFactor t_end
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
@@ -182,7 +191,13 @@ struct Row {
   int domain_limited = 0;
   double Z = 0.0;
   double error = 0.0, sigma = 0.0;
-  int within = 0;  // |error| <= the reference's SEM, both steady
+  // 1: |error| <= SEM_ref with the row's own SEM no larger than SEM_ref (it
+  // resolves differences that small); 0: |error| - 2 sigma > SEM_ref (outside
+  // beyond noise); -1: undecided (the row's noise is too large to tell),
+  // and for rows that are not steady.
+  int within = -1;
+  double sem_min_time = 0.0;  // sem_tol rows: the wait before a cut
+  double ref_full_mean = 0.0, ref_full_sem = 0.0;  // the reference row: its whole run's (2 t_end)
   double seconds_dem = 0.0;
 };
 
@@ -330,20 +345,68 @@ Row row_from(const SceneCase& sc, const Setting& st, const Scene& scene, const O
   return r;
 }
 
+// The reference row's statistics over [0, t_end], the window every other
+// row has (a bed that still drifts would otherwise be compared over another
+// span); its whole run's (to 2 t_end) are kept for the sem_tol rows. Not
+// steady by t_end: the mean of the second half, no SEM, as a job reports it.
+void use_window_to(Row& r, const TimeSeries& ts, double t_end) {
+  r.ref_full_mean = r.mean;
+  r.ref_full_sem = r.sem;
+  std::vector<double> t, x;
+  for (size_t i = 0; i < ts.size() && ts.time[i] <= t_end * (1.0 + 1e-9); ++i) {
+    t.push_back(ts.time[i]);
+    x.push_back(ts.slip_over_vt[i]);
+  }
+  const SteadyStats st = t.size() >= 2 ? analyse_steady_state(t, x) : SteadyStats{};
+  r.steady = st.steady ? 1 : 0;
+  if (st.steady) {
+    r.mean = st.mean;
+    r.sem = st.sem;
+    r.std = st.std;
+    r.steady_start = st.start_time;
+    return;
+  }
+  double sum = 0.0;
+  int64_t n = 0;
+  for (size_t i = 0; i < t.size(); ++i)
+    if (t[i] >= 0.5 * t_end) {
+      sum += x[i];
+      ++n;
+    }
+  r.mean = n > 0 ? sum / static_cast<double>(n) : 0.0;
+  r.sem = 0.0;
+  r.std = 0.0;
+  r.steady_start = 0.5 * t_end;
+}
+
 // A row's error against its scene's reference, with both standard errors.
 void set_error(Row& r, const Row& ref) {
   r.error = r.mean - ref.mean;
-  r.sigma = std::sqrt(r.sem * r.sem + ref.sem * ref.sem);
   r.speedup = ref.cost / r.cost;
-  r.within = r.steady && ref.steady && std::abs(r.error) <= ref.sem ? 1 : 0;
+  if (r.axis == "reference") {  // the zero of the errors
+    r.sigma = 0.0;
+    r.within = 1;
+    return;
+  }
+  // An unsteady row has no SEM: no sigma (NaN, an empty CSV field) and no verdict.
+  r.sigma = r.steady && ref.steady ? std::sqrt(r.sem * r.sem + ref.sem * ref.sem) : NAN;
+  if (!r.steady || !ref.steady) r.within = -1;
+  else if (std::abs(r.error) <= ref.sem && r.sem <= ref.sem) r.within = 1;
+  else if (std::abs(r.error) - 2.0 * r.sigma > ref.sem) r.within = 0;
+  else r.within = -1;
 }
 
-// The sem_tol rows from the reference run (see the file comment).
-std::vector<Row> sem_tol_rows(const Row& ref, const Outcome& o) {
+// The sem_tol rows from the reference run (see the file comment): the
+// tolerances are multiples of the whole reference run's SEM (ref.ref_full_sem),
+// and a wet row may stop only from min_time on (sem_min_time).
+std::vector<Row> sem_tol_rows(const Row& ref, const Outcome& o, double min_time) {
   const TimeSeries& ts = o.result.timeseries;
+  const size_t levels = std::size(kSemTolFactors);
   std::vector<Row> rows;
-  std::vector<std::optional<size_t>> stop(std::size(kSemTols));
-  std::vector<SteadyStats> at(std::size(kSemTols));
+  std::vector<std::optional<size_t>> stop(levels);
+  std::vector<SteadyStats> at(levels);
+  std::vector<double> tol(levels);
+  for (size_t k = 0; k < levels; ++k) tol[k] = kSemTolFactors[k] * ref.ref_full_sem;
   std::vector<double> t, x;
   for (size_t i = 0; i < ts.size(); ++i) {
     t.push_back(ts.time[i]);
@@ -351,20 +414,21 @@ std::vector<Row> sem_tol_rows(const Row& ref, const Outcome& o) {
     bool open = false;
     for (const auto& s : stop) open |= !s.has_value();
     if (!open) break;
-    if (i + 1 < 2) continue;
+    if (i + 1 < 2 || ts.time[i] < min_time) continue;
     const SteadyStats st = analyse_steady_state(t, x);
     if (!st.steady) continue;
-    for (size_t k = 0; k < std::size(kSemTols); ++k)
-      if (!stop[k] && st.sem < kSemTols[k]) {
+    for (size_t k = 0; k < levels; ++k)
+      if (!stop[k] && st.sem < tol[k]) {
         stop[k] = i;
         at[k] = st;
       }
   }
-  for (size_t k = 0; k < std::size(kSemTols); ++k) {
+  for (size_t k = 0; k < levels; ++k) {
     Row r = ref;
     r.axis = "sem_tol";
-    r.sem_tol = kSemTols[k];
-    r.name = "sem_tol " + fmt("%g", kSemTols[k]);
+    r.sem_tol = tol[k];
+    r.sem_min_time = min_time;
+    r.name = "sem_tol " + fmt("%.3g", tol[k]) + " (" + fmt("%g", kSemTolFactors[k]) + " SEM_ref)";
     if (stop[k]) {
       const size_t i = *stop[k];
       r.reached = 1;
@@ -378,9 +442,17 @@ std::vector<Row> sem_tol_rows(const Row& ref, const Outcome& o) {
       r.std = at[k].std;
       r.steady = 1;
       r.steady_start = at[k].start_time;
+      // Z over the cut's own steady window (2 bridges / particles per sample).
+      double z = 0.0;
+      for (size_t j = at[k].start_index; j <= i; ++j) z += 2.0 * static_cast<double>(ts.bridges[j]);
+      r.Z = z / (static_cast<double>(i - at[k].start_index + 1) * static_cast<double>(std::max<int64_t>(1, ref.particles)));
     } else {
-      r.reached = 0;  // runs to its end: the reference run itself
+      // Never met: such a run goes on to its end, the whole reference run.
+      r.reached = 0;
+      r.t_simulated = ref.t_simulated;
       r.cost = cost_of(ref.wall, ref.cpu);
+      r.mean = ref.ref_full_mean;
+      r.sem = ref.ref_full_sem;
     }
     rows.push_back(r);
   }
@@ -587,17 +659,19 @@ void write_csv(const std::string& path, const std::vector<Row>& rows) {
   std::ofstream f(path);
   f << "scene,axis,setting,cell_over_dp,Nx,Ny,Nz,dt_p_over_tc,substeps,drag_correction,c_wet,sem_tol,reached,"
        "t_simulated_s,wall_s,cpu_s,cost_s,speedup,particles,particle_steps,slip_over_vt_mean,slip_over_vt_sem,slip_over_vt_std,"
-       "steady,steady_start_s,domain_limited,Z_mean,error,error_sigma,within_ref_sem\n";
+       "steady,steady_start_s,domain_limited,Z_mean,error,error_sigma,within_ref_sem,sem_min_time_s\n";
   char b[1024];
   for (const Row& r : rows) {
+    // error_sigma is empty for a row without a SEM (not steady).
+    const std::string sigma = std::isnan(r.sigma) ? std::string() : fmt("%.6g", r.sigma);
     std::snprintf(b, sizeof b,
-                  "%s,%s,%s,%.6g,%lld,%lld,%lld,%.6g,%d,%s,%.6g,%g,%d,%.6g,%.6g,%.6g,%.6g,%.6g,%lld,%lld,%.8g,%.6g,%.6g,%d,"
-                  "%.6g,%d,%.6g,%.6g,%.6g,%d\n",
+                  "%s,%s,%s,%.6g,%lld,%lld,%lld,%.6g,%d,%s,%.6g,%.6g,%d,%.6g,%.6g,%.6g,%.6g,%.6g,%lld,%lld,%.8g,%.6g,%.6g,%d,"
+                  "%.6g,%d,%.6g,%.6g,%s,%d,%g\n",
                   r.scene.c_str(), r.axis.c_str(), r.name.c_str(), r.cell_over_dp, static_cast<long long>(r.n[0]),
                   static_cast<long long>(r.n[1]), static_cast<long long>(r.n[2]), r.dt_p_over_tc, r.substeps,
                   r.correction.c_str(), r.c_wet, r.sem_tol, r.reached, r.t_simulated, r.wall, r.cpu, r.cost, r.speedup,
                   static_cast<long long>(r.particles), static_cast<long long>(r.particle_steps), r.mean, r.sem, r.std,
-                  r.steady, r.steady_start, r.domain_limited, r.Z, r.error, r.sigma, r.within);
+                  r.steady, r.steady_start, r.domain_limited, r.Z, r.error, sigma.c_str(), r.within, r.sem_min_time);
     f << b;
   }
   if (!f) throw SolverError("cannot write " + path);
@@ -623,7 +697,8 @@ void write_plot(const std::string& path, const std::vector<Row>& rows, const std
         g << "$" << name << " << EOD\n";
         for (const Row& r : rows)
           if (r.scene == scene && (cuts ? r.axis == "sem_tol" && r.reached : r.axis != "sem_tol")) {
-            g << r.cost << " " << r.error << " " << r.sigma << " \"" << r.name << "\"\n";
+            // No bar for a row without a SEM (an unsteady row's sigma is not defined).
+            g << r.cost << " " << r.error << " " << (std::isnan(r.sigma) ? 0.0 : r.sigma) << " \"" << r.name << "\"\n";
             ++n;
           }
         g << "EOD\n";
@@ -683,7 +758,7 @@ int bench_accuracy(const std::vector<std::string>& args) {
     else if (a == "--box") o.box = next();
     else if (a == "--t-end") o.t_end = arg_double(a, next());
     else if (a == "--c-wet") o.c_wet = arg_double(a, next());
-    else if (a == "--jobs") o.jobs = static_cast<int>(arg_double(a, next()));
+    else if (a == "--jobs") o.jobs = static_cast<int>(arg_int(a, next(), 1, 64));
     else if (a == "--memory-probe") o.memory_probe = next();
     else return false;
     return true;
@@ -731,8 +806,8 @@ int bench_accuracy(const std::vector<std::string>& args) {
     // the references twice that: about 100 minutes of CPU (the wet DEM
     // costs ~4 x the dry per particle-step in agglomerates: the wet ladder is
     // most of it), 65 minutes of wall time with --jobs 2 on two shared cores.
-    // Rows that are still not steady say so (3 of 9 dry and 2 of 10 wet in
-    // the committed report).
+    // Rows that are still not steady say so (the committed report,
+    // docs/speed-vs-error.md, counts them).
     cases.push_back({"dry", make_scene(Preset::Fluidized, v), o.t_end.value_or(o.quick ? 0.002 : 1.0)});
     v["Bo"] = c.Bo;
     v["Lambda"] = c.Lambda;
@@ -858,6 +933,7 @@ int bench_accuracy(const std::vector<std::string>& args) {
       if (st.axis == "reference") {
         const auto [w, cpu] = cost_at(out->trace, sc.t_end);
         r.cost = cost_of(w, cpu);
+        use_window_to(r, out->result.timeseries, sc.t_end);
       }
       raw[t.order] = r;
       t.outcome = std::move(out);
@@ -890,7 +966,8 @@ int bench_accuracy(const std::vector<std::string>& args) {
     for (const Task& t : tasks)
       if (t.scene == k) rows.push_back(finished_row(t));
     const Row& ref_row = raw[ref->order];
-    for (Row r : sem_tol_rows(ref_row, *ref->outcome)) {
+    const double min_time = cases[k].label == "wet" ? std::min(kWetSemMinTime, cases[k].t_end) : 0.0;
+    for (Row r : sem_tol_rows(ref_row, *ref->outcome, min_time)) {
       set_error(r, ref_row);
       std::fprintf(stderr, "    -> %s %s (from the reference's time series): %s, wall %.1f s, CPU %.1f s, slip/v_t %s\n",
                    cases[k].label.c_str(), r.name.c_str(), r.reached ? "reached" : "not reached by t_end", r.wall,
@@ -1013,7 +1090,9 @@ int bench_accuracy(const std::vector<std::string>& args) {
      << "- Cost of a run: its " << cost_name()
      << (g_cost_is_cpu ? (o.jobs == 1 ? std::string(" (one thread: the process's CPU seconds")
                                         : std::string(" (one thread: the CPU seconds of the run's own thread")) +
-                         ", what the wall time is on an idle core; robust to the machine being shared). Wall time is "
+                         ", what the wall time is on an idle core; it leaves out time the run waited for the core, "
+                         "but not a core that runs slower: the project's two vCPUs have differed in speed by up to "
+                         "1.6x for minutes, docs/performance.md, so costs carry noise of that order). Wall time is "
                          "shown too."
                        : " (several threads: CPU seconds would add the threads up).")
      << "\n"
@@ -1038,13 +1117,16 @@ int bench_accuracy(const std::vector<std::string>& args) {
      << fmt("%.3g", rows.front().cell_over_dp) << " dp (" << rows.front().n[0] << " x " << rows.front().n[1] << " x "
      << rows.front().n[2] << "), dt_p = t_c/100 (t_c = " << fmt("%.3g", collision_time(s0.material()))
      << " s, the dry binary collision time), 5 particle steps per gas step, microscopic drag (Beetstra). "
-        "It runs " << fmt("%g", kRefFactor) << " x as long as the other rows: its mean and SEM (the yardstick of "
-        "every error) are from its whole run, its cost columns are to t_end, comparable with the other rows (its "
-        "whole run is the sem_tol rows' last). "
+        "It runs " << fmt("%g", kRefFactor) << " x as long as the other rows, for the sem_tol rows; its mean, SEM "
+        "(SEM_ref, the yardstick of every error) and cost columns are those of its first t_end, the window every "
+        "other row has (a bed that still drifts would otherwise be compared over another span); its whole run's "
+        "mean and SEM are given below the table. "
         "Every other row changes one setting of the reference. **Error** = steady mean slip / v_t minus the "
         "reference's; **sigma** = sqrt(SEM^2 + SEM_ref^2), the standard error of that difference if the runs are "
         "independent: an error within about 2 sigma is not distinguishable from noise at this run length. "
-        "*within ref SEM*: |error| <= the reference's SEM (both steady).\n\n";
+        "*within ref SEM*: **yes** when |error| <= SEM_ref and the row's own SEM is no larger than SEM_ref (it "
+        "resolves differences that small); **no** when |error| - 2 sigma > SEM_ref (outside it beyond noise); "
+        "**undecided** otherwise (the row's noise is too large to tell) and for rows that are not steady.\n\n";
 
   for (const auto& sc : cases) {
     const Row* ref = nullptr;
@@ -1069,16 +1151,17 @@ int bench_accuracy(const std::vector<std::string>& args) {
          << (r.axis == "reference" ? "0"
              : r.steady            ? fmt("%+.4f", r.error) + " ± " + fmt("%.4f", r.sigma)
                                    : fmt("%+.4f", r.error) + " (no SEM)")
-         << " | " << (r.axis == "reference" ? "" : !r.steady || r.sigma <= 0.0 ? "n/a" : fmt("%.1f", r.error / r.sigma))
+         << " | " << (r.axis == "reference" ? "" : !r.steady || !(r.sigma > 0.0) ? "n/a" : fmt("%.1f", r.error / r.sigma))
          << " | "
-         << (r.axis == "reference" ? "" : r.within ? "yes" : "no") << " |\n";
+         << (r.axis == "reference" ? "" : r.within == 1 ? "yes" : r.within == 0 ? "no" : "undecided") << " |\n";
     }
     md << "\n";
     if (ref) {
       const Outcome& o_ref = refs.at(sc.label);
       md << "Whole reference run (" << fmt("%g", ref->t_simulated) << " s simulated): " << fmt("%.1f", o_ref.cpu)
-         << " s CPU, " << fmt("%.1f", o_ref.wall) << " s wall; steady from " << fmt("%.3g", ref->steady_start)
-         << " s.\n\n";
+         << " s CPU, " << fmt("%.1f", o_ref.wall) << " s wall; slip / v_t " << pm(ref->ref_full_mean, ref->ref_full_sem)
+         << " over its whole run (the table's reference row: its first " << fmt("%g", sc.t_end) << " s, steady from "
+         << fmt("%.3g", ref->steady_start) << " s).\n\n";
     }
     if (ref && !ref->steady)
       md << "**The reference run did not reach a steady state** (no steady window with a trustworthy SEM by its end): "
@@ -1095,8 +1178,13 @@ int bench_accuracy(const std::vector<std::string>& args) {
   }
   md << "sem_tol rows are the reference run cut where a run with that `sem_tol` would have stopped (the solver checks "
         "at every sample; runs are deterministic, so the cut is exact), with the cost at that simulated time. "
+        "Their tolerances are multiples of the whole reference run's SEM (8, 4, 2: halvings; 1.2: about what its "
+        "end reaches), so that they cut at different times; wet rows may stop only from sem_min_time = "
+     << fmt("%g", std::min(kWetSemMinTime, cases.back().t_end))
+     << " s on (docs/analysis.md: sem_tol alone can stop a wet run inside its agglomeration transient). "
         "Their errors are not independent of the reference (the same run), so sigma overstates the noise of the "
-        "difference; they show what each halving of the tolerance costs.\n\n"
+        "difference; they show what each halving of the tolerance costs. A tolerance never met runs to the "
+        "reference's end (the whole run's mean and cost).\n\n"
      << "The coarse-grid rows use the 9.2 dp grid of the grid ladder; its uncorrected row is the grid ladder's last. "
      << "c_wet = " << fmt("%.3f", c_wet.value) << ": " << c_wet.note << ".\n\n"
      << "![cost against error](speed-vs-error.png)\n\n";
@@ -1106,12 +1194,12 @@ int bench_accuracy(const std::vector<std::string>& args) {
      << "### Cheaper settings within the reference's standard error\n\n";
   bool any = false;
   for (const auto& sc : cases) {
-    std::vector<std::string> ok, bad;
+    std::vector<std::string> ok, bad, open;
     for (const Row& r : rows) {
       if (r.scene != sc.label || r.axis == "reference" || (r.axis == "sem_tol" && !r.reached)) continue;
       const std::string item = r.name + " (" + wetbed_bench::relative_cost(r.speedup) + ", error " + fmt("%+.4f", r.error) +
                                (r.steady ? "" : ", not steady") + ")";
-      (r.within ? ok : bad).push_back(item);
+      (r.within == 1 ? ok : r.within == 0 ? bad : open).push_back(item);
     }
     const Row* ref = nullptr;
     for (const Row& r : rows)
@@ -1122,12 +1210,15 @@ int bench_accuracy(const std::vector<std::string>& args) {
     md << ".\n  Outside it: ";
     if (bad.empty()) md << "none";
     for (size_t k = 0; k < bad.size(); ++k) md << (k ? "; " : "") << bad[k];
+    md << ".\n  Undecided (noise too large, or not steady): ";
+    if (open.empty()) md << "none";
+    for (size_t k = 0; k < open.size(); ++k) md << (k ? "; " : "") << open[k];
     md << ".\n";
     any = true;
   }
   if (!any) md << "(no rows)\n";
-  md << "\nA row outside the reference's SEM but within about 2 sigma of it is still consistent with noise; a "
-        "shorter SEM needs longer runs (see the sem_tol rows for what that costs).\n\n";
+  md << "\nAn undecided row needs a longer run to be told apart from the reference; a smaller SEM costs "
+        "longer runs (see the sem_tol rows for what that costs).\n\n";
 
   md << "### Cost per particle-step: dry, wet CLBV, wet LT\n\n"
      << "DEM alone (the kernel each scene compiles: no bridge work when dry, no liquid bookkeeping without LT), "

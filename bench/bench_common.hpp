@@ -3,6 +3,7 @@
 // parsing (bench/main.cpp dispatches; each mode may live in its own file).
 #include <omp.h>
 
+#include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <iostream>
@@ -38,6 +39,27 @@ inline double arg_double(const std::string& flag, const std::string& v) {
   }
 }
 
+inline std::string fmt_g(double x) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g", x);
+  return b;
+}
+
+// A whole number in [lo, hi] ("2000", also "2e3"); anything else (2.5, nan,
+// out of range) is refused naming the flag, the value and the range.
+inline int64_t arg_int(const std::string& flag, const std::string& v, int64_t lo, int64_t hi) {
+  double d = 0.0;
+  try {
+    d = arg_double(flag, v);
+  } catch (const wetbed::SceneError&) {
+    d = NAN;
+  }
+  if (!(d == std::trunc(d)) || d < static_cast<double>(lo) || d > static_cast<double>(hi))
+    throw wetbed::SceneError(flag + " expects a whole number in " + std::to_string(lo) + ".." + std::to_string(hi) +
+                             ", got '" + v + "'");
+  return static_cast<int64_t>(d);
+}
+
 // Options every benchmark takes; `extra` handles a benchmark's own flags
 // (it gets the flag and a function returning its value) and returns false
 // for a flag it does not know. Returns false when --help was printed.
@@ -58,10 +80,10 @@ bool parse_args(const std::vector<std::string>& args, CommonArgs& c, Extra&& ext
     if (a == "--phi") c.phi = arg_double(a, next());
     else if (a == "--Bo") c.Bo = arg_double(a, next());
     else if (a == "--Lambda") c.Lambda = arg_double(a, next());
-    else if (a == "--steps") c.steps = static_cast<int64_t>(arg_double(a, next()));
-    else if (a == "--warmup") c.warmup = static_cast<int64_t>(arg_double(a, next()));
-    else if (a == "--threads") c.threads = static_cast<int>(arg_double(a, next()));
-    else if (a == "--seed") c.seed = static_cast<int64_t>(arg_double(a, next()));
+    else if (a == "--steps") c.steps = arg_int(a, next(), 1, int64_t{1} << 40);
+    else if (a == "--warmup") c.warmup = arg_int(a, next(), 0, int64_t{1} << 40);
+    else if (a == "--threads") c.threads = static_cast<int>(arg_int(a, next(), 0, 1024));  // 0: all cores
+    else if (a == "--seed") c.seed = arg_int(a, next(), 0, int64_t{1} << 53);
     else if (a == "--help" || a == "-h") {
       std::cout << usage();
       return false;

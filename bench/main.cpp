@@ -134,6 +134,9 @@ int bench_dem(const std::vector<std::string>& args) {
   const wetbed::Scene scene = wetbed::make_scene(wetbed::Preset::HomogeneousCooling, v);
   wetbed::check_time_step(scene);
   auto engine = wetbed::make_dem_engine(scene.dem_settings(), wetbed::initial_state(scene));
+  // Per-particle figures of no particles would print as nan (not JSON).
+  if (engine->particle_count() == 0)
+    throw wetbed::SceneError("--phi " + wetbed_bench::fmt_g(phi) + " gives no particle in the box: nothing to time");
   engine->step(warmup);
   const int64_t rebuilds0 = engine->neighbor_rebuilds();
   const auto t0 = std::chrono::steady_clock::now();
@@ -212,6 +215,8 @@ int bench_fluidized(const std::vector<std::string>& args) {
                                                                              scene.real("g"), gp),
                              0.0};
   wetbed::CfdDem sim(cs, wetbed::initial_state(scene));
+  if (sim.dem().particle_count() == 0)
+    throw wetbed::SceneError("the scene has no particle: nothing to time");
   if (!from.empty()) sim.load_state(checkpoint.state);
   const int sub = sim.substeps();
   if (steps % sub != 0 || warmup % sub != 0)

@@ -119,10 +119,16 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
   for (const CsvRow& r : rows) {
     ++per_axis[r.at("scene")][r.at("axis")];
     EXPECT_TRUE(keys.insert(r.at("scene") + "/" + r.at("setting")).second) << "duplicate " << r.at("setting");
-    for (const auto& h : header)
+    for (const auto& h : header) {
+      // error_sigma is empty exactly when the row has no SEM (not steady).
+      if (h == "error_sigma" && r.at("steady") == "0" && r.at("axis") != "reference") {
+        EXPECT_EQ(r.at(h), "") << r.at("setting");
+        continue;
+      }
       if (!kText.count(h)) {
         EXPECT_TRUE(std::isfinite(num(r, h))) << r.at("setting") << ": " << h;
       }
+    }
     if (r.at("axis") == "reference") ref[r.at("scene")] = &r;
   }
   for (const std::string scene : {"dry", "wet"}) {
@@ -154,10 +160,22 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
       // Costs compare at the rows' t_end: the reference's whole run costs more.
       EXPECT_GT(num(R, "cpu_s"), num(R, "cost_s"));
     }
-    // Error and its sigma are relative to the reference of the same scene.
+    // Error and its sigma are relative to the reference of the same scene
+    // (the reference's own sigma is 0; a row without a SEM has none).
     EXPECT_NEAR(num(r, "error"), num(r, "slip_over_vt_mean") - num(R, "slip_over_vt_mean"), 2e-5) << r.at("setting");
-    EXPECT_NEAR(num(r, "error_sigma"),
-                std::hypot(num(r, "slip_over_vt_sem"), num(R, "slip_over_vt_sem")), 2e-5) << r.at("setting");
+    if (axis == "reference")
+      EXPECT_EQ(num(r, "error_sigma"), 0.0);
+    else if (r.at("steady") == "1" && R.at("steady") == "1")
+      EXPECT_NEAR(num(r, "error_sigma"), std::hypot(num(r, "slip_over_vt_sem"), num(R, "slip_over_vt_sem")), 2e-5)
+          << r.at("setting");
+    // The verdict: 1 within, 0 outside beyond noise, -1 undecided.
+    const double within = num(r, "within_ref_sem");
+    EXPECT_TRUE(within == 1.0 || within == 0.0 || within == -1.0) << within;
+    if (axis != "reference" && within == 1.0) {
+      EXPECT_LE(std::abs(num(r, "error")), num(R, "slip_over_vt_sem") * (1 + 1e-5)) << r.at("setting");
+      EXPECT_LE(num(r, "slip_over_vt_sem"), num(R, "slip_over_vt_sem") * (1 + 1e-5)) << r.at("setting");
+    }
+    if (axis != "reference" && r.at("steady") == "0") EXPECT_EQ(within, -1.0) << r.at("setting");
     EXPECT_GT(num(r, "wall_s"), 0.0) << r.at("setting");
     EXPECT_GT(num(r, "particle_steps"), 0.0) << r.at("setting");
     EXPECT_EQ(num(r, "particles"), num(R, "particles"));
@@ -185,14 +203,17 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
           << r.at("drag_correction");
     } else if (axis == "sem_tol") {
       EXPECT_TRUE(same_grid && same_dt && same_sub && same_drag) << r.at("setting");
-      // A tolerance not met runs to t_end: it is the reference run itself.
+      // A tolerance not met runs to its end: it is the whole reference run.
       if (num(r, "reached") == 0.0) {
-        EXPECT_EQ(num(r, "slip_over_vt_mean"), num(R, "slip_over_vt_mean"));
         EXPECT_EQ(num(r, "wall_s"), num(R, "wall_s"));
+        EXPECT_EQ(num(r, "t_simulated_s"), num(R, "t_simulated_s"));
       } else {
         EXPECT_LT(num(r, "slip_over_vt_sem"), num(r, "sem_tol"));
         EXPECT_LE(num(r, "t_simulated_s"), num(R, "t_simulated_s"));
+        EXPECT_GE(num(r, "t_simulated_s"), num(r, "sem_min_time_s") - 1e-12);
       }
+      // Wet cuts wait for sem_min_time (here min(0.5 s, t_end)); dry ones do not.
+      EXPECT_EQ(num(r, "sem_min_time_s") > 0.0, r.at("scene") == "wet") << r.at("setting");
     }
   }
   // The grid ladder of the 18.4 dp box: 6, 4, 3, 2 cells across (3.07 .. 9.2 dp).
@@ -280,7 +301,9 @@ TEST(BenchAccuracy, RefusesBadJobs) {
   const fs::path out = temp_dir("badjobs");
   const fs::path log = out.parent_path() / "badjobs.log";
   EXPECT_EQ(run(std::string(WETBED_BENCH) + " accuracy --quick --jobs 0 --out '" + out.string() + "'", log), 2);
-  EXPECT_NE(slurp(log).find("--jobs 0: expected 1 to 64"), std::string::npos) << slurp(log);
+  EXPECT_NE(slurp(log).find("--jobs expects a whole number in 1..64, got '0'"), std::string::npos) << slurp(log);
+  EXPECT_EQ(run(std::string(WETBED_BENCH) + " accuracy --quick --jobs 2.9 --out '" + out.string() + "'", log), 2);
+  EXPECT_NE(slurp(log).find("got '2.9'"), std::string::npos) << slurp(log);
   EXPECT_EQ(run(std::string(WETBED_BENCH) + " accuracy --quick --jobs 2 --threads 2 --out '" + out.string() + "'", log),
             2);
   EXPECT_NE(slurp(log).find("needs --threads 1"), std::string::npos) << slurp(log);

@@ -152,6 +152,22 @@ void expect_two_thread_shares(const std::string& out) {
 
 }  // namespace
 
+// Counts that are not whole numbers in range, and scenes without particles
+// (whose per-particle figures would print as nan, not JSON), are refused
+// with exit 2 naming the flag and the value.
+TEST(BenchCli, BadCountsAndEmptyScenesAreRefused) {
+  const std::string bench = std::string(WETBED_BENCH);
+  for (const char* bad : {"--steps nan", "--steps 2.5", "--steps 0", "--steps -3", "--threads -1", "--threads 0.5",
+                          "--warmup -1"}) {
+    EXPECT_EQ(run(bench + " dem " + bad), 2) << bad;
+    const std::string msg = run_capture(bench + " dem " + bad);
+    const std::string flag = std::string(bad).substr(0, std::string(bad).find(' '));
+    EXPECT_NE(msg.find(flag + " expects a whole number"), std::string::npos) << msg;
+  }
+  EXPECT_EQ(run(bench + " dem --phi 1e-9 --steps 5"), 2);
+  EXPECT_NE(run_capture(bench + " dem --phi 1e-9 --steps 5").find("no particle"), std::string::npos);
+}
+
 TEST(BenchCli, DemPrintsOneJsonLine) {
   const std::string out = run_capture(std::string(WETBED_BENCH) + " dem --phi 0.05 --steps 20 --warmup 5 --threads 2");
   for (const char* k : {"\"particles\": 64150", "\"steps\": 20", "\"wall_s\"", "\"particle_steps_per_s\"",
