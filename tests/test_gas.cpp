@@ -203,9 +203,8 @@ GasExchange moving_bump(const GasGrid& g, double t, double amplitude) {
   return ex;
 }
 
-}  // namespace
-
-TEST(GasContinuity, HeldToThePressureToleranceEveryStep) {
+// The two continuity tests' gas: an 8 x 12 x 6 grid, tight tolerance.
+GasSettings continuity_settings() {
   GasSettings s;
   s.grid.n[0] = 8;
   s.grid.n[1] = 12;
@@ -214,6 +213,13 @@ TEST(GasContinuity, HeldToThePressureToleranceEveryStep) {
   s.dt = 1e-5;
   s.pressure_tol = 1e-9;
   s.mean_pressure_gradient = s.gravity * 2.0;
+  return s;
+}
+
+}  // namespace
+
+TEST(GasContinuity, HeldToThePressureToleranceEveryStep) {
+  const GasSettings s = continuity_settings();
   GasSolver gas(s, moving_bump(s.grid, 0.0, 0.1).phi, Vec3{0.0, 0.1, 0.0});
   for (int n = 1; n <= 40; ++n) {
     const GasStepReport r = gas.step(moving_bump(s.grid, n * s.dt, 0.1));
@@ -237,14 +243,7 @@ TEST(GasContinuity, HeldToThePressureToleranceEveryStep) {
 // A_f = rho eps_f / dt, so the projection is u = u* - (dt / rho) grad p' and
 // u* follows from u and p'.
 TEST(GasContinuity, RecomputedDefectMeetsThePressureTolerance) {
-  GasSettings s;
-  s.grid.n[0] = 8;
-  s.grid.n[1] = 12;
-  s.grid.n[2] = 6;
-  s.grid.h = 1e-3 / 8;
-  s.dt = 1e-5;
-  s.pressure_tol = 1e-9;
-  s.mean_pressure_gradient = s.gravity * 2.0;
+  const GasSettings s = continuity_settings();
   const GasGrid& g = s.grid;
   const int64_t n = g.cells();
   GasSolver gas(s, moving_bump(g, 0.0, 0.1).phi, Vec3{0.0, 0.1, 0.0});
