@@ -197,7 +197,8 @@ struct Row {
   // and for rows that are not steady.
   int within = -1;
   double sem_min_time = 0.0;  // sem_tol rows: the wait before a cut
-  double ref_full_mean = 0.0, ref_full_sem = 0.0;  // the reference row: its whole run's (2 t_end)
+  double ref_full_mean = 0.0, ref_full_sem = 0.0, ref_full_Z = 0.0;  // the reference row: its whole run's (2 t_end)
+  int ref_full_steady = 0;
   double seconds_dem = 0.0;
 };
 
@@ -349,9 +350,19 @@ Row row_from(const SceneCase& sc, const Setting& st, const Scene& scene, const O
 // row has (a bed that still drifts would otherwise be compared over another
 // span); its whole run's (to 2 t_end) are kept for the sem_tol rows. Not
 // steady by t_end: the mean of the second half, no SEM, as a job reports it.
+// Z = 2 bridges / particles, averaged over samples [first, last].
+double mean_Z(const TimeSeries& ts, size_t first, size_t last, int64_t particles) {
+  if (last < first || last >= ts.size()) return 0.0;
+  double z = 0.0;
+  for (size_t j = first; j <= last; ++j) z += 2.0 * static_cast<double>(ts.bridges[j]);
+  return z / (static_cast<double>(last - first + 1) * static_cast<double>(std::max<int64_t>(1, particles)));
+}
+
 void use_window_to(Row& r, const TimeSeries& ts, double t_end) {
   r.ref_full_mean = r.mean;
   r.ref_full_sem = r.sem;
+  r.ref_full_steady = r.steady;
+  r.ref_full_Z = r.Z;
   std::vector<double> t, x;
   for (size_t i = 0; i < ts.size() && ts.time[i] <= t_end * (1.0 + 1e-9); ++i) {
     t.push_back(ts.time[i]);
@@ -364,6 +375,7 @@ void use_window_to(Row& r, const TimeSeries& ts, double t_end) {
     r.sem = st.sem;
     r.std = st.std;
     r.steady_start = st.start_time;
+    r.Z = mean_Z(ts, st.start_index, t.size() - 1, r.particles);
     return;
   }
   double sum = 0.0;
@@ -377,6 +389,9 @@ void use_window_to(Row& r, const TimeSeries& ts, double t_end) {
   r.sem = 0.0;
   r.std = 0.0;
   r.steady_start = 0.5 * t_end;
+  size_t half = 0;
+  while (half < t.size() && t[half] < 0.5 * t_end) ++half;
+  r.Z = mean_Z(ts, half, t.size() - 1, r.particles);
 }
 
 // A row's error against its scene's reference, with both standard errors.
@@ -442,10 +457,7 @@ std::vector<Row> sem_tol_rows(const Row& ref, const Outcome& o, double min_time)
       r.std = at[k].std;
       r.steady = 1;
       r.steady_start = at[k].start_time;
-      // Z over the cut's own steady window (2 bridges / particles per sample).
-      double z = 0.0;
-      for (size_t j = at[k].start_index; j <= i; ++j) z += 2.0 * static_cast<double>(ts.bridges[j]);
-      r.Z = z / (static_cast<double>(i - at[k].start_index + 1) * static_cast<double>(std::max<int64_t>(1, ref.particles)));
+      r.Z = mean_Z(ts, at[k].start_index, i, ref.particles);  // over the cut's own steady window
     } else {
       // Never met: such a run goes on to its end, the whole reference run.
       r.reached = 0;
@@ -453,6 +465,8 @@ std::vector<Row> sem_tol_rows(const Row& ref, const Outcome& o, double min_time)
       r.cost = cost_of(ref.wall, ref.cpu);
       r.mean = ref.ref_full_mean;
       r.sem = ref.ref_full_sem;
+      r.steady = ref.ref_full_steady;
+      r.Z = ref.ref_full_Z;
     }
     rows.push_back(r);
   }
@@ -1118,9 +1132,9 @@ int bench_accuracy(const std::vector<std::string>& args) {
      << rows.front().n[2] << "), dt_p = t_c/100 (t_c = " << fmt("%.3g", collision_time(s0.material()))
      << " s, the dry binary collision time), 5 particle steps per gas step, microscopic drag (Beetstra). "
         "It runs " << fmt("%g", kRefFactor) << " x as long as the other rows, for the sem_tol rows; its mean, SEM "
-        "(SEM_ref, the yardstick of every error) and cost columns are those of its first t_end, the window every "
-        "other row has (a bed that still drifts would otherwise be compared over another span); its whole run's "
-        "mean and SEM are given below the table. "
+        "(SEM_ref, the yardstick of every error), Z, time and cost columns are those of its first t_end, the window "
+        "every other row has (a bed that still drifts would otherwise be compared over another span; its "
+        "domain-limited mark is its whole run's); its whole run's mean and SEM are given below the table. "
         "Every other row changes one setting of the reference. **Error** = steady mean slip / v_t minus the "
         "reference's; **sigma** = sqrt(SEM^2 + SEM_ref^2), the standard error of that difference if the runs are "
         "independent: an error within about 2 sigma is not distinguishable from noise at this run length. "
@@ -1180,8 +1194,8 @@ int bench_accuracy(const std::vector<std::string>& args) {
         "at every sample; runs are deterministic, so the cut is exact), with the cost at that simulated time. "
         "Their tolerances are multiples of the whole reference run's SEM (8, 4, 2: halvings; 1.2: about what its "
         "end reaches), so that they cut at different times; wet rows may stop only from sem_min_time = "
-     << fmt("%g", std::min(kWetSemMinTime, cases.back().t_end))
-     << " s on (docs/analysis.md: sem_tol alone can stop a wet run inside its agglomeration transient). "
+     << fmt("%g", kWetSemMinTime) << " s (or t_end, if shorter)"
+     << " on (docs/analysis.md: sem_tol alone can stop a wet run inside its agglomeration transient). "
         "Their errors are not independent of the reference (the same run), so sigma overstates the noise of the "
         "difference; they show what each halving of the tolerance costs. A tolerance never met runs to the "
         "reference's end (the whole run's mean and cost).\n\n"

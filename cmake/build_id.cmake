@@ -1,7 +1,10 @@
-# Run at build time (cmake -P): writes OUT with the source tree's commit and
-# whether it had uncommitted changes, and CONFIG (the compiler and flags,
-# fixed at configure time). Rewritten only when the text changes, so the one
-# file that includes it is recompiled only then.
+# Run at build time (cmake -P): writes OUT with the source tree's commit and,
+# when the files that make the solver's code (solver/, cmake/, the top
+# CMakeLists.txt) differ from it, "-dirty-" and a hash of that difference (two
+# different edits are two builds; an edited doc or a regenerated report is
+# none), and CONFIG (the compiler and flags, fixed at configure time).
+# Rewritten only when the text changes, so the one file that includes it is
+# recompiled only then.
 set(commit "unknown")
 find_program(GIT git)
 if(GIT AND EXISTS "${SOURCE_DIR}/.git")
@@ -9,10 +12,14 @@ if(GIT AND EXISTS "${SOURCE_DIR}/.git")
                   OUTPUT_VARIABLE head OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE rc ERROR_QUIET)
   if(rc EQUAL 0 AND head)
     set(commit "${head}")
-    execute_process(COMMAND ${GIT} -C ${SOURCE_DIR} status --porcelain --untracked-files=no
+    execute_process(COMMAND ${GIT} -C ${SOURCE_DIR} diff HEAD -- solver cmake CMakeLists.txt
                     OUTPUT_VARIABLE changes RESULT_VARIABLE rc2 ERROR_QUIET)
-    if(NOT rc2 EQUAL 0 OR changes)
+    if(NOT rc2 EQUAL 0)
       set(commit "${commit}-dirty")
+    elseif(changes)
+      string(SHA256 diff_hash "${changes}")
+      string(SUBSTRING "${diff_hash}" 0 8 diff_short)
+      set(commit "${commit}-dirty-${diff_short}")
     endif()
   endif()
 endif()

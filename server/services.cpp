@@ -980,9 +980,13 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
     if (::stat(staged.c_str(), &st) != 0) {
       const std::string& want = req->summary().file_sha256();
       if (::stat(final_path.c_str(), &st) != 0 || want.empty() ||
-          st.st_size != req->summary().file_size_bytes() || sha256_file_hex(final_path.string()) != want)
+          st.st_size != req->summary().file_size_bytes() || sha256_file_hex(final_path.string()) != want) {
+        // An expiry since the check above deletes the lease's upload: say
+        // that, not "upload first" (which would prompt a useless upload).
+        check_lease(find_job(store, n), lease_id, now_ms());
         failed_precondition("no result file was uploaded for " + name + " with lease '" + lease_id +
                             "': call UploadResult before CompleteJob");
+      }
       in_place = true;
       up = {n.sweep_id, n.index, static_cast<int64_t>(st.st_size), want};
     } else if (!core_.find_upload(lease_id, up) || up.size != st.st_size) {  // e.g. uploaded before a restart

@@ -163,11 +163,12 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
     // Error and its sigma are relative to the reference of the same scene
     // (the reference's own sigma is 0; a row without a SEM has none).
     EXPECT_NEAR(num(r, "error"), num(r, "slip_over_vt_mean") - num(R, "slip_over_vt_mean"), 2e-5) << r.at("setting");
-    if (axis == "reference")
+    if (axis == "reference") {
       EXPECT_EQ(num(r, "error_sigma"), 0.0);
-    else if (r.at("steady") == "1" && R.at("steady") == "1")
+    } else if (r.at("steady") == "1" && R.at("steady") == "1") {
       EXPECT_NEAR(num(r, "error_sigma"), std::hypot(num(r, "slip_over_vt_sem"), num(R, "slip_over_vt_sem")), 2e-5)
           << r.at("setting");
+    }
     // The verdict: 1 within, 0 outside beyond noise, -1 undecided.
     const double within = num(r, "within_ref_sem");
     EXPECT_TRUE(within == 1.0 || within == 0.0 || within == -1.0) << within;
@@ -175,7 +176,9 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
       EXPECT_LE(std::abs(num(r, "error")), num(R, "slip_over_vt_sem") * (1 + 1e-5)) << r.at("setting");
       EXPECT_LE(num(r, "slip_over_vt_sem"), num(R, "slip_over_vt_sem") * (1 + 1e-5)) << r.at("setting");
     }
-    if (axis != "reference" && r.at("steady") == "0") EXPECT_EQ(within, -1.0) << r.at("setting");
+    if (axis != "reference" && r.at("steady") == "0") {
+      EXPECT_EQ(within, -1.0) << r.at("setting");
+    }
     EXPECT_GT(num(r, "wall_s"), 0.0) << r.at("setting");
     EXPECT_GT(num(r, "particle_steps"), 0.0) << r.at("setting");
     EXPECT_EQ(num(r, "particles"), num(R, "particles"));

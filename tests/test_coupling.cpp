@@ -496,6 +496,33 @@ TEST(FluidizedRun, TheInitialSlipBalancesTheCorrectedDrag) {
   }
 }
 
+// A checkpoint whose state this build cannot load (an item missing, as in
+// another build's layout) is an UnusableCheckpoint, which a worker answers by
+// starting from t = 0, not a solver error that fails the job.
+TEST(Restart, AStateThatDoesNotFitIsAnUnusableCheckpoint) {
+  const std::string ckpt = ::testing::TempDir() + "wetbed-restart-layout-" + std::to_string(::getpid()) + ".h5";
+  RunOptions first;
+  first.checkpoint_path = ckpt;
+  first.stop_after_gas_steps = 3;
+  const Scene scene = small_fluidized_scene(0.001);
+  run_scene(scene, first);
+  Checkpoint cp = read_checkpoint(ckpt);
+  StateBlobs fewer;
+  for (const auto& item : cp.state.items)
+    if (item.first.rfind("gas/", 0) != 0) fewer.items.push_back(item);
+  ASSERT_LT(fewer.items.size(), cp.state.items.size());
+  write_checkpoint(ckpt, cp.scene_toml, fewer);
+  RunOptions again;
+  again.restart_path = ckpt;
+  try {
+    run_scene(scene, again);
+    FAIL() << "expected an UnusableCheckpoint";
+  } catch (const UnusableCheckpoint& e) {
+    EXPECT_NE(std::string(e.what()).find("does not fit"), std::string::npos) << e.what();
+  }
+  std::remove(ckpt.c_str());
+}
+
 TEST(FluidizedRun, SummaryAndTimeSeriesAreFiniteAndSensible) {
   const RunResult r = run_scene(small_fluidized_scene(0.006));
   const TimeSeries& ts = r.timeseries;

@@ -467,7 +467,15 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
         opt.restart_path.clear();
       }
     }
-    result = run_scene(scene, opt);
+    try {
+      result = run_scene(scene, opt);
+    } catch (const UnusableCheckpoint& e) {
+      // Another build's checkpoint whose state this build cannot load:
+      // nothing has run, so the job starts again from t = 0 (it must not fail).
+      std::cerr << "wetbed-worker: " << e.what() << "; starting " << lease.job() << " from t = 0\n";
+      opt.restart_path.clear();
+      result = run_scene(scene, opt);
+    }
   } catch (const SceneError& e) {
     fail(stub, o, lease, std::string("scene error: ") + e.what(), false);
     return !g_stop;

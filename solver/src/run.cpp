@@ -291,8 +291,12 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
     if (!checkpoints)
       throw SceneError(opt.restart_path + ": " + preset_name(scene.preset) + " scenes have no checkpoints to restart from");
     const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build);
-    engine->load_state(cp.state);
-    res.timeseries.load(cp.state);
+    try {
+      engine->load_state(cp.state);
+      res.timeseries.load(cp.state);
+    } catch (const std::exception& e) {
+      throw UnusableCheckpoint(opt.restart_path + ": its state does not fit this solver (" + e.what() + ")");
+    }
     provenance.from_checkpoint(cp);
   } else {
     res.timeseries.append(engine->time(), engine->diagnostics(), dp);

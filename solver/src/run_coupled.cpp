@@ -194,9 +194,13 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   if (!opt.restart_path.empty()) {
     const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build);
     provenance.from_checkpoint(cp);
-    sim.load_state(cp.state);
-    res.timeseries.load(cp.state);
-    load_samples(cp.state, fd_samples, agglomerate_samples, snapshots);
+    try {
+      sim.load_state(cp.state);
+      res.timeseries.load(cp.state);
+      load_samples(cp.state, fd_samples, agglomerate_samples, snapshots);
+    } catch (const std::exception& e) {
+      throw UnusableCheckpoint(opt.restart_path + ": its state does not fit this solver (" + e.what() + ")");
+    }
   } else {
     sample(res.timeseries, sim, dp, v_t);
   }
@@ -348,10 +352,16 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   for (int64_t it : ts.pressure_iterations) iters += static_cast<double>(it);
   s.set("pressure_iterations_mean", ts.pressure_iterations.empty() ? 0.0 : iters / ts.pressure_iterations.size(), "1",
         "mean CG iterations of the sampled gas steps");
+  // -1 when some samples were not recorded (resumed from an older build's checkpoint).
   int64_t clamped_max = 0;
-  for (int64_t c : ts.phi_clamped_cells) clamped_max = std::max(clamped_max, c);
-  s.set("phi_clamped_cells_max", clamped_max, "1",
-        "most cells clamped to phi_max in one sampled gas step (0: phi_max was never reached in a sample)");
+  bool unrecorded = false;
+  for (int64_t c : ts.phi_clamped_cells) {
+    clamped_max = std::max(clamped_max, c);
+    unrecorded = unrecorded || c < 0;
+  }
+  s.set("phi_clamped_cells_max", unrecorded ? int64_t{-1} : clamped_max, "1",
+        "most cells clamped to phi_max in one sampled gas step (0: phi_max was never reached in a sample; -1: not "
+        "recorded for every sample)");
   return res;
 }
 

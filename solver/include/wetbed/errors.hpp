@@ -18,6 +18,14 @@ class SolverError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// A restart checkpoint that passed the header checks but whose state cannot
+// be loaded (an item missing or of another size: another build's layout).
+// Nothing has run yet; starting from t = 0 is safe.
+class UnusableCheckpoint : public SolverError {
+ public:
+  using SolverError::SolverError;
+};
+
 // A file could not be written, synced, renamed or read back (disk full, a
 // missing folder, an I/O error): not the scene's or the solver's fault, so
 // running again later or elsewhere may succeed. The message names the file.
