@@ -14,10 +14,10 @@
 //             rows stop no earlier than sem_min_time 0.5 s).
 // The reference is the finest setting of every ladder at once (2.04 dp cells,
 // t_c / 100, 5 sub-steps, no correction). It runs twice as long as the other
-// rows (2 t_end), for the sem_tol rows; its statistics and cost in the table
-// are those of its first t_end (statistics from that prefix of its time
-// series, cost from its progress trace), the window of the other rows, so
-// that a bed that still drifts is compared over the same span. The error of a
+// rows (2 t_end), for the sem_tol rows; its statistics in the table are
+// those of its first t_end (the window of the other rows, so that a bed that
+// still drifts is compared over the same span) when that prefix is steady,
+// else its whole run's; its cost is to t_end (its progress trace). The error of a
 // setting is its steady mean slip / v_t minus the reference's, shown with both
 // runs' standard errors (batch means, autocorrelation accounted for) so that a
 // discretisation error can be told from noise: sigma = sqrt(SEM^2 + SEM_ref^2).
@@ -199,6 +199,7 @@ struct Row {
   double sem_min_time = 0.0;  // sem_tol rows: the wait before a cut
   double ref_full_mean = 0.0, ref_full_sem = 0.0, ref_full_Z = 0.0;  // the reference row: its whole run's (2 t_end)
   int ref_full_steady = 0;
+  int ref_window = 0;  // the reference row: 1 when its statistics are its first t_end's, 0 its whole run's
   double seconds_dem = 0.0;
 };
 
@@ -348,8 +349,8 @@ Row row_from(const SceneCase& sc, const Setting& st, const Scene& scene, const O
 
 // The reference row's statistics over [0, t_end], the window every other
 // row has (a bed that still drifts would otherwise be compared over another
-// span); its whole run's (to 2 t_end) are kept for the sem_tol rows. Not
-// steady by t_end: the mean of the second half, no SEM, as a job reports it.
+// span), when that window is steady; its whole run's (to 2 t_end) are kept
+// for the sem_tol rows, and stay the row's when the window is not steady.
 // Z = 2 bridges / particles, averaged over samples [first, last].
 double mean_Z(const TimeSeries& ts, size_t first, size_t last, int64_t particles) {
   if (last < first || last >= ts.size()) return 0.0;
@@ -369,29 +370,17 @@ void use_window_to(Row& r, const TimeSeries& ts, double t_end) {
     x.push_back(ts.slip_over_vt[i]);
   }
   const SteadyStats st = t.size() >= 2 ? analyse_steady_state(t, x) : SteadyStats{};
-  r.steady = st.steady ? 1 : 0;
   if (st.steady) {
     r.mean = st.mean;
     r.sem = st.sem;
     r.std = st.std;
     r.steady_start = st.start_time;
     r.Z = mean_Z(ts, st.start_index, t.size() - 1, r.particles);
-    return;
+    r.ref_window = 1;
   }
-  double sum = 0.0;
-  int64_t n = 0;
-  for (size_t i = 0; i < t.size(); ++i)
-    if (t[i] >= 0.5 * t_end) {
-      sum += x[i];
-      ++n;
-    }
-  r.mean = n > 0 ? sum / static_cast<double>(n) : 0.0;
-  r.sem = 0.0;
-  r.std = 0.0;
-  r.steady_start = 0.5 * t_end;
-  size_t half = 0;
-  while (half < t.size() && t[half] < 0.5 * t_end) ++half;
-  r.Z = mean_Z(ts, half, t.size() - 1, r.particles);
+  // Otherwise (the dry bed's 1 s is often too short for the steady test) the
+  // whole run's statistics stay: a yardstick over another span is better
+  // than none, and the report says which one it is.
 }
 
 // A row's error against its scene's reference, with both standard errors.
@@ -1132,9 +1121,10 @@ int bench_accuracy(const std::vector<std::string>& args) {
      << rows.front().n[2] << "), dt_p = t_c/100 (t_c = " << fmt("%.3g", collision_time(s0.material()))
      << " s, the dry binary collision time), 5 particle steps per gas step, microscopic drag (Beetstra). "
         "It runs " << fmt("%g", kRefFactor) << " x as long as the other rows, for the sem_tol rows; its mean, SEM "
-        "(SEM_ref, the yardstick of every error), Z, time and cost columns are those of its first t_end, the window "
-        "every other row has (a bed that still drifts would otherwise be compared over another span; its "
-        "domain-limited mark is its whole run's); its whole run's mean and SEM are given below the table. "
+        "(SEM_ref, the yardstick of every error) and Z are those of its first t_end, the window every other row "
+        "has (a bed that still drifts would otherwise be compared over another span), when that window is steady, "
+        "else its whole run's (said below the table); its time and cost columns are to t_end, its domain-limited "
+        "mark is its whole run's. "
         "Every other row changes one setting of the reference. **Error** = steady mean slip / v_t minus the "
         "reference's; **sigma** = sqrt(SEM^2 + SEM_ref^2), the standard error of that difference if the runs are "
         "independent: an error within about 2 sigma is not distinguishable from noise at this run length. "
@@ -1174,8 +1164,14 @@ int bench_accuracy(const std::vector<std::string>& args) {
       const Outcome& o_ref = refs.at(sc.label);
       md << "Whole reference run (" << fmt("%g", ref->t_simulated) << " s simulated): " << fmt("%.1f", o_ref.cpu)
          << " s CPU, " << fmt("%.1f", o_ref.wall) << " s wall; slip / v_t " << pm(ref->ref_full_mean, ref->ref_full_sem)
-         << " over its whole run (the table's reference row: its first " << fmt("%g", sc.t_end) << " s, steady from "
-         << fmt("%.3g", ref->steady_start) << " s).\n\n";
+         << " over its whole run; "
+         << (ref->ref_window ? "the table's reference row is its first " + fmt("%g", sc.t_end) + " s, steady from " +
+                                   fmt("%.3g", ref->steady_start) + " s"
+                             : "its first " + fmt("%g", sc.t_end) +
+                                   " s were not steady by the steady-state test, so the table's reference row "
+                                   "holds its whole run's statistics (steady from " +
+                                   fmt("%.3g", ref->steady_start) + " s)")
+         << ".\n\n";
     }
     if (ref && !ref->steady)
       md << "**The reference run did not reach a steady state** (no steady window with a trustworthy SEM by its end): "

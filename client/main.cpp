@@ -226,10 +226,39 @@ std::string shortest(double x) {
 // JSON has no NaN or infinity: they become null.
 std::string json_number(double x) { return std::isfinite(x) ? shortest(x) : "null"; }
 
+// Length of the valid UTF-8 sequence at s[i] (1 to 4), or 0 when it is not
+// one (a stray continuation byte, a truncated or overlong sequence, a
+// surrogate, or above U+10FFFF).
+size_t utf8_sequence(const std::string& s, size_t i) {
+  const auto b = [&](size_t k) { return static_cast<unsigned char>(s[k]); };
+  const unsigned char c = b(i);
+  if (c < 0x80) return 1;
+  size_t n = c >= 0xf0 && c <= 0xf4 ? 4 : c >= 0xe0 ? (c < 0xf0 ? 3 : 0) : c >= 0xc2 ? 2 : 0;
+  if (n == 0 || i + n > s.size()) return 0;
+  for (size_t k = 1; k < n; ++k)
+    if ((b(i + k) & 0xc0) != 0x80) return 0;
+  if (n == 3 && ((c == 0xe0 && b(i + 1) < 0xa0) || (c == 0xed && b(i + 1) >= 0xa0))) return 0;  // overlong, surrogate
+  if (n == 4 && ((c == 0xf0 && b(i + 1) < 0x90) || (c == 0xf4 && b(i + 1) >= 0x90))) return 0;  // overlong, > U+10FFFF
+  return n;
+}
+
 std::string json_string(const std::string& s) {
   std::string out = "\"";
-  for (const char ch : s) {
+  for (size_t i = 0; i < s.size(); ++i) {
+    const char ch = s[i];
     const auto u = static_cast<unsigned char>(ch);
+    if (u >= 0x80) {
+      // JSON text is UTF-8 (RFC 8259): a byte that starts no valid sequence
+      // (a local file name in another encoding) becomes U+FFFD.
+      const size_t n = utf8_sequence(s, i);
+      if (n == 0) {
+        out += "\xEF\xBF\xBD";
+      } else {
+        out.append(s, i, n);
+        i += n - 1;
+      }
+      continue;
+    }
     switch (ch) {
       case '"': out += "\\\""; break;
       case '\\': out += "\\\\"; break;
@@ -244,7 +273,7 @@ std::string json_string(const std::string& s) {
           std::snprintf(hex, sizeof hex, "\\u%04x", u);
           out += hex;
         } else {
-          out += ch;  // UTF-8 passes through unchanged
+          out += ch;
         }
     }
   }

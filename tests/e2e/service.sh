@@ -171,6 +171,13 @@ assert sorted(os.path.basename(f["path"]) for f in d["files"]) == ["sweeps-1-job
 jcheck "download --json" "$WORK/dl.json" "$DL_CHECK" written
 "$CLIENT" download "$SWEEP" -o "$WORK/dl-json" --json > "$WORK/dl2.json" || fail "download --json again"
 jcheck "download --json again" "$WORK/dl2.json" "$DL_CHECK" unchanged
+# A local folder name that is not UTF-8 still gives valid JSON (U+FFFD in its place).
+BADDIR="$WORK/$(printf 'dl-\377')"
+"$CLIENT" --json download "$SWEEP/jobs/0" -o "$BADDIR" > "$WORK/dl3.json" || fail "download --json into a non-UTF-8 folder"
+/usr/bin/python3 -c '
+import json, sys
+d = json.loads(open(sys.argv[1], "rb").read().decode("utf-8"))  # strict: fails on invalid UTF-8
+assert "\ufffd" in d["files"][0]["path"], d' "$WORK/dl3.json" || fail "download --json with a non-UTF-8 folder: $(cat "$WORK/dl3.json")"
 # plot --x with a power of the (only) swept key: x is normal_speed squared.
 "$CLIENT" --json plot "$SWEEP" --x 'normal_speed^2' --y restitution -o "$WORK/plot2.png" > "$WORK/plot.json" ||
   fail "plot --x normal_speed^2"
