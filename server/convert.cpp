@@ -24,9 +24,6 @@ std::string job_name(int64_t sweep_id, int64_t index) {
   return sweep_name(sweep_id) + "/jobs/" + std::to_string(index);
 }
 
-namespace {
-
-// A canonical decimal: digits only, no leading zero unless it is "0", fits int64.
 bool parse_decimal(std::string_view s, int64_t& out) {
   if (s.empty() || s.size() > 19) return false;
   if (s.size() > 1 && s[0] == '0') return false;
@@ -35,6 +32,8 @@ bool parse_decimal(std::string_view s, int64_t& out) {
   const auto r = std::from_chars(s.data(), s.data() + s.size(), out);
   return r.ec == std::errc() && r.ptr == s.data() + s.size();
 }
+
+namespace {
 
 std::string quoted(const std::string& s) {
   constexpr size_t kMax = 120;

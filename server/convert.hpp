@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -40,6 +41,9 @@ struct JobName {
   int64_t sweep_id = 0;
   int64_t index = 0;
 };
+
+// A canonical decimal: digits only, no leading zero unless it is "0", fits int64.
+bool parse_decimal(std::string_view s, int64_t& out);
 
 // Parse "sweeps/{sweep}" / "sweeps/{sweep}/jobs/{job}" (decimal, no sign, no
 // leading zeros); INVALID_ARGUMENT naming `field` otherwise.

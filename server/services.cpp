@@ -125,15 +125,6 @@ bool is_lease_id(const std::string& s) {
   return true;
 }
 
-// Digits only, no sign, into a non-negative int64.
-bool parse_decimal(const std::string& s, int64_t& out) {
-  if (s.empty() || s.size() > 18) return false;
-  for (char c : s)
-    if (c < '0' || c > '9') return false;
-  out = std::stoll(s);
-  return true;
-}
-
 // Removes the staged uploads of a job (all, or all but `keep`'s).
 void remove_staged(const fs::path& data_dir, const JobName& j, const std::string& only_lease = "") {
   if (!only_lease.empty()) {
