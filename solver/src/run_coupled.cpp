@@ -29,20 +29,13 @@ Vec3 initial_gas_velocity(const Scene& sc, double drag_correction) {
   const Vec3 box{sc.real("Lx"), sc.real("Ly"), sc.real("Lz")};
   const double phi =
       static_cast<double>(particle_count_for(sc.real("phi"), box, dp)) * sc.material().volume() / (box.x * box.y * box.z);
-  const bool beetstra = sc.text("drag_law") == "beetstra";
   // With a coarse-grid correction the particles feel factor x the law's drag
-  // (CfdDem: drag_correction H_dry(phi)); the balance is then at the slip
-  // where the law's drag is the buoyant weight over the factor.
-  const double factor = drag_correction * dry_filtered_drag_correction(phi);
-  if (factor > 0.0) {
-    const double rho_mix = phi * rho_p + (1.0 - phi) * gp.rho_g;
-    const double weight = sc.material().volume() * (rho_p - rho_mix) * g;  // N, buoyant weight per particle
-    const double slip = beetstra ? slip_for_force<BeetstraDrag>(weight / factor, phi, dp, gp)
-                                 : slip_for_force<WenYuDrag>(weight / factor, phi, dp, gp);
-    return {0.0, slip, 0.0};
-  }
-  const double slip = beetstra ? homogeneous_slip<BeetstraDrag>(phi, dp, rho_p, g, gp)
-                               : homogeneous_slip<WenYuDrag>(phi, dp, rho_p, g, gp);
+  // (CfdDem: drag_correction H_dry(phi)), and the balance is where that drag
+  // is their buoyant weight.
+  const double corrected = drag_correction * dry_filtered_drag_correction(phi);
+  const double factor = corrected > 0.0 ? corrected : 1.0;
+  const double slip = sc.text("drag_law") == "beetstra" ? homogeneous_slip<BeetstraDrag>(phi, dp, rho_p, g, gp, factor)
+                                                        : homogeneous_slip<WenYuDrag>(phi, dp, rho_p, g, gp, factor);
   return {0.0, slip, 0.0};
 }
 

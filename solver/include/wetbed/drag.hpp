@@ -93,12 +93,14 @@ double terminal_velocity(double dp, double rho_p, double g, const GasProperties&
 }
 
 // Homogeneous-suspension slip: with the mean pressure gradient G = rho_mix g
-// each particle's drag balances V_p (rho_p - rho_mix) g.
+// each particle's drag balances V_p (rho_p - rho_mix) g. drag_factor: the
+// particles feel drag_factor times the law's drag (a coarse-grid correction).
 template <class Drag>
-double homogeneous_slip(double phi, double dp, double rho_p, double g, const GasProperties& gas) {
+double homogeneous_slip(double phi, double dp, double rho_p, double g, const GasProperties& gas,
+                        double drag_factor = 1.0) {
   const double vp = std::numbers::pi / 6.0 * dp * dp * dp;
   const double rho_mix = phi * rho_p + (1.0 - phi) * gas.rho_g;
-  return slip_for_force<Drag>(vp * (rho_p - rho_mix) * g, phi, dp, gas);
+  return slip_for_force<Drag>(vp * (rho_p - rho_mix) * g / drag_factor, phi, dp, gas);
 }
 
 }  // namespace wetbed
