@@ -13,7 +13,9 @@
 #include <toml++/toml.h>
 
 #include "wetbed/errors.hpp"
+#include "wetbed/message_text.hpp"
 #include "wetbed/run.hpp"
+#include "wetbed/toml_limits.hpp"
 
 namespace wetbed {
 namespace {
@@ -41,8 +43,8 @@ std::string real_text(double v) {
   return buf;
 }
 
-// A value as a person would write it in TOML (messages only; the canonical
-// text is Scene::to_toml).
+// A value as a person would write it in TOML (messages only, so cut to a
+// few hundred bytes; the canonical text is Scene::to_toml).
 std::string value_text(const SceneValue& v) {
   struct V {
     std::string operator()(bool b) const { return b ? "true" : "false"; }
@@ -53,16 +55,16 @@ std::string value_text(const SceneValue& v) {
       return "[" + real_text(a.x) + ", " + real_text(a.y) + ", " + real_text(a.z) + "]";
     }
   };
-  return std::visit(V{}, v);
+  return cut_for_message(std::visit(V{}, v));
 }
 
 std::string node_text(const toml::node& n) {
   // Strings in double quotes, as the scene parser prints them (toml++ would
   // print a literal string, '3').
-  if (auto s = n.value_exact<std::string>()) return "\"" + *s + "\"";
+  if (auto s = n.value_exact<std::string>()) return cut_for_message("\"" + *s + "\"");
   std::ostringstream o;
   n.visit([&](const auto& x) { o << x; });
-  return o.str();
+  return cut_for_message(o.str());
 }
 
 // ---- scene keys --------------------------------------------------------
@@ -315,7 +317,7 @@ Preset read_preset(const toml::table& t, const SweepSpec& spec) {
   if (!name) throw SweepError(loc + "scene key 'preset' must be a string: " + preset_choices());
   for (Preset p : all_presets())
     if (*name == preset_name(p)) return p;
-  throw SweepError(loc + "scene key 'preset' = \"" + *name + "\" is not allowed: " + preset_choices());
+  throw SweepError(loc + "scene key 'preset' = \"" + cut_for_message(*name) + "\" is not allowed: " + preset_choices());
 }
 
 void read_scene(const toml::table& t, SweepSpec& spec) {
@@ -522,6 +524,8 @@ std::string too_large_message(const SweepSpec& spec, int64_t jobs, int64_t max_j
 }  // namespace
 
 SweepSpec parse_sweep(const std::string& text, const std::string& source) {
+  // Before toml++, which recurses per dotted part and nested value.
+  if (const auto breach = find_toml_limit_breach(text)) throw SweepError(where(source, breach->line) + breach->what);
   toml::table tbl;
   try {
     tbl = toml::parse(text, source);

@@ -13,6 +13,8 @@ add_library(wetbed_solver STATIC
   src/result_file.cpp
   src/run.cpp
   src/scene.cpp
+  src/toml_limits.cpp
+  src/message_text.cpp
 )
 target_include_directories(wetbed_solver PUBLIC include PRIVATE src ${CMAKE_BINARY_DIR}/generated)
 add_dependencies(wetbed_solver wetbed_build_id)

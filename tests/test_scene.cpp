@@ -4,11 +4,15 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <fstream>
 #include <numbers>
 
 #include "wetbed/errors.hpp"
+#include "wetbed/message_text.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/scene.hpp"
+#include "wetbed/toml_limits.hpp"
 
 using namespace wetbed;
 
@@ -189,4 +193,120 @@ TEST(InitialState, DenseGranularGasesArePlacedWithoutOverlap) {
       closest2 = std::min(closest2, norm2(d));
     }
   EXPECT_GE(std::sqrt(closest2), dp) << "overlapping start";
+}
+
+// ---- limits on TOML text (issue 25) ----------------------------------------------
+
+namespace {
+
+std::string repeated(const std::string& piece, int n, const std::string& sep = "") {
+  std::string out;
+  for (int i = 0; i < n; ++i) out += (i ? sep : "") + piece;
+  return out;
+}
+
+// The breach's "line N: what", or "" when the text is within the limits.
+std::string breach_of(const std::string& toml) {
+  const auto b = find_toml_limit_breach(toml);
+  return b ? "line " + std::to_string(b->line) + ": " + b->what : "";
+}
+
+}  // namespace
+
+// toml++ recursed through these and crashed the process (SIGSEGV).
+TEST(TomlLimits, AKeyOfFiftyThousandDottedPartsIsRefusedBeforeParsing) {
+  const std::string key = repeated("z", 50000, ".");
+  EXPECT_EQ(error_of("preset = \"binary-collision\"\n\n" + key + " = 1\n"),
+            "s.toml:3: key has 50000 dotted parts, the limit is 16");
+}
+
+TEST(TomlLimits, ATableHeaderOfFiftyThousandPartsIsRefusedBeforeParsing) {
+  EXPECT_EQ(error_of("preset = \"binary-collision\"\n[" + repeated("t", 50000, ".") + "]\n"),
+            "s.toml:2: table header has 50000 dotted parts, the limit is 16");
+  EXPECT_EQ(breach_of("[[" + repeated("t", 17, ".") + "]]\n"), "line 1: table header has 17 dotted parts, the limit is 16");
+}
+
+TEST(TomlLimits, DeeplyNestedArraysAndInlineTablesAreRefusedBeforeParsing) {
+  EXPECT_EQ(error_of("preset = \"binary-collision\"\na = " + repeated("[", 50000) + repeated("]", 50000) + "\n"),
+            "s.toml:2: value nests arrays and inline tables 50000 deep, the limit is 16");
+  // Unclosed, as an attacker would send it.
+  EXPECT_EQ(breach_of("a = " + repeated("[", 50000)), "line 1: value nests arrays and inline tables 50000 deep, the limit is 16");
+  EXPECT_EQ(breach_of("a = " + repeated("{x=", 20) + "1" + repeated("}", 20) + "\n"),
+            "line 1: value nests arrays and inline tables 20 deep, the limit is 16");
+  // Dotted keys inside inline tables count too.
+  EXPECT_EQ(breach_of("a = { " + repeated("k", 17, ".") + " = 1 }\n"), "line 1: key has 17 dotted parts, the limit is 16");
+  EXPECT_EQ(breach_of("a = [{ x = 1 }, { " + repeated("k", 17, ".") + " = 1 }]\n"),
+            "line 1: key has 17 dotted parts, the limit is 16");
+}
+
+TEST(TomlLimits, AKeyLongerThanTheLimitIsRefused) {
+  EXPECT_EQ(breach_of("ok = 1\n" + std::string(257, 'k') + " = 1\n"), "line 2: key is 257 bytes long, the limit is 256");
+  EXPECT_EQ(breach_of("\"" + std::string(300, 'k') + "\" = 1\n"), "line 1: key is 302 bytes long, the limit is 256");
+}
+
+TEST(TomlLimits, TextAtTheLimitsPasses) {
+  EXPECT_EQ(breach_of(repeated("k", 16, ".") + " = 1\n[" + repeated("t", 16, ".") + "]\n"), "");
+  EXPECT_EQ(breach_of("a = " + repeated("[", 16) + repeated("]", 16) + "\nb = " + repeated("[", 16) + repeated("]", 16)),
+            "");
+  EXPECT_EQ(breach_of(std::string(256, 'k') + " = 1\n"), "");
+  // Spaces around the dots and the '=' are no part of the key's length.
+  EXPECT_EQ(breach_of(std::string(256, 'k') + "   =   1\n"), "");
+}
+
+TEST(TomlLimits, StringsAndCommentsAreNotKeysOrNesting) {
+  const std::string deep = repeated("[", 40) + repeated("a.", 40);
+  EXPECT_EQ(breach_of("a = \"" + deep + "\"\n"), "");
+  EXPECT_EQ(breach_of("a = '" + deep + "'\n"), "");
+  EXPECT_EQ(breach_of("a = \"\"\"\n" + deep + "\n\"quoted\" \"\"\n" + deep + "\"\"\"\n"), "");
+  EXPECT_EQ(breach_of("a = '''\n" + deep + "\n'''\n"), "");
+  EXPECT_EQ(breach_of("# " + deep + "\na = 1 # " + deep + "\n"), "");
+  EXPECT_EQ(breach_of("a = \"esc \\\" " + deep + "\"\n"), "");
+  EXPECT_EQ(breach_of("a = [ # " + deep + "\n 1, 2 ]\n"), "");
+  // Quoted key parts may hold dots.
+  EXPECT_EQ(breach_of("\"" + repeated("a", 40, ".") + "\" = 1\n['" + repeated("b", 40, ".") + "']\n"), "");
+  // A multi-line string counts its lines: the breach is on line 5.
+  EXPECT_EQ(breach_of("a = \"\"\"\n\n\n\"\"\"\n" + repeated("k", 17, ".") + " = 1\n"),
+            "line 5: key has 17 dotted parts, the limit is 16");
+}
+
+TEST(TomlLimits, ArraysOverSeveralLinesKeepTheirDepth) {
+  // A '[' on a line of its own inside an array is a nested array, not a header.
+  EXPECT_EQ(breach_of("a = [\n" + repeated("[\n", 16) + repeated("]\n", 17)), "line 17: value nests arrays and inline tables 17 deep, the limit is 16");
+  EXPECT_EQ(breach_of("a = [\n  [1, 2],\n  [3, 4],\n]\n[t]\nb = 1\n"), "");
+}
+
+TEST(TomlLimits, TheLocalRunnerRefusesTheSameWay) {
+  // load_scene_file is what `wetbed-worker run` reads a scene with.
+  const std::string path = ::testing::TempDir() + "/wetbed-deep-key.toml";
+  {
+    std::ofstream out(path);
+    out << "preset = \"binary-collision\"\n" << repeated("z", 50000, ".") << " = 1\n";
+  }
+  try {
+    load_scene_file(path);
+    ADD_FAILURE() << "expected a SceneError";
+  } catch (const SceneError& e) {
+    EXPECT_EQ(std::string(e.what()), path + ":2: key has 50000 dotted parts, the limit is 16");
+  }
+  std::remove(path.c_str());
+}
+
+TEST(SceneFile, MessagesQuoteAtMostAFewHundredBytesOfAValue) {
+  const std::string huge(100000, 'x');
+  const std::string msg = error_of("preset = \"fluidized\"\ndrag_law = \"" + huge + "\"\n");
+  expect_contains(msg, {"s.toml:2", "drag_law", "(100000 bytes)", "beetstra"});
+  EXPECT_LT(msg.size(), 1000u);
+  const std::string preset = error_of("preset = \"" + huge + "\"\n");
+  expect_contains(preset, {"preset", "(100000 bytes)"});
+  EXPECT_LT(preset.size(), 1000u);
+  const std::string cells = error_of("preset = \"fluidized\"\nfilter_cells = \"" + repeated("3", 50000, " ") + " x\"\n");
+  expect_contains(cells, {"filter_cells", "'x'"});
+  EXPECT_LT(cells.size(), 1000u);
+}
+
+TEST(MessageText, CutsAtAUtf8BoundaryAndSaysHowLongTheWholeWas) {
+  EXPECT_EQ(cut_for_message("short"), "short");
+  EXPECT_EQ(cut_for_message(std::string(10, 'a'), 4), "aaaa... (10 bytes)");
+  // "\u00e9" is two bytes; a cut between them moves before it.
+  EXPECT_EQ(cut_for_message("abc\u00e9def", 4), "abc... (8 bytes)");
 }

@@ -4,12 +4,15 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <filesystem>
+#include <fstream>
 #include <limits>
 #include <set>
 
 #include "sweep.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/sha256.hpp"
+#include "wetbed/toml_limits.hpp"
 
 using namespace wetbed;
 
@@ -451,4 +454,47 @@ TEST(SweepExamples, BundledSweepFilesExpandAndValidate) {
   }
   EXPECT_EQ(coarse, 20);
   EXPECT_EQ(bridges_off, 5);
+}
+
+// ---- limits on the text (issue 25) --------------------------------------------------
+
+// toml++ recursed through these and crashed the server (SIGSEGV), validate_only too.
+TEST(SweepLimit, DeepKeysHeadersAndValuesAreRefusedNamingTheLineAndTheLimit) {
+  std::string key = "z", header = "t", nest;
+  for (int i = 1; i < 50000; ++i) key += ".z", header += ".t";
+  for (int i = 0; i < 50000; ++i) nest += "{x=";
+  expect_contains(error_of("name = \"t\"\n[scene]\n" + key + " = 1\n"),
+                  {"s.toml:3: key has 50000 dotted parts, the limit is 16"});
+  expect_contains(error_of("name = \"t\"\n[" + header + "]\n"),
+                  {"s.toml:2: table header has 50000 dotted parts, the limit is 16"});
+  expect_contains(error_of(fluidized("Bo = " + nest + "1\n")),
+                  {"s.toml:6: value nests arrays and inline tables 50000 deep, the limit is 16"});
+}
+
+TEST(SweepLimit, EveryExampleFileIsWithinTheTextLimits) {
+  int files = 0;
+  for (const auto& e : std::filesystem::directory_iterator(WETBED_EXAMPLES)) {
+    if (e.path().extension() != ".toml") continue;
+    std::ifstream in(e.path());
+    const std::string text((std::istreambuf_iterator<char>(in)), {});
+    const auto breach = find_toml_limit_breach(text);
+    EXPECT_FALSE(breach) << e.path() << ":" << breach->line << ": " << breach->what;
+    ++files;
+  }
+  EXPECT_GE(files, 3);
+}
+
+TEST(SweepErrors, MessagesQuoteAtMostAFewHundredBytesOfAValue) {
+  const std::string huge(100000, 'x');
+  const std::string preset = error_of("name = \"t\"\n[scene]\npreset = \"" + huge + "\"\n");
+  expect_contains(preset, {"s.toml:3", "preset", "(100000 bytes)"});
+  EXPECT_LT(preset.size(), 1000u);
+  std::string values = "[";
+  for (int i = 0; i < 20000; ++i) values += (i ? ", " : "") + std::to_string(i);
+  const std::string axis = error_of(fluidized("Bo = { linspace = " + values + "] }\n"));
+  expect_contains(axis, {"s.toml:6", "'Bo'", "linspace"});
+  EXPECT_LT(axis.size(), 1000u);
+  const std::string text = error_of(fluidized("Bo = \"" + huge + "\"\n"));
+  expect_contains(text, {"s.toml:6", "'Bo'", "(100002 bytes)"});
+  EXPECT_LT(text.size(), 1000u);
 }

@@ -102,6 +102,20 @@ TEST(WorkerCli, BadSceneExitsThreeWithTheKeyNamed) {
   EXPECT_FALSE(fs::exists(dir / "bad.h5"));
 }
 
+// toml++ recursed through the 50,000 parts and the worker died of SIGSEGV.
+TEST(WorkerCli, AKeyOfFiftyThousandDottedPartsExitsThreeNamingTheLineAndTheLimit) {
+  const fs::path dir = temp_dir();
+  std::string key = "z";
+  for (int i = 1; i < 50000; ++i) key += ".z";
+  write(dir / "deep.toml", "preset = \"binary-collision\"\n" + key + " = 1\n");
+  const std::string cmd = std::string(WETBED_WORKER) + " run " + (dir / "deep.toml").string() + " --out " +
+                          (dir / "deep.h5").string();
+  EXPECT_EQ(run(cmd), 3);
+  const std::string msg = run_capture(cmd);
+  EXPECT_NE(msg.find("deep.toml:2: key has 50000 dotted parts, the limit is 16"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(dir / "deep.h5"));
+}
+
 TEST(WorkerCli, TooLargeTimeStepExitsThreeWithTheLimit) {
   const fs::path dir = temp_dir();
   write(dir / "stiff.toml", "preset = \"binary-collision\"\nkn = 205\n");

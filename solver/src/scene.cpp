@@ -10,6 +10,8 @@
 #include <toml++/toml.h>
 
 #include "wetbed/errors.hpp"
+#include "wetbed/message_text.hpp"
+#include "wetbed/toml_limits.hpp"
 
 namespace wetbed {
 namespace {
@@ -276,7 +278,7 @@ bool applies(const SceneKeySpec& s, Preset p) {
 // keys. `line` <= 0 when the value does not come from a file.
 SceneValue check_value(const SceneKeySpec& s, const SceneValue& raw, const std::string& at) {
   const auto type_error = [&](const char* want) {
-    return SceneError(at + "scene key '" + s.name + "' = " + format_value(raw) + " has the wrong type: expected " +
+    return SceneError(at + "scene key '" + s.name + "' = " + cut_for_message(format_value(raw)) + " has the wrong type: expected " +
                       want);
   };
   switch (s.kind) {
@@ -306,7 +308,7 @@ SceneValue check_value(const SceneKeySpec& s, const SceneValue& raw, const std::
       const auto* t = std::get_if<std::string>(&raw);
       if (!t) throw type_error("a string");
       if (!s.choices.empty() && std::find(s.choices.begin(), s.choices.end(), *t) == s.choices.end())
-        throw SceneError(at + "scene key '" + s.name + "' = \"" + *t + "\" is not allowed: " + range_text(s));
+        throw SceneError(at + "scene key '" + s.name + "' = \"" + cut_for_message(*t) + "\" is not allowed: " + range_text(s));
       return raw;
     }
     case ValueKind::Vector: {
@@ -322,7 +324,8 @@ SceneValue check_value(const SceneKeySpec& s, const SceneValue& raw, const std::
 Preset preset_from_text(const std::string& t, const std::string& at) {
   for (Preset p : all_presets())
     if (t == preset_name(p)) return p;
-  throw SceneError(at + "scene key 'preset' = \"" + t + "\" is not allowed: " + range_text(*find_scene_key("preset")));
+  throw SceneError(at + "scene key 'preset' = \"" + cut_for_message(t) + "\" is not allowed: " +
+                   range_text(*find_scene_key("preset")));
 }
 
 std::string applicable_keys(Preset p) {
@@ -409,7 +412,7 @@ void check_filters(Scene& sc, bool given) {
   const std::vector<int> ks = sc.filter_cells();
   for (int k : ks)
     if (k < 1 || k % 2 == 0 || k > nmin)
-      throw SceneError("scene key 'filter_cells' = \"" + sc.text("filter_cells") + "\": filter size " +
+      throw SceneError("scene key 'filter_cells' = \"" + cut_for_message(sc.text("filter_cells")) + "\": filter size " +
                        std::to_string(k) + " is not allowed: odd sizes 1 <= k <= " + std::to_string(nmin) +
                        " (the smallest grid dimension)");
 }
@@ -486,7 +489,7 @@ std::vector<int> Scene::filter_cells() const {
       if (pos != tok.size()) throw std::invalid_argument(tok);
       out.push_back(k);
     } catch (const std::exception&) {
-      throw SceneError("scene key 'filter_cells' = \"" + text("filter_cells") + "\": '" + tok +
+      throw SceneError("scene key 'filter_cells' = \"" + cut_for_message(text("filter_cells")) + "\": '" + cut_for_message(tok) +
                        "' is not an integer (give odd cell counts separated by spaces, e.g. \"3 5 7 9\")");
     }
   }
@@ -568,6 +571,8 @@ std::string Scene::to_toml() const {
 }
 
 Scene parse_scene(const std::string& text, const std::string& source) {
+  // Before toml++, which recurses per dotted part and nested value.
+  if (const auto breach = find_toml_limit_breach(text)) throw SceneError(where(source, breach->line) + breach->what);
   toml::table tbl;
   try {
     tbl = toml::parse(text, source);
