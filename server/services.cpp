@@ -164,32 +164,55 @@ grpc::Status authorize(grpc::ServerContext* ctx, const Config& cfg, Role need, c
   return grpc::Status::OK;
 }
 
+// The message of a status, cut where its percent-encoded form (the
+// grpc-message trailer: bytes outside printable ASCII, and '%', take three)
+// would pass kMaxStatusMessageBytes. Messages quote their input cut short
+// already (cut_for_message); this bounds whatever else a message may carry,
+// since a client refuses trailers above its metadata limit (8 KiB by
+// default) and then sees RESOURCE_EXHAUSTED instead of the status.
+constexpr size_t kMaxStatusMessageBytes = 6000;
+std::string fit_status_message(const std::string& m) {
+  size_t encoded = 0, i = 0;
+  for (; i < m.size(); ++i) {
+    const unsigned char c = static_cast<unsigned char>(m[i]);
+    encoded += (c < 0x20 || c > 0x7e || c == '%') ? 3 : 1;
+    if (encoded > kMaxStatusMessageBytes - 100) break;  // room for the note
+  }
+  if (i == m.size()) return m;
+  while (i > 0 && (static_cast<unsigned char>(m[i]) & 0xC0) == 0x80) --i;
+  return m.substr(0, i) + "... (message cut: " + std::to_string(m.size()) + " bytes)";
+}
+
+grpc::Status status(grpc::StatusCode code, const std::string& message) {
+  return grpc::Status(code, fit_status_message(message));
+}
+
 grpc::Status status_of_current_exception(const char* method) {
   try {
     throw;
   } catch (const RpcError& e) {
-    return grpc::Status(e.code(), e.what());
+    return status(e.code(), e.what());
   } catch (const SweepTooLarge& e) {
-    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, e.what());
+    return status(grpc::StatusCode::RESOURCE_EXHAUSTED, e.what());
   } catch (const SweepError& e) {
-    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
+    return status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
   } catch (const NotFound& e) {
-    return grpc::Status(grpc::StatusCode::NOT_FOUND, e.what());
+    return status(grpc::StatusCode::NOT_FOUND, e.what());
   } catch (const StaleLease& e) {
-    return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, e.what());
+    return status(grpc::StatusCode::FAILED_PRECONDITION, e.what());
   } catch (const WrongState& e) {
-    return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, e.what());
+    return status(grpc::StatusCode::FAILED_PRECONDITION, e.what());
   } catch (const InvalidArgument& e) {
-    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
+    return status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
   } catch (const StoreError& e) {
     std::cerr << "wetbed-server: " << method << ": " << e.what() << std::endl;
-    return grpc::Status(e.busy() ? grpc::StatusCode::UNAVAILABLE : grpc::StatusCode::INTERNAL, e.what());
+    return status(e.busy() ? grpc::StatusCode::UNAVAILABLE : grpc::StatusCode::INTERNAL, e.what());
   } catch (const std::exception& e) {
     std::cerr << "wetbed-server: " << method << ": " << e.what() << std::endl;
-    return grpc::Status(grpc::StatusCode::INTERNAL, e.what());
+    return status(grpc::StatusCode::INTERNAL, e.what());
   } catch (...) {
     std::cerr << "wetbed-server: " << method << ": unknown error" << std::endl;
-    return grpc::Status(grpc::StatusCode::INTERNAL, "unknown error");
+    return status(grpc::StatusCode::INTERNAL, "unknown error");
   }
 }
 
@@ -206,6 +229,20 @@ grpc::Status handle(Core& core, grpc::ServerContext* ctx, Role need, const char*
   } catch (...) {
     return status_of_current_exception(method);
   }
+}
+
+// ---- request enums ---------------------------------------------------------------
+
+// proto3 enums are open: a request may carry any number. One the proto does
+// not define is refused, naming the field, the number and the defined values
+// (taking it for the default would answer a question nobody asked).
+void check_enum(const google::protobuf::EnumDescriptor* e, int number, const std::string& field) {
+  if (e->FindValueByNumber(number)) return;
+  std::string known;
+  for (int i = 0; i < e->value_count(); ++i)
+    known += (i ? ", " : "") + e->value(i)->name() + " = " + std::to_string(e->value(i)->number());
+  invalid_argument(field + " = " + std::to_string(number) + " is not a value of " + e->full_name() + " (" + known +
+                   ")");
 }
 
 // ---- lookups ---------------------------------------------------------------------
@@ -627,6 +664,7 @@ grpc::Status SweepServiceImpl::ListSweeps(grpc::ServerContext* ctx, const pb::Li
                        std::to_string(kDefaultPageSize) + ")");
     std::set<int> states;
     for (int i = 0; i < req->states_size(); ++i) {
+      check_enum(pb::Sweep::State_descriptor(), req->states(i), "states[" + std::to_string(i) + "]");
       if (req->states(i) == pb::Sweep::STATE_UNSPECIFIED)
         invalid_argument("states[" + std::to_string(i) + "] is STATE_UNSPECIFIED, which is not a sweep state");
       states.insert(req->states(i));
@@ -670,10 +708,12 @@ grpc::Status SweepServiceImpl::ListJobs(grpc::ServerContext* ctx, const pb::List
         case pb::Job::FAILED: store_states.insert(JobState::Failed); break;
         case pb::Job::CANCELLED: store_states.insert(JobState::Cancelled); break;
         default:
+          check_enum(pb::Job::State_descriptor(), s, "states[" + std::to_string(i) + "]");
           invalid_argument("states[" + std::to_string(i) + "] = " + std::to_string(s) + " is not a job state");
       }
       states.insert(s);
     }
+    check_enum(pb::JobView_descriptor(), req->view(), "view");
     const pb::JobView view = req->view() == pb::JOB_VIEW_UNSPECIFIED ? pb::JOB_VIEW_BASIC : req->view();
     Store& store = core_.store();
     const SweepRecord sweep = find_sweep(store, sweep_id);
@@ -713,6 +753,7 @@ grpc::Status SweepServiceImpl::ListJobs(grpc::ServerContext* ctx, const pb::List
 grpc::Status SweepServiceImpl::GetJob(grpc::ServerContext* ctx, const pb::GetJobRequest* req, pb::Job* resp) {
   return handle(core_, ctx, Role::Client, "GetJob", [&] {
     const JobName n = parse_job_name(req->name(), "name");
+    check_enum(pb::JobView_descriptor(), req->view(), "view");
     const pb::JobView view = req->view() == pb::JOB_VIEW_UNSPECIFIED ? pb::JOB_VIEW_FULL : req->view();
     *resp = job_message(core_.store(), find_job(core_.store(), n), view);
   });

@@ -14,6 +14,7 @@
 #include <utility>
 
 #include "sweep.hpp"
+#include "wetbed/message_text.hpp"
 
 namespace wetbed {
 
@@ -405,7 +406,9 @@ std::string make_token(const std::string& list, int64_t last_key) {
 // The last key of a token from `list`; nullopt for the empty token (the first page).
 std::optional<int64_t> read_token(const std::string& token, const std::string& list) {
   if (token.empty()) return std::nullopt;
-  const auto bad = [&] { return InvalidArgument("page_token '" + token + "' is not a token of this list"); };
+  const auto bad = [&] {
+    return InvalidArgument("page_token '" + cut_for_message(token, 80) + "' is not a token of this list");
+  };
   if (token.size() % 2) throw bad();
   std::string plain;
   for (size_t i = 0; i < token.size(); i += 2) {

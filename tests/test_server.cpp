@@ -976,6 +976,95 @@ TEST(Server, AWorkerLeasesHeartbeatsUploadsAndCompletesAndTheClientDownloadsTheS
   EXPECT_EQ(done.state(), pb::Job::QUEUED);
 }
 
+// toml++ recursed through the parts and the server died of SIGSEGV, with
+// validate_only too.
+TEST(Server, ADeepSweepFileIsRefusedNamingTheLineAndTheServerStaysUp) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  std::string key = "z", header = "t";
+  for (int i = 1; i < 50000; ++i) key += ".z", header += ".t";
+  const std::vector<std::pair<std::string, const char*>> cases = {
+      {"name = \"deep\"\n[scene]\n" + key + " = 1\n", "deep.toml:3: key has 50000 dotted parts, the limit is 16"},
+      {"name = \"deep\"\n[" + header + "]\n", "deep.toml:2: table header has 50000 dotted parts, the limit is 16"},
+  };
+  for (const bool validate_only : {true, false}) {
+    for (const auto& [toml, message] : cases) {
+      pb::SubmitSweepRequest req;
+      req.set_sweep_toml(toml);
+      req.set_source_name("deep.toml");
+      req.set_validate_only(validate_only);
+      pb::SubmitSweepResponse resp;
+      expect_status(c.sweeps->SubmitSweep(c.as_client().get(), req, &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                    {message});
+    }
+  }
+  EXPECT_EQ(c.sweep_count(), 0);
+  EXPECT_EQ(c.submit_ok(kTiny).name(), "sweeps/1");
+}
+
+// An echo of 100 KB made the answer's trailers exceed the client's metadata
+// limit: RESOURCE_EXHAUSTED instead of the status.
+TEST(Server, ErrorMessagesQuoteAtMostAFewHundredBytesOfTheInput) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  c.submit_ok(kTiny);
+  const std::string huge(100000, 'a');
+  const auto expect_short = [](const grpc::Status& st, std::initializer_list<const char*> parts) {
+    expect_status(st, grpc::StatusCode::INVALID_ARGUMENT, parts);
+    EXPECT_LT(st.error_message().size(), 1000u) << st.error_message().substr(0, 2000);
+  };
+  pb::ListSweepsRequest ls;
+  ls.set_page_token(huge);
+  pb::ListSweepsResponse sweeps;
+  expect_short(c.sweeps->ListSweeps(c.as_client().get(), ls, &sweeps), {"page_token", "(100000 bytes)"});
+  pb::ListJobsRequest lj;
+  lj.set_parent("sweeps/1");
+  lj.set_page_token(huge);
+  pb::ListJobsResponse jobs;
+  expect_short(c.sweeps->ListJobs(c.as_client().get(), lj, &jobs), {"page_token", "(100000 bytes)"});
+  pb::GetSweepRequest gs;
+  gs.set_name("sweeps/" + huge);
+  pb::Sweep sweep;
+  expect_short(c.sweeps->GetSweep(c.as_client().get(), gs, &sweep), {"name"});
+  pb::SubmitSweepResponse resp;
+  expect_short(c.submit("name = \"x\"\n[scene]\npreset = \"" + huge + "\"\n", &resp), {"tiny.toml:3", "preset"});
+  expect_short(c.submit("name = \"x\"\n[scene]\npreset = \"binary-collision\"\n[sweep]\nnormal_speed = \"" + huge + "\"\n", &resp),
+               {"tiny.toml:5", "normal_speed"});
+  EXPECT_EQ(c.sweep_count(), 1);
+}
+
+// proto3 enums are open: an undefined number arrives as itself.
+TEST(Server, UndefinedEnumValuesInRequestsAreRefusedNamingTheFieldAndTheValue) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data");
+  Client c(server, dir.path() / "data");
+  c.submit_ok(kTiny);
+  pb::ListJobsRequest lj;
+  lj.set_parent("sweeps/1");
+  lj.set_view(static_cast<pb::JobView>(77));
+  pb::ListJobsResponse jobs;
+  expect_status(c.sweeps->ListJobs(c.as_client().get(), lj, &jobs), grpc::StatusCode::INVALID_ARGUMENT,
+                {"view = 77", "wetbed.v1.JobView", "JOB_VIEW_FULL = 2"});
+  lj.set_view(pb::JOB_VIEW_BASIC);
+  lj.add_states(static_cast<pb::Job::State>(99));
+  expect_status(c.sweeps->ListJobs(c.as_client().get(), lj, &jobs), grpc::StatusCode::INVALID_ARGUMENT,
+                {"states[0] = 99", "wetbed.v1.Job.State"});
+  pb::GetJobRequest gj;
+  gj.set_name("sweeps/1/jobs/0");
+  gj.set_view(static_cast<pb::JobView>(77));
+  pb::Job job;
+  expect_status(c.sweeps->GetJob(c.as_client().get(), gj, &job), grpc::StatusCode::INVALID_ARGUMENT,
+                {"view = 77", "wetbed.v1.JobView"});
+  pb::ListSweepsRequest ls;
+  ls.add_states(pb::Sweep::QUEUED);
+  ls.add_states(static_cast<pb::Sweep::State>(99));
+  pb::ListSweepsResponse sweeps;
+  expect_status(c.sweeps->ListSweeps(c.as_client().get(), ls, &sweeps), grpc::StatusCode::INVALID_ARGUMENT,
+                {"states[1] = 99", "wetbed.v1.Sweep.State"});
+}
+
 TEST(Server, ACompletionWithAStaleLeaseIsRefusedAndExactlyOneResultIsKept) {
   TempDir dir;
   const fs::path data = dir.path() / "data";
