@@ -66,7 +66,7 @@ void ensure_dir(const fs::path& root, const fs::path& relative) {
   fs::path at = root;
   for (const fs::path& part : relative) {
     const fs::path next = at / part;
-    if (::mkdir(next.c_str(), 0755) == 0) {
+    if (::mkdir(next.c_str(), 0700) == 0) {  // results of the owner's sweeps: owner only
       fsync_dir(at);
     } else if (errno != EEXIST) {
       throw std::runtime_error(sys_error("create folder", next));
@@ -424,7 +424,7 @@ void check_upload_header(const pb::UploadHeader& h, const Config& cfg) {
 template <class Msg>
 Received receive_file(grpc::ServerContext* ctx, grpc::ServerReader<Msg>* reader, Msg& msg, const pb::UploadHeader& h,
                       const fs::path& tmp) {
-  Fd fd(::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644));
+  Fd fd(::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600));  // as the database: owner only
   if (fd.get() < 0) throw std::runtime_error(sys_error("create", tmp));
   RemoveOnExit remove_tmp(tmp);
   Sha256Stream hash;

@@ -1,13 +1,17 @@
 #include "store.hpp"
 
+#include <fcntl.h>
 #include <sqlite3.h>
 #include <sys/random.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <mutex>
 #include <fstream>
 #include <type_traits>
@@ -700,17 +704,43 @@ struct Store::Impl {
 };
 
 Store::Store(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+namespace {
+
+// The data folder holds the tokens, every scene and every result: created
+// for its owner only (0700), whatever the umask; parents as the umask says.
+// An existing folder keeps its mode (the operator's choice).
+void make_private_dir(const std::filesystem::path& dir) {
+  const std::filesystem::path d = dir.filename().empty() ? dir.parent_path() : dir;
+  std::error_code ec;
+  if (std::filesystem::is_directory(d, ec)) return;
+  if (d.has_parent_path()) {
+    std::filesystem::create_directories(d.parent_path(), ec);
+    if (ec) throw StoreError("cannot create data folder " + d.string() + ": " + ec.message());
+  }
+  if (::mkdir(d.c_str(), 0700) != 0 && errno != EEXIST)
+    throw StoreError("cannot create data folder " + d.string() + ": " + std::strerror(errno));
+}
+
+// The database made before SQLite opens it, so that it is 0600 (SQLite would
+// make it 0644, and gives its -wal and -shm files the database's mode).
+void create_private_file(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_CLOEXEC, 0600);
+  if (fd < 0) throw StoreError("cannot create " + path + ": " + std::strerror(errno));
+  ::close(fd);
+}
+
+}  // namespace
+
 Store::Store(Store&&) noexcept = default;
 Store& Store::operator=(Store&&) noexcept = default;
 Store::~Store() = default;
 
 Store Store::open(const std::filesystem::path& data_dir) {
-  std::error_code ec;
-  std::filesystem::create_directories(data_dir, ec);
-  if (ec) throw StoreError("cannot create data folder " + data_dir.string() + ": " + ec.message());
+  make_private_dir(data_dir);
   auto impl = std::make_unique<Impl>();
   impl->path = data_dir / "wetbed.sqlite";
   const std::string path = impl->path.string();
+  create_private_file(path);
   const int rc = sqlite3_open_v2(path.c_str(), &impl->db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr);
   if (rc != SQLITE_OK) fail(impl->db, rc, "open " + path);
   sqlite3* db = impl->db;

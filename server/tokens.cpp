@@ -43,6 +43,10 @@ std::string read_token(const std::filesystem::path& path) {
   if (token.empty()) throw std::runtime_error("token file " + path.string() + " is empty");
   if (token.find_first_of(" \t\r\n") != std::string::npos)
     throw std::runtime_error("token file " + path.string() + " holds more than one word");
+  if (token.size() < kMinTokenBytes)
+    throw std::runtime_error("token file " + path.string() + " holds a token of " + std::to_string(token.size()) +
+                             " bytes, the minimum is " + std::to_string(kMinTokenBytes) +
+                             " (the server writes 64 random hex digits)");
   return token;
 }
 

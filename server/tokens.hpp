@@ -1,6 +1,7 @@
 #pragma once
 // Bearer tokens of wetbed-server (service.md, "Security"): one for clients
 // (SweepService), one for workers (WorkerService).
+#include <cstddef>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -14,10 +15,15 @@ std::string new_token();
 // The token in `path`, created first when the file does not exist: a new
 // token written with open(O_CREAT | O_EXCL, 0600), fsynced, the folder
 // fsynced. An existing file is read (surrounding whitespace dropped). Throws
-// std::runtime_error naming the file for an unreadable or empty file.
+// std::runtime_error naming the file for an unreadable, empty or too short file.
 std::string load_or_create_token(const std::filesystem::path& path);
 
+// A token shorter than this is refused: a few bytes can be guessed by anyone
+// who can reach the port (the server's own tokens are 64 hex digits).
+constexpr size_t kMinTokenBytes = 16;
+
 // The token in an existing file (given with --client-token-file / --worker-token-file).
+// Throws std::runtime_error naming the file for one shorter than kMinTokenBytes.
 std::string read_token(const std::filesystem::path& path);
 
 // Equality in time that depends only on the lengths, not on where the bytes differ.

@@ -816,17 +816,66 @@ TEST(Server, TokensAreRequiredPerRoleAndWrittenWithMode0600) {
 
   // Tokens given as files are used instead of DATA_DIR's.
   const fs::path ct = dir.path() / "c.token", wt = dir.path() / "w.token";
-  std::ofstream(ct) << "client-secret\n";
-  std::ofstream(wt) << "worker-secret\n";
+  std::ofstream(ct) << "client-secret-of-a-test\n";
+  std::ofstream(wt) << "worker-secret-of-a-test\n";
   START_SERVER(other, dir.path() / "other",
                std::vector<std::string>{"--client-token-file", ct.string(), "--worker-token-file", wt.string()});
   auto stub = pb::SweepService::NewStub(grpc::CreateChannel(other.address(), grpc::InsecureChannelCredentials()));
-  EXPECT_TRUE(stub->SubmitSweep(Client::ctx("client-secret").get(), submit, &resp).ok());
-  expect_status(stub->SubmitSweep(Client::ctx("worker-secret").get(), submit, &resp),
+  EXPECT_TRUE(stub->SubmitSweep(Client::ctx("client-secret-of-a-test").get(), submit, &resp).ok());
+  expect_status(stub->SubmitSweep(Client::ctx("worker-secret-of-a-test").get(), submit, &resp),
                 grpc::StatusCode::PERMISSION_DENIED);
   expect_status(stub->SubmitSweep(Client::ctx(c.client_token).get(), submit, &resp),
                 grpc::StatusCode::UNAUTHENTICATED);
   EXPECT_FALSE(fs::exists(dir.path() / "other" / "client.token"));
+}
+
+// A token of a few bytes can be guessed by anyone who reaches the port.
+TEST(Server, ATokenFileShorterThanTheMinimumIsRefusedAtStart) {
+  TempDir dir;
+  const fs::path ct = dir.path() / "c.token", wt = dir.path() / "w.token";
+  std::ofstream(ct) << "abcde\n";
+  std::ofstream(wt) << "worker-secret-of-a-test\n";
+  ServerProcess server(dir.path() / "data",
+                       {"--client-token-file", ct.string(), "--worker-token-file", wt.string()});
+  EXPECT_FALSE(server.ready());
+  const std::string log = server.log();
+  EXPECT_NE(log.find("token file " + ct.string() + " holds a token of 5 bytes, the minimum is 16"), std::string::npos)
+      << log;
+}
+
+// Created owner-only whatever the umask: the folder holds the tokens, every
+// scene and every result.
+TEST(Server, TheDataFolderTheDatabaseAndResultFilesAreCreatedOwnerOnly) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  const mode_t umask_before = ::umask(0);
+  ServerProcess server(data);
+  ::umask(umask_before);
+  ASSERT_TRUE(server.ready()) << server.log();
+  Client c(server, data);
+  c.submit_ok(kTiny);
+  pb::LeaseJobResponse lease;
+  ASSERT_TRUE(c.lease(&lease).ok());
+  const std::string bytes = fake_result('p');
+  pb::UploadResultResponse up;
+  ASSERT_TRUE(c.upload(lease.lease().lease_id(), lease.lease().job(), bytes, &up).ok());
+  pb::Job done;
+  ASSERT_TRUE(c.complete(lease.lease().lease_id(), lease.lease().job(), bytes, &done).ok());
+  pb::LeaseJobResponse second;
+  ASSERT_TRUE(c.lease(&second).ok());
+  ASSERT_EQ(second.lease().job(), "sweeps/1/jobs/1");
+  ASSERT_TRUE(c.upload_checkpoint(second.lease().lease_id(), second.lease().job(), fake_result('q'), 0.001).ok());
+  const auto mode_of = [](const fs::path& p) {
+    struct stat st {};
+    EXPECT_EQ(::stat(p.c_str(), &st), 0) << p;
+    return st.st_mode & 0777;
+  };
+  EXPECT_EQ(mode_of(data), 0700u);
+  for (const fs::path& d : {data / "results", data / "results" / "1", data / "checkpoints", data / "checkpoints" / "1"})
+    EXPECT_EQ(mode_of(d), 0700u) << d;
+  for (const fs::path& f : {data / "wetbed.sqlite", data / "wetbed.sqlite-wal", data / "results" / "1" / "0.h5"})
+    EXPECT_EQ(mode_of(f), 0600u) << f;
+  for (const auto& e : fs::directory_iterator(data / "checkpoints" / "1")) EXPECT_EQ(mode_of(e.path()), 0600u) << e.path();
 }
 
 TEST(Server, AWorkerLeasesHeartbeatsUploadsAndCompletesAndTheClientDownloadsTheSameBytes) {
