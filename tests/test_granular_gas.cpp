@@ -13,6 +13,7 @@
 #include "wetbed/presets.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
+#include "wetbed/state_blobs.hpp"
 
 using namespace wetbed;
 
@@ -149,6 +150,51 @@ TEST(LiquidTransfer, TotalLiquidConservedOverALongRun) {
   }
   EXPECT_GT(hi - lo, 1e-3 * 0.015 * vp);
   EXPECT_GT(*std::max_element(ts.bridges.begin(), ts.bridges.end()), 0);
+}
+
+// Wet variants keep a pair's history in its lower-id particle's entry only
+// (dem_system.hpp, pair_pass); a checkpoint must still carry it in both
+// directed entries, as before, so that any build that reads the file finds
+// each pair's history where it looks. Checked on a wet gas dense enough for
+// contacts, bridges and sliding springs.
+TEST(Checkpoint, BothEntriesOfAPairCarryItsHistory) {
+  for (const char* model : {"clbv", "lt"}) {
+    auto v = small_gas(0.2);
+    v["Bo"] = 25.0;
+    v["Lambda"] = 0.015;
+    v["liquid_model"] = std::string(model);
+    const Scene sc = make_scene(Preset::HomogeneousCooling, v);
+    auto e = make_dem_engine(sc.dem_settings(), initial_state(sc));
+    e->step(400);
+    const StateBlobs b = e->save_state();
+    std::vector<int64_t> offset;
+    std::vector<int32_t> partner;
+    std::vector<uint8_t> flags;
+    std::vector<Vec3> spring;
+    b.get("offset", offset);
+    b.get("partner", partner);
+    b.get("flags", flags);
+    b.get("spring", spring);
+    ASSERT_EQ(flags.size(), partner.size());
+    ASSERT_EQ(spring.size(), partner.size());
+    int64_t active = 0, sliding = 0;
+    for (size_t i = 0; i + 1 < offset.size(); ++i) {
+      for (int64_t e1 = offset[i]; e1 < offset[i + 1]; ++e1) {
+        const auto j = static_cast<size_t>(partner[static_cast<size_t>(e1)]);
+        int64_t e2 = -1;
+        for (int64_t m = offset[j]; m < offset[j + 1]; ++m)
+          if (partner[static_cast<size_t>(m)] == static_cast<int32_t>(i)) e2 = m;
+        ASSERT_GE(e2, 0) << "pair " << i << "-" << j << " listed by one side only (" << model << ")";
+        EXPECT_EQ(flags[static_cast<size_t>(e1)], flags[static_cast<size_t>(e2)]) << model;
+        EXPECT_EQ(0, std::memcmp(&spring[static_cast<size_t>(e1)], &spring[static_cast<size_t>(e2)], sizeof(Vec3)))
+            << model;
+        active += flags[static_cast<size_t>(e1)] != 0;
+        sliding += norm2(spring[static_cast<size_t>(e1)]) > 0.0;
+      }
+    }
+    EXPECT_GT(active, 0) << "the test needs contacts or bridges (" << model << ")";
+    EXPECT_GT(sliding, 0) << "the test needs tangential springs (" << model << ")";
+  }
 }
 
 TEST(NaN, PoisonedVelocityStopsNamingParticleAndStep) {

@@ -6,10 +6,13 @@
 //   re-sorted by cell at every neighbour-list rebuild for locality.
 // - Full (both-way) Verlet lists. Each particle sums its own pair forces in a
 //   fixed neighbour order and writes only its own data, so no atomics are
-//   needed and results are identical for any thread count. Both directed
-//   entries of a pair run the same kernel on the pair in canonical order
-//   (lower id first) and hold bitwise-identical history, so the force on j is
-//   exactly minus the force on i.
+//   needed and results are identical for any thread count. Every pair is
+//   evaluated in canonical order (lower id first), so the force on j is
+//   exactly minus the force on i. Dry variants evaluate a pair from both
+//   sides, each on its own bitwise-equal copy of the history (one pass); wet
+//   ones, whose lists are mostly bridged pairs, evaluate it once, from the
+//   lower id, write both sides' shares, and sum them after a barrier
+//   (pair_pass, particle_sum).
 // - Leapfrog (kick-drift), which is velocity Verlet with the half kicks of
 //   consecutive steps merged: stored velocities live at half steps and are
 //   synchronised (v(n) = v(n-1/2) + a(n) dt/2) only for output. Forces see
@@ -171,6 +174,10 @@ class DemSystem final : public DemEngine {
   static constexpr uint8_t kContact = 1;
   static constexpr uint8_t kBridge = 2;
   static constexpr bool kLT = Cohesion::transfers_liquid;
+  // Wet variants evaluate each pair once (pair_pass, particle_sum): their
+  // bridged pairs are most of the list. Dry ones use the direct kernel
+  // (particle_force).
+  static constexpr bool kPairOnce = Cohesion::wet;
   using PairData = typename Cohesion::PairData;
   using Spring = std::conditional_t<Friction, Vec3, Empty>;
 
@@ -561,6 +568,44 @@ class DemSystem final : public DemEngine {
     double give = 0.0;  // LT: liquid this particle gives to (+) or takes from (-) bridges, m^3
   };
 
+  // The direct kernel (dry variants): particle i evaluates every pair in its
+  // list itself, so each pair is evaluated twice, once from each side, in
+  // canonical order (lower id first) and on the entry's own copy of the
+  // history: both copies stay bitwise equal, the forces exactly opposite.
+  // One pass, no barrier. In a dry bed few listed pairs touch (0.008
+  // contacts per particle in the developed phi 0.05 bed), and the pair pass's
+  // second sweep over the particles cost more than the pairs it saves (DEM
+  // alone from rest 1.33e8 against 1.7e8 particle-steps/s, 2 threads).
+  template <class HistoryAccess>
+  ParticleForce particle_force(int64_t i, HistoryAccess&& hist) const {
+    ParticleForce out;
+    const int32_t id_i = id_[i];
+    for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) {
+      const int64_t j = partner_[e];
+      const bool i_is_a = id_i < id_[j];
+      const int64_t a = i_is_a ? i : j;
+      const int64_t b = i_is_a ? j : i;
+      const Vec3 d = min_image(x_[b] - x_[a]);
+      const double r2 = norm2(d);
+      if (r2 >= dp2_ && flags_[e] == 0) {
+        hist.untouched(e);
+        continue;
+      }
+      History h = hist.load(e);
+      const PairResult r = pair_force(a, b, d, r2, h);
+      hist.store(e, h);
+      if (i_is_a) {
+        out.force += r.force_on_a;
+        out.give += r.give_a;
+      } else {
+        out.force -= r.force_on_a;
+        out.give += r.give_b;
+      }
+      if constexpr (Friction) out.torque += r.arm * r.torque_dir;
+    }
+    return out;
+  }
+
   // One pair's contribution to one of its particles, written by the pair pass
   // for both directed entries of an interacting pair (stamped with the pass)
   // and summed by each particle in its own neighbour order.
@@ -692,38 +737,50 @@ class DemSystem final : public DemEngine {
     double vmax2 = 0.0;
     int bad = 0;
     const LiveHistory live{this};
-    const uint32_t stamp = next_stamp();
     advance_split_.begin(omp_get_max_threads(), n_);
-#pragma omp parallel reduction(max : vmax2) reduction(| : bad)
-    {
-      double started = omp_get_wtime();
-      const auto [begin, end] = advance_split_.range(n_, 16);
-      pair_pass(begin, end, stamp, live);
-      double busy = omp_get_wtime() - started;
-#pragma omp barrier
-      started = omp_get_wtime();
-      for (int64_t i = begin; i < end; ++i) {
-        const ParticleForce pf = particle_sum(i, stamp);
-        Vec3 force = pf.force;
-        if constexpr (Coupled) {
-          force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
-        }
-        const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
-        const Vec3 x = wrap(x_[i] + v * dt);
-        v_next_[i] = v;
-        x_next_[i] = x;
-        bool ok = all_finite(x) && all_finite(v);
-        if constexpr (Friction) {
-          const Vec3 w = w_[i] + pf.torque * w_scale;
-          w_next_[i] = w;
-          ok = ok && all_finite(w);
-        }
-        if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
-        vmax2 = std::max(vmax2, norm2(v));
-        bad |= !ok;
+    // The update of particle i from the pair forces on it; vmax2 and bad are
+    // the calling thread's reduction copies.
+    const auto update = [&](int64_t i, const ParticleForce& pf, double& vmax2, int& bad) __attribute__((always_inline)) {
+      Vec3 force = pf.force;
+      if constexpr (Coupled) {
+        force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
       }
-      busy += omp_get_wtime() - started;
-      advance_split_.record(busy);
+      const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
+      const Vec3 x = wrap(x_[i] + v * dt);
+      v_next_[i] = v;
+      x_next_[i] = x;
+      bool ok = all_finite(x) && all_finite(v);
+      if constexpr (Friction) {
+        const Vec3 w = w_[i] + pf.torque * w_scale;
+        w_next_[i] = w;
+        ok = ok && all_finite(w);
+      }
+      if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
+      vmax2 = std::max(vmax2, norm2(v));
+      bad |= !ok;
+    };
+    if constexpr (kPairOnce) {
+      const uint32_t stamp = next_stamp();
+#pragma omp parallel reduction(max : vmax2) reduction(| : bad)
+      {
+        double started = omp_get_wtime();
+        const auto [begin, end] = advance_split_.range(n_, 16);
+        pair_pass(begin, end, stamp, live);
+        double busy = omp_get_wtime() - started;
+#pragma omp barrier
+        started = omp_get_wtime();
+        for (int64_t i = begin; i < end; ++i) update(i, particle_sum(i, stamp), vmax2, bad);
+        busy += omp_get_wtime() - started;
+        advance_split_.record(busy);
+      }
+    } else {
+#pragma omp parallel reduction(max : vmax2) reduction(| : bad)
+      {
+        const double started = omp_get_wtime();
+        const auto [begin, end] = advance_split_.range(n_, 16);
+        for (int64_t i = begin; i < end; ++i) update(i, particle_force(i, live), vmax2, bad);
+        advance_split_.record(omp_get_wtime() - started);
+      }
     }
     advance_split_.rebalance();
     if (bad) report_non_finite();
@@ -748,15 +805,20 @@ class DemSystem final : public DemEngine {
       peek_give_.resize(static_cast<size_t>(n_));
     }
     const PeekHistory peek{this};
-    const uint32_t stamp = next_stamp();
+    uint32_t stamp = 0;
+    if constexpr (kPairOnce) {
+      stamp = next_stamp();
 #pragma omp parallel
-    {
-      const int t = omp_get_thread_num(), team = omp_get_num_threads();
-      pair_pass(n_ * t / team, n_ * (t + 1) / team, stamp, peek);
+      {
+        const int t = omp_get_thread_num(), team = omp_get_num_threads();
+        pair_pass(n_ * t / team, n_ * (t + 1) / team, stamp, peek);
+      }
     }
 #pragma omp parallel for schedule(static)
     for (int64_t i = 0; i < n_; ++i) {
-      const ParticleForce pf = particle_sum(i, stamp);
+      ParticleForce pf;
+      if constexpr (kPairOnce) pf = particle_sum(i, stamp);
+      else pf = particle_force(i, peek);
       f_[i] = pf.force;
       t_[i] = pf.torque;
       if constexpr (kLT) peek_give_[i] = pf.give;
@@ -873,9 +935,16 @@ class DemSystem final : public DemEngine {
   // the one whose history is current.
   bool is_canonical(int64_t i, int64_t e) const { return id_[i] < id_[partner_[e]]; }
 
-  // The active (canonical) history of the old list, keyed by partner id, per
-  // particle in old order: counted, offsets summed, then filled, each
-  // particle's part by whichever thread has it.
+  // Entry e of particle i has history to carry through a rebuild: it is
+  // active and current (the direct kernel keeps both entries of a pair
+  // current, the pair pass the canonical one).
+  bool carries_history(int64_t i, int64_t e) const {
+    return flags_[e] != 0 && (!kPairOnce || is_canonical(i, e));
+  }
+
+  // The active history of the old list, keyed by partner id, per particle in
+  // old order: counted, offsets summed, then filled, each particle's part by
+  // whichever thread has it.
   void gather_active_history() {
     const size_t n = static_cast<size_t>(n_);
     act_offset_.assign(n + 1, 0);
@@ -887,7 +956,7 @@ class DemSystem final : public DemEngine {
 #pragma omp parallel for schedule(static)
     for (int64_t i = 0; i < n_; ++i) {
       int64_t c = 0;
-      for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) c += flags_[e] != 0 && is_canonical(i, e);
+      for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) c += carries_history(i, e);
       act_offset_[i + 1] = c;
     }
     for (size_t i = 0; i < n; ++i) act_offset_[i + 1] += act_offset_[i];
@@ -897,7 +966,7 @@ class DemSystem final : public DemEngine {
     for (int64_t i = 0; i < n_; ++i) {
       int64_t a = act_offset_[i];
       for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) {
-        if (flags_[e] == 0 || !is_canonical(i, e)) continue;
+        if (!carries_history(i, e)) continue;
         act_partner_[a] = id_[partner_[e]];
         act_hist_[a++] = load_history(e);
       }
@@ -908,6 +977,7 @@ class DemSystem final : public DemEngine {
   // is symmetric: both directions pass the same test on the same distance);
   // slots sized, no stamp current.
   void prepare_pair_slots() {
+    if constexpr (!kPairOnce) return;
     const size_t entries = partner_.size();
     mirror_.assign(entries, -1);
     slot_.resize(entries);
