@@ -65,7 +65,8 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       coupled_dem_pass_over_dem_only (the coupled run's DEM time over the DEM
       alone's), neighbor_rebuilds and dem_only_neighbor_rebuilds (Verlet list
       rebuilds in the timed steps), dem_thread_shares (as for dem, the
-      coupled run's), threads, variant, t_start_s (simulated
+      coupled run's), threads, gas_threads (the threads the gas step ran
+      on at the end: the team's, or one where one measured faster), variant, t_start_s (simulated
       time when the timing starts), from (the checkpoint, or ""),
       gas_phases_s (the timed steps' gas seconds by phase: explicit_terms,
       predictor, pressure, projection; they add up to fraction_gas x wall_s)
@@ -283,14 +284,14 @@ int bench_fluidized(const std::vector<std::string>& args) {
       "\"pressure_iterations_mean\": %.3g, \"preconditioner\": \"%s\", \"dem_only_particle_steps_per_s\": %.6g, "
       "\"coupled_over_dem_only\": %.4g, \"dem_only_coupled_kernel_particle_steps_per_s\": %.6g, "
       "\"coupled_dem_pass_over_dem_only\": %.4g, \"neighbor_rebuilds\": %lld, \"dem_only_neighbor_rebuilds\": %lld, "
-      "\"threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\", \"dem_thread_shares\": %s, %s}\n",
+      "\"threads\": %d, \"gas_threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\", \"dem_thread_shares\": %s, %s}\n",
       phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
       static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
       iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
       dem_only_rate > 0 ? dem_only_rate / rate : 0.0, dem_kernel_rate,
       dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0,
       static_cast<long long>(rebuilds), static_cast<long long>(dem_only_rebuilds), omp_get_max_threads(),
-      sim.dem().variant().c_str(), t_start, json_escaped(from).c_str(), json_numbers(sim.dem().thread_shares()).c_str(),
+      sim.gas_threads(), sim.dem().variant().c_str(), t_start, json_escaped(from).c_str(), json_numbers(sim.dem().thread_shares()).c_str(),
       phases);
   return 0;
 }

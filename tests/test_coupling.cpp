@@ -304,6 +304,33 @@ TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
   omp_set_num_threads(1);
 }
 
+// The gas step runs on the whole team or on one thread, whichever the run
+// measured faster (solver/src/team_size_tuner.hpp), and the choice is made
+// again as the bed develops: a two-thread run whose gas step is held on one
+// thread, and one whose tuner switches as it measures, end with the bits of
+// a one-thread run.
+TEST(GasCoupling, TheGasStepsTeamSizeChangesNoResult) {
+  ParticleInit init;
+  const CfdDemSettings s = small_fluidized(0.05, init);
+  omp_set_num_threads(1);
+  CfdDem one(s, init);
+  one.step(20);
+  EXPECT_EQ(one.gas_threads(), 1);
+  omp_set_num_threads(2);
+  for (const int gas_team : {1, 2, 0}) {
+    wetbed::set_fixed_gas_team(gas_team);
+    CfdDem two(s, init);
+    two.step(20);
+    if (gas_team > 0) EXPECT_EQ(two.gas_threads(), gas_team);
+    const std::string what = "gas team " + std::to_string(gas_team);
+    EXPECT_EQ(positions_bytes(one), positions_bytes(two)) << what;
+    EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1)) << what;
+    EXPECT_EQ(one.gas().pressure(), two.gas().pressure()) << what;
+  }
+  wetbed::set_fixed_gas_team(0);
+  omp_set_num_threads(1);
+}
+
 namespace {
 
 Scene small_fluidized_scene(double t_end) {

@@ -1,4 +1,5 @@
 #include "balanced_split.hpp"
+#include "team_size_tuner.hpp"
 
 #include <cmath>
 #include <stdexcept>
@@ -24,7 +25,18 @@ void set_fixed_thread_shares(std::vector<double> shares) {
   fixed_shares_store() = std::move(shares);
 }
 
+int& fixed_gas_team_store() {
+  static int threads = 0;
+  return threads;
+}
+
+void set_fixed_gas_team(int threads) {
+  if (threads < 0) throw std::invalid_argument("set_fixed_gas_team: " + std::to_string(threads) + " threads");
+  fixed_gas_team_store() = threads;
+}
+
 namespace detail {
 const std::vector<double>& fixed_thread_shares() { return fixed_shares_store(); }
+int fixed_phase_team() { return fixed_gas_team_store(); }
 }  // namespace detail
 }  // namespace wetbed

@@ -1,6 +1,8 @@
 // CFD-DEM coupling: see cfd_dem.hpp for the macro step and its conservation.
 #include "wetbed/cfd_dem.hpp"
 
+#include <omp.h>
+
 #include <cstddef>
 #include <cstring>
 #include <type_traits>
@@ -11,6 +13,7 @@
 #include "balanced_split.hpp"
 #include "dem_system.hpp"  // deterministic_sum
 #include "lap_timer.hpp"
+#include "team_size_tuner.hpp"
 #include "wetbed/errors.hpp"
 
 namespace wetbed {
@@ -29,7 +32,27 @@ static_assert(offsetof(GasCellState, velocity_change) == 3 * sizeof(double) &&
 
 struct CfdDem::LoopSplits {
   detail::BalancedSplit scatter, sums, gather;
+  detail::TeamSizeTuner gas_team;  // the gas step's threads: the team or one
 };
+
+namespace {
+// The calling thread's team size for the regions it opens, until the guard
+// goes (also when the gas step throws).
+class TeamSizeGuard {
+ public:
+  explicit TeamSizeGuard(int threads) : restore_(omp_get_max_threads()) {
+    if (threads != restore_) omp_set_num_threads(threads);
+  }
+  ~TeamSizeGuard() {
+    if (omp_get_max_threads() != restore_) omp_set_num_threads(restore_);
+  }
+  TeamSizeGuard(const TeamSizeGuard&) = delete;
+  TeamSizeGuard& operator=(const TeamSizeGuard&) = delete;
+
+ private:
+  int restore_;
+};
+}  // namespace
 
 int substeps_for(double dt_gas, double dt_particle) {
   const double r = dt_gas / dt_particle;
@@ -83,6 +106,8 @@ double CfdDem::seconds_coupling() const {
   return coupling_phases_.deposit + coupling_phases_.deposit_sums + coupling_phases_.gather;
 }
 
+int CfdDem::gas_threads() const { return splits_->gas_team.chosen(); }
+
 double CfdDem::time() const { return static_cast<double>(gas_steps_) * s_.gas.dt; }
 
 double CfdDem::terminal_velocity() const {
@@ -100,9 +125,15 @@ void CfdDem::step(int64_t gas_steps) {
     sec_dem_ += phase.lap();
     deposit(exchange_);  // it times its own passes, as the gather does
     phase.lap();
-    last_report_ = gas_->step(exchange_);
+    const int gas_threads = splits_->gas_team.threads(omp_get_max_threads());
+    {
+      const TeamSizeGuard team(gas_threads);
+      last_report_ = gas_->step(exchange_);
+    }
     ++gas_steps_;
-    sec_gas_ += phase.lap();
+    const double gas_seconds = phase.lap();
+    splits_->gas_team.record(gas_threads, gas_seconds);
+    sec_gas_ += gas_seconds;
     kick_and_update_drag(/*kick=*/s_.coupling == CouplingMode::TwoWay);
   }
 }

@@ -101,6 +101,9 @@ class CfdDem {
   double seconds_gas() const { return sec_gas_; }
   double seconds_coupling() const;  // the sum of coupling_phase_seconds()
   const CouplingPhaseSeconds& coupling_phase_seconds() const { return coupling_phases_; }
+  // Threads the gas step runs on now: the team's, or one where that measured
+  // faster (solver/src/team_size_tuner.hpp).
+  int gas_threads() const;
 
   StateBlobs save_state() const;
   void load_state(const StateBlobs& state);

@@ -21,4 +21,12 @@ namespace wetbed {
 // outside the solver's runs.
 void set_fixed_thread_shares(std::vector<double> shares);
 
+// The coupled runs time their gas step on the whole team and on one thread
+// and keep the faster (solver/src/team_size_tuner.hpp: on small grids one
+// thread wins); the gas step's results do not depend on the thread count.
+// A positive value fixes the gas step's team to that many threads (at most
+// the team) instead, for tests that check that; 0 goes back to measuring.
+// Not thread-safe: call it outside the solver's runs.
+void set_fixed_gas_team(int threads);
+
 }  // namespace wetbed
