@@ -40,8 +40,14 @@ struct MikamiBridgeLaw {
     law.rupture_h = lian_rupture_gap(volume_over_r3, theta);
     return law;
   }
-  // |f_b| / (pi r gamma); overlapping pairs (h <= 0) take the value at h = 0.
-  double force_over_pi_r_gamma(double h) const { return exp_B * std::exp(A * std::max(h, 0.0)) + C; }
+  // |f_b| / (pi r gamma); overlapping pairs (h <= 0) take the value at h = 0,
+  // without the exp (e^0 = 1 exactly, so the same bits): in a developed wet
+  // bed most bridges are between touching particles. A NaN gap still goes
+  // through the exp and stays NaN.
+  double force_over_pi_r_gamma(double h) const {
+    if (h <= 0.0) return exp_B + C;
+    return exp_B * std::exp(A * h) + C;
+  }
 };
 
 }  // namespace wetbed
