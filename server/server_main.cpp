@@ -261,14 +261,17 @@ int serve(const Options& o, const sigset_t& signals) {
   // calls still running get up to 5 s. Then Shutdown: grpc's own graceful
   // wait would also wait for idle client connections to go away (every
   // connected worker keeps one), so it gets the time that is left, if any.
+  // The reaper stops first: heartbeats are refused from here on, and a lease
+  // must not expire because its worker could not reach a server that is
+  // going down (the next start extends every lease anyway).
   core.stop();
+  reaper.stop();
   if (health) health->Shutdown();
   const auto deadline = std::chrono::system_clock::now() + std::chrono::seconds(5);
   while (core.in_flight() > 0 && std::chrono::system_clock::now() < deadline)
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   server->Shutdown(core.in_flight() > 0 ? deadline : std::chrono::system_clock::now());
   server->Wait();
-  reaper.stop();
   std::cerr << "wetbed-server: stopped" << std::endl;
   return kExitOk;
 }

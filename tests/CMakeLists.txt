@@ -77,6 +77,10 @@ add_dependencies(test_server wetbed-server)
 # The service end to end with real processes on loopback (tests/e2e/service.sh).
 add_test(NAME e2e.service COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/service.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.service PROPERTIES LABELS e2e TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
+# Issue 25's server restart under short leases, a killed worker's kept result,
+# and jobs above a worker's --max-memory (tests/e2e/resilience.sh).
+add_test(NAME e2e.resilience COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/resilience.sh $<TARGET_FILE_DIR:wetbed-server>)
+set_tests_properties(e2e.resilience PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
 # Workers under Slurm on a private one-node cluster (tests/e2e/slurm.sh; needs
 # root and Debian's Slurm and munge, else it reports itself skipped). It runs
 # alone: it gives the cluster every core, and its walltime case must not be

@@ -82,13 +82,25 @@ minutes; a result that still cannot be delivered stays in the work folder, named
 Slurm: SLURM_JOB_ID (SLURM_ARRAY_JOB_ID in an array) and SLURM_ARRAY_TASK_ID are recorded
 with every attempt.
 Exit codes: 0 ok (stopped by signal, --once or --idle-exit), 2 usage error, 5 the server
-refused the token. An unreachable server is retried every second (until a signal or --idle-exit).
+refused the token. An unreachable server is retried every second (until a signal or --idle-exit);
+the connection is retried every 0.25 to 1 s and a running job's heartbeat every 0.5 s, so that
+a lease the restarted server extended (one lease time from its start) is kept.
 )";
 
 namespace {
 
 namespace pb = ::wetbed::v1;
 using Clock = std::chrono::steady_clock;
+
+// While the server cannot be reached: the channel tries to connect again
+// after kReconnectMs, growing to kMaxReconnectMs, and a heartbeat that did not
+// get through is tried again after kHeartbeatRetryMs (not a whole heartbeat
+// interval later). Both stay well below the shortest useful lease (the
+// server's --lease-seconds 1 gives heartbeats every second), so a worker
+// reaches a restarted server within about a second of its start.
+constexpr int kReconnectMs = 250;
+constexpr int kMaxReconnectMs = 1000;
+constexpr int kHeartbeatRetryMs = 500;
 
 std::atomic<bool> g_stop{false};
 std::atomic<int> g_stop_signal{0};
@@ -184,7 +196,8 @@ class Heartbeats {
   bool cancelled() const { return cancelled_; }
   bool lost() const { return lost_; }
   // One heartbeat now (e.g. the last one before giving the job back).
-  void beat() {
+  // Returns false when it did not reach the server (to be tried again soon).
+  bool beat() {
     pb::HeartbeatRequest req;
     req.set_lease_id(lease_.lease_id());
     req.set_job(lease_.job());
@@ -196,21 +209,36 @@ class Heartbeats {
     if (st.ok()) {
       if (resp.cancelled()) cancelled_ = true;
       if (resp.heartbeat_interval_seconds() > 0) interval_s_ = resp.heartbeat_interval_seconds();
-    } else if (st.error_code() == grpc::StatusCode::FAILED_PRECONDITION ||
-               st.error_code() == grpc::StatusCode::NOT_FOUND) {
+      if (unreachable_) std::cerr << "wetbed-worker: heartbeat of " << lease_.job() << " reached the server again\n";
+      unreachable_ = false;
+      return true;
+    }
+    if (st.error_code() == grpc::StatusCode::FAILED_PRECONDITION || st.error_code() == grpc::StatusCode::NOT_FOUND) {
       lost_ = true;  // the lease is gone: someone else owns the job now
       std::cerr << "wetbed-worker: lease of " << lease_.job() << " lost: " << st.error_message() << "\n";
+      return true;
     }
+    if (!unreachable_)
+      std::cerr << "wetbed-worker: heartbeat of " << lease_.job() << " failed (" << st.error_message()
+                << "); trying every " << kHeartbeatRetryMs << " ms\n";
+    unreachable_ = true;
+    return false;
   }
 
  private:
   void loop() {
     std::unique_lock<std::mutex> lock(m_);
+    bool reached = true;
     while (!done_) {
-      cv_.wait_for(lock, std::chrono::seconds(interval_s_.load()), [this] { return done_; });
+      // A heartbeat that did not get through (the server restarting) is
+      // tried again soon: the restarted server extended the lease to one
+      // lease time from its start, not from our last heartbeat.
+      const auto wait = reached ? std::chrono::milliseconds(1000 * interval_s_.load())
+                                : std::chrono::milliseconds(kHeartbeatRetryMs);
+      cv_.wait_for(lock, wait, [this] { return done_; });
       if (done_) break;
       lock.unlock();
-      beat();
+      reached = beat();
       lock.lock();
     }
   }
@@ -219,7 +247,7 @@ class Heartbeats {
   pb::Lease lease_;
   SharedProgress& progress_;
   std::atomic<int> interval_s_{5};
-  std::atomic<bool> cancelled_{false}, lost_{false};
+  std::atomic<bool> cancelled_{false}, lost_{false}, unreachable_{false};
   std::mutex m_;
   std::condition_variable cv_;
   bool done_ = false;
@@ -619,7 +647,16 @@ int cmd_serve(const std::vector<std::string>& args) {
     }
     creds = grpc::SslCredentials(ssl);
   }
-  auto channel = grpc::CreateChannel(o.server, creds);
+  // gRPC's default reconnect backoff grows from 1 s by 1.6x to 120 s, so
+  // after an outage of a few seconds the channel may not try again for
+  // several more: longer than a short lease that the restarted server
+  // extended to one lease time from its start. Reconnect every 250 ms to 1 s
+  // instead (a connection attempt to a port that refuses costs nothing).
+  grpc::ChannelArguments channel_args;
+  channel_args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, kReconnectMs);
+  channel_args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, kReconnectMs);
+  channel_args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, kMaxReconnectMs);
+  auto channel = grpc::CreateCustomChannel(o.server, creds, channel_args);
   auto stub = pb::WorkerService::NewStub(channel);
   auto idle_since = Clock::now();
   while (!g_stop) {

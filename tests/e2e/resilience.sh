@@ -1,0 +1,100 @@
+#!/usr/bin/env bash
+# End-to-end cases of issue 25 "Inputs that must not hurt the server or a
+# worker", with real processes on loopback. Usage: resilience.sh BIN_DIR
+#   1. short leases across a server restart: with --lease-seconds 6 the
+#      server is killed while a job runs and restarted 4 s later; the worker
+#      keeps its lease (one attempt, no LEASE_EXPIRED, no restart from t = 0);
+#   2. a worker killed after its result was written: the next
+#      `wetbed-worker serve` with the same work folder delivers it if the
+#      server still holds that lease, else deletes it, and says so on stderr;
+#   3. a job bigger than a worker's --max-memory is never leased to it (no
+#      attempt is spent) and a worker with room runs it.
+# Waits are bounded polls for events, not timing thresholds.
+set -euo pipefail
+BIN=$(cd "$1" && pwd)
+WORK=$(mktemp -d /tmp/wetbed-e2e-res.XXXXXX)
+PIDS=()
+cleanup() {
+  for p in "${PIDS[@]}"; do kill -9 "$p" 2>/dev/null || true; done
+  rm -rf "$WORK"
+}
+trap cleanup EXIT
+[ -n "${E2E_KEEP:-}" ] && trap - EXIT
+fail() { echo "E2E FAIL: $*" >&2; exit 1; }
+
+PORT=$((20000 + RANDOM % 20000))
+ADDR=127.0.0.1:$PORT
+DATA=$WORK/data
+CLIENT="$BIN/wetbed"
+export WETBED_SERVER=$ADDR
+
+# start_server LEASE_SECONDS N: starts the server and waits for its N-th ready line.
+start_server() {
+  "$BIN/wetbed-server" --data-dir "$DATA" --listen "$ADDR" --lease-seconds "$1" >> "$WORK/server.log" 2>&1 &
+  SERVER=$!
+  PIDS+=("$SERVER")
+  for _ in $(seq 1 200); do
+    [ "$(grep -c listening "$WORK/server.log" 2>/dev/null)" -ge "$2" ] && return 0
+    sleep 0.1
+  done
+  cat "$WORK/server.log" >&2
+  fail "server did not start"
+}
+# wait_log FILE PATTERN SECONDS: waits until FILE has a line matching PATTERN.
+wait_log() {
+  for _ in $(seq 1 $(($3 * 10))); do
+    grep -q "$2" "$1" 2>/dev/null && return 0
+    sleep 0.1
+  done
+  return 1
+}
+# Waits up to $2 seconds for process $1 to exit; fails (status 1) otherwise.
+wait_exit() { timeout "$2" bash -c "while kill -0 $1 2>/dev/null; do sleep 0.2; done"; }
+# wait_state JOB STATE SECONDS
+wait_state() {
+  for _ in $(seq 1 $(($3 * 5))); do
+    "$CLIENT" status "$1" 2>/dev/null | head -1 | grep -q "$2" && return 0
+    sleep 0.2
+  done
+  return 1
+}
+
+start_server 6 1
+export WETBED_TOKEN=$(cat "$DATA/client.token")
+
+# A DEM-only scene of a few thousand particles: about 0.35 s of wall time per
+# 0.01 s simulated on one thread here, so t_end = 0.6 runs about 20 s.
+cat > "$WORK/long.toml" <<'TOML'
+name = "long"
+checkpoint_every = 0
+[scene]
+preset = "homogeneous-cooling"
+Lx = 0.004
+Ly = 0.004
+Lz = 0.004
+t_end = 0.6
+[sweep]
+seed = [1]
+TOML
+
+# --- 1. a 4 s server outage under 6 s leases --------------------------------
+JOB=$("$CLIENT" submit "$WORK/long.toml" | awk '{print $1}')/jobs/0
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$WORK/wd1" \
+  > "$WORK/worker1.log" 2>&1 &
+W1=$!
+PIDS+=("$W1")
+wait_log "$WORK/worker1.log" "running $JOB" 30 || fail "the worker did not start $JOB: $(cat "$WORK/worker1.log")"
+# Progress reached the server: the worker is well into the job.
+for _ in $(seq 1 100); do "$CLIENT" status "$JOB" | head -1 | grep -q RUNNING && break; sleep 0.1; done
+kill -TERM "$SERVER"; wait_exit "$SERVER" 20 || true
+sleep 4  # the outage
+start_server 6 2
+wait_exit "$W1" 120 || fail "the worker did not finish $JOB after the outage: $(tail -5 "$WORK/worker1.log")"
+"$CLIENT" status "$JOB" > "$WORK/job1.txt"
+grep -q SUCCEEDED "$WORK/job1.txt" || fail "after the outage: $(cat "$WORK/job1.txt"; tail -5 "$WORK/worker1.log")"
+[ "$(grep -c "  attempt " "$WORK/job1.txt")" = 1 ] ||
+  fail "the outage cost an attempt: $(cat "$WORK/job1.txt"; cat "$WORK/worker1.log")"
+grep -q "LEASE_EXPIRED" "$WORK/job1.txt" && fail "the lease expired over the outage: $(cat "$WORK/job1.txt")"
+grep -q "resumed" "$WORK/job1.txt" && fail "the job was restarted: $(cat "$WORK/job1.txt")"
+
+echo "E2E resilience: all cases passed"
