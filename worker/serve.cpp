@@ -23,18 +23,24 @@
 // the completion are tried again on transient errors (about four minutes,
 // the heartbeats keeping the lease), and a result that still cannot be
 // delivered is left in the work folder with its path in the log. I/O errors
-// (a full disk) fail the job as retryable.
+// (a full disk) fail the job as retryable. The next start of a worker on the
+// same folder offers a result left by a killed worker to the server
+// (offer_kept_results).
 #include "serve.hpp"
 
 #include <grpcpp/grpcpp.h>
 #include <omp.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cctype>
 #include <condition_variable>
+#include <cerrno>
 #include <csignal>
+#include <cstring>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -78,7 +84,11 @@ Signals: SIGTERM, SIGINT and SIGUSR1 (Slurm's walltime warning, sbatch --signal=
 checkpoint the running job (whatever checkpoint_every says), upload the checkpoint, give
 the job back and exit 0.
 Results: the upload and the completion are retried on transient errors for about four
-minutes; a result that still cannot be delivered stays in the work folder, named in the log.
+minutes; a result that still cannot be delivered stays in the work folder, named in the log,
+with its delivery record (result-JOB-SHA.h5.delivery-PID). At start, what workers that are no
+longer running left in the work folder (--work-dir, or their default temporary folders) is
+handled: a kept result is uploaded and its job completed when the server still holds its
+lease, else deleted; their scratch files are deleted; each on one line of stderr.
 Slurm: SLURM_JOB_ID (SLURM_ARRAY_JOB_ID in an array) and SLURM_ARRAY_TASK_ID are recorded
 with every attempt.
 Exit codes: 0 ok (stopped by signal, --once or --idle-exit), 2 usage error, 5 the server
@@ -429,6 +439,33 @@ grpc::Status deliver(const char* what, const pb::Lease& lease, const Heartbeats&
   return st;
 }
 
+// Where a finished result waits for its delivery: "sweeps/7/jobs/3" ->
+// WORK/result-sweeps-7-jobs-3-SHA12.h5.
+std::string kept_result_path(const Options& o, const std::string& job, const std::string& sha) {
+  std::string job_file = job;
+  for (char& c : job_file)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_') c = '-';
+  return o.work_dir + "/result-" + job_file + "-" + sha.substr(0, 12) + ".h5";
+}
+
+// Beside a kept result: its CompleteJobRequest (lease, job, summary with the
+// file's size and SHA-256), named with the pid of the worker delivering it.
+constexpr const char* kDeliverySuffix = ".delivery-";
+std::string delivery_path(const std::string& kept) { return kept + kDeliverySuffix + std::to_string(::getpid()); }
+
+void write_delivery(const std::string& path, const pb::CompleteJobRequest& req) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!req.SerializeToOstream(&out) || !out.flush()) {
+      std::cerr << "wetbed-worker: cannot write " << tmp << "; a later start could not deliver this result\n";
+      return;
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+}
+
 // Runs one leased job to its end; returns false when the worker should stop.
 bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJobResponse& leased) {
   const pb::Lease& lease = leased.lease();
@@ -532,18 +569,30 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   }
   const std::string bytes = read_file(path);
   const std::string sha = sha256_hex(bytes);
+  pb::CompleteJobRequest req;
+  req.set_lease_id(lease.lease_id());
+  req.set_job(lease.job());
+  *req.mutable_summary() = summary_message(result.summary);
+  req.mutable_summary()->set_file_size_bytes(static_cast<int64_t>(bytes.size()));
+  req.mutable_summary()->set_file_sha256(sha);
+  *req.mutable_progress() = progress.get();
   // The file stays on disk until the server has the result, under a name
-  // that says whose it is, so that a worker that cannot deliver it leaves it
-  // for a person to find (the log names it).
-  std::string job_file = lease.job();  // "sweeps/7/jobs/3" -> "sweeps-7-jobs-3"
-  for (char& c : job_file)
-    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_') c = '-';
-  const std::string kept = o.work_dir + "/result-" + job_file + "-" + sha.substr(0, 12) + ".h5";
+  // that says whose it is, with the completion beside it (its delivery
+  // file), so that the next start of a worker on this folder can deliver
+  // it should this one be killed before it did (offer_kept_results).
+  const std::string kept = kept_result_path(o, lease.job(), sha);
+  const std::string delivery = delivery_path(kept);
   {
     std::error_code ec;
+    write_delivery(delivery, req);
     std::filesystem::rename(path, kept, ec);
     std::filesystem::remove(std::filesystem::path(path).replace_extension(".xmf"), ec);
   }
+  const auto drop_result = [&] {
+    std::error_code ec;
+    std::filesystem::remove(kept, ec);
+    std::filesystem::remove(delivery, ec);
+  };
   const auto keep_result = [&](const std::string& why) {
     std::cerr << "wetbed-worker: the result of " << lease.job() << " could not be delivered (" << why
               << "); it is kept at " << kept << "\n";
@@ -555,17 +604,10 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
       keep_result(st.error_message());
       fail(stub, o, lease, "upload failed: " + st.error_message(), true);
     } else {
-      std::filesystem::remove(kept);  // the lease is gone: the job's next owner runs it
+      drop_result();  // the lease is gone: the job's next owner runs it
     }
     return !g_stop;
   }
-  pb::CompleteJobRequest req;
-  req.set_lease_id(lease.lease_id());
-  req.set_job(lease.job());
-  *req.mutable_summary() = summary_message(result.summary);
-  req.mutable_summary()->set_file_size_bytes(static_cast<int64_t>(bytes.size()));
-  req.mutable_summary()->set_file_sha256(sha);
-  *req.mutable_progress() = progress.get();
   st = deliver("the completion", lease, hb, [&] {
     pb::Job resp;
     grpc::ClientContext ctx;
@@ -581,8 +623,127 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   } else {
     std::cerr << "wetbed-worker: " << lease.job() << " done\n";
   }
-  std::filesystem::remove(kept);
+  drop_result();
   return !g_stop;
+}
+
+// Whether process `pid` is running (a worker sharing the work folder).
+bool process_alive(long pid) { return pid > 0 && (::kill(static_cast<pid_t>(pid), 0) == 0 || errno == EPERM); }
+
+// The pid in a worker's own file name: "checkpoint-123.h5" -> 123, else -1.
+long pid_in_name(const std::string& name, const std::string& prefix) {
+  if (name.rfind(prefix, 0) != 0) return -1;
+  size_t i = prefix.size(), j = i;
+  while (j < name.size() && std::isdigit(static_cast<unsigned char>(name[j]))) ++j;
+  if (j == i || j - i > 9) return -1;
+  const std::string rest = name.substr(j);  // ".h5", ".xmf", ".h5.tmp.PID" (result_file.cpp)
+  if (rest != ".h5" && rest != ".xmf" && rest.rfind(".h5.tmp.", 0) != 0) return -1;
+  return std::stol(name.substr(i, j - i));
+}
+
+// At start: what killed workers left in this work folder. A finished result
+// with its delivery file is offered to the server under the lease it was
+// computed with: when the server still holds that lease (the worker was
+// killed and this one started within a lease time), it is uploaded and the
+// job completed; when the lease is gone (expired, the job elsewhere) or the
+// file does not match its delivery record, it is deleted. A result that
+// cannot be offered now (the server unreachable) stays for the next start.
+// The scratch files of workers that are no longer running (their partial
+// result, checkpoint and downloaded restart file) are deleted. Files of a
+// worker still running on the same folder are left alone. Each decision is
+// one line on stderr.
+void offer_kept_results(pb::WorkerService::Stub& stub, const Options& o, const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  std::vector<fs::path> entries;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (e.is_regular_file(ec)) entries.push_back(e.path());
+  std::sort(entries.begin(), entries.end());
+  const long self = static_cast<long>(::getpid());
+  for (const fs::path& p : entries) {
+    const std::string name = p.filename().string();
+    for (const char* prefix : {"result-", "checkpoint-", "resume-"}) {
+      const long pid = pid_in_name(name, prefix);
+      if (pid < 0 || pid == self || process_alive(pid)) continue;
+      fs::remove(p, ec);
+      std::cerr << "wetbed-worker: removed " << p.string() << ", left by worker process " << pid
+                << ", which is no longer running\n";
+    }
+    const size_t mark = name.rfind(kDeliverySuffix);
+    if (mark == std::string::npos) continue;
+    std::string pid_text = name.substr(mark + std::strlen(kDeliverySuffix));
+    const bool tmp = pid_text.size() > 4 && pid_text.ends_with(".tmp");
+    if (tmp) pid_text.resize(pid_text.size() - 4);
+    if (pid_text.empty() || pid_text.size() > 9 ||
+        !std::all_of(pid_text.begin(), pid_text.end(), [](unsigned char c) { return std::isdigit(c); }))
+      continue;
+    const long pid = std::stol(pid_text);
+    if (pid == self || process_alive(pid)) continue;  // a running worker's delivery
+    if (tmp) {  // killed while writing it: its result was never renamed into place
+      fs::remove(p, ec);
+      continue;
+    }
+    const fs::path result = p.parent_path() / name.substr(0, mark);
+    const auto drop = [&](const std::string& why) {
+      fs::remove(result, ec);
+      fs::remove(p, ec);
+      std::cerr << "wetbed-worker: deleted the kept result " << result.string() << " (" << why << ")\n";
+    };
+    pb::CompleteJobRequest req;
+    {
+      std::ifstream in(p, std::ios::binary);
+      if (!in || !req.ParseFromIstream(&in) || req.lease_id().empty() || req.job().empty()) {
+        drop("its delivery file " + p.string() + " cannot be read");
+        continue;
+      }
+    }
+    const std::string bytes = read_file(result.string());
+    const std::string sha = sha256_hex(bytes);
+    if (!fs::exists(result, ec) || static_cast<int64_t>(bytes.size()) != req.summary().file_size_bytes() ||
+        sha != req.summary().file_sha256()) {
+      drop("the file is missing or does not match its delivery record (" + std::to_string(bytes.size()) +
+           " bytes, SHA-256 " + sha.substr(0, 12) + ")");
+      continue;
+    }
+    pb::Lease lease;
+    lease.set_lease_id(req.lease_id());
+    lease.set_job(req.job());
+    // A heartbeat says whether the server still holds the lease, and renews it for the upload.
+    pb::HeartbeatRequest hreq;
+    hreq.set_lease_id(req.lease_id());
+    hreq.set_job(req.job());
+    *hreq.mutable_progress() = req.progress();
+    pb::HeartbeatResponse hresp;
+    grpc::Status st;
+    {
+      grpc::ClientContext ctx;
+      authorize(ctx, o, 10);
+      ctx.set_wait_for_ready(true);  // the channel may still be connecting
+      st = stub.Heartbeat(&ctx, hreq, &hresp);
+    }
+    if (st.ok()) {
+      st = upload(stub, o, lease, bytes, sha);
+      if (st.ok()) {
+        pb::Job resp;
+        grpc::ClientContext ctx;
+        authorize(ctx, o, 30);
+        st = stub.CompleteJob(&ctx, req, &resp);
+      }
+      if (st.ok()) {
+        fs::remove(result, ec);
+        fs::remove(p, ec);
+        std::cerr << "wetbed-worker: delivered the kept result of " << req.job() << " (" << result.string()
+                  << ", left by worker process " << pid << "): the server still held its lease\n";
+        continue;
+      }
+    }
+    if (transient(st)) {
+      std::cerr << "wetbed-worker: the kept result of " << req.job() << " (" << result.string()
+                << ") could not be offered now (" << st.error_message() << "); it stays for the next start\n";
+      continue;
+    }
+    drop("the server no longer holds its lease for " + req.job() + ": " + st.error_message());
+  }
 }
 
 }  // namespace
@@ -658,6 +819,30 @@ int cmd_serve(const std::vector<std::string>& args) {
   channel_args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, kMaxReconnectMs);
   auto channel = grpc::CreateCustomChannel(o.server, creds, channel_args);
   auto stub = pb::WorkerService::NewStub(channel);
+  if (!own_work_dir) {
+    offer_kept_results(*stub, o, o.work_dir);
+  } else {
+    // The default folders (TMP/wetbed-worker-PID) of our workers that were
+    // killed: the same, and each is removed once empty.
+    std::error_code ec;
+    const uid_t uid = ::getuid();
+    for (const auto& e : std::filesystem::directory_iterator(std::filesystem::temp_directory_path(), ec)) {
+      const std::string name = e.path().filename().string();
+      const std::string prefix = "wetbed-worker-";
+      if (name.rfind(prefix, 0) != 0 || name.size() == prefix.size() || name.size() > prefix.size() + 9 ||
+          !std::all_of(name.begin() + prefix.size(), name.end(), [](unsigned char c) { return std::isdigit(c); }))
+        continue;
+      const long pid = std::stol(name.substr(prefix.size()));
+      struct stat st {};
+      if (pid == ::getpid() || process_alive(pid) || ::lstat(e.path().c_str(), &st) != 0 || !S_ISDIR(st.st_mode) ||
+          st.st_uid != uid)
+        continue;
+      offer_kept_results(*stub, o, e.path().string());
+      if (std::filesystem::remove(e.path(), ec))
+        std::cerr << "wetbed-worker: removed the empty work folder " << e.path().string() << " of worker process "
+                  << pid << ", which is no longer running\n";
+    }
+  }
   auto idle_since = Clock::now();
   while (!g_stop) {
     pb::LeaseJobRequest req;

@@ -97,4 +97,49 @@ grep -q SUCCEEDED "$WORK/job1.txt" || fail "after the outage: $(cat "$WORK/job1.
 grep -q "LEASE_EXPIRED" "$WORK/job1.txt" && fail "the lease expired over the outage: $(cat "$WORK/job1.txt")"
 grep -q "resumed" "$WORK/job1.txt" && fail "the job was restarted: $(cat "$WORK/job1.txt")"
 
+# --- 2. a worker killed with its finished result not yet delivered -------------
+sed -e 's/^t_end = 0.6/t_end = 0.15/' -e 's/^name = "long"/name = "short"/' "$WORK/long.toml" > "$WORK/short.toml"
+# kill_before_delivery JOB WD LOG: runs JOB on a worker in WD, takes the server
+# down while it runs, kills the worker (SIGKILL) while it retries the upload,
+# and starts the server again.
+kill_before_delivery() {
+  local job=$1 wd=$2 log=$3 n=$4
+  "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$wd" \
+    > "$WORK/$log" 2>&1 &
+  local w=$!
+  PIDS+=("$w")
+  wait_log "$WORK/$log" "running $job" 30 || fail "the worker did not start $job: $(cat "$WORK/$log")"
+  kill -9 "$SERVER"
+  wait_log "$WORK/$log" "the upload of $job failed" 60 ||
+    fail "the worker did not try to deliver $job: $(cat "$WORK/$log")"
+  kill -9 "$w"
+  wait_exit "$w" 10 || fail "the killed worker is still there"
+  ls "$wd"/result-*.h5 > /dev/null 2>&1 || fail "no kept result in $wd: $(ls -A "$wd")"
+  start_server 6 "$n"
+}
+# 2a. Restarted while the server still holds the lease: delivered, one attempt.
+JOB2=$("$CLIENT" submit "$WORK/short.toml" | awk '{print $1}')/jobs/0
+kill_before_delivery "$JOB2" "$WORK/wd2" killed2.log 3
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --idle-exit 1 --work-dir "$WORK/wd2" \
+  > "$WORK/worker2.log" 2>&1 || fail "the restarted worker failed: $(cat "$WORK/worker2.log")"
+grep -q "delivered the kept result of $JOB2" "$WORK/worker2.log" ||
+  fail "the kept result was not delivered: $(cat "$WORK/worker2.log")"
+"$CLIENT" status "$JOB2" > "$WORK/job2.txt"
+grep -q SUCCEEDED "$WORK/job2.txt" || fail "the delivered job: $(cat "$WORK/job2.txt")"
+[ "$(grep -c "  attempt " "$WORK/job2.txt")" = 1 ] || fail "the delivery cost an attempt: $(cat "$WORK/job2.txt")"
+[ -z "$(ls -A "$WORK/wd2")" ] || fail "files left in the work folder: $(ls -A "$WORK/wd2")"
+"$CLIENT" download "$JOB2" -o "$WORK/dl2" > /dev/null || fail "download of the delivered result"
+
+# 2b. Restarted after the lease expired: the stale result is deleted, the job runs again.
+sed -e 's/^seed = \[1\]/seed = [2]/' "$WORK/short.toml" > "$WORK/short2.toml"
+JOB3=$("$CLIENT" submit "$WORK/short2.toml" | awk '{print $1}')/jobs/0
+kill_before_delivery "$JOB3" "$WORK/wd3" killed3.log 4
+wait_state "$JOB3" QUEUED 60 || fail "the lease of $JOB3 did not expire: $("$CLIENT" status "$JOB3")"
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$WORK/wd3" \
+  > "$WORK/worker3.log" 2>&1 || fail "the restarted worker failed: $(cat "$WORK/worker3.log")"
+grep -q "deleted the kept result .*no longer holds its lease" "$WORK/worker3.log" ||
+  fail "the stale kept result was not deleted: $(cat "$WORK/worker3.log")"
+grep -q "$JOB3 done" "$WORK/worker3.log" || fail "the job did not run again: $(cat "$WORK/worker3.log")"
+[ -z "$(ls -A "$WORK/wd3")" ] || fail "files left in the work folder: $(ls -A "$WORK/wd3")"
+
 echo "E2E resilience: all cases passed"
