@@ -310,3 +310,58 @@ TEST(MessageText, CutsAtAUtf8BoundaryAndSaysHowLongTheWholeWas) {
   // "\u00e9" is two bytes; a cut between them moves before it.
   EXPECT_EQ(cut_for_message("abc\u00e9def", 4), "abc... (8 bytes)");
 }
+
+// Issue 25: scenes that cannot fit. The two of the report passed every check
+// and then died of std::bad_alloc in the worker.
+TEST(SceneResources, MoreParticlesThanTheSolverIndexesAreRefusedNamingPhiCountAndLimit) {
+  const std::string msg = error_of("preset = \"fluidized\"\nLx = 1.0\nLy = 1.0\nLz = 1.0\nNx = 256\nNy = 256\nNz = 256\nphi = 0.5\n");
+  expect_contains(msg, {"'phi' = 0.5", "1 x 1 x 1 m", "3.132e+11 particles", "at most 2147483647"});
+  // The same for the DEM-only preset with phi.
+  expect_contains(error_of("preset = \"homogeneous-cooling\"\nLx = 1.0\nLy = 1.0\nLz = 1.0\nphi = 0.5\n"),
+                  {"'phi' = 0.5", "particles", "2147483647"});
+}
+
+TEST(SceneResources, MoreCellsThanTheSolverIndexesAreRefusedNamingTheGridAndLimit) {
+  const std::string msg =
+      error_of("preset = \"fluidized\"\nLx = 1.0\nLy = 1.0\nLz = 1.0\nNx = 4096\nNy = 4096\nNz = 4096\nphi = 1e-6\n");
+  expect_contains(msg, {"'Nx' x 'Ny' x 'Nz' = 4096 x 4096 x 4096", "6.872e+10 fluid cells", "at most 2147483647"});
+}
+
+TEST(SceneResources, EstimateCountsParticlesCellsAndBytes) {
+  const Scene study = parse_scene("preset = \"fluidized\"\n");
+  const ResourceEstimate e = estimate_resources(study);
+  EXPECT_EQ(e.particles, particle_count_for(0.05, {0.008, 0.032, 0.008}, 1.45e-4));
+  EXPECT_EQ(e.particles, static_cast<int64_t>(initial_state(study).position.size()));
+  EXPECT_EQ(e.cells, 18 * 72 * 18);
+  // Measured peak RSS of a run of this scene on two threads: 78 MiB; the
+  // estimate is an upper bound (the neighbour list at 16 entries per particle).
+  EXPECT_GT(e.bytes, int64_t{78} << 20);
+  EXPECT_LT(e.bytes, int64_t{400} << 20);
+  EXPECT_NE(describe(e).find("64,150 particles, 23,328 cells, about "), std::string::npos) << describe(e);
+
+  // Bytes grow with the particles and with the cells.
+  const ResourceEstimate denser = estimate_resources(parse_scene("preset = \"fluidized\"\nphi = 0.2\n"));
+  EXPECT_GT(denser.bytes, e.bytes);
+  const ResourceEstimate finer =
+      estimate_resources(parse_scene("preset = \"fluidized\"\nNx = 36\nNy = 144\nNz = 36\nphi = 0.05\n"));
+  EXPECT_EQ(finer.cells, 8 * e.cells);
+  EXPECT_GT(finer.bytes, e.bytes);
+  // Snapshots are kept to the end of the run.
+  const ResourceEstimate snaps =
+      estimate_resources(parse_scene("preset = \"fluidized\"\nsnapshot_every = 0.001\nt_end = 1.0\n"));
+  EXPECT_GT(snaps.bytes, e.bytes + 1000 * e.particles * 100);
+  // DEM-only presets have no cells.
+  const ResourceEstimate pair = estimate_resources(parse_scene("preset = \"binary-collision\"\n"));
+  EXPECT_EQ(pair.particles, 2);
+  EXPECT_EQ(pair.cells, 0);
+  EXPECT_LT(pair.bytes, int64_t{64} << 20);
+  EXPECT_EQ(describe(pair).find("cells"), std::string::npos);
+}
+
+TEST(SceneResources, FormatBytesUsesBinaryUnits) {
+  EXPECT_EQ(format_bytes(512), "512 bytes");
+  EXPECT_EQ(format_bytes(int64_t{3} << 20), "3.00 MiB");
+  EXPECT_EQ(format_bytes(int64_t{1536} << 20), "1.50 GiB");
+  EXPECT_EQ(format_bytes(int64_t{200} << 30), "200 GiB");
+  EXPECT_GT(physical_memory_bytes(), 0);
+}

@@ -167,6 +167,8 @@ int cmd_run(const std::vector<std::string>& args) {
     std::cerr << "wetbed-worker: scene error: " << e.what() << "\n";
     return kExitScene;
   }
+  if (!quiet) std::cerr << "wetbed-worker: " << scene_path << ": " << wetbed::describe(wetbed::estimate_resources(scene))
+                        << " (estimate)\n";
   const bool tty = isatty(STDERR_FILENO);
   wetbed::RunOptions opt;
   opt.threads = threads;

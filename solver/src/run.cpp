@@ -4,6 +4,8 @@
 
 #include <chrono>
 #include <cmath>
+#include <new>
+#include <stdexcept>
 
 #include "wetbed/errors.hpp"
 #include "run_common.hpp"
@@ -264,7 +266,35 @@ Checkpoint read_restart_checkpoint(const std::string& path, const std::string& s
   return cp;
 }
 
+namespace {
+RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt);
+}
+
+// An allocation that fails anywhere in a run (std::bad_alloc, or a size a
+// vector refuses) becomes OutOfMemory naming the scene's estimate and the
+// machine's memory: nothing else in the run allocates in a way that would
+// succeed when tried again.
 RunResult run_scene(const Scene& scene, const RunOptions& opt) {
+  const auto out_of_memory = [&](const char* what) {
+    const ResourceEstimate e = estimate_resources(scene);
+    const int64_t phys = physical_memory_bytes(), avail = available_memory_bytes();
+    std::string m = std::string("out of memory (") + what + "): the scene needs " + describe(e) +
+                    " by the solver's estimate; this machine has " +
+                    (phys > 0 ? format_bytes(phys) : std::string("an unknown amount of")) + " of physical memory";
+    if (avail > 0) m += ", " + format_bytes(avail) + " available now";
+    return OutOfMemory(m);
+  };
+  try {
+    return run_scene_unguarded(scene, opt);
+  } catch (const std::bad_alloc&) {
+    throw out_of_memory("an allocation failed");
+  } catch (const std::length_error&) {
+    throw out_of_memory("an array larger than the address space");
+  }
+}
+
+namespace {
+RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt) {
   if (has_gas(scene.preset)) return run_coupled_scene(scene, opt);
   check_time_step(scene);
   if (opt.threads > 0) omp_set_num_threads(opt.threads);
@@ -370,5 +400,6 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
   }
   return res;
 }
+}  // namespace
 
 }  // namespace wetbed

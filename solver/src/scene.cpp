@@ -8,6 +8,7 @@
 #include <numbers>
 #include <sstream>
 #include <toml++/toml.h>
+#include <unistd.h>
 
 #include "wetbed/errors.hpp"
 #include "wetbed/message_text.hpp"
@@ -417,6 +418,114 @@ void check_filters(Scene& sc, bool given) {
                        " (the smallest grid dimension)");
 }
 
+// ---- resources ---------------------------------------------------------------
+//
+// Bytes per item of the solver's data structures, as allocated (sizeof Vec3 =
+// 24, int32 4, int64 8, float 4). The DEM engine (dem_system.hpp):
+//   per particle: x_, v_, w_, x_next_, v_next_, w_next_, f_, t_, vec_scratch_
+//     (9 Vec3 = 216); id_, index_of_id_, cell_, perm_, count_, int_scratch_
+//     (6 int32 = 24); offset_, act_offset_ (2 int64 = 16); the rebuild's
+//     scratch_list_ at its first stride of 16 int32 (64)                    = 320
+//   coupled engines add drag_velocity_, start_offset_ (48), drag_coefficient_,
+//     real_scratch_ (16)                                                   = 64
+//   liquid transfer adds free_liquid_, liquid_next_, peek_give_, real_scratch_ = 32
+//   per neighbour entry: partner_ (4), flags_, peek_flags_ (2), spring_ (24
+//     with friction)                                                      = 30
+//   liquid transfer adds bridge_ (law 32 + volume 8) and peek_volume_ (8) = 48
+//   per entry with history (a contact or a bridge; at most
+//     kActiveEntriesPerParticle = 6 per particle, a dense packing's
+//     coordination number), the rebuild's act_partner_ (4) and act_hist_
+//     (History: flags, spring, bridge: 32, with liquid transfer 72)       = 36 (76)
+//   the cell grid of the rebuild: cell_start_, one int32 per cell of edge
+//     dp + skin (the cut-off of a dry pair; wet cut-offs are longer, so fewer)
+// The initial state (presets.cpp), alive while the engine is built:
+//   ParticleInit position, velocity, angular_velocity (72 per particle) and,
+//   for random insertion (phi <= 0.25), a std::vector<int32_t> (24) per cell
+//   of edge dp plus the particle's index in it (4).
+// The coupling (cfd_dem.hpp): per particle place_ (Place: 3 doubles, int32,
+//   2 uint16 = 32), phi_at_ (8), slip_at_ (24)                            = 64
+// The gas per cell (gas.hpp, gas_solver.cpp): eps_, u_[3], p_,
+//   explicit_prev_[3], eps_new_, explicit_now_[3], ustar_[3], coef_[3],
+//   mass_[3], div_, residual_ (23 doubles = 184); cells_ (GasCellState: 3 Vec3
+//   + double = 80); plus_[3], minus_[3] (6 int32 = 24) and the same again in
+//   the constructor's Neighbours (24); the spectral CG's r, p, q and the
+//   solver's rhs, sol (5 doubles = 40); the coupling's exchange_ and the
+//   constructor's ex0 (GasExchange: phi, beta, force = 40 each, 80) and
+//   chunk_grid_ (8 chunks of one 64-byte DepositCell = 512)               = 944
+//   the FFT preconditioner: real (float, 4 per cell), spec (complex<float>,
+//     8) and inv_lambda_ (float, 4) per Fourier mode, (nx/2 + 1) ny nz modes
+//   a filtered-drag sample's fields (phi, eps, grad p, eps u[3], filtered u[3],
+//     two box-filter buffers: 11 doubles = 88)
+// Output: per time-series sample 24 doubles (TimeSeries: 18 series, 3 of
+// them Vec3) = 192, t_end / (dt_p output_every) + 1 samples; per snapshot
+// (snapshot_every > 0, t_end / snapshot_every + 1 of them) per particle
+// position, velocity, bridge_count (56) and its share of the bridge list (3
+// bridges of a, b, volume = 72) = 128, per cell phi, gas_velocity, pressure
+// (40); at the end (result /final, the last checkpoint, agglomerates and the
+// filtered drag's particle copy) 256 per particle.
+// Plus the process itself (code, libraries, thread stacks, HDF5 and FFTW):
+// 32 MiB (a run of the two-particle binary-collision scene peaks at 23 MB).
+namespace mem {
+constexpr double kProcess = 32.0 * 1024 * 1024;
+constexpr double kParticle = 320, kParticleCoupled = 64, kParticleLt = 32;
+constexpr double kEntry = 30, kEntryLt = 48, kActiveEntry = 36, kActiveEntryLt = 40;
+constexpr double kActiveEntriesPerParticle = 6;
+constexpr double kDemCell = 4;
+constexpr double kInitParticle = 72, kInsertionCell = 24, kInsertionParticle = 4;
+constexpr double kCouplingParticle = 64;
+constexpr double kGasCell = 944, kFftReal = 4, kFftMode = 12, kFilterCell = 88;
+constexpr double kSample = 192, kSnapshotParticle = 128, kSnapshotCell = 40, kFinalParticle = 256;
+}  // namespace mem
+
+// Double counts, exact up to 2^53 and saturating beyond INT64_MAX when cast.
+struct Counts {
+  double particles = 0, cells = 0;
+};
+
+Counts count_items(const Scene& sc) {
+  Counts c;
+  switch (sc.preset) {
+    case Preset::BinaryCollision: c.particles = 2; break;
+    case Preset::Sedimentation: c.particles = 1; break;
+    case Preset::HomogeneousCooling:
+    case Preset::Fluidized: {
+      const double dp = sc.real("dp");
+      const double vp = std::numbers::pi / 6.0 * dp * dp * dp;
+      c.particles = std::nearbyint(sc.real("phi") * sc.real("Lx") * sc.real("Ly") * sc.real("Lz") / vp);
+      break;
+    }
+  }
+  if (has_gas(sc.preset))
+    c.cells = static_cast<double>(sc.integer("Nx")) * static_cast<double>(sc.integer("Ny")) *
+              static_cast<double>(sc.integer("Nz"));
+  return c;
+}
+
+int64_t saturate(double v) {
+  if (!(v < 9.2e18)) return INT64_MAX;
+  return v < 0 ? 0 : static_cast<int64_t>(v);
+}
+
+// More particles or cells than the solver can index: refused like any
+// out-of-range value, naming the keys, the count and the limit.
+void check_counts(const Scene& sc) {
+  const Counts c = count_items(sc);
+  if (c.particles > static_cast<double>(kMaxParticles)) {
+    std::ostringstream o;
+    o << "scene key 'phi' = " << exact_text(sc.real("phi")) << " in a box of " << exact_text(sc.real("Lx")) << " x "
+      << exact_text(sc.real("Ly")) << " x " << exact_text(sc.real("Lz")) << " m with dp = " << exact_text(sc.real("dp"))
+      << " m gives " << format_real(c.particles, 4) << " particles (N_p = round(phi V_box / V_p)); the solver "
+      << "takes at most " << kMaxParticles << " (a smaller box or phi, or larger particles)";
+    throw SceneError(o.str());
+  }
+  if (c.cells > static_cast<double>(kMaxCells)) {
+    std::ostringstream o;
+    o << "scene keys 'Nx' x 'Ny' x 'Nz' = " << sc.integer("Nx") << " x " << sc.integer("Ny") << " x "
+      << sc.integer("Nz") << " = " << format_real(c.cells, 4) << " fluid cells; the solver takes at most " << kMaxCells;
+    throw SceneError(o.str());
+  }
+}
+
 Scene finish(Preset p, std::map<std::string, SceneValue> given) {
   Scene sc;
   sc.preset = p;
@@ -430,6 +539,7 @@ Scene finish(Preset p, std::map<std::string, SceneValue> given) {
     resolve_grid(sc, given);
     check_filters(sc, given.count("filter_cells") != 0);
   }
+  check_counts(sc);
   return sc;
 }
 
@@ -642,6 +752,94 @@ Scene make_scene(Preset p, const std::map<std::string, SceneValue>& values) {
     given[key] = check_value(*spec, raw, "");
   }
   return finish(p, std::move(given));
+}
+
+ResourceEstimate estimate_resources(const Scene& sc) {
+  using namespace mem;
+  const Counts c = count_items(sc);
+  const double n = c.particles, cells = c.cells;
+  const bool gas = has_gas(sc.preset);
+  const bool lt = sc.wet() && sc.text("liquid_model") == "lt";
+  const double dp = sc.real("dp");
+  const double box[3] = {sc.real("Lx"), sc.real("Ly"), sc.real("Lz")};
+  // Cells of the engine's rebuild grid (edge dp + skin) and of random insertion (edge dp).
+  const double cutoff = dp * (1.0 + sc.real("neighbor_skin_over_dp"));
+  double dem_cells = 1, insertion_cells = 1;
+  for (double L : box) {
+    dem_cells *= std::max(1.0, std::floor(L / cutoff));
+    insertion_cells *= std::max(1.0, std::floor(L / dp));
+  }
+  const bool random_insertion = sc.has("phi") && sc.real("phi") <= 0.25 &&
+                                (sc.preset == Preset::Fluidized || sc.preset == Preset::HomogeneousCooling);
+  double per_particle = kParticle + kNeighbourEntriesPerParticle * (kEntry + (lt ? kEntryLt : 0.0)) +
+                        kActiveEntriesPerParticle * (kActiveEntry + (lt ? kActiveEntryLt : 0.0)) +
+                        (lt ? kParticleLt : 0.0) + kInitParticle + kFinalParticle;
+  if (gas) per_particle += kParticleCoupled + kCouplingParticle;
+  double bytes = kProcess + n * per_particle + dem_cells * kDemCell;
+  if (random_insertion) bytes += insertion_cells * kInsertionCell + n * kInsertionParticle;
+  if (gas) {
+    const double modes = (std::floor(static_cast<double>(sc.integer("Nx")) / 2) + 1) *
+                         static_cast<double>(sc.integer("Ny")) * static_cast<double>(sc.integer("Nz"));
+    bytes += cells * (kGasCell + kFftReal + kFilterCell) + modes * kFftMode;
+  }
+  // What the run keeps until its end: the time series and the snapshots.
+  const double t_end = sc.real("t_end");
+  bytes += (std::floor(t_end / (sc.real("dt_p") * static_cast<double>(sc.integer("output_every")))) + 1) * kSample;
+  if (gas && sc.real("snapshot_every") > 0.0)
+    bytes += (std::floor(t_end / sc.real("snapshot_every")) + 1) * (n * kSnapshotParticle + cells * kSnapshotCell);
+  ResourceEstimate e;
+  e.particles = saturate(n);
+  e.cells = saturate(cells);
+  e.bytes = saturate(bytes);
+  return e;
+}
+
+std::string format_bytes(int64_t bytes) {
+  if (bytes < 1024) return std::to_string(bytes) + " bytes";
+  const char* units[] = {"KiB", "MiB", "GiB", "TiB", "PiB", "EiB"};
+  double v = static_cast<double>(bytes) / 1024.0;
+  int u = 0;
+  while (v >= 1024.0 && u < 5) {
+    v /= 1024.0;
+    ++u;
+  }
+  char buf[32];
+  std::snprintf(buf, sizeof buf, v >= 100 ? "%.0f %s" : v >= 10 ? "%.1f %s" : "%.2f %s", v, units[u]);
+  return buf;
+}
+
+namespace {
+std::string with_commas(int64_t v) {
+  std::string digits = std::to_string(v), out;
+  for (size_t i = 0; i < digits.size(); ++i) {
+    if (i > 0 && (digits.size() - i) % 3 == 0) out += ',';
+    out += digits[i];
+  }
+  return out;
+}
+}  // namespace
+
+std::string describe(const ResourceEstimate& e) {
+  std::string out = with_commas(e.particles) + (e.particles == 1 ? " particle" : " particles");
+  if (e.cells > 0) out += ", " + with_commas(e.cells) + " cells";
+  return out + ", about " + format_bytes(e.bytes);
+}
+
+int64_t physical_memory_bytes() {
+  const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGE_SIZE);
+  if (pages <= 0 || page <= 0) return 0;
+  return static_cast<int64_t>(pages) * static_cast<int64_t>(page);
+}
+
+int64_t available_memory_bytes() {
+  std::ifstream in("/proc/meminfo");
+  std::string key, unit;
+  int64_t value = 0;
+  while (in >> key >> value) {
+    std::getline(in, unit);
+    if (key == "MemAvailable:") return value * 1024;
+  }
+  return 0;
 }
 
 void check_time_step(const Scene& sc) {

@@ -18,6 +18,16 @@ class SolverError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// An allocation failed (std::bad_alloc in the solver): the scene does not fit
+// this machine's memory now. The message names the scene's estimate
+// (estimate_resources) and the machine's physical and available memory.
+// Running the same scene on the same worker again would fail the same way, so
+// a worker fails the job for good rather than retrying it.
+class OutOfMemory : public SolverError {
+ public:
+  using SolverError::SolverError;
+};
+
 // A restart checkpoint that passed the header checks but whose state cannot
 // be loaded (an item missing or of another size: another build's layout).
 // Nothing has run yet; starting from t = 0 is safe.

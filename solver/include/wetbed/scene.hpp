@@ -90,6 +90,36 @@ Scene make_scene(Preset preset, const std::map<std::string, SceneValue>& values)
 // with the computed limit when dt_p > t_c / 10 unless allow_large_dt is set.
 void check_time_step(const Scene& scene);
 
+// What a run of a scene needs, estimated from the scene alone (no
+// allocation): the particle and fluid-cell counts and the peak memory in
+// bytes. The byte counts per particle, per neighbour-list entry, per fluid
+// cell, per time-series sample and per snapshot are those of the solver's
+// data structures (listed where they are defined, scene.cpp); the neighbour
+// list is counted at kNeighbourEntriesPerParticle entries per particle.
+// Counts and bytes saturate at INT64_MAX. The server refuses a job above its
+// --max-job-memory and a worker leases none above its --max-memory.
+struct ResourceEstimate {
+  int64_t particles = 0;
+  int64_t cells = 0;  // fluid cells; 0 for the DEM-only presets
+  int64_t bytes = 0;  // peak memory of the run (resident), bytes
+};
+// The neighbour list's bound: pairs within dp + skin (1.25 dp by default) of
+// a particle average 8 phi (1 + skin/dp)^3, 9.4 at phi 0.6; 16 is also the
+// list's first scratch stride (dem_system.hpp), doubled only on overflow.
+inline constexpr int64_t kNeighbourEntriesPerParticle = 16;
+// The solver indexes particles and fluid cells with 32-bit integers; the
+// scene checks refuse more (naming the keys, the count and this limit).
+inline constexpr int64_t kMaxParticles = 2147483647, kMaxCells = 2147483647;
+ResourceEstimate estimate_resources(const Scene& scene);
+// "1.5 GiB" (binary units, three significant digits), "512 bytes".
+std::string format_bytes(int64_t bytes);
+// "64,013 particles, 23,328 cells, about 412 MiB" (cells left out when 0).
+std::string describe(const ResourceEstimate& e);
+// This machine's physical memory (sysconf), bytes; 0 when unknown.
+int64_t physical_memory_bytes();
+// Memory available to new allocations now (MemAvailable of /proc/meminfo), bytes; 0 when unknown.
+int64_t available_memory_bytes();
+
 // The summary's scene_hash (and the service's job hash): SHA-256 of the
 // canonical scene text plus the solver version line, so equal hashes mean
 // the same physics run by the same code.
