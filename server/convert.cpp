@@ -460,6 +460,12 @@ pb::Job to_job(const JobRecord& j, pb::JobView view, const std::vector<AttemptRe
   }
   if (j.checkpoint) out.set_checkpoint_simulated_time_s(j.checkpoint->sim_time);
   out.set_resumed_attempts(j.resumed_attempts);
+  if (j.estimate) {
+    pb::ResourceEstimate* e = out.mutable_resource_estimate();
+    e->set_particles(j.estimate->particles);
+    e->set_cells(j.estimate->cells);
+    e->set_memory_bytes(j.estimate->bytes);
+  }
   set_time(out.mutable_create_time(), j.created_at_ms);
   set_time(out.mutable_update_time(), j.updated_at_ms);
   return out;

@@ -32,6 +32,7 @@
 #include <thread>
 
 #include "services.hpp"
+#include "wetbed/scene.hpp"
 #include "store.hpp"
 #include "tokens.hpp"
 
@@ -60,6 +61,10 @@ WorkerService for workers, grpc.health.v1.Health, server reflection).
   --max-jobs-per-sweep N     larger sweeps are refused, RESOURCE_EXHAUSTED (default 10000)
   --max-upload-bytes N       larger result files are refused, RESOURCE_EXHAUSTED
                              (default 68719476736, 64 GiB)
+  --max-job-memory N         a sweep with a job whose estimated memory is above N bytes
+                             (suffix K, M, G, T: binary units) is refused, RESOURCE_EXHAUSTED,
+                             naming the job, its estimate and the limit (default: half of
+                             this machine's physical memory)
   --help                     this text
 
 Every RPC needs the metadata 'authorization: Bearer <token>'. Ready when it prints
@@ -75,6 +80,7 @@ struct Options {
   int64_t lease_seconds = 60;
   int64_t max_jobs = 10000;
   int64_t max_upload_bytes = int64_t(64) << 30;
+  int64_t max_job_memory = 0;  // 0: half the physical memory
 };
 
 struct UsageError : std::runtime_error {
@@ -120,6 +126,14 @@ std::optional<Options> parse_args(int argc, char** argv) {
     else if (a == "--lease-seconds") o.lease_seconds = parse_int(a, value(), 1, 86400);
     else if (a == "--max-jobs-per-sweep") o.max_jobs = parse_int(a, value(), 1, 100'000'000);
     else if (a == "--max-upload-bytes") o.max_upload_bytes = parse_int(a, value(), 0, INT64_MAX);
+    else if (a == "--max-job-memory") {
+      const std::string text = value();
+      const auto v = parse_byte_size(text);
+      if (!v || *v < 1)
+        throw UsageError("--max-job-memory = '" + text +
+                         "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 64G)");
+      o.max_job_memory = *v;
+    }
     else throw UsageError("unknown argument '" + a + "'");
   }
   if (o.data_dir.empty()) throw UsageError("--data-dir is required");
@@ -194,6 +208,10 @@ int serve(const Options& o, const sigset_t& signals) {
   cfg.lease_ms = o.lease_seconds * 1000;
   cfg.max_jobs_per_sweep = o.max_jobs;
   cfg.max_upload_bytes = o.max_upload_bytes;
+  // Jobs run on workers, not here, but the server's machine is the best
+  // guess of a worker's when nothing else is known.
+  const int64_t physical = physical_memory_bytes();
+  cfg.max_job_memory_bytes = o.max_job_memory > 0 ? o.max_job_memory : physical > 0 ? physical / 2 : INT64_MAX;
 
   Store store = Store::open(cfg.data_dir);  // creates the folder
   if (o.client_token_file.empty()) {
@@ -251,6 +269,8 @@ int serve(const Options& o, const sigset_t& signals) {
   }
   Reaper reaper(core);
   const std::string address = with_port(o.listen, port);
+  std::cerr << "wetbed-server: jobs above " << format_bytes(cfg.max_job_memory_bytes)
+            << " of estimated memory are refused (--max-job-memory)" << std::endl;
   std::cerr << "wetbed-server listening on " << address << " (data " << o.data_dir << ")" << std::endl;
 
   int sig = 0;

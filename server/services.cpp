@@ -621,7 +621,7 @@ grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::S
     try {
       if (req->validate_only()) {
         const SweepSpec spec = parse_sweep(toml, source);
-        const std::vector<SweepJob> jobs = expand_sweep(spec, cfg.max_jobs_per_sweep);
+        const std::vector<SweepJob> jobs = expand_sweep(spec, cfg.max_jobs_per_sweep, cfg.max_job_memory_bytes);
         pb::Sweep* s = resp->mutable_sweep();
         s->set_display_name(spec.name);
         s->set_state(pb::Sweep::QUEUED);
@@ -637,7 +637,8 @@ grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::S
         return;
       }
       const SubmitResult r =
-          core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms());
+          core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms(),
+                                     cfg.max_job_memory_bytes);
       *resp->mutable_sweep() = sweep_message(core_.store(), r.sweep_id);
       resp->set_duplicate_request(r.existing);
     } catch (const SweepTooLarge&) {
@@ -831,6 +832,12 @@ grpc::Status WorkerServiceImpl::LeaseJob(grpc::ServerContext* ctx, const pb::Lea
       if (t.empty() || r.ec != std::errc() || r.ptr != t.data() + t.size())
         invalid_argument("worker.slurm_array_task_id = '" + limited(t, 40) + "' is not an integer");
       w.slurm_array_task_id = v;
+    }
+    if (req->worker().has_max_memory_bytes()) {
+      if (req->worker().max_memory_bytes() < 0)
+        invalid_argument("worker.max_memory_bytes = " + std::to_string(req->worker().max_memory_bytes()) +
+                         " is out of range: 0 <= worker.max_memory_bytes");
+      w.max_memory_bytes = req->worker().max_memory_bytes();
     }
     const auto deadline = std::chrono::steady_clock::now() +
                           std::chrono::seconds(std::min(req->wait_seconds(), cfg.max_wait_seconds));

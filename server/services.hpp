@@ -38,6 +38,9 @@ struct Config {
   int64_t lease_ms = 60'000;
   int64_t max_jobs_per_sweep = 10'000;
   int64_t max_upload_bytes = int64_t(64) << 30;  // 64 GiB
+  // A job whose estimated memory (estimate_resources) is above this is
+  // refused at submission (RESOURCE_EXHAUSTED, JobTooLarge).
+  int64_t max_job_memory_bytes = INT64_MAX;
   int64_t max_sweep_toml_bytes = int64_t(1) << 20;
   int max_wait_seconds = 30;  // LeaseJob's long poll is capped here
   int64_t poll_ms = 200;      // LeaseJob polls the store this often

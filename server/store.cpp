@@ -18,6 +18,7 @@
 #include <utility>
 
 #include "sweep.hpp"
+#include "wetbed/errors.hpp"
 #include "wetbed/message_text.hpp"
 
 namespace wetbed {
@@ -306,6 +307,14 @@ ALTER TABLE attempts ADD COLUMN start_sim_time REAL NOT NULL DEFAULT 0;       --
 ALTER TABLE attempts ADD COLUMN resumed INTEGER NOT NULL DEFAULT 0 CHECK (resumed IN (0, 1));
 ALTER TABLE attempts ADD COLUMN checkpoints INTEGER NOT NULL DEFAULT 0;       -- uploaded in this attempt
 )sql"},
+    // Issue 25: each job's resource estimate (estimate_resources), so that a
+    // worker is leased only jobs that fit its --max-memory. Jobs stored before
+    // get theirs when the store is opened (backfill_estimates).
+    {3, R"sql(
+ALTER TABLE jobs ADD COLUMN estimate_particles INTEGER;
+ALTER TABLE jobs ADD COLUMN estimate_cells INTEGER;
+ALTER TABLE jobs ADD COLUMN estimate_bytes INTEGER;
+)sql"},
 };
 
 static_assert(sizeof kMigrations / sizeof kMigrations[0] == kSchemaVersion,
@@ -331,6 +340,34 @@ void migrate(sqlite3* db, const std::string& path) {
     exec(db, ("PRAGMA user_version = " + std::to_string(m.version)).c_str());
     t.commit();
   }
+}
+
+// Jobs stored before migration 3 (or by a server that could not estimate
+// them) get their estimate from their scene text. A scene this solver no
+// longer accepts keeps none: a worker then checks it itself (and fails the
+// job as a scene error).
+void backfill_estimates(sqlite3* db) {
+  std::vector<std::pair<int64_t, std::string>> todo;
+  {
+    Txn t(db, Txn::Read);
+    Stmt q(db, "SELECT id, scene_toml FROM jobs WHERE estimate_bytes IS NULL AND state IN ('QUEUED', 'LEASED')");
+    while (q.step()) {
+      const int64_t id = q.next_i64();
+      todo.emplace_back(id, q.next_text());
+    }
+  }
+  if (todo.empty()) return;
+  Txn t(db, Txn::Write);
+  for (const auto& [id, toml] : todo) {
+    try {
+      const ResourceEstimate e = estimate_resources(parse_scene(toml, "job"));
+      Stmt(db, "UPDATE jobs SET estimate_particles = ?, estimate_cells = ?, estimate_bytes = ? WHERE id = ?")
+          .bind(e.particles, e.cells, e.bytes, id)
+          .run();
+    } catch (const SceneError&) {
+    }
+  }
+  t.commit();
 }
 
 // ---- JSON of a sweep point ---------------------------------------------------
@@ -472,7 +509,7 @@ const char* const kJobColumns =
     "j.summary_json, j.checkpoint_path, j.checkpoint_sha256, j.checkpoint_size, j.checkpoint_sim_time, "
     "j.checkpoint_at, s.checkpoint_every_s, "
     "(SELECT COUNT(*) FROM attempts a WHERE a.job_id = j.id AND a.resumed = 1), "
-    "j.created_at, j.updated_at, j.finished_at "
+    "j.created_at, j.updated_at, j.finished_at, j.estimate_particles, j.estimate_cells, j.estimate_bytes "
     "FROM jobs j JOIN sweeps s ON s.id = j.sweep_id ";
 
 JobRecord read_job(Stmt& q) {
@@ -523,6 +560,10 @@ JobRecord read_job(Stmt& q) {
   j.created_at_ms = q.next_i64();
   j.updated_at_ms = q.next_i64();
   j.finished_at_ms = q.next_opt_i64();
+  {
+    const auto particles = q.next_opt_i64(), cells = q.next_opt_i64(), bytes = q.next_opt_i64();
+    if (bytes) j.estimate = JobEstimate{particles.value_or(0), cells.value_or(0), *bytes};
+  }
   return j;
 }
 
@@ -754,6 +795,7 @@ Store Store::open(const std::filesystem::path& data_dir) {
   exec(db, "PRAGMA synchronous = FULL");
   exec(db, "PRAGMA foreign_keys = ON");
   migrate(db, path);
+  backfill_estimates(db);
   return Store(std::move(impl));
 }
 
@@ -765,7 +807,8 @@ int64_t Store::schema_version() const {
 }
 
 SubmitResult Store::submit_sweep(const std::string& request_id, const std::string& sweep_toml,
-                                 const std::string& source_name, int64_t max_jobs, int64_t now_ms) {
+                                 const std::string& source_name, int64_t max_jobs, int64_t now_ms,
+                                 int64_t max_job_bytes) {
   // The answer to a request id seen before (checked again under the write lock).
   const auto previous = [&](sqlite3* db) -> std::optional<SubmitResult> {
     if (request_id.empty()) return std::nullopt;
@@ -783,7 +826,7 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
   // Validation and expansion (the expensive part) outside the write lock.
   const std::string source = source_name.empty() ? "sweep" : source_name;
   const SweepSpec spec = parse_sweep(sweep_toml, source);
-  const std::vector<SweepJob> jobs = expand_sweep(spec, max_jobs);
+  const std::vector<SweepJob> jobs = expand_sweep(spec, max_jobs, max_job_bytes);
 
   return impl_->write([&](sqlite3* db) {
     if (auto r = previous(db)) return *r;
@@ -799,9 +842,10 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
       if (j.scene.has("seed")) seed = j.scene.integer("seed");
       Stmt(db,
            "INSERT INTO jobs (sweep_id, job_index, priority, point_json, replicate, seed, scene_toml, "
-           "scene_hash, state, created_at, updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'QUEUED', ?, ?)")
+           "scene_hash, state, created_at, updated_at, estimate_particles, estimate_cells, estimate_bytes) "
+           "VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'QUEUED', ?, ?, ?, ?, ?)")
           .bind(sweep_id, j.index, spec.priority, point_json(j.point), j.replicate, seed, j.scene_toml,
-                j.scene_hash, now_ms, now_ms)
+                j.scene_hash, now_ms, now_ms, j.estimate.particles, j.estimate.cells, j.estimate.bytes)
           .run();
     }
     return SubmitResult{sweep_id, static_cast<int64_t>(jobs.size()), false};
@@ -895,7 +939,12 @@ std::vector<AttemptRecord> Store::list_attempts(int64_t job_id) {
 std::optional<Lease> Store::lease_job(const WorkerInfo& worker, int64_t now_ms, int64_t lease_ms) {
   check_lease_ms(lease_ms);
   return impl_->write([&](sqlite3* db) -> std::optional<Lease> {
-    Stmt pick(db, "SELECT id FROM jobs WHERE state = 'QUEUED' ORDER BY priority DESC, sweep_id, job_index LIMIT 1");
+    // A worker that says how much memory it has gets only the jobs that fit
+    // (a job without an estimate goes to any worker, which checks it itself).
+    Stmt pick(db,
+              "SELECT id FROM jobs WHERE state = 'QUEUED' AND (? IS NULL OR estimate_bytes IS NULL OR "
+              "estimate_bytes <= ?) ORDER BY priority DESC, sweep_id, job_index LIMIT 1");
+    pick.bind(worker.max_memory_bytes, worker.max_memory_bytes);
     if (!pick.step()) return std::nullopt;
     const int64_t job_id = pick.next_i64();
     Lease lease;

@@ -149,6 +149,12 @@ struct CheckpointRecord {
   int64_t at_ms = 0;      // when it was stored
 };
 
+// What a job needs (wetbed::estimate_resources of its scene, at submission).
+struct JobEstimate {
+  int64_t particles = 0, cells = 0, bytes = 0;
+  bool operator==(const JobEstimate&) const = default;
+};
+
 struct JobRecord {
   int64_t id = 0;
   int64_t sweep_id = 0;
@@ -176,6 +182,7 @@ struct JobRecord {
   std::optional<CheckpointRecord> checkpoint;  // the latest; cleared when the job succeeds
   double checkpoint_every_s = 600.0;           // the sweep's
   int64_t resumed_attempts = 0;                // attempts that started from a checkpoint
+  std::optional<JobEstimate> estimate;         // none for a scene the solver no longer accepts
   int64_t created_at_ms = 0;
   int64_t updated_at_ms = 0;
   std::optional<int64_t> finished_at_ms;  // when it reached a terminal state
@@ -187,6 +194,7 @@ struct WorkerInfo {
   std::string host;
   std::string slurm_job_id;                       // "" outside Slurm
   std::optional<int64_t> slurm_array_task_id;     // array jobs only
+  std::optional<int64_t> max_memory_bytes;        // lease only jobs whose estimate fits (none: any job)
 };
 
 struct AttemptRecord {
@@ -243,7 +251,7 @@ struct Page {
 
 // ---- the store -----------------------------------------------------------
 
-inline constexpr int64_t kSchemaVersion = 2;
+inline constexpr int64_t kSchemaVersion = 3;
 inline constexpr int64_t kDefaultPageSize = 50;
 inline constexpr int64_t kMaxPageSize = 1000;  // larger sizes are reduced to this
 inline constexpr int kBusyTimeoutMs = 5000;
@@ -267,8 +275,11 @@ class Store {
   // all its jobs (QUEUED) in one transaction. A non-empty request id seen
   // before returns the first answer (existing = true) and creates nothing; the
   // same id with a different sweep file is refused (InvalidArgument).
+  // Every job's resource estimate is stored with it; a job whose estimated
+  // memory is above max_job_bytes refuses the whole sweep (JobTooLarge).
   SubmitResult submit_sweep(const std::string& request_id, const std::string& sweep_toml,
-                            const std::string& source_name, int64_t max_jobs, int64_t now_ms);
+                            const std::string& source_name, int64_t max_jobs, int64_t now_ms,
+                            int64_t max_job_bytes = INT64_MAX);
 
   // Reads. NotFound for an unknown id. Lists are in id / index order; a page
   // token continues after the last item returned, so a list read page by page
@@ -288,8 +299,9 @@ class Store {
   std::vector<AttemptRecord> list_attempts(int64_t job_id);
 
   // The queued job of the highest priority, oldest first (ties: sweep id, then
-  // job index), leased to the worker until now + lease_ms. nullopt when no job
-  // is queued.
+  // job index), leased to the worker until now + lease_ms; with
+  // worker.max_memory_bytes, the first whose estimate fits it. nullopt when no
+  // such job is queued.
   std::optional<Lease> lease_job(const WorkerInfo& worker, int64_t now_ms, int64_t lease_ms);
 
   // Extends the lease to now + lease_ms and stores the progress. StaleLease

@@ -504,8 +504,21 @@ SweepJob make_job(const SweepSpec& spec, int64_t index, int64_t replicate, Scene
   if (spec.replicates > 1) job.point["seed"] = scene.values.at("seed");
   job.scene_toml = scene.to_toml();
   job.scene_hash = scene_hash(job.scene_toml);
+  job.estimate = estimate_resources(scene);
   job.scene = std::move(scene);
   return job;
+}
+
+// The first job above the memory limit, named by its index and point.
+void check_job_memory(const SweepSpec& spec, const SweepJob& job, int64_t p,
+                      const std::vector<std::pair<std::string, SceneValue>>& values, int64_t max_job_bytes) {
+  if (job.estimate.bytes <= max_job_bytes) return;
+  throw JobTooLarge(at(spec, spec.axes.empty() ? "scene" : spec.mode == "list" ? "sweep.points." + std::to_string(p)
+                                                                                : "sweep") +
+                    "job " + std::to_string(job.index) + " (" + describe_point(p, values) + ") needs " +
+                    describe(job.estimate) + " of memory (" + std::to_string(job.estimate.bytes) +
+                    " bytes, the solver's estimate), more than the server's limit of " + format_bytes(max_job_bytes) +
+                    " (" + std::to_string(max_job_bytes) + " bytes, wetbed-server --max-job-memory)");
 }
 
 std::string too_large_message(const SweepSpec& spec, int64_t jobs, int64_t max_jobs) {
@@ -554,7 +567,7 @@ int64_t sweep_job_count(const SweepSpec& spec) {
   return saturating_mul(point_count(spec), spec.replicates);
 }
 
-std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs) {
+std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs, int64_t max_job_bytes) {
   const int64_t jobs = sweep_job_count(spec);
   if (jobs > max_jobs) throw SweepTooLarge(too_large_message(spec, jobs, max_jobs));
   std::vector<SweepJob> out;
@@ -565,8 +578,11 @@ std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs) {
     Scene first = validated_scene(spec, p, values, std::nullopt);
     const int64_t seed = first.integer("seed");
     out.push_back(make_job(spec, p * spec.replicates, 0, std::move(first)));
-    for (int64_t r = 1; r < spec.replicates; ++r)
+    check_job_memory(spec, out.back(), p, values, max_job_bytes);
+    for (int64_t r = 1; r < spec.replicates; ++r) {
       out.push_back(make_job(spec, p * spec.replicates + r, r, validated_scene(spec, p, values, replicate_seed(seed, r))));
+      check_job_memory(spec, out.back(), p, values, max_job_bytes);
+    }
   }
   return out;
 }

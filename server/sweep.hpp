@@ -73,6 +73,14 @@ struct SweepSpec {
   std::map<std::string, int64_t> lines;
 };
 
+// A job whose estimated memory (estimate_resources) is above the caller's
+// limit (the server's --max-job-memory; RESOURCE_EXHAUSTED). The message
+// names the job (its index and point), the estimate and the limit.
+class JobTooLarge : public SweepTooLarge {
+ public:
+  using SweepTooLarge::SweepTooLarge;
+};
+
 struct SweepJob {
   int64_t index = 0;                        // 0-based position in the expansion
   std::map<std::string, SceneValue> point;  // swept values (axis key -> value), plus "seed" when replicates > 1
@@ -80,6 +88,7 @@ struct SweepJob {
   Scene scene;                              // validated, defaults filled
   std::string scene_toml;                   // scene.to_toml()
   std::string scene_hash;                   // wetbed::scene_hash(scene_toml) (run.hpp)
+  ResourceEstimate estimate;                // estimate_resources(scene)
 };
 
 // Limits of the sweep-level fields (inclusive).
@@ -98,10 +107,12 @@ SweepSpec load_sweep_file(const std::string& path);
 // (saturates at INT64_MAX). Throws SweepError for a spec that is not well formed.
 int64_t sweep_job_count(const SweepSpec& spec);
 
-// Every job with its validated scene. Throws SweepTooLarge when the count
-// exceeds max_jobs (checked first), SweepError for an invalid spec or a point
-// whose scene the solver refuses.
-std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs = 10000);
+// Every job with its validated scene and its resource estimate. Throws
+// SweepTooLarge when the count exceeds max_jobs (checked first), SweepError
+// for an invalid spec or a point whose scene the solver refuses, JobTooLarge
+// for the first job whose estimated memory is above max_job_bytes.
+std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs = 10000,
+                                   int64_t max_job_bytes = INT64_MAX);
 
 // Replicate r's seed from the point's seed: r = 0 keeps it; otherwise
 // 1 + splitmix64(seed + r) mod (9.2e18 - 1), so within the scene key's range.

@@ -1286,6 +1286,69 @@ TEST(Server, LeaseJobWaitsForAJobAndReturnsEmptyWhenNoneComes) {
   EXPECT_LT(waited, 3.0);
 }
 
+// Issue 25: scenes that cannot fit. A job above --max-job-memory refuses its
+// sweep at submission (validate_only too), naming the job, its estimate and
+// the limit; a stored job carries its estimate; a worker that gives its
+// memory is leased only jobs that fit.
+TEST(Server, AJobAboveMaxJobMemoryIsRefusedAndAWorkerGetsOnlyJobsThatFit) {
+  TempDir dir;
+  START_SERVER(server, dir.path() / "data", {"--max-job-memory", "100M"});
+  Client c(server, dir.path() / "data");
+  const std::string big = "name = \"big\"\n[scene]\npreset = \"fluidized\"\n[sweep]\nphi = [0.05, 0.3]\n";
+  pb::SubmitSweepResponse resp;
+  expect_status(c.submit(big, &resp), grpc::StatusCode::RESOURCE_EXHAUSTED,
+                {"tiny.toml:", "job 0 (sweep point 0 (phi = 0.05)) needs 64,150 particles, 23,328 cells, about",
+                 "more than the server's limit of 100 MiB (104857600 bytes, wetbed-server --max-job-memory)"});
+  pb::SubmitSweepRequest vreq;
+  vreq.set_sweep_toml(big);
+  vreq.set_validate_only(true);
+  expect_status(c.sweeps->SubmitSweep(c.as_client().get(), vreq, &resp), grpc::StatusCode::RESOURCE_EXHAUSTED,
+                {"--max-job-memory"});
+  EXPECT_EQ(c.sweep_count(), 0);
+
+  // Small boxes fit; each job reports its estimate.
+  const pb::Sweep sweep = c.submit_ok(
+      "name = \"small\"\npriority = 1\n[scene]\npreset = \"fluidized\"\nNx = 6\nNy = 6\nNz = 6\n"
+      "Lx = 0.006\nLy = 0.006\nLz = 0.006\n[sweep]\nphi = [0.3, 0.05]\n");
+  const std::vector<pb::Job> jobs = c.jobs_of(sweep.name());
+  ASSERT_EQ(jobs.size(), 2u);
+  for (const pb::Job& j : jobs) {
+    ASSERT_TRUE(j.has_resource_estimate()) << j.name();
+    const wetbed::ResourceEstimate e = wetbed::estimate_resources(wetbed::parse_scene(j.scene_toml()));
+    EXPECT_EQ(j.resource_estimate().particles(), e.particles);
+    EXPECT_EQ(j.resource_estimate().cells(), 216);
+    EXPECT_EQ(j.resource_estimate().memory_bytes(), e.bytes);
+  }
+  const int64_t need0 = jobs[0].resource_estimate().memory_bytes(), need1 = jobs[1].resource_estimate().memory_bytes();
+  ASSERT_GT(need0, need1);
+  // A worker with room for the second job only is passed the first: no attempt is spent on it.
+  const auto lease_as = [&](int64_t max_memory, pb::LeaseJobResponse* out) {
+    pb::LeaseJobRequest req;
+    req.mutable_worker()->set_worker_id("small-worker");
+    req.mutable_worker()->set_max_memory_bytes(max_memory);
+    return c.workers->LeaseJob(c.as_worker().get(), req, out);
+  };
+  pb::LeaseJobResponse l;
+  ASSERT_TRUE(lease_as(need1 - 1, &l).ok());
+  EXPECT_FALSE(l.has_lease());
+  ASSERT_TRUE(lease_as(need1, &l).ok());
+  ASSERT_TRUE(l.has_lease());
+  EXPECT_EQ(l.lease().job(), jobs[1].name());
+  EXPECT_EQ(c.get_job(jobs[0].name()).attempt_count(), 0);
+  pb::LeaseJobResponse l2;
+  expect_status(lease_as(-1, &l2), grpc::StatusCode::INVALID_ARGUMENT, {"worker.max_memory_bytes = -1"});
+  ASSERT_TRUE(c.lease(&l2).ok());  // no limit given: any job
+  ASSERT_TRUE(l2.has_lease());
+  EXPECT_EQ(l2.lease().job(), jobs[0].name());
+}
+
+TEST(Server, MaxJobMemoryNeedsASize) {
+  TempDir dir;
+  ServerProcess server(dir.path() / "data", {"--max-job-memory", "lots"});
+  // (Its usage text, printed after the message, quotes the ready line.)
+  EXPECT_NE(server.log().find("--max-job-memory = 'lots' is not a size"), std::string::npos) << server.log();
+}
+
 TEST(Server, AKilledServerRestartsWithEverySweepAndResultItAcknowledged) {
   TempDir dir;
   const fs::path data = dir.path() / "data";

@@ -17,6 +17,8 @@
 
 #include "store.hpp"
 #include "sweep.hpp"
+#include "wetbed/presets.hpp"
+#include "wetbed/scene.hpp"
 
 using namespace wetbed;
 namespace fs = std::filesystem;
@@ -877,7 +879,9 @@ TEST_F(StoreTest, AVersionOneDatabaseIsMigratedKeepingItsJobs) {
        {"ALTER TABLE sweeps DROP COLUMN checkpoint_every_s", "ALTER TABLE jobs DROP COLUMN checkpoint_size",
         "ALTER TABLE jobs DROP COLUMN checkpoint_sim_time", "ALTER TABLE jobs DROP COLUMN checkpoint_at",
         "ALTER TABLE attempts DROP COLUMN start_sim_time", "ALTER TABLE attempts DROP COLUMN resumed",
-        "ALTER TABLE attempts DROP COLUMN checkpoints", "PRAGMA user_version = 1"})
+        "ALTER TABLE attempts DROP COLUMN checkpoints", "ALTER TABLE jobs DROP COLUMN estimate_particles",
+        "ALTER TABLE jobs DROP COLUMN estimate_cells", "ALTER TABLE jobs DROP COLUMN estimate_bytes",
+        "PRAGMA user_version = 1"})
     ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sql << ": " << sqlite3_errmsg(db);
   sqlite3_close(db);
   Store s = open();
@@ -890,6 +894,80 @@ TEST_F(StoreTest, AVersionOneDatabaseIsMigratedKeepingItsJobs) {
   ASSERT_EQ(attempts.size(), 1u);
   EXPECT_FALSE(attempts[0].resumed);
   EXPECT_EQ(s.count_jobs(j.sweep_id).total(), 2);
+  // Jobs stored before estimates get theirs at the open (issue 25).
+  ASSERT_TRUE(j.estimate.has_value());
+  const ResourceEstimate e = estimate_resources(parse_scene(j.scene_toml));
+  EXPECT_EQ(*j.estimate, (JobEstimate{e.particles, e.cells, e.bytes}));
+}
+
+// ---- resource estimates (issue 25) ------------------------------------------------
+
+// A fluidized sweep over phi: the jobs' estimates grow with phi.
+std::string phi_sweep(const std::string& phis, int64_t priority = 0) {
+  return "name = \"phi\"\npriority = " + std::to_string(priority) +
+         "\n[scene]\npreset = \"fluidized\"\nNx = 6\nNy = 6\nNz = 6\nLx = 0.006\nLy = 0.006\nLz = 0.006\n"
+         "[sweep]\nphi = " + phis + "\n";
+}
+
+TEST_F(StoreTest, EachJobIsStoredWithItsEstimate) {
+  Store s = open();
+  const int64_t sweep = submit(s, phi_sweep("[0.05, 0.3]"));
+  const auto jobs = all_jobs(s, sweep);
+  ASSERT_EQ(jobs.size(), 2u);
+  for (const JobRecord& j : jobs) {
+    ASSERT_TRUE(j.estimate.has_value());
+    const ResourceEstimate e = estimate_resources(parse_scene(j.scene_toml));
+    EXPECT_EQ(*j.estimate, (JobEstimate{e.particles, e.cells, e.bytes}));
+    EXPECT_EQ(j.estimate->cells, 216);
+  }
+  EXPECT_GT(jobs[1].estimate->bytes, jobs[0].estimate->bytes);
+  EXPECT_EQ(jobs[1].estimate->particles, particle_count_for(0.3, {0.006, 0.006, 0.006}, 1.45e-4));
+}
+
+TEST_F(StoreTest, AJobAboveTheMemoryLimitRefusesTheSweepNamingJobEstimateAndLimit) {
+  Store s = open();
+  const std::string toml = phi_sweep("[0.05, 0.3]");
+  const auto jobs = expand_sweep(parse_sweep(toml));
+  const int64_t limit = (jobs[0].estimate.bytes + jobs[1].estimate.bytes) / 2;  // the second does not fit
+  try {
+    s.submit_sweep("", toml, "phi.toml", 10000, kT0, limit);
+    FAIL() << "expected JobTooLarge";
+  } catch (const JobTooLarge& e) {
+    const std::string msg = e.what();
+    for (const std::string part : {std::string("phi.toml:"), std::string("job 1 (sweep point 1 (phi = 0.3))"),
+                                   std::to_string(jobs[1].estimate.bytes) + " bytes",
+                                   std::to_string(limit) + " bytes, wetbed-server --max-job-memory",
+                                   std::string("particles, 216 cells, about ")})
+      EXPECT_NE(msg.find(part), std::string::npos) << "'" << part << "' not in: " << msg;
+  }
+  EXPECT_TRUE(s.list_sweeps(0, "").items.empty());  // nothing stored
+  // At the limit it fits.
+  EXPECT_EQ(s.submit_sweep("", toml, "phi.toml", 10000, kT0, jobs[1].estimate.bytes).job_count, 2);
+}
+
+TEST_F(StoreTest, AWorkerIsLeasedOnlyJobsThatFitItsMemory) {
+  Store s = open();
+  const int64_t sweep = submit(s, phi_sweep("[0.3, 0.05]", 5));  // the big job first in the queue
+  const auto jobs = all_jobs(s, sweep);
+  const int64_t big = jobs[0].estimate->bytes, small = jobs[1].estimate->bytes;
+  ASSERT_GT(big, small);
+  WorkerInfo tiny = kWorkerA, medium = kWorkerA, any = kWorkerB;
+  tiny.max_memory_bytes = small - 1;
+  medium.max_memory_bytes = small;
+  // Too small for both: nothing leased, and no attempt recorded.
+  EXPECT_FALSE(s.lease_job(tiny, kT0, kLeaseMs).has_value());
+  EXPECT_TRUE(s.list_attempts(jobs[0].id).empty());
+  // Big enough for the second only: it is passed over for the first.
+  const auto l1 = s.lease_job(medium, kT0, kLeaseMs);
+  ASSERT_TRUE(l1.has_value());
+  EXPECT_EQ(l1->job.index, 1);
+  EXPECT_EQ(s.get_job(jobs[0].id).state, JobState::Queued);
+  EXPECT_EQ(s.get_job(jobs[0].id).attempts, 0);
+  EXPECT_FALSE(s.lease_job(medium, kT0, kLeaseMs).has_value());
+  // A worker without a limit takes it.
+  const auto l2 = s.lease_job(any, kT0, kLeaseMs);
+  ASSERT_TRUE(l2.has_value());
+  EXPECT_EQ(l2->job.index, 0);
 }
 
 TEST_F(StoreTest, ASecondConnectionReadsWhileAnotherWrites) {

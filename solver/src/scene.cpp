@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -806,6 +807,25 @@ std::string format_bytes(int64_t bytes) {
   char buf[32];
   std::snprintf(buf, sizeof buf, v >= 100 ? "%.0f %s" : v >= 10 ? "%.1f %s" : "%.2f %s", v, units[u]);
   return buf;
+}
+
+std::optional<int64_t> parse_byte_size(const std::string& text) {
+  size_t i = 0;
+  while (i < text.size() && std::isdigit(static_cast<unsigned char>(text[i]))) ++i;
+  if (i == 0 || i > 19) return std::nullopt;
+  uint64_t v = 0;
+  if (std::from_chars(text.data(), text.data() + i, v).ec != std::errc()) return std::nullopt;
+  const std::string unit = text.substr(i);
+  int shift = -1;
+  const char* names[][3] = {{"", "", ""}, {"K", "KiB", "k"}, {"M", "MiB", "m"}, {"G", "GiB", "g"}, {"T", "TiB", "t"}};
+  for (int k = 0; k < 5 && shift < 0; ++k)
+    for (const char* n : names[k])
+      if (unit == n && (k == 0 || *n)) shift = 10 * k;
+  if (shift < 0) return std::nullopt;
+  if (shift > 0 && v > (uint64_t{INT64_MAX} >> shift)) return std::nullopt;
+  v <<= shift;
+  if (v > uint64_t{INT64_MAX}) return std::nullopt;
+  return static_cast<int64_t>(v);
 }
 
 namespace {

@@ -113,6 +113,10 @@ inline constexpr int64_t kMaxParticles = 2147483647, kMaxCells = 2147483647;
 ResourceEstimate estimate_resources(const Scene& scene);
 // "1.5 GiB" (binary units, three significant digits), "512 bytes".
 std::string format_bytes(int64_t bytes);
+// A size as given on a command line: a whole number of bytes, optionally with
+// a binary suffix K, M, G, T (or KiB, MiB, GiB, TiB): "512M", "32GiB".
+// nullopt for anything else or above INT64_MAX.
+std::optional<int64_t> parse_byte_size(const std::string& text);
 // "64,013 particles, 23,328 cells, about 412 MiB" (cells left out when 0).
 std::string describe(const ResourceEstimate& e);
 // This machine's physical memory (sysconf), bytes; 0 when unknown.
