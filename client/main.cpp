@@ -463,6 +463,33 @@ std::string attempt_json(const pb::Attempt& at) {
       .text();
 }
 
+// "64,150 particles, 23,328 cells, about 162 MiB of memory" (the server's
+// estimate of what the job needs; cells left out for DEM-only scenes).
+std::string estimate_text(const pb::ResourceEstimate& e) {
+  const auto commas = [](int64_t v) {
+    const std::string d = std::to_string(v);
+    std::string out;
+    for (size_t i = 0; i < d.size(); ++i) {
+      if (i > 0 && (d.size() - i) % 3 == 0) out += ',';
+      out += d[i];
+    }
+    return out;
+  };
+  std::string out = commas(e.particles()) + (e.particles() == 1 ? " particle" : " particles");
+  if (e.cells() > 0) out += ", " + commas(e.cells()) + " cells";
+  double v = static_cast<double>(e.memory_bytes());
+  const char* units[] = {"bytes", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"};
+  int u = 0;
+  while (v >= 1024.0 && u < 6) {
+    v /= 1024.0;
+    ++u;
+  }
+  char buf[48];
+  if (u == 0) std::snprintf(buf, sizeof buf, "%.0f %s", v, units[u]);
+  else std::snprintf(buf, sizeof buf, v >= 100 ? "%.0f %s" : v >= 10 ? "%.1f %s" : "%.2f %s", v, units[u]);
+  return out + ", about " + buf + " of memory";
+}
+
 // One job; with `full`, also its scene and attempts (JOB_VIEW_FULL).
 std::string job_json(const pb::Job& j, bool full) {
   JsonObject o;
@@ -475,6 +502,13 @@ std::string job_json(const pb::Job& j, bool full) {
       .integer("attempt_count", j.attempt_count())
       .integer("max_attempts", j.max_attempts())
       .integer("resumed_attempts", j.resumed_attempts())
+      .raw("estimate", j.has_resource_estimate()
+                           ? JsonObject()
+                                 .integer("particles", j.resource_estimate().particles())
+                                 .integer("cells", j.resource_estimate().cells())
+                                 .integer("memory_bytes", j.resource_estimate().memory_bytes())
+                                 .text()
+                           : std::string("null"))
       .raw("checkpoint_simulated_time_s",
            optional_json(j.has_checkpoint_simulated_time_s(), j.checkpoint_simulated_time_s()))
       .str("failure_reason", j.failure_reason())
@@ -594,6 +628,7 @@ int status_job(const Cli& c, const std::string& name, bool json) {
   if (j.has_checkpoint_simulated_time_s())
     std::cout << "  checkpoint at t = " << j.checkpoint_simulated_time_s() << " s\n";
   if (j.resumed_attempts() > 0) std::cout << "  resumed " << j.resumed_attempts() << (j.resumed_attempts() == 1 ? " time" : " times") << " from a checkpoint\n";
+  if (j.has_resource_estimate()) std::cout << "  needs " << estimate_text(j.resource_estimate()) << " (estimate)\n";
   for (const auto& at : j.attempts()) {
     std::cout << "  attempt " << at.number() << ": worker " << at.worker_id() << " on " << at.host();
     if (at.has_slurm_job_id()) {
