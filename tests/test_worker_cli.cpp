@@ -421,3 +421,23 @@ TEST(WorkerCli, AnalysisContractFilteredDragSnapshotsAndXdmf) {
   EXPECT_NE(text.find("wet.h5:/snapshots/0001/position"), std::string::npos);
   EXPECT_NE(text.find("3DCoRectMesh"), std::string::npos);
 }
+
+// Issue 25: an allocation that fails in the solver is a solver error (exit 4)
+// naming what ran out, not an I/O error to try again. A 1024^3 grid with a
+// few hundred particles passes the scene checks; under a 1 GiB address-space
+// limit its first large array cannot be had.
+TEST(WorkerCli, AnAllocationThatFailsIsASolverErrorNamingTheEstimateAndTheMemory) {
+  const fs::path dir = temp_dir();
+  write(dir / "huge.toml",
+        "preset = \"fluidized\"\nNx = 1024\nNy = 1024\nNz = 1024\ncell_size = 0.00015\nphi = 1e-7\nt_end = 0.001\n");
+  const std::string cmd = "ulimit -v 1048576; " + std::string(WETBED_WORKER) + " run " + (dir / "huge.toml").string() +
+                          " --out " + (dir / "huge.h5").string() + " --threads 1";
+  EXPECT_EQ(run(cmd), 4);
+  const std::string err = run_capture(cmd);
+  for (const char* part : {"solver error: out of memory (an allocation failed): the scene needs 227 particles, "
+                           "1,073,741,824 cells, about ",
+                           "by the solver's estimate; this machine has ", "of physical memory",
+                           "this process may use at most 1.00 GiB of address space (ulimit -v)"})
+    EXPECT_NE(err.find(part), std::string::npos) << "'" << part << "' not in: " << err;
+  EXPECT_FALSE(fs::exists(dir / "huge.h5"));
+}

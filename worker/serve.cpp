@@ -47,6 +47,7 @@
 #include <functional>
 #include <iostream>
 #include <mutex>
+#include <new>
 #include <thread>
 
 #include "wetbed/errors.hpp"
@@ -63,6 +64,7 @@ const char* kServeUsage = R"(wetbed-worker serve: lease and run jobs from a wetb
 Usage:
   wetbed-worker serve [--server ADDR] [--token TOKEN | --token-file FILE] [--threads N]
                       [--work-dir DIR] [--worker-id ID] [--tls-ca FILE] [--once] [--idle-exit SECONDS]
+                      [--max-memory BYTES]
 
   --server ADDR       server address (default $WETBED_SERVER, else 127.0.0.1:50051)
   --token TOKEN       worker token (default $WETBED_WORKER_TOKEN, else $WETBED_TOKEN);
@@ -76,6 +78,9 @@ Usage:
   --tls-ca FILE       the server uses TLS: verify it with this PEM CA certificate (or the
                       server's own certificate); default $WETBED_TLS_CA. Without it: plaintext.
   --once              exit after one job
+  --max-memory N      lease only jobs whose estimated memory (wetbed status JOB) is at most N
+                      bytes (suffix K, M, G, T: binary units; default: this machine's physical
+                      memory); a bigger job is left to other workers and costs no attempt
   --idle-exit S       exit after S seconds without a job (default: never)
 
 Checkpoints: a job is checkpointed every checkpoint_every minutes (a sweep setting) and each
@@ -131,6 +136,7 @@ std::string stop_reason() {
 struct Options {
   std::string server, token, work_dir, worker_id, tls_ca;
   int threads = 0;
+  int64_t max_memory = 0;  // bytes; 0: no limit known
   bool once = false;
   double idle_exit = -1.0;
 };
@@ -165,6 +171,7 @@ pb::WorkerInfo worker_info(const Options& o) {
   if (const char* t = std::getenv("SLURM_ARRAY_TASK_ID")) w.set_slurm_array_task_id(t);
   w.set_threads(o.threads > 0 ? o.threads : omp_get_max_threads());
   w.set_version(solver_version());
+  if (o.max_memory > 0) w.set_max_memory_bytes(o.max_memory);
   return w;
 }
 
@@ -512,6 +519,23 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   try {
     const Scene scene = parse_scene(leased.job().scene_toml(), lease.job());
     check_time_step(scene);
+    // The server leases only jobs that fit our --max-memory; a job without a
+    // stored estimate (or from a server that does not filter) is checked
+    // here and given back, which costs no attempt.
+    ResourceEstimate need = estimate_resources(scene);
+    if (leased.job().has_resource_estimate()) {
+      need.particles = leased.job().resource_estimate().particles();
+      need.cells = leased.job().resource_estimate().cells();
+      need.bytes = leased.job().resource_estimate().memory_bytes();
+    }
+    if (o.max_memory > 0 && need.bytes > o.max_memory) {
+      const std::string why = "needs " + describe(need) + " of memory, more than this worker's --max-memory " +
+                              format_bytes(o.max_memory) + " (" + std::to_string(o.max_memory) + " bytes)";
+      std::cerr << "wetbed-worker: giving back " << lease.job() << ": it " << why << "\n";
+      release(stub, o, lease, "worker " + o.worker_id + " refused the job: it " + why);
+      std::this_thread::sleep_for(std::chrono::seconds(2));  // before asking again (an older server may offer it again)
+      return !g_stop;
+    }
     if (!opt.restart_path.empty()) {
       // The whole checkpoint, against this job's scene: one that cannot be
       // used (another scene, another solver version, unreadable) restarts
@@ -549,6 +573,10 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
     return !g_stop;
   } catch (const IoError& e) {
     fail(stub, o, lease, std::string("i/o error: ") + e.what(), true);  // another worker's disk may do
+    return !g_stop;
+  } catch (const std::bad_alloc&) {
+    // Outside run_scene (which names the estimate itself): the same for good.
+    fail(stub, o, lease, "out of memory (an allocation failed) while preparing the job on worker " + o.worker_id, false);
     return !g_stop;
   } catch (const std::exception& e) {
     fail(stub, o, lease, std::string("worker error: ") + e.what(), true);
@@ -769,6 +797,14 @@ int cmd_serve(const std::vector<std::string>& args) {
       else if (a == "--tls-ca") o.tls_ca = next();
       else if (a == "--once") o.once = true;
       else if (a == "--idle-exit") o.idle_exit = std::stod(next());
+      else if (a == "--max-memory") {
+        const std::string text = next();
+        const auto v = parse_byte_size(text);
+        if (!v || *v < 1)
+          throw std::invalid_argument("--max-memory = '" + text +
+                                      "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 16G)");
+        o.max_memory = *v;
+      }
       else if (a == "--help" || a == "-h") {
         std::cout << kServeUsage;
         return 0;
@@ -783,6 +819,7 @@ int cmd_serve(const std::vector<std::string>& args) {
     return 2;
   }
   if (o.threads < 0) return 2;
+  if (o.max_memory == 0) o.max_memory = physical_memory_bytes();
   char host[256] = {0};
   gethostname(host, sizeof host - 1);
   if (o.worker_id.empty()) o.worker_id = std::string(host) + ":" + std::to_string(::getpid());
@@ -796,7 +833,8 @@ int cmd_serve(const std::vector<std::string>& args) {
   std::signal(SIGUSR1, on_serve_signal);
 
   std::cerr << "wetbed-worker serve: worker " << o.worker_id << " (pid " << ::getpid() << ") for " << o.server
-            << ", " << (o.threads > 0 ? o.threads : omp_get_max_threads()) << " threads\n";
+            << ", " << (o.threads > 0 ? o.threads : omp_get_max_threads()) << " threads, jobs up to "
+            << (o.max_memory > 0 ? format_bytes(o.max_memory) : std::string("any size")) << " of memory\n";
   std::shared_ptr<grpc::ChannelCredentials> creds = grpc::InsecureChannelCredentials();
   if (!o.tls_ca.empty()) {
     grpc::SslCredentialsOptions ssl;

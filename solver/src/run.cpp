@@ -1,6 +1,7 @@
 #include "wetbed/run.hpp"
 
 #include <omp.h>
+#include <sys/resource.h>
 
 #include <chrono>
 #include <cmath>
@@ -282,6 +283,10 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
                     " by the solver's estimate; this machine has " +
                     (phys > 0 ? format_bytes(phys) : std::string("an unknown amount of")) + " of physical memory";
     if (avail > 0) m += ", " + format_bytes(avail) + " available now";
+    rlimit as{};
+    if (::getrlimit(RLIMIT_AS, &as) == 0 && as.rlim_cur != RLIM_INFINITY)
+      m += "; this process may use at most " + format_bytes(static_cast<int64_t>(as.rlim_cur)) +
+           " of address space (ulimit -v)";
     return OutOfMemory(m);
   };
   try {

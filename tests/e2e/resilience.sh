@@ -8,7 +8,9 @@
 #      `wetbed-worker serve` with the same work folder delivers it if the
 #      server still holds that lease, else deletes it, and says so on stderr;
 #   3. a job bigger than a worker's --max-memory is never leased to it (no
-#      attempt is spent) and a worker with room runs it.
+#      attempt is spent) and a worker with room runs it; a job whose
+#      allocation fails on the worker fails at once, for good, naming what
+#      ran out.
 # Waits are bounded polls for events, not timing thresholds.
 set -euo pipefail
 BIN=$(cd "$1" && pwd)
@@ -141,5 +143,51 @@ grep -q "deleted the kept result .*no longer holds its lease" "$WORK/worker3.log
   fail "the stale kept result was not deleted: $(cat "$WORK/worker3.log")"
 grep -q "$JOB3 done" "$WORK/worker3.log" || fail "the job did not run again: $(cat "$WORK/worker3.log")"
 [ -z "$(ls -A "$WORK/wd3")" ] || fail "files left in the work folder: $(ls -A "$WORK/wd3")"
+
+# --- 3. jobs that do not fit a worker ------------------------------------------
+# 3a. Above the worker's --max-memory: never leased to it, no attempt spent;
+# a worker with room runs it.
+sed -e 's/^seed = \[1\]/seed = [3]/' "$WORK/short.toml" > "$WORK/short3.toml"
+JOB4=$("$CLIENT" submit "$WORK/short3.toml" | awk '{print $1}')/jobs/0
+"$CLIENT" status "$JOB4" | grep -q "needs .* particles, about .* of memory (estimate)" ||
+  fail "status shows no estimate: $("$CLIENT" status "$JOB4")"
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --idle-exit 2 --max-memory 1M \
+  > "$WORK/worker4.log" 2>&1 || fail "the small worker failed: $(cat "$WORK/worker4.log")"
+grep -q "jobs up to 1.00 MiB of memory" "$WORK/worker4.log" || fail "worker4: $(cat "$WORK/worker4.log")"
+grep -q "running sweeps/" "$WORK/worker4.log" && fail "a job above --max-memory was run: $(cat "$WORK/worker4.log")"
+"$CLIENT" status "$JOB4" > "$WORK/job4.txt"
+grep -q "QUEUED  attempts 0 of" "$WORK/job4.txt" || fail "the refused job spent an attempt: $(cat "$WORK/job4.txt")"
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once \
+  > "$WORK/worker5.log" 2>&1 || fail "the big worker failed: $(cat "$WORK/worker5.log")"
+"$CLIENT" status "$JOB4" | grep -q "SUCCEEDED  attempts 1 of" || fail "after the big worker: $("$CLIENT" status "$JOB4")"
+
+# 3b. An allocation that fails while the job runs fails the job at once, for
+# good, naming what ran out (it was retryable: every attempt on every worker
+# died the same way). The server and the worker accept it by the numbers;
+# the worker's address space is capped at 1 GiB.
+kill -TERM "$SERVER"; wait_exit "$SERVER" 20 || true
+"$BIN/wetbed-server" --data-dir "$DATA" --listen "$ADDR" --lease-seconds 6 --max-job-memory 4T >> "$WORK/server.log" 2>&1 &
+SERVER=$!
+PIDS+=("$SERVER")
+wait_log "$WORK/server.log" "jobs above 4.00 TiB" 20 || fail "the server with --max-job-memory 4T: $(tail -3 "$WORK/server.log")"
+for _ in $(seq 1 100); do [ "$(grep -c listening "$WORK/server.log")" -ge 6 ] && break; sleep 0.1; done
+cat > "$WORK/huge.toml" <<'TOML'
+name = "huge"
+[scene]
+preset = "fluidized"
+Nx = 1024
+Ny = 1024
+Nz = 1024
+cell_size = 0.00015
+phi = 1e-7
+t_end = 0.001
+TOML
+JOB5=$("$CLIENT" submit "$WORK/huge.toml" | awk '{print $1}')/jobs/0
+(ulimit -v 1048576; exec "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once \
+  --max-memory 4T > "$WORK/worker6.log" 2>&1) || fail "the capped worker failed: $(cat "$WORK/worker6.log")"
+"$CLIENT" status "$JOB5" > "$WORK/job5.txt"
+grep -q "FAILED  attempts 1 of 3" "$WORK/job5.txt" || fail "out of memory was retried: $(cat "$WORK/job5.txt"; cat "$WORK/worker6.log")"
+grep -q "failure: solver error: out of memory (an allocation failed): the scene needs 227 particles, 1,073,741,824 cells" \
+  "$WORK/job5.txt" || fail "the failure does not name what ran out: $(cat "$WORK/job5.txt")"
 
 echo "E2E resilience: all cases passed"
