@@ -23,24 +23,31 @@
 // the completion are tried again on transient errors (about four minutes,
 // the heartbeats keeping the lease), and a result that still cannot be
 // delivered is left in the work folder with its path in the log. I/O errors
-// (a full disk) fail the job as retryable.
+// (a full disk) fail the job as retryable. The next start of a worker on the
+// same folder offers a result left by a killed worker to the server
+// (offer_kept_results).
 #include "serve.hpp"
 
 #include <grpcpp/grpcpp.h>
 #include <omp.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cctype>
 #include <condition_variable>
+#include <cerrno>
 #include <csignal>
+#include <cstring>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <functional>
 #include <iostream>
 #include <mutex>
+#include <new>
 #include <thread>
 
 #include "wetbed/errors.hpp"
@@ -57,6 +64,7 @@ const char* kServeUsage = R"(wetbed-worker serve: lease and run jobs from a wetb
 Usage:
   wetbed-worker serve [--server ADDR] [--token TOKEN | --token-file FILE] [--threads N]
                       [--work-dir DIR] [--worker-id ID] [--tls-ca FILE] [--once] [--idle-exit SECONDS]
+                      [--max-memory BYTES]
 
   --server ADDR       server address (default $WETBED_SERVER, else 127.0.0.1:50051)
   --token TOKEN       worker token (default $WETBED_WORKER_TOKEN, else $WETBED_TOKEN);
@@ -70,6 +78,9 @@ Usage:
   --tls-ca FILE       the server uses TLS: verify it with this PEM CA certificate (or the
                       server's own certificate); default $WETBED_TLS_CA. Without it: plaintext.
   --once              exit after one job
+  --max-memory N      lease only jobs whose estimated memory (wetbed status JOB) is at most N
+                      bytes (suffix K, M, G, T: binary units; default: this machine's physical
+                      memory); a bigger job is left to other workers and costs no attempt
   --idle-exit S       exit after S seconds without a job (default: never)
 
 Checkpoints: a job is checkpointed every checkpoint_every minutes (a sweep setting) and each
@@ -78,17 +89,33 @@ Signals: SIGTERM, SIGINT and SIGUSR1 (Slurm's walltime warning, sbatch --signal=
 checkpoint the running job (whatever checkpoint_every says), upload the checkpoint, give
 the job back and exit 0.
 Results: the upload and the completion are retried on transient errors for about four
-minutes; a result that still cannot be delivered stays in the work folder, named in the log.
+minutes; a result that still cannot be delivered stays in the work folder, named in the log,
+with its delivery record (result-JOB-SHA.h5.delivery-PID). At start, what workers that are no
+longer running left in the work folder (--work-dir, or their default temporary folders) is
+handled: a kept result is uploaded and its job completed when the server still holds its
+lease, else deleted; their scratch files are deleted; each on one line of stderr.
 Slurm: SLURM_JOB_ID (SLURM_ARRAY_JOB_ID in an array) and SLURM_ARRAY_TASK_ID are recorded
 with every attempt.
 Exit codes: 0 ok (stopped by signal, --once or --idle-exit), 2 usage error, 5 the server
-refused the token. An unreachable server is retried every second (until a signal or --idle-exit).
+refused the token. An unreachable server is retried every second (until a signal or --idle-exit);
+the connection is retried every 0.25 to 1 s and a running job's heartbeat every 0.5 s, so that
+a lease the restarted server extended (one lease time from its start) is kept.
 )";
 
 namespace {
 
 namespace pb = ::wetbed::v1;
 using Clock = std::chrono::steady_clock;
+
+// While the server cannot be reached: the channel tries to connect again
+// after kReconnectMs, growing to kMaxReconnectMs, and a heartbeat that did not
+// get through is tried again after kHeartbeatRetryMs (not a whole heartbeat
+// interval later). Both stay well below the shortest useful lease (the
+// server's --lease-seconds 1 gives heartbeats every second), so a worker
+// reaches a restarted server within about a second of its start.
+constexpr int kReconnectMs = 250;
+constexpr int kMaxReconnectMs = 1000;
+constexpr int kHeartbeatRetryMs = 500;
 
 std::atomic<bool> g_stop{false};
 std::atomic<int> g_stop_signal{0};
@@ -109,6 +136,7 @@ std::string stop_reason() {
 struct Options {
   std::string server, token, work_dir, worker_id, tls_ca;
   int threads = 0;
+  int64_t max_memory = 0;  // bytes; 0: no limit known
   bool once = false;
   double idle_exit = -1.0;
 };
@@ -143,6 +171,7 @@ pb::WorkerInfo worker_info(const Options& o) {
   if (const char* t = std::getenv("SLURM_ARRAY_TASK_ID")) w.set_slurm_array_task_id(t);
   w.set_threads(o.threads > 0 ? o.threads : omp_get_max_threads());
   w.set_version(solver_version());
+  if (o.max_memory > 0) w.set_max_memory_bytes(o.max_memory);
   return w;
 }
 
@@ -184,7 +213,8 @@ class Heartbeats {
   bool cancelled() const { return cancelled_; }
   bool lost() const { return lost_; }
   // One heartbeat now (e.g. the last one before giving the job back).
-  void beat() {
+  // Returns false when it did not reach the server (to be tried again soon).
+  bool beat() {
     pb::HeartbeatRequest req;
     req.set_lease_id(lease_.lease_id());
     req.set_job(lease_.job());
@@ -196,21 +226,36 @@ class Heartbeats {
     if (st.ok()) {
       if (resp.cancelled()) cancelled_ = true;
       if (resp.heartbeat_interval_seconds() > 0) interval_s_ = resp.heartbeat_interval_seconds();
-    } else if (st.error_code() == grpc::StatusCode::FAILED_PRECONDITION ||
-               st.error_code() == grpc::StatusCode::NOT_FOUND) {
+      if (unreachable_) std::cerr << "wetbed-worker: heartbeat of " << lease_.job() << " reached the server again\n";
+      unreachable_ = false;
+      return true;
+    }
+    if (st.error_code() == grpc::StatusCode::FAILED_PRECONDITION || st.error_code() == grpc::StatusCode::NOT_FOUND) {
       lost_ = true;  // the lease is gone: someone else owns the job now
       std::cerr << "wetbed-worker: lease of " << lease_.job() << " lost: " << st.error_message() << "\n";
+      return true;
     }
+    if (!unreachable_)
+      std::cerr << "wetbed-worker: heartbeat of " << lease_.job() << " failed (" << st.error_message()
+                << "); trying every " << kHeartbeatRetryMs << " ms\n";
+    unreachable_ = true;
+    return false;
   }
 
  private:
   void loop() {
     std::unique_lock<std::mutex> lock(m_);
+    bool reached = true;
     while (!done_) {
-      cv_.wait_for(lock, std::chrono::seconds(interval_s_.load()), [this] { return done_; });
+      // A heartbeat that did not get through (the server restarting) is
+      // tried again soon: the restarted server extended the lease to one
+      // lease time from its start, not from our last heartbeat.
+      const auto wait = reached ? std::chrono::milliseconds(1000 * interval_s_.load())
+                                : std::chrono::milliseconds(kHeartbeatRetryMs);
+      cv_.wait_for(lock, wait, [this] { return done_; });
       if (done_) break;
       lock.unlock();
-      beat();
+      reached = beat();
       lock.lock();
     }
   }
@@ -219,7 +264,7 @@ class Heartbeats {
   pb::Lease lease_;
   SharedProgress& progress_;
   std::atomic<int> interval_s_{5};
-  std::atomic<bool> cancelled_{false}, lost_{false};
+  std::atomic<bool> cancelled_{false}, lost_{false}, unreachable_{false};
   std::mutex m_;
   std::condition_variable cv_;
   bool done_ = false;
@@ -401,6 +446,33 @@ grpc::Status deliver(const char* what, const pb::Lease& lease, const Heartbeats&
   return st;
 }
 
+// Where a finished result waits for its delivery: "sweeps/7/jobs/3" ->
+// WORK/result-sweeps-7-jobs-3-SHA12.h5.
+std::string kept_result_path(const Options& o, const std::string& job, const std::string& sha) {
+  std::string job_file = job;
+  for (char& c : job_file)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_') c = '-';
+  return o.work_dir + "/result-" + job_file + "-" + sha.substr(0, 12) + ".h5";
+}
+
+// Beside a kept result: its CompleteJobRequest (lease, job, summary with the
+// file's size and SHA-256), named with the pid of the worker delivering it.
+constexpr const char* kDeliverySuffix = ".delivery-";
+std::string delivery_path(const std::string& kept) { return kept + kDeliverySuffix + std::to_string(::getpid()); }
+
+void write_delivery(const std::string& path, const pb::CompleteJobRequest& req) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!req.SerializeToOstream(&out) || !out.flush()) {
+      std::cerr << "wetbed-worker: cannot write " << tmp << "; a later start could not deliver this result\n";
+      return;
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+}
+
 // Runs one leased job to its end; returns false when the worker should stop.
 bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJobResponse& leased) {
   const pb::Lease& lease = leased.lease();
@@ -447,6 +519,23 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   try {
     const Scene scene = parse_scene(leased.job().scene_toml(), lease.job());
     check_time_step(scene);
+    // The server leases only jobs that fit our --max-memory; a job without a
+    // stored estimate (or from a server that does not filter) is checked
+    // here and given back, which costs no attempt.
+    ResourceEstimate need = estimate_resources(scene);
+    if (leased.job().has_resource_estimate()) {
+      need.particles = leased.job().resource_estimate().particles();
+      need.cells = leased.job().resource_estimate().cells();
+      need.bytes = leased.job().resource_estimate().memory_bytes();
+    }
+    if (o.max_memory > 0 && need.bytes > o.max_memory) {
+      const std::string why = "needs " + describe(need) + " of memory, more than this worker's --max-memory " +
+                              format_bytes(o.max_memory) + " (" + std::to_string(o.max_memory) + " bytes)";
+      std::cerr << "wetbed-worker: giving back " << lease.job() << ": it " << why << "\n";
+      release(stub, o, lease, "worker " + o.worker_id + " refused the job: it " + why);
+      std::this_thread::sleep_for(std::chrono::seconds(2));  // before asking again (an older server may offer it again)
+      return !g_stop;
+    }
     if (!opt.restart_path.empty()) {
       // The whole checkpoint, against this job's scene: one that cannot be
       // used (another scene, another solver version, unreadable) restarts
@@ -485,6 +574,10 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   } catch (const IoError& e) {
     fail(stub, o, lease, std::string("i/o error: ") + e.what(), true);  // another worker's disk may do
     return !g_stop;
+  } catch (const std::bad_alloc&) {
+    // Outside run_scene (which names the estimate itself): the same for good.
+    fail(stub, o, lease, "out of memory (an allocation failed) while preparing the job on worker " + o.worker_id, false);
+    return !g_stop;
   } catch (const std::exception& e) {
     fail(stub, o, lease, std::string("worker error: ") + e.what(), true);
     return !g_stop;
@@ -504,18 +597,30 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   }
   const std::string bytes = read_file(path);
   const std::string sha = sha256_hex(bytes);
+  pb::CompleteJobRequest req;
+  req.set_lease_id(lease.lease_id());
+  req.set_job(lease.job());
+  *req.mutable_summary() = summary_message(result.summary);
+  req.mutable_summary()->set_file_size_bytes(static_cast<int64_t>(bytes.size()));
+  req.mutable_summary()->set_file_sha256(sha);
+  *req.mutable_progress() = progress.get();
   // The file stays on disk until the server has the result, under a name
-  // that says whose it is, so that a worker that cannot deliver it leaves it
-  // for a person to find (the log names it).
-  std::string job_file = lease.job();  // "sweeps/7/jobs/3" -> "sweeps-7-jobs-3"
-  for (char& c : job_file)
-    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_') c = '-';
-  const std::string kept = o.work_dir + "/result-" + job_file + "-" + sha.substr(0, 12) + ".h5";
+  // that says whose it is, with the completion beside it (its delivery
+  // file), so that the next start of a worker on this folder can deliver
+  // it should this one be killed before it did (offer_kept_results).
+  const std::string kept = kept_result_path(o, lease.job(), sha);
+  const std::string delivery = delivery_path(kept);
   {
     std::error_code ec;
+    write_delivery(delivery, req);
     std::filesystem::rename(path, kept, ec);
     std::filesystem::remove(std::filesystem::path(path).replace_extension(".xmf"), ec);
   }
+  const auto drop_result = [&] {
+    std::error_code ec;
+    std::filesystem::remove(kept, ec);
+    std::filesystem::remove(delivery, ec);
+  };
   const auto keep_result = [&](const std::string& why) {
     std::cerr << "wetbed-worker: the result of " << lease.job() << " could not be delivered (" << why
               << "); it is kept at " << kept << "\n";
@@ -527,17 +632,10 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
       keep_result(st.error_message());
       fail(stub, o, lease, "upload failed: " + st.error_message(), true);
     } else {
-      std::filesystem::remove(kept);  // the lease is gone: the job's next owner runs it
+      drop_result();  // the lease is gone: the job's next owner runs it
     }
     return !g_stop;
   }
-  pb::CompleteJobRequest req;
-  req.set_lease_id(lease.lease_id());
-  req.set_job(lease.job());
-  *req.mutable_summary() = summary_message(result.summary);
-  req.mutable_summary()->set_file_size_bytes(static_cast<int64_t>(bytes.size()));
-  req.mutable_summary()->set_file_sha256(sha);
-  *req.mutable_progress() = progress.get();
   st = deliver("the completion", lease, hb, [&] {
     pb::Job resp;
     grpc::ClientContext ctx;
@@ -553,8 +651,127 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   } else {
     std::cerr << "wetbed-worker: " << lease.job() << " done\n";
   }
-  std::filesystem::remove(kept);
+  drop_result();
   return !g_stop;
+}
+
+// Whether process `pid` is running (a worker sharing the work folder).
+bool process_alive(long pid) { return pid > 0 && (::kill(static_cast<pid_t>(pid), 0) == 0 || errno == EPERM); }
+
+// The pid in a worker's own file name: "checkpoint-123.h5" -> 123, else -1.
+long pid_in_name(const std::string& name, const std::string& prefix) {
+  if (name.rfind(prefix, 0) != 0) return -1;
+  size_t i = prefix.size(), j = i;
+  while (j < name.size() && std::isdigit(static_cast<unsigned char>(name[j]))) ++j;
+  if (j == i || j - i > 9) return -1;
+  const std::string rest = name.substr(j);  // ".h5", ".xmf", ".h5.tmp.PID" (result_file.cpp)
+  if (rest != ".h5" && rest != ".xmf" && rest.rfind(".h5.tmp.", 0) != 0) return -1;
+  return std::stol(name.substr(i, j - i));
+}
+
+// At start: what killed workers left in this work folder. A finished result
+// with its delivery file is offered to the server under the lease it was
+// computed with: when the server still holds that lease (the worker was
+// killed and this one started within a lease time), it is uploaded and the
+// job completed; when the lease is gone (expired, the job elsewhere) or the
+// file does not match its delivery record, it is deleted. A result that
+// cannot be offered now (the server unreachable) stays for the next start.
+// The scratch files of workers that are no longer running (their partial
+// result, checkpoint and downloaded restart file) are deleted. Files of a
+// worker still running on the same folder are left alone. Each decision is
+// one line on stderr.
+void offer_kept_results(pb::WorkerService::Stub& stub, const Options& o, const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  std::vector<fs::path> entries;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (e.is_regular_file(ec)) entries.push_back(e.path());
+  std::sort(entries.begin(), entries.end());
+  const long self = static_cast<long>(::getpid());
+  for (const fs::path& p : entries) {
+    const std::string name = p.filename().string();
+    for (const char* prefix : {"result-", "checkpoint-", "resume-"}) {
+      const long pid = pid_in_name(name, prefix);
+      if (pid < 0 || pid == self || process_alive(pid)) continue;
+      fs::remove(p, ec);
+      std::cerr << "wetbed-worker: removed " << p.string() << ", left by worker process " << pid
+                << ", which is no longer running\n";
+    }
+    const size_t mark = name.rfind(kDeliverySuffix);
+    if (mark == std::string::npos) continue;
+    std::string pid_text = name.substr(mark + std::strlen(kDeliverySuffix));
+    const bool tmp = pid_text.size() > 4 && pid_text.ends_with(".tmp");
+    if (tmp) pid_text.resize(pid_text.size() - 4);
+    if (pid_text.empty() || pid_text.size() > 9 ||
+        !std::all_of(pid_text.begin(), pid_text.end(), [](unsigned char c) { return std::isdigit(c); }))
+      continue;
+    const long pid = std::stol(pid_text);
+    if (pid == self || process_alive(pid)) continue;  // a running worker's delivery
+    if (tmp) {  // killed while writing it: its result was never renamed into place
+      fs::remove(p, ec);
+      continue;
+    }
+    const fs::path result = p.parent_path() / name.substr(0, mark);
+    const auto drop = [&](const std::string& why) {
+      fs::remove(result, ec);
+      fs::remove(p, ec);
+      std::cerr << "wetbed-worker: deleted the kept result " << result.string() << " (" << why << ")\n";
+    };
+    pb::CompleteJobRequest req;
+    {
+      std::ifstream in(p, std::ios::binary);
+      if (!in || !req.ParseFromIstream(&in) || req.lease_id().empty() || req.job().empty()) {
+        drop("its delivery file " + p.string() + " cannot be read");
+        continue;
+      }
+    }
+    const std::string bytes = read_file(result.string());
+    const std::string sha = sha256_hex(bytes);
+    if (!fs::exists(result, ec) || static_cast<int64_t>(bytes.size()) != req.summary().file_size_bytes() ||
+        sha != req.summary().file_sha256()) {
+      drop("the file is missing or does not match its delivery record (" + std::to_string(bytes.size()) +
+           " bytes, SHA-256 " + sha.substr(0, 12) + ")");
+      continue;
+    }
+    pb::Lease lease;
+    lease.set_lease_id(req.lease_id());
+    lease.set_job(req.job());
+    // A heartbeat says whether the server still holds the lease, and renews it for the upload.
+    pb::HeartbeatRequest hreq;
+    hreq.set_lease_id(req.lease_id());
+    hreq.set_job(req.job());
+    *hreq.mutable_progress() = req.progress();
+    pb::HeartbeatResponse hresp;
+    grpc::Status st;
+    {
+      grpc::ClientContext ctx;
+      authorize(ctx, o, 10);
+      ctx.set_wait_for_ready(true);  // the channel may still be connecting
+      st = stub.Heartbeat(&ctx, hreq, &hresp);
+    }
+    if (st.ok()) {
+      st = upload(stub, o, lease, bytes, sha);
+      if (st.ok()) {
+        pb::Job resp;
+        grpc::ClientContext ctx;
+        authorize(ctx, o, 30);
+        st = stub.CompleteJob(&ctx, req, &resp);
+      }
+      if (st.ok()) {
+        fs::remove(result, ec);
+        fs::remove(p, ec);
+        std::cerr << "wetbed-worker: delivered the kept result of " << req.job() << " (" << result.string()
+                  << ", left by worker process " << pid << "): the server still held its lease\n";
+        continue;
+      }
+    }
+    if (transient(st)) {
+      std::cerr << "wetbed-worker: the kept result of " << req.job() << " (" << result.string()
+                << ") could not be offered now (" << st.error_message() << "); it stays for the next start\n";
+      continue;
+    }
+    drop("the server no longer holds its lease for " + req.job() + ": " + st.error_message());
+  }
 }
 
 }  // namespace
@@ -580,6 +797,14 @@ int cmd_serve(const std::vector<std::string>& args) {
       else if (a == "--tls-ca") o.tls_ca = next();
       else if (a == "--once") o.once = true;
       else if (a == "--idle-exit") o.idle_exit = std::stod(next());
+      else if (a == "--max-memory") {
+        const std::string text = next();
+        const auto v = parse_byte_size(text);
+        if (!v || *v < 1)
+          throw std::invalid_argument("--max-memory = '" + text +
+                                      "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 16G)");
+        o.max_memory = *v;
+      }
       else if (a == "--help" || a == "-h") {
         std::cout << kServeUsage;
         return 0;
@@ -594,6 +819,7 @@ int cmd_serve(const std::vector<std::string>& args) {
     return 2;
   }
   if (o.threads < 0) return 2;
+  if (o.max_memory == 0) o.max_memory = physical_memory_bytes();
   char host[256] = {0};
   gethostname(host, sizeof host - 1);
   if (o.worker_id.empty()) o.worker_id = std::string(host) + ":" + std::to_string(::getpid());
@@ -607,7 +833,8 @@ int cmd_serve(const std::vector<std::string>& args) {
   std::signal(SIGUSR1, on_serve_signal);
 
   std::cerr << "wetbed-worker serve: worker " << o.worker_id << " (pid " << ::getpid() << ") for " << o.server
-            << ", " << (o.threads > 0 ? o.threads : omp_get_max_threads()) << " threads\n";
+            << ", " << (o.threads > 0 ? o.threads : omp_get_max_threads()) << " threads, jobs up to "
+            << (o.max_memory > 0 ? format_bytes(o.max_memory) : std::string("any size")) << " of memory\n";
   std::shared_ptr<grpc::ChannelCredentials> creds = grpc::InsecureChannelCredentials();
   if (!o.tls_ca.empty()) {
     grpc::SslCredentialsOptions ssl;
@@ -619,8 +846,41 @@ int cmd_serve(const std::vector<std::string>& args) {
     }
     creds = grpc::SslCredentials(ssl);
   }
-  auto channel = grpc::CreateChannel(o.server, creds);
+  // gRPC's default reconnect backoff grows from 1 s by 1.6x to 120 s, so
+  // after an outage of a few seconds the channel may not try again for
+  // several more: longer than a short lease that the restarted server
+  // extended to one lease time from its start. Reconnect every 250 ms to 1 s
+  // instead (a connection attempt to a port that refuses costs nothing).
+  grpc::ChannelArguments channel_args;
+  channel_args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, kReconnectMs);
+  channel_args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, kReconnectMs);
+  channel_args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, kMaxReconnectMs);
+  auto channel = grpc::CreateCustomChannel(o.server, creds, channel_args);
   auto stub = pb::WorkerService::NewStub(channel);
+  if (!own_work_dir) {
+    offer_kept_results(*stub, o, o.work_dir);
+  } else {
+    // The default folders (TMP/wetbed-worker-PID) of our workers that were
+    // killed: the same, and each is removed once empty.
+    std::error_code ec;
+    const uid_t uid = ::getuid();
+    for (const auto& e : std::filesystem::directory_iterator(std::filesystem::temp_directory_path(), ec)) {
+      const std::string name = e.path().filename().string();
+      const std::string prefix = "wetbed-worker-";
+      if (name.rfind(prefix, 0) != 0 || name.size() == prefix.size() || name.size() > prefix.size() + 9 ||
+          !std::all_of(name.begin() + prefix.size(), name.end(), [](unsigned char c) { return std::isdigit(c); }))
+        continue;
+      const long pid = std::stol(name.substr(prefix.size()));
+      struct stat st {};
+      if (pid == ::getpid() || process_alive(pid) || ::lstat(e.path().c_str(), &st) != 0 || !S_ISDIR(st.st_mode) ||
+          st.st_uid != uid)
+        continue;
+      offer_kept_results(*stub, o, e.path().string());
+      if (std::filesystem::remove(e.path(), ec))
+        std::cerr << "wetbed-worker: removed the empty work folder " << e.path().string() << " of worker process "
+                  << pid << ", which is no longer running\n";
+    }
+  }
   auto idle_since = Clock::now();
   while (!g_stop) {
     pb::LeaseJobRequest req;
