@@ -738,27 +738,10 @@ class DemSystem final : public DemEngine {
     int bad = 0;
     const LiveHistory live{this};
     advance_split_.begin(omp_get_max_threads(), n_);
-    // The update of particle i from the pair forces on it; vmax2 and bad are
-    // the calling thread's reduction copies.
-    const auto update = [&](int64_t i, const ParticleForce& pf, double& vmax2, int& bad) __attribute__((always_inline)) {
-      Vec3 force = pf.force;
-      if constexpr (Coupled) {
-        force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
-      }
-      const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
-      const Vec3 x = wrap(x_[i] + v * dt);
-      v_next_[i] = v;
-      x_next_[i] = x;
-      bool ok = all_finite(x) && all_finite(v);
-      if constexpr (Friction) {
-        const Vec3 w = w_[i] + pf.torque * w_scale;
-        w_next_[i] = w;
-        ok = ok && all_finite(w);
-      }
-      if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
-      vmax2 = std::max(vmax2, norm2(v));
-      bad |= !ok;
-    };
+    // The kick-drift below is written out in both kernels: shared as a
+    // lambda or a member function (dt, g and the extremes by reference) it
+    // ran the dry DEM 1.2x slower, the compiler reloading what the stores
+    // to the next buffers might alias.
     if constexpr (kPairOnce) {
       const uint32_t stamp = next_stamp();
 #pragma omp parallel reduction(max : vmax2) reduction(| : bad)
@@ -769,7 +752,26 @@ class DemSystem final : public DemEngine {
         double busy = omp_get_wtime() - started;
 #pragma omp barrier
         started = omp_get_wtime();
-        for (int64_t i = begin; i < end; ++i) update(i, particle_sum(i, stamp), vmax2, bad);
+        for (int64_t i = begin; i < end; ++i) {
+          const ParticleForce pf = particle_sum(i, stamp);
+          Vec3 force = pf.force;
+          if constexpr (Coupled) {
+            force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
+          }
+          const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
+          const Vec3 x = wrap(x_[i] + v * dt);
+          v_next_[i] = v;
+          x_next_[i] = x;
+          bool ok = all_finite(x) && all_finite(v);
+          if constexpr (Friction) {
+            const Vec3 w = w_[i] + pf.torque * w_scale;
+            w_next_[i] = w;
+            ok = ok && all_finite(w);
+          }
+          if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
+          vmax2 = std::max(vmax2, norm2(v));
+          bad |= !ok;
+        }
         busy += omp_get_wtime() - started;
         advance_split_.record(busy);
       }
@@ -778,7 +780,26 @@ class DemSystem final : public DemEngine {
       {
         const double started = omp_get_wtime();
         const auto [begin, end] = advance_split_.range(n_, 16);
-        for (int64_t i = begin; i < end; ++i) update(i, particle_force(i, live), vmax2, bad);
+        for (int64_t i = begin; i < end; ++i) {
+          const ParticleForce pf = particle_force(i, live);
+          Vec3 force = pf.force;
+          if constexpr (Coupled) {
+            force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
+          }
+          const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
+          const Vec3 x = wrap(x_[i] + v * dt);
+          v_next_[i] = v;
+          x_next_[i] = x;
+          bool ok = all_finite(x) && all_finite(v);
+          if constexpr (Friction) {
+            const Vec3 w = w_[i] + pf.torque * w_scale;
+            w_next_[i] = w;
+            ok = ok && all_finite(w);
+          }
+          if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
+          vmax2 = std::max(vmax2, norm2(v));
+          bad |= !ok;
+        }
         advance_split_.record(omp_get_wtime() - started);
       }
     }
