@@ -6,13 +6,12 @@
 //   re-sorted by cell at every neighbour-list rebuild for locality.
 // - Full (both-way) Verlet lists. Each particle sums its own pair forces in a
 //   fixed neighbour order and writes only its own data, so no atomics are
-//   needed and results are identical for any thread count. Every pair is
-//   evaluated in canonical order (lower id first), so the force on j is
-//   exactly minus the force on i. Dry variants evaluate a pair from both
-//   sides, each on its own bitwise-equal copy of the history (one pass); wet
-//   ones, whose lists are mostly bridged pairs, evaluate it once, from the
-//   lower id, write both sides' shares, and sum them after a barrier
-//   (pair_pass, particle_sum).
+//   needed and results are identical for any thread count. Both directed
+//   entries of a pair run the same kernel on the pair in canonical order
+//   (lower id first) and hold bitwise-identical history, so the force on j is
+//   exactly minus the force on i. (Evaluating each pair once and handing the
+//   partner its share measured slower on large or dilute beds:
+//   docs/performance.md, thirteenth pass.)
 // - Leapfrog (kick-drift), which is velocity Verlet with the half kicks of
 //   consecutive steps merged: stored velocities live at half steps and are
 //   synchronised (v(n) = v(n-1/2) + a(n) dt/2) only for output. Forces see
@@ -174,10 +173,6 @@ class DemSystem final : public DemEngine {
   static constexpr uint8_t kContact = 1;
   static constexpr uint8_t kBridge = 2;
   static constexpr bool kLT = Cohesion::transfers_liquid;
-  // Wet variants evaluate each pair once (pair_pass, particle_sum): their
-  // bridged pairs are most of the list. Dry ones use the direct kernel
-  // (particle_force).
-  static constexpr bool kPairOnce = Cohesion::wet;
   using PairData = typename Cohesion::PairData;
   using Spring = std::conditional_t<Friction, Vec3, Empty>;
 
@@ -301,12 +296,9 @@ class DemSystem final : public DemEngine {
     b.put("drag_coefficient", drag_coefficient_);
     b.put("offset", offset_);
     b.put("partner", partner_);
-    // Both directed entries of a pair carry its history in the file (the
-    // pair pass keeps only the canonical one current), so a checkpoint holds
-    // what it held before the pair pass, for any build that reads it.
-    b.put("flags", with_mirrored_history(flags_));
-    b.put("spring", with_mirrored_history(spring_));
-    b.put("bridge", with_mirrored_history(bridge_));
+    b.put("flags", flags_);
+    b.put("spring", spring_);
+    b.put("bridge", bridge_);
     b.put("ncell", std::vector<int>(ncell_, ncell_ + 3));
     b.put("inv_cell", std::vector<double>(inv_cell_, inv_cell_ + 3));
     b.put_value("stride", stride_);
@@ -368,7 +360,6 @@ class DemSystem final : public DemEngine {
     check_loaded_sizes();
     index_of_id_.resize(static_cast<size_t>(n_));
     for (int64_t i = 0; i < n_; ++i) index_of_id_[id_[i]] = static_cast<int32_t>(i);
-    prepare_pair_slots();
     peek_flags_.assign(flags_.size(), 0);
     forces_valid_ = false;
   }
@@ -568,14 +559,8 @@ class DemSystem final : public DemEngine {
     double give = 0.0;  // LT: liquid this particle gives to (+) or takes from (-) bridges, m^3
   };
 
-  // The direct kernel (dry variants): particle i evaluates every pair in its
-  // list itself, so each pair is evaluated twice, once from each side, in
-  // canonical order (lower id first) and on the entry's own copy of the
-  // history: both copies stay bitwise equal, the forces exactly opposite.
-  // One pass, no barrier. In a dry bed few listed pairs touch (0.008
-  // contacts per particle in the developed phi 0.05 bed), and the pair pass's
-  // second sweep over the particles cost more than the pairs it saves (DEM
-  // alone from rest 1.33e8 against 1.7e8 particle-steps/s, 2 threads).
+  // Sums the pair forces on particle i; the history passed in is updated
+  // (the real step) or a scratch copy (a peek for diagnostics).
   template <class HistoryAccess>
   ParticleForce particle_force(int64_t i, HistoryAccess&& hist) const {
     ParticleForce out;
@@ -601,91 +586,9 @@ class DemSystem final : public DemEngine {
         out.force -= r.force_on_a;
         out.give += r.give_b;
       }
-      if constexpr (Friction) out.torque += r.arm * r.torque_dir;
+      if constexpr (Friction) out.torque += r.torque;
     }
     return out;
-  }
-
-  // One pair's contribution to one of its particles, written by the pair pass
-  // for both directed entries of an interacting pair (stamped with the pass)
-  // and summed by each particle in its own neighbour order.
-  template <int>
-  struct Unused {};  // distinct empty types: both may share the slot's address
-  struct PairSlot {
-    Vec3 force;
-    // The torque as arm and n x f_t: the sum multiplies them as it adds, as
-    // the per-particle evaluation did (the compiler fused that multiply-add).
-    [[no_unique_address]] std::conditional_t<Friction, Vec3, Unused<0>> torque_dir{};
-    [[no_unique_address]] std::conditional_t<Friction, double, Unused<2>> arm{};
-    [[no_unique_address]] std::conditional_t<kLT, double, Unused<1>> give{};
-  };
-
-  // The pair pass for particles [begin, end): each pair is evaluated once,
-  // by its lower-id particle (the canonical orientation every entry's
-  // history is kept in), and its result is written to both directed entries,
-  // the partner's through mirror_. A pair that does not interact (apart and
-  // without history) is not stamped. The history passed in is updated (the
-  // real step) or a scratch copy (a peek for diagnostics). The slots of a
-  // particle may be written by another thread's range: every slot belongs
-  // to one pair, so no two writes meet; the sums wait for a barrier.
-  template <class HistoryAccess>
-  void pair_pass(int64_t begin, int64_t end, uint32_t stamp, HistoryAccess&& hist) const {
-    for (int64_t i = begin; i < end; ++i) {
-      const int32_t id_i = id_[i];
-      const Vec3 xi = x_[i];
-      for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) {
-        const int64_t j = partner_[e];
-        if (id_[j] < id_i) continue;  // the partner's entry evaluates the pair
-        const Vec3 d = min_image(x_[j] - xi);
-        const double r2 = norm2(d);
-        if (r2 >= dp2_ && flags_[e] == 0) {
-          hist.untouched(e);
-          continue;
-        }
-        History h = hist.load(e);
-        const PairResult r = pair_force(i, j, d, r2, h);
-        hist.store(e, h);
-        const int64_t m = mirror_[e];
-        PairSlot& on_i = slot_[e];
-        PairSlot& on_j = slot_[m];
-        on_i.force = r.force_on_a;
-        on_j.force = -r.force_on_a;
-        if constexpr (Friction) {
-          on_i.torque_dir = on_j.torque_dir = r.torque_dir;
-          on_i.arm = on_j.arm = r.arm;
-        }
-        if constexpr (kLT) {
-          on_i.give = r.give_a;
-          on_j.give = r.give_b;
-        }
-        stamp_[e] = stamp_[m] = stamp;
-      }
-    }
-  }
-
-  // Sums the pair forces on particle i in its neighbour order, from the
-  // slots the pair pass stamped: the same terms in the same order as when
-  // each particle evaluated all its pairs itself (the force on the higher-id
-  // particle was subtracted, here its negation is added: the same bits).
-  ParticleForce particle_sum(int64_t i, uint32_t stamp) const {
-    ParticleForce out;
-    for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) {
-      if (stamp_[e] != stamp) continue;
-      const PairSlot& p = slot_[e];
-      out.force += p.force;
-      if constexpr (Friction) out.torque += p.arm * p.torque_dir;
-      if constexpr (kLT) out.give += p.give;
-    }
-    return out;
-  }
-
-  // A stamp no slot holds yet; on wrap-around every slot is cleared.
-  uint32_t next_stamp() const {
-    if (++stamp_counter_ == 0) {
-      std::fill(stamp_.begin(), stamp_.end(), 0u);
-      stamp_counter_ = 1;
-    }
-    return stamp_counter_;
   }
 
   History load_history(int64_t e) const {
@@ -738,70 +641,31 @@ class DemSystem final : public DemEngine {
     int bad = 0;
     const LiveHistory live{this};
     advance_split_.begin(omp_get_max_threads(), n_);
-    // The kick-drift below is written out in both kernels: shared as a
-    // lambda or a member function (dt, g and the extremes by reference) it
-    // ran the dry DEM 1.2x slower, the compiler reloading what the stores
-    // to the next buffers might alias.
-    if constexpr (kPairOnce) {
-      const uint32_t stamp = next_stamp();
 #pragma omp parallel reduction(max : vmax2) reduction(| : bad)
-      {
-        double started = omp_get_wtime();
-        const auto [begin, end] = advance_split_.range(n_, 16);
-        pair_pass(begin, end, stamp, live);
-        double busy = omp_get_wtime() - started;
-#pragma omp barrier
-        started = omp_get_wtime();
-        for (int64_t i = begin; i < end; ++i) {
-          const ParticleForce pf = particle_sum(i, stamp);
-          Vec3 force = pf.force;
-          if constexpr (Coupled) {
-            force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
-          }
-          const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
-          const Vec3 x = wrap(x_[i] + v * dt);
-          v_next_[i] = v;
-          x_next_[i] = x;
-          bool ok = all_finite(x) && all_finite(v);
-          if constexpr (Friction) {
-            const Vec3 w = w_[i] + pf.torque * w_scale;
-            w_next_[i] = w;
-            ok = ok && all_finite(w);
-          }
-          if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
-          vmax2 = std::max(vmax2, norm2(v));
-          bad |= !ok;
+    {
+      const double started = omp_get_wtime();
+      const auto [begin, end] = advance_split_.range(n_, 16);
+      for (int64_t i = begin; i < end; ++i) {
+        const ParticleForce pf = particle_force(i, live);
+        Vec3 force = pf.force;
+        if constexpr (Coupled) {
+          force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
         }
-        busy += omp_get_wtime() - started;
-        advance_split_.record(busy);
-      }
-    } else {
-#pragma omp parallel reduction(max : vmax2) reduction(| : bad)
-      {
-        const double started = omp_get_wtime();
-        const auto [begin, end] = advance_split_.range(n_, 16);
-        for (int64_t i = begin; i < end; ++i) {
-          const ParticleForce pf = particle_force(i, live);
-          Vec3 force = pf.force;
-          if constexpr (Coupled) {
-            force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
-          }
-          const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
-          const Vec3 x = wrap(x_[i] + v * dt);
-          v_next_[i] = v;
-          x_next_[i] = x;
-          bool ok = all_finite(x) && all_finite(v);
-          if constexpr (Friction) {
-            const Vec3 w = w_[i] + pf.torque * w_scale;
-            w_next_[i] = w;
-            ok = ok && all_finite(w);
-          }
-          if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
-          vmax2 = std::max(vmax2, norm2(v));
-          bad |= !ok;
+        const Vec3 v = v_[i] + (force * inv_mass_ + g) * dt;
+        const Vec3 x = wrap(x_[i] + v * dt);
+        v_next_[i] = v;
+        x_next_[i] = x;
+        bool ok = all_finite(x) && all_finite(v);
+        if constexpr (Friction) {
+          const Vec3 w = w_[i] + pf.torque * w_scale;
+          w_next_[i] = w;
+          ok = ok && all_finite(w);
         }
-        advance_split_.record(omp_get_wtime() - started);
+        if constexpr (kLT) liquid_next_[i] = free_liquid_[i] - pf.give;
+        vmax2 = std::max(vmax2, norm2(v));
+        bad |= !ok;
       }
+      advance_split_.record(omp_get_wtime() - started);
     }
     advance_split_.rebalance();
     if (bad) report_non_finite();
@@ -826,20 +690,9 @@ class DemSystem final : public DemEngine {
       peek_give_.resize(static_cast<size_t>(n_));
     }
     const PeekHistory peek{this};
-    uint32_t stamp = 0;
-    if constexpr (kPairOnce) {
-      stamp = next_stamp();
-#pragma omp parallel
-      {
-        const int t = omp_get_thread_num(), team = omp_get_num_threads();
-        pair_pass(n_ * t / team, n_ * (t + 1) / team, stamp, peek);
-      }
-    }
 #pragma omp parallel for schedule(static)
     for (int64_t i = 0; i < n_; ++i) {
-      ParticleForce pf;
-      if constexpr (kPairOnce) pf = particle_sum(i, stamp);
-      else pf = particle_force(i, peek);
+      const ParticleForce pf = particle_force(i, peek);
       f_[i] = pf.force;
       t_[i] = pf.torque;
       if constexpr (kLT) peek_give_[i] = pf.give;
@@ -879,9 +732,8 @@ class DemSystem final : public DemEngine {
       for (int64_t i = 0; i < n_; ++i) max_free = std::max(max_free, free_liquid_[i]);
       const double vmax = 2.0 * Cohesion::share * max_free;
       if (vmax > 0.0) max_h = lian_rupture_gap(vmax / cohesion_.r3, s_.liquid.theta);
-      for (int64_t i = 0; i < n_ && !flags_.empty(); ++i)
-        for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e)
-          if ((flags_[e] & kBridge) && is_canonical(i, e)) max_h = std::max(max_h, bridge_[e].law.rupture_h);
+      for (size_t e = 0; e < flags_.size(); ++e)
+        if (flags_[e] & kBridge) max_h = std::max(max_h, bridge_[e].law.rupture_h);
       return max_h;
     }
   }
@@ -952,20 +804,9 @@ class DemSystem final : public DemEngine {
     ++rebuilds_;
   }
 
-  // Entry e of particle i is the pair's canonical one (i has the lower id):
-  // the one whose history is current.
-  bool is_canonical(int64_t i, int64_t e) const { return id_[i] < id_[partner_[e]]; }
-
-  // Entry e of particle i has history to carry through a rebuild: it is
-  // active and current (the direct kernel keeps both entries of a pair
-  // current, the pair pass the canonical one).
-  bool carries_history(int64_t i, int64_t e) const {
-    return flags_[e] != 0 && (!kPairOnce || is_canonical(i, e));
-  }
-
   // The active history of the old list, keyed by partner id, per particle in
   // old order: counted, offsets summed, then filled, each particle's part by
-  // whichever thread has it.
+  // whichever thread has it (it was one serial pass).
   void gather_active_history() {
     const size_t n = static_cast<size_t>(n_);
     act_offset_.assign(n + 1, 0);
@@ -977,7 +818,7 @@ class DemSystem final : public DemEngine {
 #pragma omp parallel for schedule(static)
     for (int64_t i = 0; i < n_; ++i) {
       int64_t c = 0;
-      for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) c += carries_history(i, e);
+      for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) c += flags_[e] != 0;
       act_offset_[i + 1] = c;
     }
     for (size_t i = 0; i < n; ++i) act_offset_[i + 1] += act_offset_[i];
@@ -987,58 +828,16 @@ class DemSystem final : public DemEngine {
     for (int64_t i = 0; i < n_; ++i) {
       int64_t a = act_offset_[i];
       for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) {
-        if (!carries_history(i, e)) continue;
+        if (flags_[e] == 0) continue;
         act_partner_[a] = id_[partner_[e]];
         act_hist_[a++] = load_history(e);
       }
     }
   }
 
-  // For each canonical entry, the partner's entry of the same pair (the list
-  // is symmetric: both directions pass the same test on the same distance);
-  // slots sized, no stamp current.
-  void prepare_pair_slots() {
-    if constexpr (!kPairOnce) return;
-    const size_t entries = partner_.size();
-    mirror_.assign(entries, -1);
-    slot_.resize(entries);
-    stamp_.assign(entries, 0u);
-    int64_t unmatched = 0;
-#pragma omp parallel for schedule(static) reduction(+ : unmatched)
-    for (int64_t i = 0; i < n_; ++i) {
-      for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) {
-        if (!is_canonical(i, e)) continue;
-        const int64_t j = partner_[e];
-        for (int64_t m = offset_[j]; m < offset_[j + 1]; ++m) {
-          if (partner_[m] == i) {
-            mirror_[e] = m;
-            break;
-          }
-        }
-        unmatched += mirror_[e] < 0;
-      }
-    }
-    if (unmatched != 0)
-      throw SolverError("neighbour list is not symmetric (" + std::to_string(unmatched) +
-                        " pairs listed by one partner only)");
-  }
-
-  // A copy of a per-entry history array in which every pair's partner entry
-  // holds the canonical entry's value.
-  template <class T>
-  std::vector<T> with_mirrored_history(const std::vector<T>& values) const {
-    std::vector<T> out = values;
-    if (out.size() != mirror_.size()) return out;
-    for (int64_t i = 0; i < n_; ++i)
-      for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e)
-        if (is_canonical(i, e)) out[static_cast<size_t>(mirror_[e])] = values[static_cast<size_t>(e)];
-    return out;
-  }
-
-  // True when the pair (i, j) held a bridge before this rebuild (both by new
-  // index; the history is the lower-id particle's, keyed by its old index).
+  // True when the pair (i, j) held a bridge before this rebuild (j by new
+  // index, history keyed by i's old index).
   bool had_bridge(int64_t i, int64_t j) const {
-    if (id_[j] < id_[i]) std::swap(i, j);
     const int64_t o = perm_[i];
     const int32_t pid = id_[j];
     for (int64_t a = act_offset_[o]; a < act_offset_[o + 1]; ++a)
@@ -1118,7 +917,6 @@ class DemSystem final : public DemEngine {
       throw SolverError("pair history lost at neighbour rebuild (step " + std::to_string(steps_) + ", " +
                         std::to_string(lost) + " entries): a pair moved beyond the cut-off between rebuilds");
     }
-    prepare_pair_slots();
     peek_flags_.assign(entries, 0);
   }
 
@@ -1162,10 +960,7 @@ class DemSystem final : public DemEngine {
 
   struct PairResult {
     Vec3 force_on_a;
-    // The torque, arm * torque_dir, is the same on a and b (equal radii,
-    // contact point midway).
-    Vec3 torque_dir;
-    double arm = 0.0;
+    Vec3 torque;          // the same on a and b (equal radii, contact point midway)
     double give_a = 0.0;  // LT: liquid a gives (+) or takes back (-), m^3
     double give_b = 0.0;
   };
@@ -1192,8 +987,7 @@ class DemSystem final : public DemEngine {
         CoulombTangentialContact::advance_spring(h.spring, n, vt, s_.dt);
         const Vec3 ft = tangential_.force(h.spring, vt, std::abs(repulsion));
         out.force_on_a += ft;
-        out.torque_dir = cross(n, ft);
-        out.arm = arm;
+        out.torque = arm * cross(n, ft);
       }
       if constexpr (Cohesion::wet) {
         if (!(h.flags & kBridge)) {
@@ -1260,15 +1054,6 @@ class DemSystem final : public DemEngine {
   std::vector<uint8_t> flags_;
   std::vector<Spring> spring_;
   std::vector<PairData> bridge_;
-  // Pair pass results: for each canonical entry (the lower-id particle's),
-  // the index of the partner's entry of the same pair; per directed entry,
-  // the pair's contribution and the pass that wrote it. History is kept in
-  // the canonical entry only: the partner's entry of a pair holds whatever
-  // the last rebuild gave it (save_state writes both, as before).
-  std::vector<int64_t> mirror_;
-  mutable std::vector<PairSlot> slot_;
-  mutable std::vector<uint32_t> stamp_;
-  mutable uint32_t stamp_counter_ = 0;
 
   // Rebuild scratch, kept to avoid reallocating.
   int ncell_[3] = {1, 1, 1};
