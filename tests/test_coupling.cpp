@@ -279,6 +279,15 @@ TEST(Restart, ACheckpointWithTheOldStartItemsResumesTheSameRun) {
   }
 }
 
+namespace {
+// The state two runs of one scene must share bit for bit.
+void expect_same_state(const CfdDem& a, const CfdDem& b, const std::string& what) {
+  EXPECT_EQ(positions_bytes(a), positions_bytes(b)) << what;
+  EXPECT_EQ(a.gas().face_velocity(1), b.gas().face_velocity(1)) << what;
+  EXPECT_EQ(a.gas().pressure(), b.gas().pressure()) << what;
+}
+}  // namespace
+
 // Two threads against one: with the shares the threads measure, and with
 // lopsided fixed ones. The DEM step, the deposit, its sums, the gather and
 // the gas loops cut their ranges by the threads' speeds
@@ -295,10 +304,7 @@ TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
     wetbed::set_fixed_thread_shares(shares);
     CfdDem two(s, init);
     two.step(20);
-    const std::string cuts = shares.empty() ? "measured shares" : "thread 0's share " + std::to_string(shares[0]);
-    EXPECT_EQ(positions_bytes(one), positions_bytes(two)) << cuts;
-    EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1)) << cuts;
-    EXPECT_EQ(one.gas().pressure(), two.gas().pressure()) << cuts;
+    expect_same_state(one, two, shares.empty() ? "measured shares" : "thread 0's share " + std::to_string(shares[0]));
   }
   wetbed::set_fixed_thread_shares({});
   omp_set_num_threads(1);
@@ -322,10 +328,8 @@ TEST(GasCoupling, TheGasStepsTeamSizeChangesNoResult) {
     CfdDem two(s, init);
     two.step(20);
     if (gas_team > 0) EXPECT_EQ(two.gas_threads(), gas_team);
-    const std::string what = "gas team " + std::to_string(gas_team);
-    EXPECT_EQ(positions_bytes(one), positions_bytes(two)) << what;
-    EXPECT_EQ(one.gas().face_velocity(1), two.gas().face_velocity(1)) << what;
-    EXPECT_EQ(one.gas().pressure(), two.gas().pressure()) << what;
+    EXPECT_EQ(omp_get_max_threads(), 2) << "the gas step gave its caller back another team size";
+    expect_same_state(one, two, "gas team " + std::to_string(gas_team));
   }
   wetbed::set_fixed_gas_team(0);
   omp_set_num_threads(1);

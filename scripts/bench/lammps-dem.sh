@@ -116,39 +116,21 @@ run             $warmup
 run             $steps
 IN
 
-# Launcher for a given rank count; OpenMPI refuses root and >cores by default.
-launcher() {
-  local r=$1
-  if [[ $r -le 1 ]]; then return; fi
-  if ! command -v mpirun >/dev/null 2>&1; then
-    echo "lammps-dem: mpirun not found, cannot run $r ranks" >&2; exit 1
-  fi
-  if mpirun --version 2>&1 | grep -q "Open MPI"; then
-    echo "mpirun -np $r --allow-run-as-root --oversubscribe"
-  else
-    echo "mpirun -np $r"
-  fi
-}
+ENGINE=lammps
+# shellcheck source=scripts/bench/engine-runs.sh
+source "$(dirname "$0")/engine-runs.sh"
 
 export OMP_NUM_THREADS=1
 for r in $ranks; do
-  launch=$(launcher "$r")
+  launch=$(mpi_launcher "$r")
   walls=()
   for ((k = 0; k < repeat; k++)); do
     # shellcheck disable=SC2086  # $launch is meant to word-split
     if ! (cd "$work" && $launch "$LMP" -nocite -log none -in in.dem > out.txt 2>&1); then
       echo "lammps-dem: lmp failed (ranks=$r), last output:" >&2; tail -n 20 "$work/out.txt" >&2; exit 1
     fi
-    # Last "Loop time of X on P procs for N steps with M atoms" = timed run.
-    line=$(grep '^Loop time of' "$work/out.txt" | tail -n 1)
-    read -r wall procs nsteps atoms < <(awk '{print $4, $6, $9, $12}' <<<"$line")
-    awk -v w="$wall" -v p="$procs" -v n="$nsteps" -v m="$atoms" 'BEGIN {
-      printf "{\"code\": \"lammps\", \"ranks\": %d, \"particles\": %d, \"steps\": %d, \"wall_s\": %.6g, \"particle_steps_per_s\": %.6g}\n", p, m, n, w, m * n / w }'
-    walls+=("$wall")
+    report_loop_time "$work/out.txt"
+    walls+=("$loop_wall")
   done
-  if [[ $repeat -gt 1 ]]; then
-    median=$(printf '%s\n' "${walls[@]}" | sort -g | awk '{a[NR] = $1} END {print (NR % 2) ? a[(NR + 1) / 2] : (a[NR / 2] + a[NR / 2 + 1]) / 2}')
-    awk -v w="$median" -v p="$procs" -v n="$nsteps" -v m="$atoms" -v k="$repeat" 'BEGIN {
-      printf "{\"code\": \"lammps\", \"ranks\": %d, \"particles\": %d, \"steps\": %d, \"wall_s\": %.6g, \"particle_steps_per_s\": %.6g, \"stat\": \"median\", \"repeat\": %d}\n", p, m, n, w, m * n / w, k }'
-  fi
+  if [[ $repeat -gt 1 ]]; then report_median "${walls[@]}"; fi
 done

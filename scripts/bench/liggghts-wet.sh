@@ -245,23 +245,13 @@ IN
 write_input 0 > "$work/in.wet"
 write_input 1 > "$work/in.check"
 
-# Launcher for a given rank count; OpenMPI refuses root and >cores by default.
-launcher() {
-  local r=$1
-  if [[ $r -le 1 ]]; then return; fi
-  if ! command -v mpirun >/dev/null 2>&1; then
-    echo "liggghts-wet: mpirun not found, cannot run $r ranks" >&2; exit 1
-  fi
-  if mpirun --version 2>&1 | grep -q "Open MPI"; then
-    echo "mpirun -np $r --allow-run-as-root --oversubscribe"
-  else
-    echo "mpirun -np $r"
-  fi
-}
+ENGINE=liggghts-wet
+# shellcheck source=scripts/bench/engine-runs.sh
+source "$(dirname "$0")/engine-runs.sh"
 
 run_liggghts() {  # $1 = ranks, $2 = input file
   local launch
-  launch=$(launcher "$1")
+  launch=$(mpi_launcher "$1")
   # shellcheck disable=SC2086  # $launch is meant to word-split
   if ! (cd "$work" && $launch "$LIGGGHTS" -in "$2" -log none > out.txt 2>&1); then
     echo "liggghts-wet: liggghts failed (ranks=$1), last output:" >&2; tail -n 20 "$work/out.txt" >&2; exit 1
@@ -291,16 +281,8 @@ for r in $ranks; do
   walls=()
   for ((k = 0; k < repeat; k++)); do
     run_liggghts "$r" in.wet
-    # Last "Loop time of X on P procs for N steps with M atoms" = timed run.
-    line=$(grep '^Loop time of' "$work/out.txt" | tail -n 1)
-    read -r wall procs nsteps atoms < <(awk '{print $4, $6, $9, $12}' <<<"$line")
-    awk -v w="$wall" -v p="$procs" -v n="$nsteps" -v m="$atoms" 'BEGIN {
-      printf "{\"code\": \"liggghts\", \"ranks\": %d, \"particles\": %d, \"steps\": %d, \"wall_s\": %.6g, \"particle_steps_per_s\": %.6g}\n", p, m, n, w, m * n / w }'
-    walls+=("$wall")
+    ENGINE=liggghts report_loop_time "$work/out.txt"
+    walls+=("$loop_wall")
   done
-  if [[ $repeat -gt 1 ]]; then
-    median=$(printf '%s\n' "${walls[@]}" | sort -g | awk '{a[NR] = $1} END {print (NR % 2) ? a[(NR + 1) / 2] : (a[NR / 2] + a[NR / 2 + 1]) / 2}')
-    awk -v w="$median" -v p="$procs" -v n="$nsteps" -v m="$atoms" -v k="$repeat" 'BEGIN {
-      printf "{\"code\": \"liggghts\", \"ranks\": %d, \"particles\": %d, \"steps\": %d, \"wall_s\": %.6g, \"particle_steps_per_s\": %.6g, \"stat\": \"median\", \"repeat\": %d}\n", p, m, n, w, m * n / w, k }'
-  fi
+  if [[ $repeat -gt 1 ]]; then ENGINE=liggghts report_median "${walls[@]}"; fi
 done

@@ -13,20 +13,8 @@
 #      ran out.
 # Waits are bounded polls for events, not timing thresholds.
 set -euo pipefail
-BIN=$(cd "$1" && pwd)
-WORK=$(mktemp -d /tmp/wetbed-e2e-res.XXXXXX)
-PIDS=()
-cleanup() {
-  for p in "${PIDS[@]}"; do kill -9 "$p" 2>/dev/null || true; done
-  rm -rf "$WORK"
-}
-trap cleanup EXIT
-[ -n "${E2E_KEEP:-}" ] && trap - EXIT
-fail() { echo "E2E FAIL: $*" >&2; exit 1; }
-
-PORT=$((20000 + RANDOM % 20000))
-ADDR=127.0.0.1:$PORT
-DATA=$WORK/data
+# shellcheck source=tests/e2e/lib.sh
+source "$(dirname "$0")/lib.sh" "$1" wetbed-e2e-res
 CLIENT="$BIN/wetbed"
 export WETBED_SERVER=$ADDR
 

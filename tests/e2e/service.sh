@@ -15,20 +15,8 @@
 # (7, kept, unless --overwrite; identical content is left unchanged); TLS (fails
 # instead of skipping without openssl when CI is set).
 set -euo pipefail
-BIN=$(cd "$1" && pwd)
-WORK=$(mktemp -d /tmp/wetbed-e2e.XXXXXX)
-PIDS=()
-cleanup() {
-  for p in "${PIDS[@]}"; do kill -9 "$p" 2>/dev/null || true; done
-  rm -rf "$WORK"
-}
-trap cleanup EXIT
-[ -n "${E2E_KEEP:-}" ] && trap - EXIT
-fail() { echo "E2E FAIL: $*" >&2; exit 1; }
-
-PORT=$((20000 + RANDOM % 20000))
-ADDR=127.0.0.1:$PORT
-DATA=$WORK/data
+# shellcheck source=tests/e2e/lib.sh
+source "$(dirname "$0")/lib.sh" "$1" wetbed-e2e
 mkdir -p "$DATA"
 
 start_server() {
