@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "balanced_split.hpp"
+#include "team_size_tuner.hpp"
 #include "wetbed/load_balance.hpp"
 
 using wetbed::detail::BalancedSplit;
@@ -126,4 +127,64 @@ TEST(BalancedSplit, FixedSharesOverrideTheMeasuredOnes) {
   }
   split.begin(2, 1000);
   EXPECT_DOUBLE_EQ(split.shares()[0], 0.5) << "a refused call leaves the measured shares";
+}
+
+// TeamSizeTuner (solver/src/team_size_tuner.hpp): the gas step's team size
+// by measurement. Fed made-up timings, it must interleave its samples, keep
+// the faster size, hold it for a run, then measure again; a team of one and
+// a size fixed by a test skip the measuring.
+namespace {
+using wetbed::detail::TeamSizeTuner;
+
+// Runs one round's samples with the given seconds per call for the team
+// and for one thread; returns the sizes asked for, in order.
+std::vector<int> sample_round(TeamSizeTuner& tuner, int team, double team_s, double one_s) {
+  std::vector<int> asked;
+  for (int k = 0; k < 2 * TeamSizeTuner::kSamples; ++k) {
+    const int t = tuner.threads(team);
+    asked.push_back(t);
+    tuner.record(t, t == 1 ? one_s : team_s);
+  }
+  return asked;
+}
+}  // namespace
+
+TEST(TeamSizeTuner, KeepsTheFasterSizeAndMeasuresAgainAfterARun) {
+  TeamSizeTuner tuner;
+  const std::vector<int> asked = sample_round(tuner, 2, 1e-3, 4e-4);
+  EXPECT_EQ(asked, (std::vector<int>{2, 1, 2, 1, 2, 1})) << "samples interleave the two sizes";
+  EXPECT_EQ(tuner.chosen(), 1);
+  for (int k = 0; k < TeamSizeTuner::kRunLength; ++k) {
+    ASSERT_EQ(tuner.threads(2), 1) << "call " << k << " of the run";
+    tuner.record(1, 4e-4);
+  }
+  // The next round: now the team is faster (a larger grid, a quieter core).
+  sample_round(tuner, 2, 2e-4, 4e-4);
+  EXPECT_EQ(tuner.chosen(), 2);
+  EXPECT_EQ(tuner.threads(2), 2);
+}
+
+TEST(TeamSizeTuner, OneSlowSampleDoesNotDecide) {
+  TeamSizeTuner tuner;
+  std::vector<double> team_s = {5e-3, 2e-4, 2e-4};  // the first team call was descheduled
+  for (int k = 0; k < 2 * TeamSizeTuner::kSamples; ++k) {
+    const int t = tuner.threads(2);
+    tuner.record(t, t == 1 ? 3e-4 : team_s[static_cast<size_t>(k / 2)]);
+  }
+  EXPECT_EQ(tuner.chosen(), 2) << "the best call of each size decides";
+}
+
+TEST(TeamSizeTuner, ATeamOfOneOrAFixedSizeIsNotMeasured) {
+  TeamSizeTuner alone;
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(alone.threads(1), 1);
+  TeamSizeTuner tuner;
+  wetbed::set_fixed_gas_team(1);
+  for (int k = 0; k < 8; ++k) {
+    EXPECT_EQ(tuner.threads(2), 1);
+    tuner.record(1, 1.0);
+  }
+  wetbed::set_fixed_gas_team(8);
+  EXPECT_EQ(tuner.threads(2), 2) << "a fixed size is capped at the team";
+  wetbed::set_fixed_gas_team(0);
+  EXPECT_THROW(wetbed::set_fixed_gas_team(-1), std::invalid_argument);
 }
