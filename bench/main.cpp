@@ -35,7 +35,10 @@ dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       velocities of rms 0.1 m/s per component, dt 1e-6 s. Timed: N steps after
       the warm-up (default N = 2000, warm-up 100). Keys printed: particles,
       steps, wall_s, particle_steps_per_s, contacts_per_particle,
-      bridges_per_particle, threads, variant, neighbor_rebuilds,
+      bridges_per_particle (both 2 x pairs / particles: partners per
+      particle), pairs_per_particle (pairs touching or bridged or both,
+      each once, over the particles), thread_ns_per_particle_step (threads
+      x wall over particle steps), threads, variant, neighbor_rebuilds,
       dem_thread_shares (the fraction of the particles each thread took in
       the last step, cut by the threads' measured speeds: uneven fractions
       mean uneven cores).
@@ -66,7 +69,12 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       alone's), neighbor_rebuilds and dem_only_neighbor_rebuilds (Verlet list
       rebuilds in the timed steps), dem_thread_shares (as for dem, the
       coupled run's), threads, gas_threads (the threads the gas step ran
-      on at the end: the team's, or one where one measured faster), variant, t_start_s (simulated
+      on at the end: the team's, or one where one measured faster),
+      pairs_per_particle (pairs touching or bridged or both at the end of
+      the timed steps, each once, over the particles),
+      dem_only_thread_ns_per_particle_step (threads x the DEM alone's wall
+      over its particle steps: with pairs_per_particle, the cost of a
+      pair), variant, t_start_s (simulated
       time when the timing starts), from (the checkpoint, or ""),
       gas_phases_s (the timed steps' gas seconds by phase: explicit_terms,
       predictor, pressure, projection; they add up to fraction_gas x wall_s)
@@ -149,11 +157,13 @@ int bench_dem(const std::vector<std::string>& args) {
       "{\"bench\": \"dem\", \"phi\": %g, \"Bo\": %g, \"Lambda\": %g, \"particles\": %lld, \"steps\": %lld, "
       "\"wall_s\": %.6f, \"particle_steps_per_s\": %.6g, \"contacts_per_particle\": %.6g, "
       "\"bridges_per_particle\": %.6g, \"threads\": %d, \"variant\": \"%s\", \"neighbor_rebuilds\": %lld, "
-      "\"cutoff_over_dp\": %.4g, \"dem_thread_shares\": %s}\n",
+      "\"cutoff_over_dp\": %.4g, \"pairs_per_particle\": %.6g, \"thread_ns_per_particle_step\": %.4g, "
+      "\"dem_thread_shares\": %s}\n",
       phi, Bo, Lambda, static_cast<long long>(engine->particle_count()), static_cast<long long>(steps), wall,
       n * static_cast<double>(steps) / wall, 2.0 * static_cast<double>(d.contacts) / n,
       2.0 * static_cast<double>(d.bridges) / n, omp_get_max_threads(), engine->variant().c_str(),
       static_cast<long long>(engine->neighbor_rebuilds() - rebuilds0), engine->cutoff() / scene.real("dp"),
+      static_cast<double>(d.interacting_pairs) / n, omp_get_max_threads() * wall * 1e9 / (n * static_cast<double>(steps)),
       json_numbers(engine->thread_shares()).c_str());
   return 0;
 }
@@ -237,6 +247,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const double n = static_cast<double>(sim.dem().particle_count());
+  const double pairs_per_particle = static_cast<double>(sim.dem().diagnostics().interacting_pairs) / n;
   const double t_dem = sim.seconds_dem() - dem0, t_gas = sim.seconds_gas() - gas0, t_cpl = sim.seconds_coupling() - cpl0;
   const int64_t rebuilds = sim.dem().neighbor_rebuilds() - rebuilds0;
   const wetbed::GasPhaseSeconds& gp1 = sim.gas().phase_seconds();
@@ -284,15 +295,17 @@ int bench_fluidized(const std::vector<std::string>& args) {
       "\"pressure_iterations_mean\": %.3g, \"preconditioner\": \"%s\", \"dem_only_particle_steps_per_s\": %.6g, "
       "\"coupled_over_dem_only\": %.4g, \"dem_only_coupled_kernel_particle_steps_per_s\": %.6g, "
       "\"coupled_dem_pass_over_dem_only\": %.4g, \"neighbor_rebuilds\": %lld, \"dem_only_neighbor_rebuilds\": %lld, "
-      "\"threads\": %d, \"gas_threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\", \"dem_thread_shares\": %s, %s}\n",
+      "\"threads\": %d, \"gas_threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\", "
+      "\"pairs_per_particle\": %.6g, \"dem_only_thread_ns_per_particle_step\": %.4g, \"dem_thread_shares\": %s, %s}\n",
       phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
       static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
       iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
       dem_only_rate > 0 ? dem_only_rate / rate : 0.0, dem_kernel_rate,
       dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0,
       static_cast<long long>(rebuilds), static_cast<long long>(dem_only_rebuilds), omp_get_max_threads(),
-      sim.gas_threads(), sim.dem().variant().c_str(), t_start, json_escaped(from).c_str(), json_numbers(sim.dem().thread_shares()).c_str(),
-      phases);
+      sim.gas_threads(), sim.dem().variant().c_str(), t_start, json_escaped(from).c_str(), pairs_per_particle,
+      dem_only_rate > 0 ? omp_get_max_threads() * 1e9 / dem_only_rate : 0.0,
+      json_numbers(sim.dem().thread_shares()).c_str(), phases);
   return 0;
 }
 

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <omp.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -194,6 +195,35 @@ TEST(Checkpoint, BothEntriesOfAPairCarryItsHistory) {
     }
     EXPECT_GT(active, 0) << "the test needs contacts or bridges (" << model << ")";
     EXPECT_GT(sliding, 0) << "the test needs tangential springs (" << model << ")";
+  }
+}
+
+// interacting_pairs (the benches' pairs_per_particle) counts each pair that
+// touches or holds a bridge once: dry, the contacts; with constant-volume
+// bridges, which form at the first touch, the bridges; with liquid transfer
+// between the larger count and the sum.
+TEST(Diagnostics, InteractingPairsCountEachTouchingOrBridgedPairOnce) {
+  for (const char* physics : {"dry", "clbv", "lt"}) {
+    auto v = small_gas(0.2);
+    if (std::string(physics) != "dry") {
+      v["Bo"] = 25.0;
+      v["Lambda"] = 0.015;
+      v["liquid_model"] = std::string(physics);
+    }
+    const Scene sc = make_scene(Preset::HomogeneousCooling, v);
+    auto e = make_dem_engine(sc.dem_settings(), initial_state(sc));
+    e->step(400);
+    const DemDiagnostics d = e->diagnostics();
+    ASSERT_GT(d.contacts, 0) << physics;
+    if (std::string(physics) == "dry") {
+      EXPECT_EQ(d.interacting_pairs, d.contacts);
+    } else if (std::string(physics) == "clbv") {
+      EXPECT_GT(d.bridges, d.contacts) << "bridges outlive their contacts";
+      EXPECT_EQ(d.interacting_pairs, d.bridges);
+    } else {
+      EXPECT_GE(d.interacting_pairs, std::max(d.contacts, d.bridges));
+      EXPECT_LE(d.interacting_pairs, d.contacts + d.bridges);
+    }
   }
 }
 

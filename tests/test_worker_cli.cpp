@@ -185,7 +185,8 @@ TEST(BenchCli, BadCountsAndEmptyScenesAreRefused) {
 TEST(BenchCli, DemPrintsOneJsonLine) {
   const std::string out = run_capture(std::string(WETBED_BENCH) + " dem --phi 0.05 --steps 20 --warmup 5 --threads 2");
   for (const char* k : {"\"particles\": 64150", "\"steps\": 20", "\"wall_s\"", "\"particle_steps_per_s\"",
-                        "\"contacts_per_particle\"", "\"bridges_per_particle\""})
+                        "\"contacts_per_particle\"", "\"bridges_per_particle\"", "\"pairs_per_particle\"",
+                        "\"thread_ns_per_particle_step\""})
     EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
   expect_two_thread_shares(out);
 }

@@ -410,10 +410,10 @@ class DemSystem final : public DemEngine {
     struct Sums {
       double ke = 0, re = 0, ee = 0, pscale = 0, lf = 0, lb = 0;
       Vec3 p;
-      int64_t contacts = 0, bridges = 0;
+      int64_t contacts = 0, bridges = 0, pairs = 0;
       Sums& operator+=(const Sums& o) {
         ke += o.ke; re += o.re; ee += o.ee; pscale += o.pscale; lf += o.lf; lb += o.lb;
-        p += o.p; contacts += o.contacts; bridges += o.bridges;
+        p += o.p; contacts += o.contacts; bridges += o.bridges; pairs += o.pairs;
         return *this;
       }
     };
@@ -431,6 +431,7 @@ class DemSystem final : public DemEngine {
       for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) {
         const uint8_t f = peek_flags_[e];
         if (f == 0 || id_[i] > id_[partner_[e]]) continue;  // count each pair once
+        ++r.pairs;
         if (f & kContact) {
           ++r.contacts;
           const double overlap = dp_ - norm(pair_delta(i, partner_[e]));
@@ -451,6 +452,7 @@ class DemSystem final : public DemEngine {
     d.momentum_scale = s.pscale;
     d.contacts = s.contacts;
     d.bridges = s.bridges;
+    d.interacting_pairs = s.pairs;
     d.liquid_free = s.lf;
     d.liquid_bridges = s.lb;
     if constexpr (Cohesion::wet && !kLT)

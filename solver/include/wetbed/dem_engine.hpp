@@ -52,6 +52,7 @@ struct DemDiagnostics {
   double momentum_scale = 0.0;     // sum m |v|, kg m/s (for relative checks)
   int64_t contacts = 0;            // pairs in contact
   int64_t bridges = 0;             // liquid bridges
+  int64_t interacting_pairs = 0;   // pairs in contact or bridged or both, each pair once
   double max_overlap = 0.0;        // m
   double liquid_free = 0.0;        // m^3 on particles (LT) or 0
   double liquid_bridges = 0.0;     // m^3 in bridges
