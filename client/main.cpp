@@ -56,6 +56,7 @@ Commands:
                                         unless --overwrite is given
   cancel SWEEP|JOB                      cancel queued and running jobs
   retry JOB                             queue a failed or cancelled job again
+  retry SWEEP --failed                  queue every failed job of the sweep again
   workers slurm --server ADDR --count N [--cpus-per-worker C] [--time HH:MM:SS] [--partition P]
                 [--dry-run]           start N workers as one Slurm job array (--help for more)
   plot SWEEP --x AXIS --y QUANTITY -o FILE.png
@@ -67,7 +68,8 @@ Commands:
 --json (before the command or among its words): machine-readable JSON on stdout instead of
 tables and text; errors stay text on stderr, exit codes are the same. One JSON document per
 command (submit: sweep, jobs, duplicate_request; status: {"sweeps": [...]}, a sweep with its
-"jobs", or a job with its "attempts"; cancel, retry: the sweep or job; results: as --format json;
+"jobs", or a job with its "attempts"; cancel, retry: the sweep or job (retry --failed: {"sweep",
+"jobs": [...]} with the jobs queued again); results: as --format json;
 download: {"files": [...]} with job, path, status written|unchanged|skipped|error, bytes, sha256;
 plot: file and points), except watch: one JSON object per line per update (newline-delimited).
 Times are RFC 3339 strings (UTC), absent ones null; NaN and infinity are null. Not for workers.
@@ -1136,7 +1138,8 @@ int cmd_download(const Cli& c, const std::vector<std::string>& a) {
 // ---- cancel, retry -----------------------------------------------------------
 
 const CommandSpec kCancel{"cancel", "SWEEP|JOB", {}, {}, 1, 1, "needs a sweep or job name"};
-const CommandSpec kRetry{"retry", "JOB", {}, {}, 1, 1, "needs a job name (sweeps/N/jobs/K)"};
+const CommandSpec kRetry{"retry", "JOB | SWEEP --failed", {}, {"--failed"}, 1, 1,
+                         "needs a job name (sweeps/N/jobs/K), or a sweep name with --failed"};
 
 int cmd_cancel(const Cli& c, const std::vector<std::string>& a) {
   const auto p = parse_command(kCancel, a);
@@ -1164,19 +1167,57 @@ int cmd_cancel(const Cli& c, const std::vector<std::string>& a) {
   return st.ok() ? 0 : exit_for(st);
 }
 
+grpc::Status retry_job(const Cli& c, const std::string& name, pb::Job& out) {
+  pb::RetryJobRequest req;
+  req.set_name(name);
+  grpc::ClientContext ctx;
+  c.context(ctx);
+  return c.stub->RetryJob(&ctx, req, &out);
+}
+
+// retry SWEEP --failed: every job of the sweep that FAILED, one RetryJob
+// each (the server's own checks apply to each). A job that cannot be
+// retried is reported and the others still go; the exit code is then that
+// job's.
+int retry_failed_jobs(const Cli& c, const std::string& sweep, bool json) {
+  std::vector<pb::Job> jobs;
+  if (const grpc::Status st = all_jobs(c, sweep, jobs, pb::JOB_VIEW_BASIC); !st.ok()) return exit_for(st);
+  std::vector<std::string> rows;
+  int rc = 0, queued = 0;
+  for (const pb::Job& j : jobs) {
+    if (j.state() != pb::Job::FAILED) continue;
+    pb::Job again;
+    if (const grpc::Status st = retry_job(c, j.name(), again); !st.ok()) {
+      std::cerr << "wetbed retry: " << j.name() << ": " << st.error_message() << "\n";
+      rc = exit_for(st);
+      continue;
+    }
+    ++queued;
+    if (json) rows.push_back(job_json(again, false));
+    else std::cout << again.name() << " " << state_name(again.state()) << "\n";
+  }
+  if (json) std::cout << JsonObject().str("sweep", sweep).raw("jobs", json_array(rows)).text() << "\n";
+  else if (queued == 0 && rc == 0) std::cout << sweep << ": no failed job to retry\n";
+  return rc;
+}
+
 int cmd_retry(const Cli& c, const std::vector<std::string>& a) {
   const auto p = parse_command(kRetry, a);
   if (!p) return 2;
   const std::string& name = p->positionals[0];
-  if (!is_job(name)) return usage_error(kRetry, "'" + name + "' is not a job name (sweeps/N/jobs/K)");
-  pb::RetryJobRequest req;
-  req.set_name(name);
+  const bool json = json_output(c, *p);
+  if (p->has("--failed")) {
+    if (is_job(name))
+      return usage_error(kRetry, "--failed takes a sweep (sweeps/N), not the job '" + name + "'");
+    return retry_failed_jobs(c, sweep_name(name), json);
+  }
+  if (!is_job(name))
+    return usage_error(kRetry, "'" + name + "' is not a job name (sweeps/N/jobs/K); a sweep's failed jobs: retry " +
+                                   name + " --failed");
   pb::Job j;
-  grpc::ClientContext ctx;
-  c.context(ctx);
-  const grpc::Status st = c.stub->RetryJob(&ctx, req, &j);
+  const grpc::Status st = retry_job(c, name, j);
   if (!st.ok()) return exit_for(st);
-  if (json_output(c, *p)) std::cout << job_json(j, false) << "\n";
+  if (json) std::cout << job_json(j, false) << "\n";
   else std::cout << j.name() << " " << state_name(j.state()) << "\n";
   return 0;
 }

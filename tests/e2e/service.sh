@@ -425,6 +425,22 @@ grep -q "FAILED" "$WORK/tiny.log" || fail "tiny-box job: $(cat "$WORK/tiny.log")
 grep -q "interaction cut-off" "$WORK/tiny.log" || fail "failure reason lacks the solver's message: $(cat "$WORK/tiny.log")"
 grep -q "attempts 1 of" "$WORK/tiny.log" || fail "a solver error was retried: $(cat "$WORK/tiny.log")"
 
+# --- retry SWEEP --failed queues every failed job of a sweep again (no worker
+# runs now, so it stays QUEUED); once cancelled, the sweep has none to retry;
+# --failed with a job name is a usage error
+"$CLIENT" retry "$TINY" --failed > "$WORK/retry.log" || fail "retry --failed: $(cat "$WORK/retry.log")"
+grep -q "^$TINY/jobs/0 QUEUED" "$WORK/retry.log" || fail "retry --failed did not queue the failed job: $(cat "$WORK/retry.log")"
+"$CLIENT" status "$TINY/jobs/0" | grep -q "QUEUED" || fail "the retried job is not queued: $("$CLIENT" status "$TINY/jobs/0")"
+"$CLIENT" cancel "$TINY" > /dev/null || fail "cancel after retry --failed"
+"$CLIENT" --json retry "$TINY" --failed > "$WORK/retry.json" || fail "retry --failed --json"
+jcheck "retry --failed --json of a sweep without failed jobs" "$WORK/retry.json" '
+assert d["sweep"].startswith("sweeps/") and d["jobs"] == [], d'
+"$CLIENT" retry "$TINY" --failed | grep -q "no failed job to retry" || fail "retry --failed without failed jobs says nothing"
+set +e
+MSG=$("$CLIENT" retry "$TINY/jobs/0" --failed 2>&1); RC=$?
+set -e
+[ "$RC" = 2 ] && echo "$MSG" | grep -q "takes a sweep" || fail "retry JOB --failed: exit $RC (expected 2): $MSG"
+
 # --- the server down when a job ends: the worker keeps its result and delivers it
 # once the server is back (a server of its own, with leases long enough to
 # outlast the outage); a --work-dir folder is the user's and stays
