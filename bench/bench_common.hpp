@@ -67,6 +67,7 @@ struct CommonArgs {
   double phi = 0.05, Bo = 0.0, Lambda = 0.0;
   int64_t steps = 2000, warmup = 100, seed = 1;
   int threads = 0;
+  bool quiet_flight = true;  // --no-quiet-flight: every particle through the pair pass
 };
 
 template <class Extra>
@@ -84,6 +85,7 @@ bool parse_args(const std::vector<std::string>& args, CommonArgs& c, Extra&& ext
     else if (a == "--warmup") c.warmup = arg_int(a, next(), 0, int64_t{1} << 40);
     else if (a == "--threads") c.threads = static_cast<int>(arg_int(a, next(), 0, 1024));  // 0: all cores
     else if (a == "--seed") c.seed = arg_int(a, next(), 0, int64_t{1} << 53);
+    else if (a == "--no-quiet-flight") c.quiet_flight = false;
     else if (a == "--help" || a == "-h") {
       std::cout << usage();
       return false;

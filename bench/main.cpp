@@ -29,6 +29,7 @@ const char* kUsage = R"(wetbed-bench: speed benchmarks (one JSON line per run on
 Usage:
   wetbed-bench dem --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
                    [--warmup N] [--seed S] [--skin SKIN_OVER_DP] [--frictionless]
+                   [--no-quiet-flight]
 
 dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       Table 1 particles and contacts), random non-overlapping positions, random
@@ -41,13 +42,16 @@ dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       x wall over particle steps), threads, variant, neighbor_rebuilds,
       dem_thread_shares (the fraction of the particles each thread took in
       the last step, cut by the threads' measured speeds: uneven fractions
-      mean uneven cores).
+      mean uneven cores), quiet_share (the share of the particle steps taken
+      in quiet flight, out of reach of any pair force: docs/dem-model.md).
+      --no-quiet-flight steps every particle through the pair pass (same
+      results, to time what quiet flight saves).
 
   wetbed-bench fluidized --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
                    [--warmup N] [--seed S] [--preconditioner spectral|ic|diagonal]
-                   [--no-dem-only]
+                   [--no-dem-only] [--no-quiet-flight]
   wetbed-bench fluidized --from CHECKPOINT [--steps N] [--threads T] [--warmup N]
-                   [--preconditioner ...] [--no-dem-only]
+                   [--preconditioner ...] [--no-dem-only] [--no-quiet-flight]
 
 fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       values, dry unless Bo > 0), started as a run starts: particles at rest,
@@ -143,11 +147,13 @@ int bench_dem(const std::vector<std::string>& args) {
   const wetbed::Scene scene = wetbed::make_scene(wetbed::Preset::HomogeneousCooling, v);
   wetbed::check_time_step(scene);
   auto engine = wetbed::make_dem_engine(scene.dem_settings(), wetbed::initial_state(scene));
+  engine->set_quiet_flight(c.quiet_flight);
   // Per-particle figures of no particles would print as nan (not JSON).
   if (engine->particle_count() == 0)
     throw wetbed::SceneError("--phi " + wetbed_bench::fmt_g(phi) + " gives no particle in the box: nothing to time");
   engine->step(warmup);
   const int64_t rebuilds0 = engine->neighbor_rebuilds();
+  const int64_t quiet0 = engine->quiet_particle_steps();
   const auto t0 = std::chrono::steady_clock::now();
   engine->step(steps);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -158,13 +164,14 @@ int bench_dem(const std::vector<std::string>& args) {
       "\"wall_s\": %.6f, \"particle_steps_per_s\": %.6g, \"contacts_per_particle\": %.6g, "
       "\"bridges_per_particle\": %.6g, \"threads\": %d, \"variant\": \"%s\", \"neighbor_rebuilds\": %lld, "
       "\"cutoff_over_dp\": %.4g, \"pairs_per_particle\": %.6g, \"thread_ns_per_particle_step\": %.4g, "
-      "\"dem_thread_shares\": %s}\n",
+      "\"dem_thread_shares\": %s, \"quiet_share\": %.4f}\n",
       phi, Bo, Lambda, static_cast<long long>(engine->particle_count()), static_cast<long long>(steps), wall,
       n * static_cast<double>(steps) / wall, 2.0 * static_cast<double>(d.contacts) / n,
       2.0 * static_cast<double>(d.bridges) / n, omp_get_max_threads(), engine->variant().c_str(),
       static_cast<long long>(engine->neighbor_rebuilds() - rebuilds0), engine->cutoff() / scene.real("dp"),
       static_cast<double>(d.interacting_pairs) / n, omp_get_max_threads() * wall * 1e9 / (n * static_cast<double>(steps)),
-      json_numbers(engine->thread_shares()).c_str());
+      json_numbers(engine->thread_shares()).c_str(),
+      static_cast<double>(engine->quiet_particle_steps() - quiet0) / (n * static_cast<double>(steps)));
   return 0;
 }
 
@@ -229,6 +236,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
   if (sim.dem().particle_count() == 0)
     throw wetbed::SceneError("the scene has no particle: nothing to time");
   if (!from.empty()) sim.load_state(checkpoint.state);
+  sim.dem().set_quiet_flight(c.quiet_flight);
   const int sub = sim.substeps();
   if (steps % sub != 0 || warmup % sub != 0)
     throw wetbed::SceneError("--steps and --warmup must be whole numbers of gas steps (" + std::to_string(sub) +
@@ -239,6 +247,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
   const wetbed::GasPhaseSeconds gas_phases0 = sim.gas().phase_seconds();
   const wetbed::CouplingPhaseSeconds coupling_phases0 = sim.coupling_phase_seconds();
   const int64_t rebuilds0 = sim.dem().neighbor_rebuilds();
+  const int64_t quiet0 = sim.dem().quiet_particle_steps();
   double iterations = 0.0;
   const auto t0 = std::chrono::steady_clock::now();
   for (int64_t k = 0; k < steps / sub; ++k) {
@@ -261,7 +270,8 @@ int bench_fluidized(const std::vector<std::string>& args) {
                 gp1.pressure - gas_phases0.pressure, gp1.projection - gas_phases0.projection,
                 cp1.deposit - coupling_phases0.deposit, cp1.deposit_sums - coupling_phases0.deposit_sums,
                 cp1.gather - coupling_phases0.gather);
-  double dem_only_rate = 0.0, dem_kernel_rate = 0.0;
+  const double quiet_share = static_cast<double>(sim.dem().quiet_particle_steps() - quiet0) / (n * static_cast<double>(steps));
+  double dem_only_rate = 0.0, dem_kernel_rate = 0.0, dem_only_quiet_share = 0.0;
   int64_t dem_only_rebuilds = 0;
   if (dem_only) {
     // The same particles, DEM alone (gravity off: the granular gas moves on
@@ -277,10 +287,13 @@ int bench_fluidized(const std::vector<std::string>& args) {
     for (int repeat = 0; repeat < 2; ++repeat)
       for (const bool coupled_kernel : {false, true}) {
         auto engine = wetbed::make_dem_engine(ds, init, coupled_kernel);
+        engine->set_quiet_flight(c.quiet_flight);
+        const int64_t q0 = engine->quiet_particle_steps();
         const auto t1 = std::chrono::steady_clock::now();
         const int64_t b0 = engine->neighbor_rebuilds();
         engine->step(steps);
         dem_only_rebuilds = engine->neighbor_rebuilds() - b0;
+        dem_only_quiet_share = static_cast<double>(engine->quiet_particle_steps() - q0) / (n * static_cast<double>(steps));
         const double r =
             n * static_cast<double>(steps) / std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
         double& best = coupled_kernel ? dem_kernel_rate : dem_only_rate;
@@ -296,7 +309,8 @@ int bench_fluidized(const std::vector<std::string>& args) {
       "\"coupled_over_dem_only\": %.4g, \"dem_only_coupled_kernel_particle_steps_per_s\": %.6g, "
       "\"coupled_dem_pass_over_dem_only\": %.4g, \"neighbor_rebuilds\": %lld, \"dem_only_neighbor_rebuilds\": %lld, "
       "\"threads\": %d, \"gas_threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\", "
-      "\"pairs_per_particle\": %.6g, \"dem_only_thread_ns_per_particle_step\": %.4g, \"dem_thread_shares\": %s, %s}\n",
+      "\"pairs_per_particle\": %.6g, \"dem_only_thread_ns_per_particle_step\": %.4g, \"dem_thread_shares\": %s, %s, "
+      "\"quiet_share\": %.4f, \"dem_only_quiet_share\": %.4f}\n",
       phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
       static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
       iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
@@ -305,7 +319,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
       static_cast<long long>(rebuilds), static_cast<long long>(dem_only_rebuilds), omp_get_max_threads(),
       sim.gas_threads(), sim.dem().variant().c_str(), t_start, json_escaped(from).c_str(), pairs_per_particle,
       dem_only_rate > 0 ? omp_get_max_threads() * 1e9 / dem_only_rate : 0.0,
-      json_numbers(sim.dem().thread_shares()).c_str(), phases);
+      json_numbers(sim.dem().thread_shares()).c_str(), phases, quiet_share, dem_only_quiet_share);
   return 0;
 }
 

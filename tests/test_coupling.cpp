@@ -16,6 +16,7 @@
 #include "wetbed/presets.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
+#include "wetbed/state_blobs.hpp"
 
 #include <unistd.h>
 #include <cstdio>
@@ -327,11 +328,37 @@ TEST(GasCoupling, TheGasStepsTeamSizeChangesNoResult) {
     wetbed::set_fixed_gas_team(gas_team);
     CfdDem two(s, init);
     two.step(20);
-    if (gas_team > 0) EXPECT_EQ(two.gas_threads(), gas_team);
+    if (gas_team > 0) {
+      EXPECT_EQ(two.gas_threads(), gas_team);
+    }
     EXPECT_EQ(omp_get_max_threads(), 2) << "the gas step gave its caller back another team size";
     expect_same_state(one, two, "gas team " + std::to_string(gas_team));
   }
   wetbed::set_fixed_gas_team(0);
+  omp_set_num_threads(1);
+}
+
+// Quiet flight in the coupled bed: quiet particles take the gas step's
+// sub-steps with the frozen drag, in registers. Same bits as every particle
+// through the pair pass, on one and two threads.
+TEST(GasCoupling, QuietFlightChangesNoResult) {
+  ParticleInit init;
+  const CfdDemSettings s = small_fluidized(0.05, init);
+  for (const int threads : {1, 2}) {
+    omp_set_num_threads(threads);
+    CfdDem plain(s, init), quiet(s, init);
+    plain.dem().set_quiet_flight(false);
+    plain.step(30);
+    quiet.step(30);
+    EXPECT_EQ(plain.dem().quiet_particle_steps(), 0);
+    EXPECT_GT(static_cast<double>(quiet.dem().quiet_particle_steps()),
+              0.5 * 30.0 * plain.substeps() * static_cast<double>(plain.dem().particle_count()));
+    expect_same_state(plain, quiet, std::to_string(threads) + " threads");
+    const StateBlobs a = plain.dem().save_state(), b = quiet.dem().save_state();
+    ASSERT_EQ(a.items.size(), b.items.size());
+    for (size_t k = 0; k < a.items.size(); ++k)
+      EXPECT_TRUE(a.items[k].second == b.items[k].second) << a.items[k].first << " differs";
+  }
   omp_set_num_threads(1);
 }
 

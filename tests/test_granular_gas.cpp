@@ -153,11 +153,10 @@ TEST(LiquidTransfer, TotalLiquidConservedOverALongRun) {
   EXPECT_GT(*std::max_element(ts.bridges.begin(), ts.bridges.end()), 0);
 }
 
-// Wet variants keep a pair's history in its lower-id particle's entry only
-// (dem_system.hpp, pair_pass); a checkpoint must still carry it in both
-// directed entries, as before, so that any build that reads the file finds
-// each pair's history where it looks. Checked on a wet gas dense enough for
-// contacts, bridges and sliding springs.
+// Both directed entries of a pair hold its history, bitwise equal
+// (dem_system.hpp), and a checkpoint carries both, so that any build that
+// reads the file finds each pair's history where it looks. Checked on a wet
+// gas dense enough for contacts, bridges and sliding springs.
 TEST(Checkpoint, BothEntriesOfAPairCarryItsHistory) {
   for (const char* model : {"clbv", "lt"}) {
     auto v = small_gas(0.2);
@@ -225,6 +224,47 @@ TEST(Diagnostics, InteractingPairsCountEachTouchingOrBridgedPairOnce) {
       EXPECT_LE(d.interacting_pairs, d.contacts + d.bridges);
     }
   }
+}
+
+// Quiet flight (docs/dem-model.md): particles out of reach of every pair
+// force take a window's steps without the pair pass. It must change no bit
+// of the state (positions, velocities, spins, histories, liquid, drift
+// bound), for every physics and thread count, also when the steps are asked
+// for in pieces that cut the windows short, and it must actually fly most
+// particles of a dilute gas (else this test would compare a run with itself).
+TEST(QuietFlight, ChangesNoBitOfTheState) {
+  for (const char* physics : {"dry", "frictionless", "clbv", "lt"}) {
+    auto v = small_gas(0.05);
+    v["rms_velocity"] = 0.5;
+    if (std::string(physics) == "frictionless") v["friction"] = false;
+    if (std::string(physics) == "clbv" || std::string(physics) == "lt") {
+      v["Bo"] = 25.0;
+      v["Lambda"] = 0.015;
+      v["liquid_model"] = std::string(physics);
+    }
+    const Scene sc = make_scene(Preset::HomogeneousCooling, v);
+    for (const int threads : {1, 2}) {
+      omp_set_num_threads(threads);
+      auto plain = make_dem_engine(sc.dem_settings(), initial_state(sc));
+      auto quiet = make_dem_engine(sc.dem_settings(), initial_state(sc));
+      plain->set_quiet_flight(false);
+      for (const int64_t piece : {1, 7, 10, 23, 59, 400}) {
+        plain->step(piece);
+        quiet->step(piece);
+      }
+      const std::string what = std::string(physics) + ", " + std::to_string(threads) + " threads";
+      EXPECT_EQ(plain->quiet_particle_steps(), 0) << what;
+      const double steps = 500.0 * static_cast<double>(quiet->particle_count());
+      EXPECT_GT(static_cast<double>(quiet->quiet_particle_steps()), 0.5 * steps) << what;
+      EXPECT_GT(plain->neighbor_rebuilds(), 5) << what << ": the windows must meet rebuilds";
+      EXPECT_GT(plain->diagnostics().contacts + plain->diagnostics().bridges, 0) << what;
+      const StateBlobs a = plain->save_state(), b = quiet->save_state();
+      ASSERT_EQ(a.items.size(), b.items.size());
+      for (size_t k = 0; k < a.items.size(); ++k)
+        EXPECT_TRUE(a.items[k].second == b.items[k].second) << what << ": " << a.items[k].first << " differs";
+    }
+  }
+  omp_set_num_threads(2);
 }
 
 TEST(NaN, PoisonedVelocityStopsNamingParticleAndStep) {

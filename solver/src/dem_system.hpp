@@ -230,19 +230,19 @@ class DemSystem final : public DemEngine {
     forces_valid_ = false;
   }
 
+  // Steps in windows of at most kMaxWindow; within a window the particles
+  // that no pair force can reach fly on their own (quiet flight, below).
   void step(int64_t nsteps) override {
-    for (int64_t k = 0; k < nsteps; ++k) {
-      const double vmax = advance();
-      time_ = static_cast<double>(++steps_) * s_.dt;
-      // No particle has moved further than the sum of the largest speeds
-      // times dt since the last build; a pair's separation changes by at
-      // most twice that, which must stay below the skin.
-      drift_bound_ += vmax * s_.dt;
-      if (2.0 * drift_bound_ > s_.skin) rebuild();
+    int64_t done = 0;
+    while (done < nsteps) {
+      const int64_t window = std::min(nsteps - done, kMaxWindow);
+      done += quiet_flight_ ? fly_window(window) : plain_steps(window);
     }
   }
 
   double time() const override { return time_; }
+  int64_t quiet_particle_steps() const override { return quiet_particle_steps_; }
+  void set_quiet_flight(bool on) override { quiet_flight_ = on; }
   int64_t steps_done() const override { return steps_; }
   int64_t particle_count() const override { return n_; }
   int64_t neighbor_rebuilds() const override { return rebuilds_; }
@@ -624,13 +624,24 @@ class DemSystem final : public DemEngine {
     void untouched(int64_t e) const { self->peek_flags_[e] = 0; }
   };
 
+  // All particles, or those of active_ only (quiet flight).
+  struct AllParticles {
+    static int64_t count(const DemSystem& s) { return s.n_; }
+    static int64_t index(const DemSystem&, int64_t r) { return r; }
+  };
+  struct ActiveParticles {
+    static int64_t count(const DemSystem& s) { return static_cast<int64_t>(s.active_.size()); }
+    static int64_t index(const DemSystem& s, int64_t r) { return s.active_[r]; }
+  };
+
   // The fused step: forces at x(n) from the half-step velocities, then
   // v(n+1/2) = v(n-1/2) + a(n) dt and x(n+1) = x(n) + v(n+1/2) dt, written to
   // the second buffers (neighbours still read the old ones). Returns the
-  // largest speed; checks every new value for NaN/Inf. Each thread takes a
-  // contiguous run of particles sized by its measured speed
-  // (balanced_split.hpp): a particle's update reads only the old buffers, so
-  // the cuts change no value.
+  // largest squared speed; checks every new value for NaN/Inf. Each thread
+  // takes a contiguous run of the selected particles sized by its measured
+  // speed (balanced_split.hpp): a particle's update reads only the old
+  // buffers, so the cuts change no value.
+  template <class Selection>
   double advance() {
     const double dt = s_.dt;
     const double w_scale = inv_inertia_ * dt;
@@ -642,12 +653,14 @@ class DemSystem final : public DemEngine {
     double vmax2 = 0.0;
     int bad = 0;
     const LiveHistory live{this};
-    advance_split_.begin(omp_get_max_threads(), n_);
+    const int64_t items = Selection::count(*this);
+    advance_split_.begin(omp_get_max_threads(), items);
 #pragma omp parallel reduction(max : vmax2) reduction(| : bad)
     {
       const double started = omp_get_wtime();
-      const auto [begin, end] = advance_split_.range(n_, 16);
-      for (int64_t i = begin; i < end; ++i) {
+      const auto [begin, end] = advance_split_.range(items, 16);
+      for (int64_t r = begin; r < end; ++r) {
+        const int64_t i = Selection::index(*this, r);
         const ParticleForce pf = particle_force(i, live);
         Vec3 force = pf.force;
         if constexpr (Coupled) {
@@ -676,7 +689,191 @@ class DemSystem final : public DemEngine {
     if constexpr (Friction) w_.swap(w_next_);
     if constexpr (kLT) free_liquid_.swap(liquid_next_);
     forces_valid_ = false;
-    return std::sqrt(vmax2);
+    return vmax2;
+  }
+
+  // One step of every particle through the pair pass, then the time, the
+  // drift bound and the rebuild it may call for.
+  int64_t plain_steps(int64_t count) {
+    for (int64_t k = 0; k < count; ++k) {
+      const double vmax = std::sqrt(advance<AllParticles>());
+      if (finish_step(vmax)) rebuild();
+    }
+    return count;
+  }
+
+  // Time, step count and drift bound after a step whose largest speed was
+  // vmax; true when the neighbour list must be rebuilt. No particle has moved
+  // further than the sum of the largest speeds times dt since the last build;
+  // a pair's separation changes by at most twice that, which must stay below
+  // the skin.
+  bool finish_step(double vmax) {
+    time_ = static_cast<double>(++steps_) * s_.dt;
+    last_vmax_ = vmax;
+    drift_bound_ += vmax * s_.dt;
+    return 2.0 * drift_bound_ > s_.skin;
+  }
+
+  // Quiet flight (docs/dem-model.md, "Quiet flight"). A particle whose every
+  // neighbour entry is without history and further than dp + guard feels no
+  // pair force while the window's drift stays below guard / 2: its pair sum
+  // would be exactly zero. Such particles take the window's steps in
+  // registers, with the same arithmetic as advance() (drag and gravity
+  // only), instead of one pass through memory per step; the others step
+  // through the pair pass. Pairs with a quiet partner read its position at
+  // the window's start, which is still further than dp from them. The quiet
+  // particles' speeds of each step join the step's largest speed, so drift
+  // bound, rebuilds and every bit of the result are those of plain steps.
+  // Returns the steps taken: fewer than `window` when a rebuild falls due or
+  // the drift reaches the guard, after which the next window starts.
+  int64_t fly_window(int64_t window) {
+    if (!(last_vmax_ > 0.0)) last_vmax_ = std::sqrt(largest_squared_speed());
+    const double guard = kGuardOverWindowDrift * last_vmax_ * static_cast<double>(window) * s_.dt;
+    if (guard <= 0.0 || !sort_quiet(guard) || !fly_quiet(window)) return plain_steps(window);
+    double window_drift = 0.0;
+    for (int64_t k = 0; k < window; ++k) {
+      const double vmax = std::sqrt(std::max(advance<ActiveParticles>(), quiet_vmax2_[k]));
+      window_drift += vmax * s_.dt;
+      const bool rebuild_due = finish_step(vmax);
+      // The next step's forces need 2 drift < guard; the margin covers rounding.
+      const bool guard_reached = 2.0 * window_drift >= 0.999 * guard;
+      if (k + 1 == window || rebuild_due || guard_reached) {
+        land_quiet(k + 1, window);
+        if (rebuild_due) rebuild();
+        return k + 1;
+      }
+    }
+    return window;
+  }
+
+  double largest_squared_speed() const {
+    double vmax2 = 0.0;
+#pragma omp parallel for schedule(static) reduction(max : vmax2)
+    for (int64_t i = 0; i < n_; ++i) vmax2 = std::max(vmax2, norm2(v_[i]));
+    return vmax2;
+  }
+
+  // Splits the particles into quiet_ and active_ for a window with this
+  // guard (m). False when too few are quiet to be worth a window.
+  bool sort_quiet(double guard) {
+    const double quiet_range = dp_ + guard;
+    const double quiet_range2 = quiet_range * quiet_range;
+    const size_t n = static_cast<size_t>(n_);
+    quiet_mark_.resize(n);
+    quiet_.resize(n);
+    active_.resize(n);
+    const int threads = omp_get_max_threads();
+    sort_counts_.assign(static_cast<size_t>(threads) + 1, 0);
+    // Each thread marks a block of particles and counts its quiet ones; the
+    // lists are then filled block by block, in index order.
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num(), team = omp_get_num_threads();
+      const int64_t first = n_ * t / team, end = n_ * (t + 1) / team;
+      int64_t quiet_count = 0;
+      for (int64_t i = first; i < end; ++i) {
+        uint8_t quiet = 1;
+        const Vec3 xi = x_[i];
+        for (int64_t e = offset_[i]; e < offset_[i + 1]; ++e) {
+          const bool far = flags_[e] == 0 && norm2(min_image(x_[partner_[e]] - xi)) >= quiet_range2;
+          quiet &= static_cast<uint8_t>(far);
+        }
+        quiet_mark_[i] = quiet;
+        quiet_count += quiet;
+      }
+      sort_counts_[static_cast<size_t>(t) + 1] = quiet_count;
+#pragma omp barrier
+      int64_t q = 0;
+      for (int k = 0; k <= t; ++k) q += sort_counts_[static_cast<size_t>(k)];
+      int64_t a = first - q;
+      for (int64_t i = first; i < end; ++i) {
+        if (quiet_mark_[i]) quiet_[q++] = static_cast<int32_t>(i);
+        else active_[a++] = static_cast<int32_t>(i);
+      }
+    }
+    int64_t quiet_total = 0;
+    for (const int64_t c : sort_counts_) quiet_total += c;
+    quiet_.resize(static_cast<size_t>(quiet_total));
+    active_.resize(n - static_cast<size_t>(quiet_total));
+    return quiet_total * kMinQuietShareInverse >= n_;
+  }
+
+  // One quiet particle's steps from (x, v), as advance() takes them with a
+  // zero pair force; vmax2[k] collects the squared speed after step k.
+  // False when a value became non-finite.
+  bool fly_one(int64_t i, int64_t steps, Vec3& x, Vec3& v, double* vmax2) const {
+    const double dt = s_.dt;
+    const Vec3 g = s_.gravity;
+    bool ok = true;
+    for (int64_t k = 0; k < steps; ++k) {
+      Vec3 force{};
+      if constexpr (Coupled) {
+        force += (drag_velocity_[i] - v) * drag_coefficient_[i];
+      }
+      v = v + (force * inv_mass_ + g) * dt;
+      x = wrap(x + v * dt);
+      ok = ok && all_finite(x) && all_finite(v);
+      if (vmax2) vmax2[k] = std::max(vmax2[k], norm2(v));
+    }
+    return ok;
+  }
+
+  // Flies every quiet particle through the window into quiet_x_, quiet_v_,
+  // with the largest squared speed of each step in quiet_vmax2_, and gives
+  // the second buffers the quiet particles' start values (the pair pass
+  // writes only the active ones, and swaps). False on a non-finite value:
+  // the window is then stepped plainly, which reports it.
+  bool fly_quiet(int64_t window) {
+    const int64_t nq = static_cast<int64_t>(quiet_.size());
+    quiet_x_.resize(quiet_.size());
+    quiet_v_.resize(quiet_.size());
+    x_next_.resize(x_.size());
+    v_next_.resize(v_.size());
+    if constexpr (Friction) w_next_.resize(w_.size());
+    if constexpr (kLT) liquid_next_.resize(free_liquid_.size());
+    std::fill(quiet_vmax2_, quiet_vmax2_ + kMaxWindow, 0.0);
+    int bad = 0;
+#pragma omp parallel reduction(| : bad)
+    {
+      double vmax2[kMaxWindow] = {};
+#pragma omp for schedule(static)
+      for (int64_t r = 0; r < nq; ++r) {
+        const int64_t i = quiet_[r];
+        Vec3 x = x_[i], v = v_[i];
+        bad |= !fly_one(i, window, x, v, vmax2);
+        quiet_x_[r] = x;
+        quiet_v_[r] = v;
+        x_next_[i] = x_[i];
+        v_next_[i] = v_[i];
+        if constexpr (Friction) w_next_[i] = w_[i];
+        if constexpr (kLT) liquid_next_[i] = free_liquid_[i];
+      }
+      // The largest value does not depend on the order the threads add theirs.
+#pragma omp critical(wetbed_quiet_vmax)
+      for (int64_t k = 0; k < window; ++k) quiet_vmax2_[k] = std::max(quiet_vmax2_[k], vmax2[k]);
+    }
+    return !bad;
+  }
+
+  // Writes the quiet particles' state after `steps` of the window's steps:
+  // the flown end state, or the first steps flown again from the start
+  // (which both buffers still hold) when the window ended early. Their spins
+  // and liquid take a zero torque and a zero give, as in advance().
+  void land_quiet(int64_t steps, int64_t window) {
+    const int64_t nq = static_cast<int64_t>(quiet_.size());
+#pragma omp parallel for schedule(static)
+    for (int64_t r = 0; r < nq; ++r) {
+      const int64_t i = quiet_[r];
+      if (steps == window) {
+        x_[i] = quiet_x_[r];
+        v_[i] = quiet_v_[r];
+      } else {
+        fly_one(i, steps, x_[i], v_[i], nullptr);
+      }
+      if constexpr (Friction) w_[i] = w_[i] + Vec3{} * (inv_inertia_ * s_.dt);
+      if constexpr (kLT) free_liquid_[i] = free_liquid_[i] - 0.0;
+    }
+    quiet_particle_steps_ += steps * nq;
   }
 
   // Forces and torques at the current positions and half-step velocities,
@@ -1073,6 +1270,23 @@ class DemSystem final : public DemEngine {
   double time_ = 0.0;
   int64_t steps_ = 0;
   int64_t rebuilds_ = 0;
+
+  // Quiet flight (fly_window). A window is at most one gas step of the
+  // default scene (10 particle steps). The guard is 3 times the drift the
+  // last step's largest speed gives over the window, so a window ends early
+  // only when speeds grow by half within it. Below one particle in eight
+  // quiet, the window is stepped plainly (same results, less bookkeeping).
+  static constexpr int64_t kMaxWindow = 10;
+  static constexpr double kGuardOverWindowDrift = 3.0;
+  static constexpr int64_t kMinQuietShareInverse = 8;
+  bool quiet_flight_ = true;
+  double last_vmax_ = 0.0;  // largest half-step speed of the last step, m/s
+  int64_t quiet_particle_steps_ = 0;
+  std::vector<uint8_t> quiet_mark_;
+  std::vector<int32_t> quiet_, active_;
+  std::vector<int64_t> sort_counts_;  // quiet particles per thread's block
+  std::vector<Vec3> quiet_x_, quiet_v_;
+  double quiet_vmax2_[kMaxWindow] = {};
 };
 
 }  // namespace wetbed::detail

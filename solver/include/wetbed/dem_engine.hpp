@@ -107,6 +107,12 @@ class DemEngine {
   // Total pair force (N, gravity excluded) on one particle at the current state.
   virtual Vec3 force_of(int64_t id) const = 0;
   virtual int64_t neighbor_rebuilds() const = 0;
+  // Particle steps taken in quiet flight (docs/dem-model.md): steps of
+  // particles out of reach of any pair force, taken without the pair pass.
+  virtual int64_t quiet_particle_steps() const = 0;
+  // Test and benchmark hook: quiet flight on (the default) or off. The
+  // results are the same bits either way.
+  virtual void set_quiet_flight(bool on) = 0;
   // The fraction of the particles each thread took in the last step: cut by
   // the threads' measured speeds (wetbed/load_balance.hpp), so uneven
   // fractions mean uneven cores. Empty before the first step.
