@@ -3,12 +3,15 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <numbers>
 
+#include "wetbed/bridge_mikami.hpp"
 #include "wetbed/dem_engine.hpp"
 #include "wetbed/errors.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
+#include "wetbed/state_blobs.hpp"
 
 using namespace wetbed;
 
@@ -213,6 +216,83 @@ TEST(WetCollision, WillettAndLiquidTransferVariantsRun) {
       EXPECT_EQ(r.summary.number("captured"), 1) << law << " " << model;
     }
   }
+}
+
+// The Willett law inside the engine, not only as a formula: a bridged pair
+// pulled apart (no damping, no contact) feels pi r gamma 2 / (1 + 2.1 S+ +
+// 10 S+^2), S+ = h / (2 sqrt(V)), at the gap its positions give.
+TEST(WetCollision, WillettForceInTheEngineAtAKnownGap) {
+  DemSettings s = wet_settings();
+  s.liquid.law = BridgeLaw::Willett;
+  s.material.gamma_n = 0.0;
+  const double dp = s.material.dp, r = 0.5 * dp;
+  ParticleInit init;
+  init.position = {Vec3{0.001, 0.0015, 0.0015}, Vec3{0.001 + dp * (1 - 1e-9), 0.0015, 0.0015}};
+  init.velocity = {Vec3{-0.05, 0, 0}, Vec3{0.05, 0, 0}};
+  auto e = make_dem_engine(s, init);
+  const double V = 4.0 * std::numbers::pi * 0.015 / 3.0;  // V_b / r^3 for Lambda 0.015
+  int checked = 0;
+  for (int k = 0; k < 120; ++k) {
+    e->step(1);
+    const double h = (norm(e->position_of(1) - e->position_of(0)) - dp) / r;
+    if (h < 0.02) continue;  // still touching, or too close for a clean gap
+    ASSERT_EQ(e->diagnostics().bridges, 1) << "h = " << h;
+    const double splus = h / (2.0 * std::sqrt(V));
+    const double expected = std::numbers::pi * r * s.liquid.surface_tension * 2.0 / (1.0 + 2.1 * splus + 10.0 * splus * splus);
+    EXPECT_NEAR(e->force_of(0).x, expected, 1e-9 * expected) << "h = " << h;
+    EXPECT_NEAR(e->force_of(1).x, -expected, 1e-9 * expected) << "h = " << h;
+    ++checked;
+  }
+  EXPECT_GT(checked, 20);
+  // And it is not the Mikami force at that gap (a law switch that fell back
+  // to the default would pass the check above only by coincidence).
+  const double h = (norm(e->position_of(1) - e->position_of(0)) - dp) / r;
+  const MikamiBridgeLaw mikami = MikamiBridgeLaw::from_volume(V, 0.0, MikamiCoefficients::Study);
+  const double mikami_force = std::numbers::pi * r * s.liquid.surface_tension * mikami.force_over_pi_r_gamma(h);
+  EXPECT_GT(std::fabs(e->force_of(0).x - mikami_force), 0.01 * mikami_force);
+}
+
+// Liquid transfer (physics.md section 2): on contact each partner gives
+// 0.5 (1 - sqrt(3)/2) of its free liquid, so V_b = (V_i + V_j)(1 - sqrt(3)/2) / 2;
+// at rupture each takes back half the bridge. Unequal free liquids, so a
+// wrong split at either event would show.
+TEST(WetCollision, LiquidTransferSplitsAtFormationAndRupture) {
+  DemSettings s = wet_settings();
+  s.liquid.model = LiquidModel::Transfer;
+  const double dp = s.material.dp;
+  ParticleInit init;
+  init.position = {Vec3{0.001, 0.0015, 0.0015}, Vec3{0.001 + dp * (1 - 1e-9), 0.0015, 0.0015}};
+  init.velocity = {Vec3{-0.5, 0, 0}, Vec3{0.5, 0, 0}};  // fast enough to break the bridge
+  auto e = make_dem_engine(s, init);
+  const double vp = s.material.volume();
+  const double Va = 0.02 * vp, Vb = 0.005 * vp;
+  StateBlobs state = e->save_state();
+  std::vector<int32_t> id;
+  std::vector<double> free_liquid;
+  state.get("id", id);
+  state.get("free_liquid", free_liquid);
+  for (size_t i = 0; i < id.size(); ++i) free_liquid[i] = id[i] == 0 ? Va : Vb;
+  for (auto& [name, bytes] : state.items)
+    if (name == "free_liquid") std::memcpy(bytes.data(), free_liquid.data(), bytes.size());
+  e->load_state(state);
+
+  const double share = 0.5 * (1.0 - std::sqrt(3.0) / 2.0);
+  e->step(1);
+  ASSERT_EQ(e->diagnostics().bridges, 1);
+  const std::vector<BridgePair> bridges = e->bridge_list();
+  ASSERT_EQ(bridges.size(), 1u);
+  EXPECT_NEAR(bridges[0].volume, (Va + Vb) * (1.0 - std::sqrt(3.0) / 2.0) / 2.0, 1e-14 * vp);
+  ParticleSnapshot snap = e->snapshot();
+  EXPECT_NEAR(snap.free_liquid[0], (1.0 - share) * Va, 1e-14 * vp);
+  EXPECT_NEAR(snap.free_liquid[1], (1.0 - share) * Vb, 1e-14 * vp);
+  int k = 0;
+  while (e->diagnostics().bridges == 1 && k++ < 400) e->step(1);
+  ASSERT_EQ(e->diagnostics().bridges, 0) << "the bridge should have ruptured";
+  snap = e->snapshot();
+  const double half_bridge = 0.5 * share * (Va + Vb);
+  EXPECT_NEAR(snap.free_liquid[0], (1.0 - share) * Va + half_bridge, 1e-14 * vp);
+  EXPECT_NEAR(snap.free_liquid[1], (1.0 - share) * Vb + half_bridge, 1e-14 * vp);
+  EXPECT_NEAR(snap.free_liquid[0] + snap.free_liquid[1], Va + Vb, 1e-14 * vp);
 }
 
 namespace {
