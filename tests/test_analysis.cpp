@@ -12,6 +12,7 @@
 #include "wetbed/presets.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
+#include "wetbed/steady_state.hpp"
 #include "wetbed/sha256.hpp"
 
 using namespace wetbed;
@@ -93,6 +94,88 @@ TEST(FilteredDrag, UniformFieldsGiveRatioOneForEveryFilterAndBin) {
   }
 }
 
+// The extrapolation to infinite filter size is the intercept of the line in
+// 1 / (k h), not the mean over the filters: samples whose ratio is
+// a_b + c_b / (k h) per bin, with c_b large enough that the mean is far from
+// a_b, must give a_b. With the ratio of sums and the per-particle mean of
+// ratios equal here (one particle value per filter and bin), both follow the
+// line.
+TEST(FilteredDrag, ExtrapolationIsTheInterceptInOneOverFilterSize) {
+  const GasGrid g = small_grid();
+  FilteredDragSettings s;
+  s.filter_cells = {3, 5, 7, 9};
+  const int nf = 4, nb = s.bins();
+  FilteredDragSample smp;
+  smp.time = 1.0;
+  const size_t fb = static_cast<size_t>(nf * nb);
+  for (auto* v : {&smp.numerator, &smp.slip, &smp.micro, &smp.phi, &smp.ratio_sum}) v->assign(fb, 0.0);
+  smp.count.assign(fb, 0);
+  smp.near_zero.assign(fb, 0);
+  smp.ratio_count.assign(fb, 0);
+  const auto intercept = [](int b) { return 0.2 + 0.01 * b; };
+  const auto slope = [&](int b) { return (0.3 + 0.02 * b) * g.h; };  // ratio change per 1/(k h), m^-1 h
+  for (int f = 0; f < nf; ++f)
+    for (int b = 0; b < nb; ++b) {
+      const size_t q = static_cast<size_t>(f * nb + b);
+      const double x = 1.0 / (s.filter_cells[static_cast<size_t>(f)] * g.h);
+      const double ratio = intercept(b) + slope(b) * x;
+      const int64_t n = 10 + f;
+      smp.count[q] = n;
+      smp.micro[q] = 2.0e-9 * static_cast<double>(n);
+      smp.numerator[q] = ratio * smp.micro[q];
+      smp.slip[q] = 0.1 * static_cast<double>(n);
+      smp.phi[q] = (b + 0.5) * s.bin_width * static_cast<double>(n);
+      smp.ratio_sum[q] = ratio * static_cast<double>(n);
+      smp.ratio_count[q] = n;
+    }
+  const FilteredDragTable t = reduce_filtered_drag({smp}, 0.0, s, g, 1.45e-4);
+  for (int b = 0; b < nb; ++b) {
+    double mean = 0.0;
+    for (int f = 0; f < nf; ++f) {
+      const size_t q = static_cast<size_t>(f * nb + b);
+      const double x = 1.0 / (s.filter_cells[static_cast<size_t>(f)] * g.h);
+      EXPECT_NEAR(t.beta_over_micro[q], intercept(b) + slope(b) * x, 1e-12);
+      EXPECT_NEAR(t.beta_over_micro_particle_mean[q], intercept(b) + slope(b) * x, 1e-12);
+      EXPECT_EQ(t.particle_mean_count[q], 10 + f);
+      mean += t.beta_over_micro[q] / nf;
+    }
+    EXPECT_NEAR(t.beta_over_micro_inf[static_cast<size_t>(b)], intercept(b), 1e-12) << "bin " << b;
+    ASSERT_GT(mean - intercept(b), 0.05) << "the test needs a mean away from the intercept";
+  }
+}
+
+// The two estimators differ where particles differ: two particles in one
+// bin with per-particle ratios 1 and 3 and different filtered slips. The
+// ratio of sums weights them by K_micro slip, the per-particle mean does not.
+TEST(FilteredDrag, RatioOfSumsAndMeanOfRatiosAreBothReported) {
+  const GasGrid g = small_grid();
+  FilteredDragLaw law;
+  FilteredDragSettings s;
+  s.filter_cells = {1};  // the filtered fields are the cell fields
+  std::vector<GasCellState> cells(static_cast<size_t>(g.cells()));
+  const Vec3 u{0.0, 0.5, 0.0};
+  for (auto& c : cells) {
+    c.phi = 0.11;  // mid-bin: rounding in the interpolation cannot move a particle across an edge
+    c.velocity = u;
+  }
+  FilteredDragParticles p;
+  p.position = {g.box() * 0.31, g.box() * 0.62};
+  p.velocity = {Vec3{0.0, 0.4, 0.0}, Vec3{0.0, 0.1, 0.0}};  // filtered slips 0.1 and 0.4 m/s
+  p.gas_velocity = {u, u};
+  const double K1 = law.K(0.11, 0.1), K2 = law.K(0.11, 0.4);
+  // numerator_i = K_i (u - v)_y; ratio_i = K_i / K_micro,i: 1 for the first, 3 for the second.
+  p.drag_coefficient = {K1, 3.0 * K2};
+  const FilteredDragTable t = reduce_filtered_drag({sample_filtered_drag(p, g, cells, law, s, 0.0)}, 0.0, s, g, law.dp);
+  const int bin = static_cast<int>(0.11 / s.bin_width);
+  const size_t q = static_cast<size_t>(bin);
+  ASSERT_EQ(t.count[q], 2);
+  EXPECT_EQ(t.particle_mean_count[q], 2);
+  EXPECT_NEAR(t.beta_over_micro_particle_mean[q], 2.0, 1e-9);
+  const double sums = (K1 * 0.1 + 3.0 * K2 * 0.4) / (K1 * 0.1 + K2 * 0.4);
+  EXPECT_NEAR(t.beta_over_micro[q], sums, 1e-9);
+  EXPECT_GT(std::fabs(sums - 2.0), 0.1) << "the test needs estimators that differ";
+}
+
 TEST(FilteredDrag, ACellStateOfTheWrongSizeIsRefused) {
   const GasGrid g = small_grid();
   FilteredDragSettings s;
@@ -129,6 +212,10 @@ TEST(FilteredDrag, NearZeroSlipIsCountedNotNaN) {
   }
   EXPECT_EQ(counted, 2);
   EXPECT_EQ(near_zero, 2);
+  for (size_t q = 0; q < t.count.size(); ++q) {
+    EXPECT_EQ(t.particle_mean_count[q], 0) << "near-zero slips are left out of the per-particle mean";
+    EXPECT_EQ(t.beta_over_micro_particle_mean[q], 0.0);
+  }
 }
 
 TEST(CoarseGridCorrection, DryPolynomialGoldenValues) {
@@ -229,6 +316,13 @@ TEST(FluidizedRun, SemTolStopsTheRunOnceSteady) {
   EXPECT_GT(r.summary.number("slip_over_vt_sem"), 0.0);
   EXPECT_LT(r.summary.number("slip_over_vt_sem"), 0.02);
   EXPECT_GT(r.summary.number("slip_over_vt_std"), r.summary.number("slip_over_vt_sem"));
+  // A sem_tol stop needs a window that no longer drifts; the slope and its
+  // error are reported either way.
+  EXPECT_EQ(r.summary.number("slip_drifting"), 0.0);
+  EXPECT_GT(r.summary.number("slip_over_vt_slope_sem"), 0.0);
+  EXPECT_LE(std::fabs(r.summary.number("slip_over_vt_slope")),
+            student_t_975(static_cast<int64_t>(r.summary.number("sem_batches")) - 2) *
+                r.summary.number("slip_over_vt_slope_sem"));
   // sem_min_time: the same run may not stop before it, and then stops at the
   // first sample after it that meets the tolerance.
   const double first_stop = r.summary.number("t_end_s");

@@ -408,3 +408,74 @@ TEST(SteadyState, BadOptionsThrow) {
   EXPECT_THROW(analyse_steady_state(s.time, s.x, {.min_window_samples = 1}), std::invalid_argument);
   EXPECT_THROW(analyse_steady_state(s.time, s.x, {.batches = 4}), std::invalid_argument);
 }
+
+// ---------------------------------------------------------------- drift
+
+TEST(SteadyState, StudentQuantilesAndTheirLargeSampleLimit) {
+  EXPECT_DOUBLE_EQ(student_t_975(1), 12.706);
+  EXPECT_DOUBLE_EQ(student_t_975(18), 2.101);
+  EXPECT_DOUBLE_EQ(student_t_975(30), 2.042);
+  EXPECT_NEAR(student_t_975(40), 2.021, 0.002);
+  EXPECT_NEAR(student_t_975(120), 1.980, 0.002);
+  EXPECT_NEAR(student_t_975(int64_t{1} << 40), 1.95996, 1e-4);
+  EXPECT_THROW(student_t_975(0), std::invalid_argument);
+}
+
+TEST(SteadyState, TrendFitOfExactLinesAndDegenerateInputs) {
+  const std::vector<double> t = {0.0, 1.0, 2.0, 4.0};
+  const std::vector<double> rising = {1.0, 1.5, 2.0, 3.0};
+  const TrendFit up = fit_trend(t, rising);
+  EXPECT_DOUBLE_EQ(up.slope, 0.5);
+  EXPECT_NEAR(up.slope_sem, 0.0, 1e-15);
+  EXPECT_TRUE(up.significant);
+  const TrendFit flat = fit_trend(t, std::vector<double>(4, 2.0));
+  EXPECT_EQ(flat.slope, 0.0);
+  EXPECT_FALSE(flat.significant) << "a constant is not a trend";
+  // Residuals of +-1 around a line of slope 1 over t = 0, 1, 2, 3:
+  // sum (t - 1.5)^2 = 5, slope of (0, 2, 2, 4) = 1.2; residual sum of squares
+  // = 0.8 over 2 degrees of freedom, se = sqrt(0.4 / 5).
+  const TrendFit noisy = fit_trend(std::vector<double>{0, 1, 2, 3}, std::vector<double>{0, 2, 2, 4});
+  EXPECT_NEAR(noisy.slope, 1.2, 1e-12);
+  EXPECT_NEAR(noisy.slope_sem, std::sqrt(0.4 / 5.0), 1e-12);
+  EXPECT_EQ(noisy.significant, 1.2 > 4.303 * std::sqrt(0.4 / 5.0));
+  EXPECT_FALSE(fit_trend(std::vector<double>{0, 1}, std::vector<double>{0, 1}).significant) << "two points";
+  EXPECT_TRUE(std::isinf(fit_trend(std::vector<double>{1, 1, 1}, std::vector<double>{0, 1, 2}).slope_sem));
+}
+
+// Stationary noise after the transient (the shared ensemble): the 95 % test
+// calls about 5 % of the windows drifting (binomial spread of 200 seeds:
+// 1.5 %), and the slope's error is honest (|slope| / se follows Student's t).
+TEST(SteadyState, DriftTestRarelyFiresOnStationaryNoise) {
+  int drifting = 0, within_3se = 0;
+  for (const SteadyStats& r : ensemble()) {
+    ASSERT_TRUE(r.steady);
+    ASSERT_TRUE(std::isfinite(r.slope_sem) && r.slope_sem > 0.0);
+    drifting += r.drifting;
+    within_3se += std::fabs(r.slope) < 3.0 * r.slope_sem;
+  }
+  const double fraction = static_cast<double>(drifting) / kSeeds;
+  EXPECT_GE(fraction, 0.01);
+  EXPECT_LE(fraction, 0.12);
+  EXPECT_GE(within_3se, kSeeds * 9 / 10);
+  RecordProperty("false_drift_fraction", std::to_string(fraction));
+}
+
+// The same noise with a linear trend added: a rise of 1.5 sigma over the
+// 100 s series (about 30 SEM) is seen in nearly every seed, and the fitted
+// slope brackets the true one.
+TEST(SteadyState, DriftTestFindsATrendAndItsSlope) {
+  const double true_slope = 1.5 * kSigma / (static_cast<double>(kN) * kDt);  // per s
+  int drifting = 0, bracketed = 0, steady = 0;
+  for (int seed = 0; seed < 50; ++seed) {
+    Series s = make_series(static_cast<uint64_t>(1000 + seed), kN, kPhi);
+    for (size_t i = 0; i < kN; ++i) s.x[i] += true_slope * s.time[i];
+    const SteadyStats r = analyse_steady_state(s.time, s.x);
+    if (!r.steady) continue;
+    ++steady;
+    drifting += r.drifting;
+    bracketed += std::fabs(r.slope - true_slope) < 3.0 * r.slope_sem;
+  }
+  ASSERT_GE(steady, 25) << "MSER should still find most windows";
+  EXPECT_GE(drifting, steady * 9 / 10);
+  EXPECT_GE(bracketed, steady * 9 / 10);
+}

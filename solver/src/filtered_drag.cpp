@@ -68,6 +68,8 @@ FilteredDragSample sample_filtered_drag(const FilteredDragParticles& P, const Ga
   out.phi.assign(cells_fb, 0.0);
   out.count.assign(cells_fb, 0);
   out.near_zero.assign(cells_fb, 0);
+  out.ratio_sum.assign(cells_fb, 0.0);
+  out.ratio_count.assign(cells_fb, 0);
   const double vp = std::numbers::pi / 6.0 * law.dp * law.dp * law.dp;
 
   if (nc <= 0 || static_cast<int64_t>(cells.size()) != nc)
@@ -106,10 +108,16 @@ FilteredDragSample sample_filtered_drag(const FilteredDragParticles& P, const Ga
       const size_t q = static_cast<size_t>(f * nb + bin);
       out.numerator[q] += numerator;
       out.slip[q] += slip.y;
-      out.micro[q] += law.K(phi_i, norm(slip)) * slip.y;
+      const double micro = law.K(phi_i, norm(slip)) * slip.y;
+      out.micro[q] += micro;
       out.phi[q] += phi_i;
       ++out.count[q];
-      if (std::abs(slip.y) < s.near_zero_slip) ++out.near_zero[q];
+      if (std::abs(slip.y) < s.near_zero_slip) {
+        ++out.near_zero[q];
+      } else if (micro != 0.0) {
+        out.ratio_sum[q] += numerator / micro;
+        ++out.ratio_count[q];
+      }
     }
   }
   return out;
@@ -134,8 +142,9 @@ FilteredDragTable reduce_filtered_drag(const std::vector<FilteredDragSample>& sa
   t.filter_cells = s.filter_cells;
   for (int k : s.filter_cells) t.filter_size_over_dp.push_back(k * g.h / dp);
   for (int b = 0; b <= nb; ++b) t.phi_bins.push_back(b * s.bin_width);
-  std::vector<double> num(fb, 0.0), slip(fb, 0.0), micro(fb, 0.0), phi(fb, 0.0);
+  std::vector<double> num(fb, 0.0), slip(fb, 0.0), micro(fb, 0.0), phi(fb, 0.0), ratio(fb, 0.0);
   t.count.assign(fb, 0);
+  t.particle_mean_count.assign(fb, 0);
   t.near_zero_slip.assign(fb, 0);
   for (const auto& smp : samples) {
     if (smp.time < from_time) continue;
@@ -148,11 +157,22 @@ FilteredDragTable reduce_filtered_drag(const std::vector<FilteredDragSample>& sa
       t.count[q] += smp.count[q];
       t.near_zero_slip[q] += smp.near_zero[q];
     }
+    // Samples restored from checkpoints written before the per-particle
+    // ratios were kept have none; the mean is over the samples that do.
+    if (smp.ratio_sum.size() == fb && smp.ratio_count.size() == fb) {
+      for (size_t q = 0; q < fb; ++q) {
+        ratio[q] += smp.ratio_sum[q];
+        t.particle_mean_count[q] += smp.ratio_count[q];
+      }
+    }
   }
   const double vp = std::numbers::pi / 6.0 * dp * dp * dp;
   t.beta.assign(fb, 0.0);
   t.beta_over_micro.assign(fb, 0.0);
+  t.beta_over_micro_particle_mean.assign(fb, 0.0);
   for (size_t q = 0; q < fb; ++q) {
+    if (t.particle_mean_count[q] > 0)
+      t.beta_over_micro_particle_mean[q] = ratio[q] / static_cast<double>(t.particle_mean_count[q]);
     if (t.count[q] == 0) continue;
     // Ratios of sums; a bin whose summed slip is zero keeps 0 (reported through near_zero_slip).
     if (slip[q] != 0.0) t.beta[q] = (phi[q] / t.count[q]) * (num[q] / slip[q]) / vp;

@@ -95,6 +95,11 @@ void write_filtered_drag(hid_t file, const FilteredDragTable& t) {
   h5::dataset<int64_t>(g, "count", t.count.data(), {nf, nb}, "1", "particle samples (filters x bins)");
   h5::dataset<int64_t>(g, "near_zero_slip", t.near_zero_slip.data(), {nf, nb}, "1",
                        "samples with |filtered slip_y| below 1e-6 m/s, kept in the ratio-of-sums estimate");
+  h5::dataset<double>(g, "beta_over_micro_particle_mean", t.beta_over_micro_particle_mean.data(), {nf, nb}, "1",
+                      "mean of the per-particle ratios <K>_i / K_micro,i over the particles whose filtered slip is "
+                      "not near zero (filters x bins; the study's average; beta_over_micro is the ratio of sums)");
+  h5::dataset<int64_t>(g, "particle_mean_count", t.particle_mean_count.data(), {nf, nb}, "1",
+                       "particle samples in beta_over_micro_particle_mean (filters x bins)");
   h5::dataset(g, "beta_over_micro_inf", t.beta_over_micro_inf, "1",
               "linear fit of beta_over_micro in 1 / filter size, extrapolated to infinite filter size (bins); 0 "
               "with fewer than two filters holding data");

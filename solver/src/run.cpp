@@ -191,7 +191,7 @@ void record_end_state(Summary& s, const TimeSeries& ts, double n) {
 
 void record_common(Summary& s, const Scene& sc, const DemEngine& e, double wall, const std::string& stop) {
   s.set("stop_reason", stop, "",
-        "why the run ended: t_end, sem_tol (steady and the standard error below sem_tol), separated (binary "
+        "why the run ended: t_end, sem_tol (steady, not drifting, and the standard error below sem_tol), separated (binary "
         "collision) or interrupted (checkpoint written)");
   s.set("t_end_s", e.time(), "s", "simulated time reached");
   s.set("wall_seconds", wall, "s", "wall-clock time of the run");

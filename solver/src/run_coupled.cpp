@@ -97,6 +97,8 @@ void visit_samples(Archive& ar, Fd& fd, Ag& ag, Snaps& snaps) {
     ar.items(p + "phi", f.phi);
     ar.items(p + "count", f.count);
     ar.items(p + "near_zero", f.near_zero);
+    ar.optional_items(p + "ratio_sum", f.ratio_sum);
+    ar.optional_items(p + "ratio_count", f.ratio_count);
   }
   for (size_t k = 0; k < snaps.size(); ++k) {
     auto& s = snaps[k];
@@ -231,7 +233,8 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
       sample(res.timeseries, sim, dp, v_t);
       if (sem_tol > 0.0 && sim.time() >= sem_min_time) {
         const SteadyStats st = analyse_steady_state(res.timeseries.time, res.timeseries.slip_over_vt);
-        steady_enough = st.steady && st.sem < sem_tol;
+        // A mean that still moves is not steady enough however small its SEM.
+        steady_enough = st.steady && !st.drifting && st.sem < sem_tol;
       }
     }
     if (filter_period > 0 && gs % filter_period == 0)
@@ -315,6 +318,13 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   s.set("slip_over_vt_sem", st.steady ? st.sem : 0.0, "1",
         "standard error of the mean slip / v_t, autocorrelation accounted for by batch means (0 when not steady)");
   s.set("sem_batches", st.batches, "1", "batch means behind slip_over_vt_sem");
+  s.set("slip_over_vt_slope", st.steady ? st.slope : 0.0, "1/s",
+        "trend of slip / v_t over the window: least-squares slope of its batch means (0 when not steady)");
+  s.set("slip_over_vt_slope_sem", st.steady ? st.slope_sem : 0.0, "1/s",
+        "standard error of slip_over_vt_slope (0 when not steady)");
+  s.set("slip_drifting", int64_t{st.drifting ? 1 : 0}, "1",
+        "1 when the slope differs from 0 by more than its 95 % Student-t bound: the mean still moved over the "
+        "window; a drifting run is not stopped by sem_tol");
   std::vector<double> Z(ts.bridges.size());
   for (size_t k = 0; k < Z.size(); ++k) Z[k] = n > 0 ? 2.0 * static_cast<double>(ts.bridges[k]) / n : 0.0;
   const auto [z_mean, z_std] = mean_std(Z, from);

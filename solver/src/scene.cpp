@@ -148,7 +148,8 @@ std::vector<SceneKeySpec> build_schema() {
                        kGas));
   // Analysis (physics.md section 4).
   k.push_back(real_key("sem_tol", "1",
-                       "stop once steady and the standard error of the mean slip / v_t is below this (0: run to t_end)",
+                       "stop once steady, not drifting, and the standard error of the mean slip / v_t is below this "
+                       "(0: run to t_end)",
                        0, 1, false, kGas));
   k.push_back(real_key("sem_min_time", "s",
                        "sem_tol stops the run no earlier than this simulated time (0: as soon as the tolerance is "

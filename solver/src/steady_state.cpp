@@ -190,6 +190,40 @@ double integrated_autocorrelation_time(std::span<const double> x, double window_
   return tau;
 }
 
+// ---------------------------------------------------------------- trend
+
+double student_t_975(int64_t dof) {
+  if (dof < 1) throw std::invalid_argument("student_t_975: " + std::to_string(dof) + " degrees of freedom; must be >= 1");
+  // Tabulated quantiles (any statistics table) up to 30 degrees of freedom,
+  // then the normal value plus the first term of the Cornish-Fisher
+  // expansion, (z^3 + z) / (4 dof), good to 0.002 there.
+  static constexpr double kTable[] = {12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+                                      2.201,  2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+                                      2.080,  2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042};
+  if (dof <= 30) return kTable[dof - 1];
+  const double z = 1.959964;
+  return z + (z * z * z + z) / (4.0 * static_cast<double>(dof));
+}
+
+TrendFit fit_trend(std::span<const double> t, std::span<const double> y) {
+  TrendFit r;
+  const size_t n = std::min(t.size(), y.size());
+  if (n < 3) return r;
+  const Moments mt = moments(t.first(n)), my = moments(y.first(n));
+  if (!(mt.m2 > 0.0)) return r;
+  double sxy = 0.0;
+  for (size_t j = 0; j < n; ++j) sxy += (t[j] - mt.mean) * (y[j] - my.mean);
+  r.slope = sxy / mt.m2;
+  double rss = 0.0;
+  for (size_t j = 0; j < n; ++j) {
+    const double res = y[j] - my.mean - r.slope * (t[j] - mt.mean);
+    rss += res * res;
+  }
+  r.slope_sem = std::sqrt(rss / static_cast<double>(n - 2)) / std::sqrt(mt.m2);
+  r.significant = std::abs(r.slope) > student_t_975(static_cast<int64_t>(n) - 2) * r.slope_sem;
+  return r;
+}
+
 // ---------------------------------------------------------------- analysis
 
 SteadyStats analyse_steady_state(const std::vector<double>& time, const std::vector<double>& x,
@@ -224,6 +258,12 @@ SteadyStats analyse_steady_state(const std::vector<double>& time, const std::vec
   r.sem = b.sem;
   r.batches = b.batches;
   r.batch_size = b.batch_size;
+  const std::span<const double> window_time = std::span<const double>(time).subspan(r.start_index);
+  const TrendFit trend = fit_trend(batch_means(window_time, static_cast<size_t>(b.batches)),
+                                   batch_means(window, static_cast<size_t>(b.batches)));
+  r.slope = trend.slope;
+  r.slope_sem = trend.slope_sem;
+  r.drifting = trend.significant;
   return r;
 }
 

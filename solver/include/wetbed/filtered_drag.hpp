@@ -10,7 +10,9 @@
 // effective coefficient is <K> = (K (u - v)_y - V_p (grad p' - grad<p'>)_y) / (<u> - v)_y.
 // Per bin the ensemble estimate is a ratio of sums, sum numerator / sum
 // (<u> - v)_y, so samples with near-zero filtered slip do not blow it up;
-// they are still counted and reported.
+// they are still counted and reported. The mean of the per-particle ratios
+// <K>_i / K_micro,i (the study's average), over the particles whose filtered
+// slip is not near zero, is reported beside it (docs/analysis.md).
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -37,6 +39,8 @@ struct FilteredDragSample {
   std::vector<double> phi;         // sum filtered phi
   std::vector<int64_t> count;
   std::vector<int64_t> near_zero;  // samples with near-zero filtered slip (kept in the sums)
+  std::vector<double> ratio_sum;     // sum of per-particle <K>_i / K_micro,i, slip not near zero
+  std::vector<int64_t> ratio_count;  // particles in ratio_sum
 };
 
 // What a particle contributes; in any order.
@@ -70,6 +74,10 @@ struct FilteredDragTable {
   std::vector<int64_t> count;                // filters x bins
   std::vector<double> beta_over_micro_inf;   // bins: linear fit in 1/(k h) extrapolated to 0; 0 without 2 filters
   std::vector<int64_t> near_zero_slip;       // filters x bins
+  // filters x bins: mean of the per-particle ratios <K>_i / K_micro,i over
+  // the particles whose filtered slip is not near zero; 0 where none.
+  std::vector<double> beta_over_micro_particle_mean;
+  std::vector<int64_t> particle_mean_count;  // filters x bins: particles in that mean
   int64_t snapshots = 0;
 };
 

@@ -61,6 +61,9 @@ struct SaveArchive {
   StateBlobs& blobs;
   template <class T>
   void items(const std::string& name, const std::vector<T>& v) { blobs.put(name, v); }
+  // Items that checkpoints of older builds lack (LoadArchive leaves them empty).
+  template <class T>
+  void optional_items(const std::string& name, const std::vector<T>& v) { blobs.put(name, v); }
   template <class T>
   void value(const std::string& name, const T& x) { blobs.put_value(name, x); }
 };
@@ -68,6 +71,11 @@ struct LoadArchive {
   const StateBlobs& blobs;
   template <class T>
   void items(const std::string& name, std::vector<T>& v) { blobs.get(name, v); }
+  template <class T>
+  void optional_items(const std::string& name, std::vector<T>& v) {
+    if (blobs.has(name)) blobs.get(name, v);
+    else v.clear();
+  }
   template <class T>
   void value(const std::string& name, T& x) { x = blobs.get_value<T>(name); }
 };

@@ -41,6 +41,16 @@
 //    counts; SEM = std(batch means, n-1) / sqrt(B). If B < 5 the window is too
 //    short for its own correlation time: the mean has no trustworthy
 //    uncertainty, so the series is reported as not steady.
+// 5. Drift: a straight line fitted by least squares to the B batch means
+//    against their mean times. The batch means are nearly independent (4.),
+//    so the slope's standard error follows from the residuals,
+//    se = sqrt(sum r^2 / (B - 2)) / sqrt(sum (t_j - t_bar)^2), and the window
+//    is drifting when |slope| > t_{0.975, B-2} se (a two-sided 95 % test).
+//    A run stops on sem_tol only when it is steady and not drifting: MSER
+//    finds where the start-up transient ends, but a mean that still rises
+//    slowly over the window (a bed that is still developing) passes it.
+//    What the test can see is bounded by the noise: over a window of span T
+//    it detects drifts larger than about 7 SEM (slope T > 2 sqrt(12) SEM).
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -72,10 +82,12 @@ struct SteadyStats {
   int64_t batches = 0;        // batch means used for the SEM
   double batch_size = 0.0;    // samples per batch (window / batches; sizes differ by at most one sample)
   double tau_int = 0.0;       // integrated autocorrelation time over the window, samples (0: not estimated)
+  double slope = 0.0;         // fitted trend over the window (item 5), units of x per s; 0 when not steady
+  double slope_sem = INFINITY;  // its standard error; inf when not steady
+  bool drifting = false;      // |slope| > t_{0.975, B-2} slope_sem: the mean still moves
 };
 
-// time and x: one entry per sample (time in s, only time[start_index] is
-// read). Throws std::invalid_argument on time.size() != x.size() (naming both
+// time and x: one entry per sample (time in s). Throws std::invalid_argument on time.size() != x.size() (naming both
 // sizes), a non-finite x (naming the index) and options out of range (naming
 // the option and its value).
 //
@@ -101,5 +113,19 @@ MserTruncation mser_truncation(std::span<const double> x, size_t m);
 // automatic window M >= window_factor tau(M) (capped at M = n/4). 1 for
 // fewer than 2 samples or a constant series (no correlation to measure).
 double integrated_autocorrelation_time(std::span<const double> x, double window_factor = 5.0);
+
+// Least-squares line through (t_j, y_j) (item 5): slope, its standard error
+// from the residuals (inf for fewer than 3 points or equal t), and whether
+// |slope| exceeds the two-sided 95 % Student-t quantile with n - 2 degrees
+// of freedom times the standard error.
+struct TrendFit {
+  double slope = 0.0;
+  double slope_sem = INFINITY;
+  bool significant = false;
+};
+TrendFit fit_trend(std::span<const double> t, std::span<const double> y);
+
+// Two-sided 95 % quantile of Student's t with `dof` degrees of freedom (>= 1).
+double student_t_975(int64_t dof);
 
 }  // namespace wetbed
