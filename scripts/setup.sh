@@ -18,7 +18,8 @@ packages=(
   libsqlite3-dev sqlite3                    # server store
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc  # service
   gnuplot-nox                               # wetbed plot
-  python3-grpcio python3-protobuf           # the end-to-end test with a client that is not ours
+  python3-grpcio python3-protobuf           # the Python package wetbed (build/python) and its tests
+  python3-pandas                            # wetbed.Client.results_frame, tested end to end
   python3-h5py python3-numpy                # end-to-end tests compare result files
   openssl                                   # TLS tests make a self-signed certificate (they fail without it when CI is set)
   slurmctld slurmd slurm-client munge       # the Slurm test's private one-node cluster (tests/e2e/slurm.sh)

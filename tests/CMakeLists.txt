@@ -88,6 +88,19 @@ set_tests_properties(e2e.resilience PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMEN
 add_test(NAME e2e.slurm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/slurm.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.slurm PROPERTIES LABELS "e2e;slurm" TIMEOUT 900 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE
                      ENVIRONMENT "OMP_NUM_THREADS=1")
+# The Python package wetbed (build/python, client/python/): its pieces without
+# a server (tests/python/test_package.py), and end to end against a real server
+# and worker, with proto/README.md's command for Python stubs
+# (tests/e2e/python_package.sh).
+if(TARGET wetbed_python)
+  add_test(NAME python.package COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/test_package.py)
+  set_tests_properties(python.package PROPERTIES LABELS python TIMEOUT 60
+                       ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;PYTHONDONTWRITEBYTECODE=1")
+  add_test(NAME e2e.python COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/python_package.sh
+                                   $<TARGET_FILE_DIR:wetbed-server> ${CMAKE_BINARY_DIR}/python)
+  set_tests_properties(e2e.python PROPERTIES LABELS "e2e;python" TIMEOUT 300
+                       ENVIRONMENT "OMP_NUM_THREADS=1;PYTHONDONTWRITEBYTECODE=1")
+endif()
 # `wetbed workers slurm --dry-run`: the batch script and the option checks, without Slurm.
 add_test(NAME client.workers_slurm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/workers_slurm_cli.sh $<TARGET_FILE_DIR:wetbed>)
 set_tests_properties(client.workers_slurm PROPERTIES LABELS e2e TIMEOUT 60)

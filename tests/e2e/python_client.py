@@ -1,5 +1,6 @@
-"""A client that is not ours: Debian's python3-grpcio with stubs generated
-from proto/ submits a sweep and reads its status.
+"""A client that is not ours: Debian's python3-grpcio with the stubs that
+proto/README.md's protoc command generates submits a sweep and reads its
+status (run by python_package.sh).
 
 Usage: python_client.py STUBS_DIR SERVER_ADDR TOKEN"""
 import sys

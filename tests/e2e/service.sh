@@ -484,12 +484,7 @@ start_server
 "$CLIENT" status "$SWEEP" | grep -q "2 succeeded" || fail "after restart: $("$CLIENT" status "$SWEEP")"
 rm -rf "$WORK/dl2"
 "$CLIENT" download "$SLOW" -o "$WORK/dl2" > /dev/null || fail "download after restart"
-# --- a client that is not ours (python3-grpcio, stubs from proto/) -------
-SRC=$(cd "$(dirname "$0")/../.." && pwd)
-mkdir -p "$WORK/py"
-protoc -I "$SRC/proto" --python_out="$WORK/py" --grpc_out="$WORK/py" \
-  --plugin=protoc-gen-grpc=/usr/bin/grpc_python_plugin wetbed/v1/wetbed.proto
-/usr/bin/python3 "$SRC/tests/e2e/python_client.py" "$WORK/py" "$ADDR" "$WETBED_TOKEN" || fail "python client"
+# (Python clients: tests/e2e/python_package.sh.)
 
 # --- TLS: a server with a certificate; the client and a worker verify it ------
 # Without openssl the case is skipped, except in CI (CI set), where
