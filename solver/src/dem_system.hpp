@@ -630,7 +630,7 @@ class DemSystem final : public DemEngine {
     static int64_t index(const DemSystem&, int64_t r) { return r; }
   };
   struct ActiveParticles {
-    static int64_t count(const DemSystem& s) { return static_cast<int64_t>(s.active_.size()); }
+    static int64_t count(const DemSystem& s) { return s.active_count_; }
     static int64_t index(const DemSystem& s, int64_t r) { return s.active_[r]; }
   };
 
@@ -760,8 +760,11 @@ class DemSystem final : public DemEngine {
     const double quiet_range2 = quiet_range * quiet_range;
     const size_t n = static_cast<size_t>(n_);
     quiet_mark_.resize(n);
-    quiet_.resize(n);
-    active_.resize(n);
+    // Sized once: a resize that grows a vector writes every new entry.
+    if (quiet_.size() != n) {
+      quiet_.resize(n);
+      active_.resize(n);
+    }
     const int threads = omp_get_max_threads();
     sort_counts_.assign(static_cast<size_t>(threads) + 1, 0);
     // Each thread marks a block of particles and counts its quiet ones; the
@@ -793,8 +796,8 @@ class DemSystem final : public DemEngine {
     }
     int64_t quiet_total = 0;
     for (const int64_t c : sort_counts_) quiet_total += c;
-    quiet_.resize(static_cast<size_t>(quiet_total));
-    active_.resize(n - static_cast<size_t>(quiet_total));
+    quiet_count_ = quiet_total;
+    active_count_ = n_ - quiet_total;
     return quiet_total * kMinQuietShareInverse >= n_;
   }
 
@@ -824,9 +827,11 @@ class DemSystem final : public DemEngine {
   // writes only the active ones, and swaps). False on a non-finite value:
   // the window is then stepped plainly, which reports it.
   bool fly_quiet(int64_t window) {
-    const int64_t nq = static_cast<int64_t>(quiet_.size());
-    quiet_x_.resize(quiet_.size());
-    quiet_v_.resize(quiet_.size());
+    const int64_t nq = quiet_count_;
+    if (quiet_x_.size() != static_cast<size_t>(n_)) {
+      quiet_x_.resize(static_cast<size_t>(n_));
+      quiet_v_.resize(static_cast<size_t>(n_));
+    }
     x_next_.resize(x_.size());
     v_next_.resize(v_.size());
     if constexpr (Friction) w_next_.resize(w_.size());
@@ -860,7 +865,7 @@ class DemSystem final : public DemEngine {
   // (which both buffers still hold) when the window ended early. Their spins
   // and liquid take a zero torque and a zero give, as in advance().
   void land_quiet(int64_t steps, int64_t window) {
-    const int64_t nq = static_cast<int64_t>(quiet_.size());
+    const int64_t nq = quiet_count_;
 #pragma omp parallel for schedule(static)
     for (int64_t r = 0; r < nq; ++r) {
       const int64_t i = quiet_[r];
@@ -1283,7 +1288,8 @@ class DemSystem final : public DemEngine {
   double last_vmax_ = 0.0;  // largest half-step speed of the last step, m/s
   int64_t quiet_particle_steps_ = 0;
   std::vector<uint8_t> quiet_mark_;
-  std::vector<int32_t> quiet_, active_;
+  std::vector<int32_t> quiet_, active_;  // n entries; the first quiet_count_, active_count_ hold the lists
+  int64_t quiet_count_ = 0, active_count_ = 0;
   std::vector<int64_t> sort_counts_;  // quiet particles per thread's block
   std::vector<Vec3> quiet_x_, quiet_v_;
   double quiet_vmax2_[kMaxWindow] = {};
