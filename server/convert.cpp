@@ -320,6 +320,7 @@ void fill_spec(const SweepSpec& spec, pb::SweepSpec* out) {
   out->set_max_attempts(spec.max_attempts);
   out->set_priority(spec.priority);
   out->set_checkpoint_every(spec.checkpoint_every_min);
+  out->set_reuse(spec.reuse);
   out->set_replicates(spec.replicates);
   pb::Scene* base = out->mutable_base();
   if (const auto* ev = enum_value_for(pb::Preset_descriptor(), preset_name(spec.preset)))
@@ -375,6 +376,7 @@ pb::Sweep to_sweep(const SweepRecord& s, int64_t running) {
   out.set_max_attempts(s.max_attempts);
   out.set_priority(s.priority);
   out.set_checkpoint_every(s.checkpoint_every_s / 60.0);
+  out.set_reuse(s.reuse);
   out.set_request_id(s.request_id);
   try {
     const SweepSpec spec = parse_sweep(s.sweep_toml, s.source_name.empty() ? "sweep" : s.source_name);
@@ -460,6 +462,8 @@ pb::Job to_job(const JobRecord& j, pb::JobView view, const std::vector<AttemptRe
   }
   if (j.checkpoint) out.set_checkpoint_simulated_time_s(j.checkpoint->sim_time);
   out.set_resumed_attempts(j.resumed_attempts);
+  if (j.reused_from) out.set_reused_from(job_name(j.reused_from->sweep_id, j.reused_from->index));
+  if (j.checkpoint_from) out.set_checkpoint_from(job_name(j.checkpoint_from->sweep_id, j.checkpoint_from->index));
   if (j.estimate) {
     pb::ResourceEstimate* e = out.mutable_resource_estimate();
     e->set_particles(j.estimate->particles);

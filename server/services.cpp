@@ -474,6 +474,33 @@ void remove_relative(const fs::path& data_dir, const std::string& rel) {
   if (!rel.empty()) ::unlink((data_dir / rel).c_str());
 }
 
+void remove_all_relative(const fs::path& data_dir, const std::vector<std::string>& rels) {
+  for (const std::string& rel : rels) remove_relative(data_dir, rel);
+}
+
+// A checkpoint of the job's own with the content of another job's `from`
+// (issue 25): a hard link beside the job's other checkpoints, so that either
+// job may delete its name (replaced, or its job succeeded) without touching
+// the other's. The new file is appended to `made`; nullopt (the job then
+// starts from t = 0) when the link cannot be made.
+std::optional<std::string> link_checkpoint(const fs::path& data_dir, const JobRecord& job, const CheckpointRecord& from,
+                                           std::vector<fs::path>& made) {
+  const fs::path rel = checkpoints_rel(job.sweep_id) / (std::to_string(job.index) + "-" + new_lease_id() + ".h5");
+  const fs::path target = data_dir / rel;
+  try {
+    ensure_dir(data_dir, checkpoints_rel(job.sweep_id));
+    const fs::path source = data_dir / from.path;
+    if (::link(source.c_str(), target.c_str()) != 0) throw std::runtime_error(sys_error("link " + source.string() + " as", target));
+    made.push_back(target);
+    fsync_dir(target.parent_path());
+  } catch (const std::exception& e) {
+    std::cerr << "wetbed-server: " << job_name(job.sweep_id, job.index)
+              << " starts without the checkpoint of a job with its scene_hash: " << e.what() << std::endl;
+    return std::nullopt;
+  }
+  return rel.string();
+}
+
 }  // namespace
 
 // ---- Core -----------------------------------------------------------------------
@@ -633,12 +660,13 @@ grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::S
         s->set_max_attempts(spec.max_attempts);
         s->set_priority(spec.priority);
         s->set_checkpoint_every(spec.checkpoint_every_min);
+        s->set_reuse(spec.reuse && !req->no_reuse());
         s->set_request_id(req->request_id());
         return;
       }
       const SubmitResult r =
           core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms(),
-                                     cfg.max_job_memory_bytes);
+                                     cfg.max_job_memory_bytes, req->no_reuse());
       *resp->mutable_sweep() = sweep_message(core_.store(), r.sweep_id);
       resp->set_duplicate_request(r.existing);
     } catch (const SweepTooLarge&) {
@@ -844,12 +872,23 @@ grpc::Status WorkerServiceImpl::LeaseJob(grpc::ServerContext* ctx, const pb::Lea
     Store& store = core_.store();
     for (;;) {
       std::optional<Lease> lease;
+      std::vector<std::string> freed;  // checkpoints of jobs that took a result instead
       {
         std::lock_guard lock(core_.lease_mutex());
         const int64_t now = now_ms();
         core_.expire_leases_locked(now);
-        lease = store.lease_job(w, now, cfg.lease_ms);
+        std::vector<fs::path> linked;
+        const CheckpointLinker link = [&](const JobRecord& job, const CheckpointRecord& from) {
+          return link_checkpoint(cfg.data_dir, job, from, linked);
+        };
+        try {
+          lease = store.lease_job(w, now, cfg.lease_ms, link, &freed);
+        } catch (...) {
+          for (const fs::path& p : linked) ::unlink(p.c_str());
+          throw;
+        }
       }
+      remove_all_relative(cfg.data_dir, freed);
       if (lease) {
         core_.answer_lease_or_release(lease->lease_id, [&] {
           pb::Lease* l = resp->mutable_lease();
@@ -1044,6 +1083,7 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
 
     JobRecord done;
     std::string checkpoint_rel;  // no longer needed once the result is in
+    std::vector<std::string> freed;  // those of queued same-hash jobs that took the result
     {
       std::lock_guard lock(core_.lease_mutex());
       const int64_t now = now_ms();
@@ -1062,7 +1102,7 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
         fsync_dir(final_path.parent_path());
       }
       try {
-        done = store.complete_job(lease_id, final_rel(n).string(), up.size, up.sha256, summary_json, now);
+        done = store.complete_job(lease_id, final_rel(n).string(), up.size, up.sha256, summary_json, now, &freed);
       } catch (...) {
         // Back under the lease's name for the worker's next try (which
         // would also find it in place, above, if this fails too).
@@ -1072,6 +1112,7 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
     }
     remove_staged(cfg.data_dir, n);  // uploads of earlier, stale leases
     remove_relative(cfg.data_dir, checkpoint_rel);
+    remove_all_relative(cfg.data_dir, freed);
     core_.forget_uploads(n.sweep_id, n.index);
     *resp = job_message(store, done, pb::JOB_VIEW_FULL);
   });

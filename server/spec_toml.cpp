@@ -209,6 +209,7 @@ std::string sweep_spec_to_toml(const pb::SweepSpec& spec) {
   if (spec.has_max_attempts()) out += "max_attempts = " + std::to_string(spec.max_attempts()) + "\n";
   if (spec.has_priority()) out += "priority = " + std::to_string(spec.priority()) + "\n";
   if (spec.has_checkpoint_every()) out += "checkpoint_every = " + real_text(spec.checkpoint_every()) + "\n";
+  if (spec.has_reuse()) out += std::string("reuse = ") + (spec.reuse() ? "true" : "false") + "\n";
   out += "[scene]\n" + scene_lines(spec.base());
   out += "[sweep]\n";
   if (const std::string mode = mode_text(spec); !mode.empty()) out += "mode = " + toml_string(mode) + "\n";

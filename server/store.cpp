@@ -315,6 +315,18 @@ ALTER TABLE jobs ADD COLUMN estimate_particles INTEGER;
 ALTER TABLE jobs ADD COLUMN estimate_cells INTEGER;
 ALTER TABLE jobs ADD COLUMN estimate_bytes INTEGER;
 )sql"},
+    // Issue 25: result reuse. result_scene_hash is the hash a result declares
+    // (its summary's texts.scene_hash): a result is reused only when that is
+    // the job's scene_hash. Results stored before get theirs from the summary.
+    {4, R"sql(
+ALTER TABLE sweeps ADD COLUMN reuse INTEGER NOT NULL DEFAULT 1 CHECK (reuse IN (0, 1));
+ALTER TABLE jobs ADD COLUMN result_scene_hash TEXT;
+ALTER TABLE jobs ADD COLUMN reused_from INTEGER;      -- jobs.id of the job that computed the result
+ALTER TABLE jobs ADD COLUMN checkpoint_from INTEGER;  -- jobs.id whose checkpoint it took
+CREATE INDEX jobs_scene_hash ON jobs (scene_hash);
+UPDATE jobs SET result_scene_hash = json_extract(summary_json, '$.texts.scene_hash')
+  WHERE state = 'SUCCEEDED' AND json_valid(summary_json);
+)sql"},
 };
 
 static_assert(sizeof kMigrations / sizeof kMigrations[0] == kSchemaVersion,
@@ -482,7 +494,7 @@ void check_lease_ms(int64_t lease_ms) {
 
 const char* const kSweepColumns =
     "SELECT id, name, request_id, source_name, sweep_toml, preset, priority, max_attempts, job_count, "
-    "created_at, cancelled, checkpoint_every_s FROM sweeps ";
+    "created_at, cancelled, checkpoint_every_s, reuse FROM sweeps ";
 
 SweepRecord read_sweep(Stmt& q) {
   SweepRecord s;
@@ -498,6 +510,7 @@ SweepRecord read_sweep(Stmt& q) {
   s.created_at_ms = q.next_i64();
   s.cancelled = q.next_bool();
   s.checkpoint_every_s = q.next_real();
+  s.reuse = q.next_bool();
   return s;
 }
 
@@ -509,8 +522,17 @@ const char* const kJobColumns =
     "j.summary_json, j.checkpoint_path, j.checkpoint_sha256, j.checkpoint_size, j.checkpoint_sim_time, "
     "j.checkpoint_at, s.checkpoint_every_s, "
     "(SELECT COUNT(*) FROM attempts a WHERE a.job_id = j.id AND a.resumed = 1), "
-    "j.created_at, j.updated_at, j.finished_at, j.estimate_particles, j.estimate_cells, j.estimate_bytes "
-    "FROM jobs j JOIN sweeps s ON s.id = j.sweep_id ";
+    "j.created_at, j.updated_at, j.finished_at, j.estimate_particles, j.estimate_cells, j.estimate_bytes, "
+    "s.reuse, j.reused_from, rf.sweep_id, rf.job_index, j.checkpoint_from, cf.sweep_id, cf.job_index "
+    "FROM jobs j JOIN sweeps s ON s.id = j.sweep_id LEFT JOIN jobs rf ON rf.id = j.reused_from "
+    "LEFT JOIN jobs cf ON cf.id = j.checkpoint_from ";
+
+// Three columns: a job's id, sweep and index (all NULL for none).
+std::optional<JobRef> read_job_ref(Stmt& q) {
+  const auto id = q.next_opt_i64(), sweep = q.next_opt_i64(), index = q.next_opt_i64();
+  if (!id || !sweep || !index) return std::nullopt;
+  return JobRef{*id, *sweep, *index};
+}
 
 JobRecord read_job(Stmt& q) {
   JobRecord j;
@@ -564,6 +586,9 @@ JobRecord read_job(Stmt& q) {
     const auto particles = q.next_opt_i64(), cells = q.next_opt_i64(), bytes = q.next_opt_i64();
     if (bytes) j.estimate = JobEstimate{particles.value_or(0), cells.value_or(0), *bytes};
   }
+  j.reuse = q.next_bool();
+  j.reused_from = read_job_ref(q);
+  j.checkpoint_from = read_job_ref(q);
   return j;
 }
 
@@ -707,6 +732,102 @@ void to_final(sqlite3* db, int64_t job_id, JobState state, const std::string& re
       .run();
 }
 
+// ---- reuse (issue 25) ----------------------------------------------------------------
+
+// Whether the result file a job records is in the data folder with its recorded size.
+bool result_file_present(const std::filesystem::path& data_dir, const JobRecord& j) {
+  if (j.result_path.empty()) return false;
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(data_dir / j.result_path, ec);
+  return !ec && static_cast<int64_t>(size) == j.result_size;
+}
+
+// The oldest SUCCEEDED job other than `except_id` whose result declares
+// `scene_hash` and whose file is in place; nullopt when there is none.
+std::optional<JobRecord> result_twin(sqlite3* db, const std::filesystem::path& data_dir, const std::string& scene_hash,
+                                     int64_t except_id) {
+  Stmt q(db, (std::string(kJobColumns) +
+              "WHERE j.scene_hash = ? AND j.state = 'SUCCEEDED' AND j.result_scene_hash = j.scene_hash AND j.id != ? "
+              "ORDER BY j.id")
+                 .c_str());
+  q.bind(scene_hash, except_id);
+  while (q.step()) {
+    JobRecord twin = read_job(q);
+    if (result_file_present(data_dir, twin)) return twin;
+  }
+  return std::nullopt;
+}
+
+// The job (QUEUED) takes `twin`'s result without running: SUCCEEDED, the same
+// file, size, SHA-256 and summary, reused from the job that computed it. Its
+// own checkpoint, if any, is dropped: the caller deletes the file.
+void take_result(sqlite3* db, int64_t job_id, const JobRecord& twin, int64_t now_ms) {
+  const int64_t origin = twin.reused_from ? twin.reused_from->job_id : twin.id;
+  Stmt(db,
+       "UPDATE jobs SET state = 'SUCCEEDED', failure_reason = NULL, result_path = ?, result_size = ?, "
+       "result_sha256 = ?, summary_json = ?, result_scene_hash = scene_hash, reused_from = ?, checkpoint_path = NULL, "
+       "checkpoint_sha256 = NULL, checkpoint_size = NULL, checkpoint_sim_time = NULL, checkpoint_at = NULL, "
+       "updated_at = ?, finished_at = ? WHERE id = ? AND state = 'QUEUED'")
+      .bind(twin.result_path, twin.result_size, twin.result_sha256, twin.summary_json, origin, now_ms, now_ms, job_id)
+      .run();
+}
+
+// Every QUEUED job of a reuse sweep with the just-completed job's hash takes
+// its result, when the result declares that hash; their checkpoint files are
+// appended to `freed`.
+void satisfy_queued_twins(sqlite3* db, const JobRecord& done, int64_t now_ms, std::vector<std::string>& freed) {
+  {
+    Stmt own(db, "SELECT result_scene_hash = scene_hash FROM jobs WHERE id = ?");
+    own.bind(done.id);
+    if (!own.step() || own.next_is_null() || !own.next_bool()) return;
+  }
+  std::vector<std::pair<int64_t, std::string>> waiting;  // id, checkpoint path
+  {
+    Stmt q(db,
+           "SELECT j.id, j.checkpoint_path FROM jobs j JOIN sweeps s ON s.id = j.sweep_id "
+           "WHERE j.scene_hash = ? AND j.state = 'QUEUED' AND s.reuse = 1 AND j.id != ? ORDER BY j.id");
+    q.bind(done.scene_hash, done.id);
+    while (q.step()) {
+      const int64_t id = q.next_i64();
+      waiting.emplace_back(id, q.next_text());
+    }
+  }
+  for (const auto& [id, checkpoint] : waiting) {
+    take_result(db, id, done, now_ms);
+    if (!checkpoint.empty()) freed.push_back(checkpoint);
+  }
+}
+
+// A job of a reuse sweep without a checkpoint of its own takes the latest
+// checkpoint of another job with its scene_hash, as a file of its own that
+// `link` makes (nothing happens without `link`, or when it gives none).
+void adopt_checkpoint(sqlite3* db, const JobRecord& j, const CheckpointLinker& link, int64_t now_ms) {
+  if (!link || !j.reuse || j.checkpoint) return;
+  int64_t from_id = 0;
+  CheckpointRecord from;
+  {
+    Stmt q(db,
+           "SELECT id, checkpoint_path, checkpoint_sha256, checkpoint_size, checkpoint_sim_time, checkpoint_at "
+           "FROM jobs WHERE scene_hash = ? AND id != ? AND checkpoint_path IS NOT NULL "
+           "ORDER BY checkpoint_sim_time DESC, checkpoint_at DESC, id LIMIT 1");
+    q.bind(j.scene_hash, j.id);
+    if (!q.step()) return;
+    from_id = q.next_i64();
+    from.path = q.next_text();
+    from.sha256 = q.next_text();
+    from.size = q.next_opt_i64().value_or(0);
+    from.sim_time = q.next_opt_real().value_or(0.0);
+    from.at_ms = q.next_opt_i64().value_or(0);
+  }
+  const std::optional<std::string> own = link(j, from);
+  if (!own || own->empty()) return;
+  Stmt(db,
+       "UPDATE jobs SET checkpoint_path = ?, checkpoint_sha256 = ?, checkpoint_size = ?, checkpoint_sim_time = ?, "
+       "checkpoint_at = ?, checkpoint_from = ?, updated_at = ? WHERE id = ?")
+      .bind(*own, from.sha256, from.size, from.sim_time, now_ms, from_id, now_ms, j.id)
+      .run();
+}
+
 }  // namespace
 
 // ---- Store -----------------------------------------------------------------------------
@@ -808,35 +929,45 @@ int64_t Store::schema_version() const {
 
 SubmitResult Store::submit_sweep(const std::string& request_id, const std::string& sweep_toml,
                                  const std::string& source_name, int64_t max_jobs, int64_t now_ms,
-                                 int64_t max_job_bytes) {
+                                 int64_t max_job_bytes, bool no_reuse) {
+  const std::string source = source_name.empty() ? "sweep" : source_name;
   // The answer to a request id seen before (checked again under the write lock).
   const auto previous = [&](sqlite3* db) -> std::optional<SubmitResult> {
     if (request_id.empty()) return std::nullopt;
-    Stmt q(db, "SELECT id, job_count, sweep_toml FROM sweeps WHERE request_id = ?");
+    Stmt q(db, "SELECT id, job_count, sweep_toml, reuse FROM sweeps WHERE request_id = ?");
     q.bind(request_id);
     if (!q.step()) return std::nullopt;
     SubmitResult r{q.next_i64(), q.next_i64(), true};
     if (q.next_text() != sweep_toml)
       throw InvalidArgument("request_id '" + request_id + "' was already used for sweep " +
                             std::to_string(r.sweep_id) + " with a different sweep file");
-    return r;
+    // The same file: the same reuse line, so only no_reuse can differ (and
+    // matters only when the file allows reuse).
+    const bool stored_reuse = q.next_bool();
+    if (stored_reuse == !no_reuse || (!stored_reuse && !parse_sweep(sweep_toml, source).reuse)) return r;
+    throw InvalidArgument("request_id '" + request_id + "' was already used for sweep " + std::to_string(r.sweep_id) +
+                          (stored_reuse ? " with reuse on; this request has no_reuse"
+                                        : " with no_reuse; this request has reuse on") +
+                          " (give another request_id)");
   };
   if (auto r = impl_->read(previous)) return *r;
 
   // Validation and expansion (the expensive part) outside the write lock.
-  const std::string source = source_name.empty() ? "sweep" : source_name;
   const SweepSpec spec = parse_sweep(sweep_toml, source);
   const std::vector<SweepJob> jobs = expand_sweep(spec, max_jobs, max_job_bytes);
+  const bool reuse = spec.reuse && !no_reuse;
+  const std::filesystem::path data_dir = impl_->path.parent_path();
 
   return impl_->write([&](sqlite3* db) {
     if (auto r = previous(db)) return *r;
     Stmt(db,
          "INSERT INTO sweeps (name, request_id, source_name, sweep_toml, preset, priority, max_attempts, "
-         "job_count, created_at, checkpoint_every_s) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)")
+         "job_count, created_at, checkpoint_every_s, reuse) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)")
         .bind(spec.name, nonempty(request_id), source, sweep_toml, preset_name(spec.preset), spec.priority,
-              spec.max_attempts, static_cast<int64_t>(jobs.size()), now_ms, spec.checkpoint_every_min * 60.0)
+              spec.max_attempts, static_cast<int64_t>(jobs.size()), now_ms, spec.checkpoint_every_min * 60.0, reuse)
         .run();
     const int64_t sweep_id = sqlite3_last_insert_rowid(db);
+    int64_t reused = 0;
     for (const SweepJob& j : jobs) {
       std::optional<int64_t> seed;
       if (j.scene.has("seed")) seed = j.scene.integer("seed");
@@ -847,8 +978,14 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
           .bind(sweep_id, j.index, spec.priority, point_json(j.point), j.replicate, seed, j.scene_toml,
                 j.scene_hash, now_ms, now_ms, j.estimate.particles, j.estimate.cells, j.estimate.bytes)
           .run();
+      const int64_t job_id = sqlite3_last_insert_rowid(db);
+      if (!reuse) continue;
+      if (const auto twin = result_twin(db, data_dir, j.scene_hash, job_id)) {
+        take_result(db, job_id, *twin, now_ms);
+        ++reused;
+      }
     }
-    return SubmitResult{sweep_id, static_cast<int64_t>(jobs.size()), false};
+    return SubmitResult{sweep_id, static_cast<int64_t>(jobs.size()), false, reused};
   });
 }
 
@@ -936,17 +1073,33 @@ std::vector<AttemptRecord> Store::list_attempts(int64_t job_id) {
   });
 }
 
-std::optional<Lease> Store::lease_job(const WorkerInfo& worker, int64_t now_ms, int64_t lease_ms) {
+std::optional<Lease> Store::lease_job(const WorkerInfo& worker, int64_t now_ms, int64_t lease_ms,
+                                     const CheckpointLinker& link, std::vector<std::string>* freed_checkpoints) {
   check_lease_ms(lease_ms);
-  return impl_->write([&](sqlite3* db) -> std::optional<Lease> {
-    // A worker that says how much memory it has gets only the jobs that fit
-    // (a job without an estimate goes to any worker, which checks it itself).
-    Stmt pick(db,
-              "SELECT id FROM jobs WHERE state = 'QUEUED' AND (? IS NULL OR estimate_bytes IS NULL OR "
-              "estimate_bytes <= ?) ORDER BY priority DESC, sweep_id, job_index LIMIT 1");
-    pick.bind(worker.max_memory_bytes, worker.max_memory_bytes);
-    if (!pick.step()) return std::nullopt;
-    const int64_t job_id = pick.next_i64();
+  const std::filesystem::path data_dir = impl_->path.parent_path();
+  std::vector<std::string> freed;  // reported once committed
+  std::optional<Lease> leased = impl_->write([&](sqlite3* db) -> std::optional<Lease> {
+    int64_t job_id = 0;
+    for (;;) {
+      // A worker that says how much memory it has gets only the jobs that fit
+      // (a job without an estimate goes to any worker, which checks it itself).
+      Stmt pick(db,
+                "SELECT id FROM jobs WHERE state = 'QUEUED' AND (? IS NULL OR estimate_bytes IS NULL OR "
+                "estimate_bytes <= ?) ORDER BY priority DESC, sweep_id, job_index LIMIT 1");
+      pick.bind(worker.max_memory_bytes, worker.max_memory_bytes);
+      if (!pick.step()) return std::nullopt;
+      job_id = pick.next_i64();
+      const JobRecord candidate = job_by_id(db, job_id);
+      if (!candidate.reuse) break;
+      // A same-hash job succeeded since this one was queued: its result, and the next job.
+      const auto twin = result_twin(db, data_dir, candidate.scene_hash, candidate.id);
+      if (!twin) {
+        adopt_checkpoint(db, candidate, link, now_ms);
+        break;
+      }
+      take_result(db, candidate.id, *twin, now_ms);
+      if (candidate.checkpoint) freed.push_back(candidate.checkpoint->path);
+    }
     Lease lease;
     lease.lease_id = new_lease_id();
     lease.expires_at_ms = now_ms + lease_ms;
@@ -974,6 +1127,8 @@ std::optional<Lease> Store::lease_job(const WorkerInfo& worker, int64_t now_ms, 
     lease.job = job_by_id(db, job_id);  // with this attempt counted
     return lease;
   });
+  if (freed_checkpoints) *freed_checkpoints = std::move(freed);
+  return leased;
 }
 
 HeartbeatReply Store::heartbeat(const std::string& lease_id, const Progress& progress, int64_t now_ms,
@@ -997,19 +1152,27 @@ HeartbeatReply Store::heartbeat(const std::string& lease_id, const Progress& pro
 }
 
 JobRecord Store::complete_job(const std::string& lease_id, const std::string& result_path, int64_t result_size,
-                              const std::string& result_sha256, const std::string& summary_json, int64_t now_ms) {
-  return impl_->write([&](sqlite3* db) {
+                              const std::string& result_sha256, const std::string& summary_json, int64_t now_ms,
+                              std::vector<std::string>* freed_checkpoints) {
+  std::vector<std::string> freed;  // reported once committed
+  JobRecord done = impl_->write([&](sqlite3* db) {
     const LeaseRow l = current_lease(db, lease_id, now_ms);
     Stmt(db,
          "UPDATE jobs SET state = 'SUCCEEDED', lease_id = NULL, lease_expires_at = NULL, failure_reason = NULL, "
-         "result_path = ?, result_size = ?, result_sha256 = ?, summary_json = ?, checkpoint_path = NULL, "
-         "checkpoint_sha256 = NULL, checkpoint_size = NULL, checkpoint_sim_time = NULL, checkpoint_at = NULL, "
-         "updated_at = ?, finished_at = ? WHERE id = ?")
-        .bind(result_path, result_size, result_sha256, summary_json, now_ms, now_ms, l.job_id)
+         "result_path = ?, result_size = ?, result_sha256 = ?, summary_json = ?, "
+         "result_scene_hash = CASE WHEN json_valid(?) THEN json_extract(?, '$.texts.scene_hash') END, "
+         "checkpoint_path = NULL, checkpoint_sha256 = NULL, checkpoint_size = NULL, checkpoint_sim_time = NULL, "
+         "checkpoint_at = NULL, updated_at = ?, finished_at = ? WHERE id = ?")
+        .bind(result_path, result_size, result_sha256, summary_json, summary_json, summary_json, now_ms, now_ms,
+              l.job_id)
         .run();
     end_attempt(db, l.attempt_id, "succeeded", "", now_ms);
-    return job_by_id(db, l.job_id);
+    const JobRecord j = job_by_id(db, l.job_id);
+    satisfy_queued_twins(db, j, now_ms, freed);
+    return j;
   });
+  if (freed_checkpoints) *freed_checkpoints = std::move(freed);
+  return done;
 }
 
 JobRecord Store::fail_job(const std::string& lease_id, const std::string& reason, bool retryable, int64_t now_ms) {

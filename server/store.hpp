@@ -39,6 +39,23 @@
 // checkpoint's simulated time. The checkpoint survives requeues, releases,
 // failures and retries, and is dropped when the job succeeds.
 //
+// Reuse (issue 25): in a sweep with reuse on (the default), a job whose
+// scene_hash (canonical scene plus solver version) matches a SUCCEEDED job's
+// is never run: it becomes SUCCEEDED with that job's result (`reused_from`,
+// no attempts) at submission, when the other job completes while this one
+// is QUEUED, or when lease_job would otherwise lease it. Only a result whose
+// summary declares that very hash (texts.scene_hash, written by the solver
+// that made the file) counts, so a result of another solver version is never
+// taken; at submission and lease the file must also be there with its
+// recorded size. The reused job records the same file (result_path), not a
+// copy: result files are never deleted. A job of a reuse sweep that has no
+// checkpoint of its own takes, when leased, the latest checkpoint of a job
+// with its scene_hash (`checkpoint_from`), as a file of its own made by the
+// caller's CheckpointLinker (a hard link), so that either job may drop its
+// checkpoint without touching the other's; the lease is then a resumed one.
+// A sweep submitted without reuse neither takes results nor checkpoints,
+// but its results and checkpoints serve later sweeps.
+//
 // `JobRecord::attempts` counts the attempts that count against max_attempts;
 // `AttemptRecord::number` numbers every lease of a job (1, 2, ...), released
 // ones included.
@@ -48,6 +65,7 @@
 // safe too (SQLite locking; a writer waits up to the busy timeout).
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -128,6 +146,7 @@ struct SweepRecord {
   int64_t created_at_ms = 0;
   bool cancelled = false;  // cancel_sweep was called
   double checkpoint_every_s = 600.0;  // wall seconds between checkpoint uploads (0: none)
+  bool reuse = true;       // jobs may take earlier results and checkpoints (see "Reuse" above)
   StateCounts counts;      // jobs by state, at the time of the read
 };
 
@@ -153,6 +172,12 @@ struct CheckpointRecord {
 struct JobEstimate {
   int64_t particles = 0, cells = 0, bytes = 0;
   bool operator==(const JobEstimate&) const = default;
+};
+
+// Another job, by id and by its place in its sweep.
+struct JobRef {
+  int64_t job_id = 0, sweep_id = 0, index = 0;
+  bool operator==(const JobRef&) const = default;
 };
 
 struct JobRecord {
@@ -183,6 +208,9 @@ struct JobRecord {
   double checkpoint_every_s = 600.0;           // the sweep's
   int64_t resumed_attempts = 0;                // attempts that started from a checkpoint
   std::optional<JobEstimate> estimate;         // none for a scene the solver no longer accepts
+  bool reuse = true;                           // the sweep's
+  std::optional<JobRef> reused_from;           // SUCCEEDED with this job's result, without running
+  std::optional<JobRef> checkpoint_from;       // its checkpoint came from this job's
   int64_t created_at_ms = 0;
   int64_t updated_at_ms = 0;
   std::optional<int64_t> finished_at_ms;  // when it reached a terminal state
@@ -218,7 +246,15 @@ struct SubmitResult {
   int64_t sweep_id = 0;
   int64_t job_count = 0;
   bool existing = false;  // true: the request id was seen before; nothing was created
+  int64_t reused = 0;     // jobs that took an earlier job's result (SUCCEEDED at once)
 };
+
+// Gives `job` a checkpoint file of its own with the content of `from` (a
+// same-hash job's latest): its path relative to the data folder, or nullopt
+// when that cannot be done (the job then starts without one). Called inside
+// lease_job's transaction; should that transaction fail, the caller removes
+// the files it made.
+using CheckpointLinker = std::function<std::optional<std::string>(const JobRecord& job, const CheckpointRecord& from)>;
 
 struct Lease {
   std::string lease_id;  // 32 hex digits (128 random bits)
@@ -251,7 +287,7 @@ struct Page {
 
 // ---- the store -----------------------------------------------------------
 
-inline constexpr int64_t kSchemaVersion = 3;
+inline constexpr int64_t kSchemaVersion = 4;
 inline constexpr int64_t kDefaultPageSize = 50;
 inline constexpr int64_t kMaxPageSize = 1000;  // larger sizes are reduced to this
 inline constexpr int kBusyTimeoutMs = 5000;
@@ -277,9 +313,12 @@ class Store {
   // same id with a different sweep file is refused (InvalidArgument).
   // Every job's resource estimate is stored with it; a job whose estimated
   // memory is above max_job_bytes refuses the whole sweep (JobTooLarge).
+  // The sweep reuses results unless the file says reuse = false or
+  // `no_reuse` is given (see "Reuse" above); a request id seen before with
+  // the other setting is refused (InvalidArgument).
   SubmitResult submit_sweep(const std::string& request_id, const std::string& sweep_toml,
                             const std::string& source_name, int64_t max_jobs, int64_t now_ms,
-                            int64_t max_job_bytes = INT64_MAX);
+                            int64_t max_job_bytes = INT64_MAX, bool no_reuse = false);
 
   // Reads. NotFound for an unknown id. Lists are in id / index order; a page
   // token continues after the last item returned, so a list read page by page
@@ -301,8 +340,14 @@ class Store {
   // The queued job of the highest priority, oldest first (ties: sweep id, then
   // job index), leased to the worker until now + lease_ms; with
   // worker.max_memory_bytes, the first whose estimate fits it. nullopt when no
-  // such job is queued.
-  std::optional<Lease> lease_job(const WorkerInfo& worker, int64_t now_ms, int64_t lease_ms);
+  // such job is queued. A job of a reuse sweep is first satisfied from a
+  // succeeded same-hash job if there is one (and the next one picked); one
+  // without a checkpoint gets a same-hash job's latest through `link` (none
+  // without it). `freed_checkpoints`, when given, receives the checkpoint
+  // files of jobs satisfied here, which the caller deletes after the call.
+  std::optional<Lease> lease_job(const WorkerInfo& worker, int64_t now_ms, int64_t lease_ms,
+                                 const CheckpointLinker& link = {},
+                                 std::vector<std::string>* freed_checkpoints = nullptr);
 
   // Extends the lease to now + lease_ms and stores the progress. StaleLease
   // when the lease is not the job's current, unexpired lease.
@@ -311,9 +356,13 @@ class Store {
 
   // Records the result: SUCCEEDED, the attempt "succeeded". Only with the
   // current lease, so only once (the lease ends here); StaleLease otherwise,
-  // the job unchanged.
+  // the job unchanged. The hash the result declares (summary_json's
+  // texts.scene_hash) is kept; when it is the job's scene_hash, every QUEUED
+  // job with that hash in a reuse sweep takes this result at once (their
+  // checkpoint files go to `freed_checkpoints`, for the caller to delete).
   JobRecord complete_job(const std::string& lease_id, const std::string& result_path, int64_t result_size,
-                         const std::string& result_sha256, const std::string& summary_json, int64_t now_ms);
+                         const std::string& result_sha256, const std::string& summary_json, int64_t now_ms,
+                         std::vector<std::string>* freed_checkpoints = nullptr);
 
   // The worker could not run the job: retryable and attempts < max_attempts
   // -> QUEUED (reason kept as the last failure), otherwise FAILED with the

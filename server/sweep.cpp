@@ -355,13 +355,17 @@ void read_top(const toml::table& tbl, SweepSpec& spec) {
       if (!v)
         throw SweepError(loc + "'checkpoint_every' = " + node_text(*node) + " has the wrong type: expected a number of minutes");
       spec.checkpoint_every_min = *v;
+    } else if (key == "reuse") {
+      const auto v = node->value_exact<bool>();
+      if (!v) throw SweepError(loc + "'reuse' = " + node_text(*node) + " has the wrong type: expected true or false");
+      spec.reuse = *v;
     } else if (key == "scene") {
       scene = &table_field(*node, key, loc);
     } else if (key == "sweep") {
       sweep = &table_field(*node, key, loc);
     } else {
       throw SweepError(loc + "unknown top-level key '" + key +
-                       "' (a sweep file has: name, max_attempts, priority, checkpoint_every, [scene], [sweep]; scene keys go in [scene])");
+                       "' (a sweep file has: name, max_attempts, priority, checkpoint_every, reuse, [scene], [sweep]; scene keys go in [scene])");
     }
   }
   if (!tbl.contains("name")) throw SweepError(where(spec.source, 0) + "'name' is missing: name the sweep, e.g. name = \"bond-scan\"");

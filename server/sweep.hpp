@@ -8,6 +8,11 @@
 //   priority = 0                 # optional, -1000..1000
 //   checkpoint_every = 10        # optional, minutes of wall time between checkpoint
 //                                # uploads while a job runs; 0: none (issue 7)
+//   reuse = true                 # optional: a job whose scene_hash matches a
+//                                # succeeded job's takes that result without
+//                                # running, and one without a checkpoint starts
+//                                # from a same-hash job's; false runs every job
+//                                # from t = 0 (issue 25)
 //   [scene]                      # any scene key; preset required
 //   preset = "fluidized"
 //   [sweep]
@@ -59,6 +64,9 @@ struct SweepSpec {
   int64_t priority = 0;
   // Wall-clock minutes between the checkpoints a worker uploads (0: none).
   double checkpoint_every_min = kCheckpointEveryDefaultMin;
+  // Whether jobs may take the result (or a checkpoint) of an earlier job of
+  // the same scene_hash instead of running (from t = 0).
+  bool reuse = true;
   Preset preset = Preset::Fluidized;
   std::map<std::string, SceneValue> base;  // [scene] values as given (without preset)
   std::string mode = "cartesian";

@@ -262,12 +262,14 @@ struct Client {
     first.mutable_header()->set_sha256(sha.value_or(wetbed::sha256_hex(bytes)));
     return write_chunks(*writer, first, bytes, chunk);
   }
-  grpc::Status complete(const std::string& lease_id, const std::string& job, const std::string& bytes, pb::Job* out) {
+  // The summary declares `scene_hash` (a worker's result file declares its job's).
+  grpc::Status complete(const std::string& lease_id, const std::string& job, const std::string& bytes, pb::Job* out,
+                        const std::string& scene_hash = "abc") {
     pb::CompleteJobRequest req;
     req.set_lease_id(lease_id);
     req.set_job(job);
     (*req.mutable_summary()->mutable_numbers())["restitution"] = 0.875;
-    (*req.mutable_summary()->mutable_texts())["scene_hash"] = "abc";
+    (*req.mutable_summary()->mutable_texts())["scene_hash"] = scene_hash;
     (*req.mutable_summary()->mutable_units())["restitution"] = "1";
     req.mutable_summary()->set_file_size_bytes(static_cast<int64_t>(bytes.size()));
     req.mutable_summary()->set_file_sha256(wetbed::sha256_hex(bytes));
@@ -1256,6 +1258,187 @@ TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsDroppedOnS
   EXPECT_EQ(got.attempts(1).outcome(), pb::ATTEMPT_OUTCOME_SUCCEEDED);
 }
 
+// Issue 25: a job whose scene_hash matches a succeeded job's (whose result
+// declares that hash) takes that job's result without running.
+TEST(Server, ASecondIdenticalSubmissionIsSatisfiedFromTheStoredResultsWithoutALease) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  const pb::Sweep first = c.submit_ok(kTiny);
+  EXPECT_TRUE(first.reuse());
+  EXPECT_TRUE(first.spec().reuse());
+  std::vector<std::string> bytes;
+  for (int k = 0; k < 2; ++k) {
+    pb::LeaseJobResponse l;
+    ASSERT_TRUE(c.lease(&l).ok());
+    ASSERT_TRUE(l.has_lease());
+    bytes.push_back(fake_result(static_cast<char>('m' + k)));
+    pb::UploadResultResponse up;
+    ASSERT_TRUE(c.upload(l.lease().lease_id(), l.lease().job(), bytes.back(), &up).ok());
+    pb::Job done;
+    // As a worker of this solver: the summary declares the job's own hash.
+    ASSERT_TRUE(c.complete(l.lease().lease_id(), l.lease().job(), bytes.back(), &done, l.job().scene_hash()).ok());
+  }
+
+  pb::SubmitSweepResponse again;
+  ASSERT_TRUE(c.submit(kTiny, &again).ok());
+  EXPECT_EQ(again.sweep().name(), "sweeps/2");
+  EXPECT_EQ(again.sweep().state(), pb::Sweep::SUCCEEDED);
+  EXPECT_EQ(again.sweep().job_counts().succeeded(), 2);
+  const auto jobs = c.jobs_of("sweeps/2");
+  ASSERT_EQ(jobs.size(), 2u);
+  for (int k = 0; k < 2; ++k) {
+    const pb::Job& j = jobs[static_cast<size_t>(k)];
+    EXPECT_EQ(j.state(), pb::Job::SUCCEEDED);
+    EXPECT_EQ(j.reused_from(), "sweeps/1/jobs/" + std::to_string(k));
+    EXPECT_EQ(j.attempt_count(), 0);
+    EXPECT_EQ(j.attempts_size(), 0);
+    EXPECT_EQ(j.result().file_sha256(), wetbed::sha256_hex(bytes[static_cast<size_t>(k)]));
+    EXPECT_DOUBLE_EQ(j.result().numbers().at("restitution"), 0.875);
+    std::string back, sha;
+    int64_t total = 0;
+    ASSERT_TRUE(c.download(j.name(), &back, &total, &sha).ok());
+    EXPECT_EQ(back, bytes[static_cast<size_t>(k)]);
+    EXPECT_EQ(sha, wetbed::sha256_hex(back));
+  }
+  EXPECT_EQ(c.get_job("sweeps/1/jobs/0").reused_from(), "");
+  pb::LeaseJobResponse none;
+  ASSERT_TRUE(c.lease(&none).ok());
+  EXPECT_FALSE(none.has_lease()) << "a reused job was offered to a worker: " << none.lease().job();
+
+  // no_reuse, or reuse = false in the file: the jobs run.
+  pb::SubmitSweepRequest req;
+  req.set_sweep_toml(kTiny);
+  req.set_no_reuse(true);
+  req.set_validate_only(true);
+  pb::SubmitSweepResponse checked;
+  ASSERT_TRUE(c.sweeps->SubmitSweep(c.as_client().get(), req, &checked).ok());
+  EXPECT_FALSE(checked.sweep().reuse());
+  req.set_validate_only(false);
+  pb::SubmitSweepResponse flagged;
+  ASSERT_TRUE(c.sweeps->SubmitSweep(c.as_client().get(), req, &flagged).ok());
+  EXPECT_EQ(flagged.sweep().name(), "sweeps/3");
+  EXPECT_FALSE(flagged.sweep().reuse());
+  EXPECT_EQ(flagged.sweep().job_counts().queued(), 2);
+  const pb::Sweep off = c.submit_ok(std::string("reuse = false\n") + kTiny);
+  EXPECT_FALSE(off.reuse());
+  EXPECT_FALSE(off.spec().reuse());
+  EXPECT_EQ(off.job_counts().queued(), 2);
+  // One scene key changed: another hash, nothing reused.
+  std::string sliding = kTiny;
+  sliding.insert(sliding.find("[sweep]"), "tangential_speed = 0.05\n");
+  const pb::Sweep other = c.submit_ok(sliding);
+  EXPECT_EQ(other.job_counts().queued(), 2);
+  pb::LeaseJobResponse l;
+  ASSERT_TRUE(c.lease(&l).ok());
+  EXPECT_EQ(l.lease().job(), "sweeps/3/jobs/0");
+  // A request id first used with reuse is refused with no_reuse.
+  ASSERT_TRUE(c.submit(kTiny, &again, "req-x").ok());
+  pb::SubmitSweepRequest same_id;
+  same_id.set_sweep_toml(kTiny);
+  same_id.set_request_id("req-x");
+  same_id.set_no_reuse(true);
+  expect_status(c.sweeps->SubmitSweep(c.as_client().get(), same_id, &again), grpc::StatusCode::INVALID_ARGUMENT,
+                {"request_id 'req-x'", "no_reuse"});
+}
+
+// A job whose hash matches an unfinished job's checkpoint starts from it:
+// the first lease carries it, the server keeps a file of the job's own (a
+// hard link), and either job's checkpoint can go without the other's.
+TEST(Server, AJobWithTheHashOfAFailedJobResumesFromItsCheckpoint) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  const std::string toml = "name = \"ck\"\n[scene]\npreset = \"binary-collision\"\n";
+  c.submit_ok(toml);
+  pb::LeaseJobResponse a;
+  ASSERT_TRUE(c.lease(&a, 0, "worker-a").ok());
+  const std::string ck = fake_result('k', 6000);
+  ASSERT_TRUE(c.upload_checkpoint(a.lease().lease_id(), a.lease().job(), ck, 0.002).ok());
+  pb::FailJobRequest fj;
+  fj.set_lease_id(a.lease().lease_id());
+  fj.set_job(a.lease().job());
+  fj.set_reason("lease expired 3 times (max_attempts 3)");
+  fj.set_retryable(false);
+  pb::Job failed;
+  ASSERT_TRUE(c.workers->FailJob(c.as_worker().get(), fj, &failed).ok());
+  EXPECT_EQ(failed.state(), pb::Job::FAILED);
+  EXPECT_DOUBLE_EQ(failed.checkpoint_simulated_time_s(), 0.002);
+
+  // Without reuse: from t = 0.
+  pb::SubmitSweepRequest req;
+  req.set_sweep_toml(toml);
+  req.set_no_reuse(true);
+  pb::SubmitSweepResponse plain;
+  ASSERT_TRUE(c.sweeps->SubmitSweep(c.as_client().get(), req, &plain).ok());
+  pb::LeaseJobResponse p;
+  ASSERT_TRUE(c.lease(&p, 0, "worker-p").ok());
+  EXPECT_EQ(p.lease().job(), "sweeps/2/jobs/0");
+  EXPECT_FALSE(p.lease().has_checkpoint());
+  fj.set_lease_id(p.lease().lease_id());
+  fj.set_job(p.lease().job());
+  ASSERT_TRUE(c.workers->FailJob(c.as_worker().get(), fj, &failed).ok());
+
+  const pb::Sweep fresh = c.submit_ok(toml);
+  EXPECT_EQ(fresh.job_counts().queued(), 1);
+  pb::LeaseJobResponse b;
+  ASSERT_TRUE(c.lease(&b, 0, "worker-b").ok());
+  ASSERT_EQ(b.lease().job(), "sweeps/3/jobs/0");
+  ASSERT_TRUE(b.lease().has_checkpoint());
+  EXPECT_DOUBLE_EQ(b.lease().checkpoint().simulated_time_s(), 0.002);
+  EXPECT_EQ(b.lease().checkpoint().size_bytes(), static_cast<int64_t>(ck.size()));
+  EXPECT_EQ(b.lease().checkpoint().sha256(), wetbed::sha256_hex(ck));
+  EXPECT_EQ(b.job().checkpoint_from(), "sweeps/1/jobs/0");
+  ASSERT_EQ(b.job().attempts_size(), 1);
+  EXPECT_TRUE(b.job().attempts(0).resumed_from_checkpoint());
+  EXPECT_DOUBLE_EQ(b.job().attempts(0).start_simulated_time_s(), 0.002);
+  std::string got, sha;
+  int64_t total = 0;
+  double t = 0;
+  ASSERT_TRUE(c.download_checkpoint(b.lease().lease_id(), b.lease().job(), &got, &total, &sha, &t).ok());
+  EXPECT_EQ(got, ck);
+  const auto files_in = [&](const std::string& sweep) {
+    std::vector<fs::path> out;
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(data / "checkpoints" / sweep, ec)) out.push_back(e.path());
+    return out;
+  };
+  ASSERT_EQ(files_in("3").size(), 1u);
+  ASSERT_EQ(files_in("1").size(), 1u);
+  EXPECT_EQ(fs::hard_link_count(files_in("1")[0]), 2u);
+
+  // The new job's own checkpoint replaces its file; the failed job's stays.
+  const std::string ck2 = fake_result('l', 6500);
+  ASSERT_TRUE(c.upload_checkpoint(b.lease().lease_id(), b.lease().job(), ck2, 0.003).ok());
+  ASSERT_EQ(files_in("3").size(), 1u);
+  EXPECT_EQ(slurp(files_in("3")[0]), ck2);
+  ASSERT_EQ(files_in("1").size(), 1u);
+  EXPECT_EQ(slurp(files_in("1")[0]), ck);
+  const std::string result = fake_result('r', 3000);
+  pb::UploadResultResponse up;
+  ASSERT_TRUE(c.upload(b.lease().lease_id(), b.lease().job(), result, &up).ok());
+  pb::Job done;
+  ASSERT_TRUE(c.complete(b.lease().lease_id(), b.lease().job(), result, &done, b.job().scene_hash()).ok());
+  EXPECT_TRUE(files_in("3").empty());
+  EXPECT_EQ(c.get_job("sweeps/3/jobs/0").checkpoint_from(), "sweeps/1/jobs/0");
+  // The failed job, retried, now takes the result instead of running.
+  pb::RetryJobRequest rj;
+  rj.set_name("sweeps/1/jobs/0");
+  ASSERT_TRUE(c.sweeps->RetryJob(c.as_client().get(), rj, &done).ok());
+  pb::LeaseJobResponse none;
+  ASSERT_TRUE(c.lease(&none).ok());
+  EXPECT_FALSE(none.has_lease()) << none.lease().job();
+  const pb::Job retried = c.get_job("sweeps/1/jobs/0");
+  EXPECT_EQ(retried.state(), pb::Job::SUCCEEDED);
+  EXPECT_EQ(retried.reused_from(), "sweeps/3/jobs/0");
+  EXPECT_TRUE(files_in("1").empty()) << "the checkpoint of a job that took a result stayed";
+  std::string back;
+  ASSERT_TRUE(c.download("sweeps/1/jobs/0", &back, &total, &sha).ok());
+  EXPECT_EQ(back, result);
+}
+
 TEST(Server, LeaseJobWaitsForAJobAndReturnsEmptyWhenNoneComes) {
   TempDir dir;
   START_SERVER(server, dir.path() / "data");
@@ -1715,6 +1898,22 @@ TEST(ServerParts, ASweepSpecBecomesTheSweepFileText) {
   EXPECT_EQ(std::get<double>(read.axes[0].values[1]), 0.5);
   EXPECT_EQ(std::get<double>(read.axes[1].values[1]), 1e-2);
   EXPECT_EQ(read.replicates, 2);
+}
+
+// A typed spec's reuse is the sweep file's top-level reuse (issue 25).
+TEST(ServerParts, ATypedSpecsReuseBecomesTheSweepFilesReuseLine) {
+  pb::SweepSpec spec;
+  spec.set_name("r");
+  spec.mutable_base()->set_preset(pb::PRESET_BINARY_COLLISION);
+  std::string toml = wetbed::server::sweep_spec_to_toml(spec);
+  EXPECT_EQ(toml.find("reuse"), std::string::npos) << toml;
+  EXPECT_TRUE(wetbed::parse_sweep(toml, "spec").reuse);
+  spec.set_reuse(false);
+  toml = wetbed::server::sweep_spec_to_toml(spec);
+  EXPECT_NE(toml.find("\nreuse = false\n[scene]\n"), std::string::npos) << toml;
+  EXPECT_FALSE(wetbed::parse_sweep(toml, "spec").reuse);
+  spec.set_reuse(true);
+  EXPECT_TRUE(wetbed::parse_sweep(wetbed::server::sweep_spec_to_toml(spec), "spec").reuse);
 }
 
 TEST(ServerParts, EverySceneFieldIsASceneKeyOfTheSweepFile) {

@@ -12,6 +12,7 @@
 #include <chrono>
 #include <csignal>
 #include <filesystem>
+#include <fstream>
 #include <set>
 #include <thread>
 
@@ -749,6 +750,279 @@ TEST_F(StoreTest, AJobIsFoundByItsSweepAndIndex) {
   EXPECT_THROW(s.get_job_at(sweep + 10, 0), NotFound);
 }
 
+// ---- reuse (issue 25) -------------------------------------------------------------
+
+namespace {
+
+// A summary as a worker sends it: the hash the result file declares.
+std::string summary_declaring(const std::string& scene_hash) {
+  return R"({"numbers":{"restitution":0.875},"texts":{"scene_hash":")" + scene_hash + R"("}})";
+}
+
+// A result file in the data folder (results/SWEEP/INDEX.h5) and its size.
+std::pair<std::string, int64_t> write_result(const fs::path& data_dir, const JobRecord& j) {
+  const std::string rel = "results/" + std::to_string(j.sweep_id) + "/" + std::to_string(j.index) + ".h5";
+  fs::create_directories((data_dir / rel).parent_path());
+  const std::string content = "result of job " + std::to_string(j.id) + " " + j.scene_hash;
+  std::ofstream(data_dir / rel, std::ios::binary) << content;
+  return {rel, static_cast<int64_t>(content.size())};
+}
+
+// Leases and completes every queued job, as workers running this solver
+// would: files in place, summaries declaring the jobs' own hashes.
+void run_all(Store& s, const fs::path& data_dir, int64_t now) {
+  while (const auto l = s.lease_job(kWorkerA, now, kLeaseMs)) {
+    const auto [rel, size] = write_result(data_dir, l->job);
+    s.complete_job(l->lease_id, rel, size, std::string(64, 'c'), summary_declaring(l->job.scene_hash), now + 1);
+  }
+}
+
+}  // namespace
+
+TEST_F(StoreTest, ASecondIdenticalSubmissionTakesTheResultsAndIsNeverLeased) {
+  Store s = open();
+  const int64_t first = submit(s, sweep_toml("[0.1, 0.2]"));
+  run_all(s, dir_, kT0);
+  const auto done = all_jobs(s, first);
+
+  const SubmitResult again = s.submit_sweep("", sweep_toml("[0.1, 0.2]"), "s.toml", 100, kT0 + 10);
+  EXPECT_EQ(again.reused, 2);
+  EXPECT_TRUE(s.get_sweep(again.sweep_id).reuse);
+  EXPECT_EQ(s.count_jobs(again.sweep_id), (StateCounts{0, 0, 2, 0, 0}));
+  const auto reused = all_jobs(s, again.sweep_id);
+  ASSERT_EQ(reused.size(), 2u);
+  for (size_t i = 0; i < 2; ++i) {
+    const JobRecord& j = reused[i];
+    EXPECT_EQ(j.state, JobState::Succeeded);
+    ASSERT_TRUE(j.reused_from.has_value());
+    EXPECT_EQ(*j.reused_from, (JobRef{done[i].id, first, static_cast<int64_t>(i)}));
+    EXPECT_EQ(j.scene_hash, done[i].scene_hash);
+    EXPECT_EQ(j.result_path, done[i].result_path);  // the same file, never deleted
+    EXPECT_EQ(j.result_size, done[i].result_size);
+    EXPECT_EQ(j.result_sha256, done[i].result_sha256);
+    EXPECT_EQ(j.summary_json, done[i].summary_json);
+    EXPECT_EQ(j.attempts, 0);
+    EXPECT_EQ(j.finished_at_ms, kT0 + 10);
+    EXPECT_TRUE(s.list_attempts(j.id).empty());
+    EXPECT_FALSE(done[i].reused_from.has_value());
+  }
+  EXPECT_FALSE(s.lease_job(kWorkerA, kT0 + 11, kLeaseMs).has_value()) << "a reused job was offered";
+
+  // A third submission names the job that computed the result, not the reuse.
+  const int64_t third = submit(s, sweep_toml("[0.2]"), kT0 + 20);
+  const JobRecord j = all_jobs(s, third).at(0);
+  EXPECT_EQ(j.state, JobState::Succeeded);
+  EXPECT_EQ(j.reused_from->job_id, done[1].id);
+}
+
+TEST_F(StoreTest, NoReuseOrReuseFalseInTheFileGivesRunnableJobs) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1]"));
+  run_all(s, dir_, kT0);
+  const SubmitResult flagged = s.submit_sweep("", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 10, INT64_MAX, true);
+  EXPECT_EQ(flagged.reused, 0);
+  EXPECT_FALSE(s.get_sweep(flagged.sweep_id).reuse);
+  const std::string off = "reuse = false\n" + sweep_toml("[0.1]");
+  const SubmitResult in_file = s.submit_sweep("", off, "s.toml", 100, kT0 + 11);
+  EXPECT_FALSE(s.get_sweep(in_file.sweep_id).reuse);
+  for (const int64_t sweep : {flagged.sweep_id, in_file.sweep_id}) {
+    const auto l = s.lease_job(kWorkerA, kT0 + 12, kLeaseMs);
+    ASSERT_TRUE(l.has_value());
+    EXPECT_EQ(l->job.sweep_id, sweep);
+    EXPECT_FALSE(l->job.reused_from.has_value());
+  }
+  EXPECT_THROW(s.submit_sweep("", "reuse = 1\n" + sweep_toml("[0.1]"), "s.toml", 100, kT0), SweepError);
+}
+
+TEST_F(StoreTest, ASceneWithOneKeyChangedIsNotReused) {
+  Store s = open();
+  const int64_t first = submit(s, sweep_toml("[0.1]"));
+  run_all(s, dir_, kT0);
+  // Another value of the swept key; the same value with another [scene] key.
+  const int64_t other_point = submit(s, sweep_toml("[0.1, 0.25]"), kT0 + 10);
+  const std::string sliding = "name = \"t\"\n[scene]\npreset = \"binary-collision\"\ntangential_speed = 0.05\n"
+                                "[sweep]\nnormal_speed = [0.1]\n";
+  const int64_t other_scene = submit(s, sliding, kT0 + 11);
+  const auto jobs = all_jobs(s, other_point);
+  EXPECT_EQ(jobs[0].state, JobState::Succeeded);
+  EXPECT_EQ(jobs[0].reused_from->sweep_id, first);
+  EXPECT_EQ(jobs[1].state, JobState::Queued);
+  EXPECT_FALSE(jobs[1].reused_from.has_value());
+  const JobRecord slid = all_jobs(s, other_scene).at(0);
+  EXPECT_NE(slid.scene_hash, jobs[0].scene_hash);
+  EXPECT_EQ(slid.state, JobState::Queued);
+}
+
+// The hash covers the solver version: a result whose file declares another
+// hash (another solver version made it) is not taken, nor one whose file is
+// gone or has another size.
+TEST_F(StoreTest, AResultOfAnotherSolverVersionOrWithoutItsFileIsNotReused) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1, 0.2, 0.3]"));
+  for (int k = 0; k < 3; ++k) {
+    const auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+    ASSERT_TRUE(l.has_value());
+    const auto [rel, size] = write_result(dir_, l->job);
+    const std::string declared = k == 0 ? scene_hash(l->job.scene_toml) : std::string(64, 'e');
+    EXPECT_EQ(declared == l->job.scene_hash, k == 0);  // the server's hash is the solver's
+    s.complete_job(l->lease_id, rel, size, "cc", summary_declaring(declared), kT0 + 1);
+    if (k == 2) fs::remove(dir_ / rel);
+  }
+  const int64_t again = submit(s, sweep_toml("[0.1, 0.2, 0.3]"), kT0 + 10);
+  const auto jobs = all_jobs(s, again);
+  EXPECT_EQ(jobs[0].state, JobState::Succeeded);
+  EXPECT_EQ(jobs[1].state, JobState::Queued) << "a result of another solver version was reused";
+  EXPECT_EQ(jobs[2].state, JobState::Queued);
+  // The first file, cut short, is not reused either.
+  std::ofstream(dir_ / jobs[0].result_path, std::ios::trunc) << "x";
+  EXPECT_EQ(all_jobs(s, submit(s, sweep_toml("[0.1]"), kT0 + 20)).at(0).state, JobState::Queued);
+}
+
+TEST_F(StoreTest, QueuedJobsTakeTheResultWhenAJobWithTheirHashSucceedsOrBeforeALease) {
+  Store s = open();
+  const int64_t first = submit(s, sweep_toml("[0.1]"));
+  const auto lease = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(lease.has_value());
+  const int64_t waiting = submit(s, sweep_toml("[0.1]"), kT0 + 1);  // nothing to reuse yet
+  const int64_t unreused = s.submit_sweep("", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 1, INT64_MAX, true).sweep_id;
+  EXPECT_EQ(all_jobs(s, waiting).at(0).state, JobState::Queued);
+  const auto [rel, size] = write_result(dir_, lease->job);
+  std::vector<std::string> freed;
+  s.complete_job(lease->lease_id, rel, size, "cc", summary_declaring(lease->job.scene_hash), kT0 + 2, &freed);
+  EXPECT_TRUE(freed.empty());
+  const JobRecord w = all_jobs(s, waiting).at(0);
+  EXPECT_EQ(w.state, JobState::Succeeded);
+  EXPECT_EQ(w.reused_from->sweep_id, first);
+  EXPECT_EQ(w.result_path, rel);
+  EXPECT_EQ(all_jobs(s, unreused).at(0).state, JobState::Queued);  // no_reuse: runs
+
+  // A job queued again after its twin succeeded takes the result when a
+  // worker asks, instead of being leased; its checkpoint goes to the caller.
+  const int64_t late = submit(s, sweep_toml("[0.2]"), kT0 + 3);
+  const int64_t twin = s.submit_sweep("", sweep_toml("[0.2]"), "s.toml", 100, kT0 + 3, INT64_MAX, true).sweep_id;
+  auto l = s.lease_job(kWorkerA, kT0 + 4, kLeaseMs);  // sweep `unreused`
+  ASSERT_TRUE(l.has_value());
+  s.fail_job(l->lease_id, "x", false, kT0 + 4);
+  l = s.lease_job(kWorkerA, kT0 + 5, kLeaseMs);
+  ASSERT_EQ(l->job.sweep_id, late);
+  s.record_checkpoint(l->lease_id, {"checkpoints/late.h5", 10, "dd", 0.1, 0}, kT0 + 5);
+  s.fail_job(l->lease_id, "node lost", false, kT0 + 6);
+  l = s.lease_job(kWorkerA, kT0 + 7, kLeaseMs);
+  ASSERT_EQ(l->job.sweep_id, twin);
+  const auto [rel2, size2] = write_result(dir_, l->job);
+  s.complete_job(l->lease_id, rel2, size2, "cc", summary_declaring(l->job.scene_hash), kT0 + 8);
+  EXPECT_EQ(all_jobs(s, late).at(0).state, JobState::Failed);  // not queued: left alone
+  s.retry_job(all_jobs(s, late).at(0).id, kT0 + 9);
+  freed.clear();
+  EXPECT_FALSE(s.lease_job(kWorkerA, kT0 + 10, kLeaseMs, {}, &freed).has_value()) << "the retried job was leased";
+  EXPECT_EQ(freed, std::vector<std::string>{"checkpoints/late.h5"});
+  const JobRecord r = all_jobs(s, late).at(0);
+  EXPECT_EQ(r.state, JobState::Succeeded);
+  EXPECT_EQ(r.reused_from->sweep_id, twin);
+  EXPECT_FALSE(r.checkpoint.has_value());
+}
+
+// A job without a checkpoint of its own starts from the latest checkpoint of
+// an unfinished job with its hash: the linker makes it a file of the job's
+// own, the lease carries it and the attempt is a resumed one.
+TEST_F(StoreTest, AFirstLeaseResumesFromTheCheckpointOfAnUnfinishedJobWithTheSameHash) {
+  Store s = open();
+  const int64_t failed = submit(s, sweep_toml("[0.1]"));
+  auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  s.record_checkpoint(l->lease_id, {"checkpoints/1/0-a.h5", 100, "aa", 0.25, 0}, kT0 + 1);
+  s.fail_job(l->lease_id, "lease expired 3 times", false, kT0 + 2);
+  const int64_t cancelled = submit(s, sweep_toml("[0.1]"), kT0 + 3);
+  l = s.lease_job(kWorkerA, kT0 + 3, kLeaseMs);  // adopts 0.25 (no linker: none)
+  ASSERT_TRUE(l.has_value());
+  EXPECT_FALSE(l->job.checkpoint.has_value()) << "adopted without a linker";
+  s.record_checkpoint(l->lease_id, {"checkpoints/2/0-b.h5", 110, "bb", 0.5, 0}, kT0 + 4);
+  s.cancel_job(l->job.id, kT0 + 5);
+  s.release_job(l->lease_id, kT0 + 5);
+  EXPECT_EQ(s.get_job(l->job.id).state, JobState::Cancelled);
+
+  const int64_t plain = s.submit_sweep("", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 6, INT64_MAX, true).sweep_id;
+  const int64_t fresh = submit(s, sweep_toml("[0.1]"), kT0 + 6);
+  std::vector<std::pair<int64_t, CheckpointRecord>> calls;
+  const CheckpointLinker link = [&](const JobRecord& job, const CheckpointRecord& from) -> std::optional<std::string> {
+    calls.emplace_back(job.sweep_id, from);
+    return "checkpoints/" + std::to_string(job.sweep_id) + "/0-linked.h5";
+  };
+  l = s.lease_job(kWorkerA, kT0 + 7, kLeaseMs, link);  // `plain` first: no_reuse, no checkpoint
+  ASSERT_EQ(l->job.sweep_id, plain);
+  EXPECT_FALSE(l->job.checkpoint.has_value());
+  EXPECT_TRUE(calls.empty());
+  s.fail_job(l->lease_id, "x", false, kT0 + 7);
+
+  l = s.lease_job(kWorkerB, kT0 + 8, kLeaseMs, link);
+  ASSERT_EQ(l->job.sweep_id, fresh);
+  ASSERT_EQ(calls.size(), 1u);
+  EXPECT_EQ(calls[0].first, fresh);
+  EXPECT_EQ(calls[0].second.path, "checkpoints/2/0-b.h5");  // the latest in simulated time
+  ASSERT_TRUE(l->job.checkpoint.has_value());
+  EXPECT_EQ(l->job.checkpoint->path, "checkpoints/" + std::to_string(fresh) + "/0-linked.h5");
+  EXPECT_EQ(l->job.checkpoint->size, 110);
+  EXPECT_EQ(l->job.checkpoint->sha256, "bb");
+  EXPECT_DOUBLE_EQ(l->job.checkpoint->sim_time, 0.5);
+  ASSERT_TRUE(l->job.checkpoint_from.has_value());
+  EXPECT_EQ(l->job.checkpoint_from->sweep_id, cancelled);
+  EXPECT_EQ(l->job.resumed_attempts, 1);
+  const auto attempts = s.list_attempts(l->job.id);
+  ASSERT_EQ(attempts.size(), 1u);
+  EXPECT_TRUE(attempts[0].resumed);
+  EXPECT_DOUBLE_EQ(attempts[0].start_sim_time, 0.5);
+  // Its own next checkpoint replaces its own file, not the other job's.
+  EXPECT_EQ(s.record_checkpoint(l->lease_id, {"checkpoints/4/0-c.h5", 120, "cc", 0.75, 0}, kT0 + 9),
+            "checkpoints/" + std::to_string(fresh) + "/0-linked.h5");
+  for (const int64_t other : {failed, cancelled}) EXPECT_TRUE(all_jobs(s, other).at(0).checkpoint.has_value());
+  EXPECT_EQ(all_jobs(s, cancelled).at(0).checkpoint->path, "checkpoints/2/0-b.h5");
+}
+
+TEST_F(StoreTest, ARequestIdSeenWithTheOtherReuseSettingIsRefused) {
+  Store s = open();
+  const SubmitResult first = s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0);
+  EXPECT_TRUE(s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, false).existing);
+  try {
+    s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true);
+    ADD_FAILURE() << "no_reuse under a request id used with reuse was accepted";
+  } catch (const InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("with reuse on; this request has no_reuse"), std::string::npos) << e.what();
+  }
+  s.submit_sweep("req-2", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true);
+  EXPECT_TRUE(s.submit_sweep("req-2", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true).existing);
+  EXPECT_THROW(s.submit_sweep("req-2", sweep_toml(), "s.toml", 100, kT0), InvalidArgument);
+  // A file that says reuse = false: the flag changes nothing, so it is the same request.
+  const std::string off = "reuse = false\n" + sweep_toml();
+  s.submit_sweep("req-3", off, "s.toml", 100, kT0);
+  EXPECT_TRUE(s.submit_sweep("req-3", off, "s.toml", 100, kT0, INT64_MAX, true).existing);
+  EXPECT_EQ(s.list_sweeps(0, "").items.size(), 3u);
+  EXPECT_EQ(first.sweep_id, 1);
+}
+
+// Results stored before schema version 4 get the hash their summary declares
+// at the migration, and are reused.
+TEST_F(StoreTest, ResultsOfAVersionThreeDatabaseAreReusedAfterTheMigration) {
+  {
+    Store s = open();
+    submit(s, sweep_toml("[0.1]"));
+    run_all(s, dir_, kT0);
+  }
+  const std::string path = (dir_ / "wetbed.sqlite").string();
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  for (const char* sql : {"DROP INDEX jobs_scene_hash", "ALTER TABLE sweeps DROP COLUMN reuse",
+                          "ALTER TABLE jobs DROP COLUMN result_scene_hash", "ALTER TABLE jobs DROP COLUMN reused_from",
+                          "ALTER TABLE jobs DROP COLUMN checkpoint_from", "PRAGMA user_version = 3"})
+    ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sql << ": " << sqlite3_errmsg(db);
+  sqlite3_close(db);
+  Store s = open();
+  EXPECT_EQ(s.schema_version(), kSchemaVersion);
+  const JobRecord j = all_jobs(s, submit(s, sweep_toml("[0.1]"), kT0 + 10)).at(0);
+  EXPECT_EQ(j.state, JobState::Succeeded);
+  ASSERT_TRUE(j.reused_from.has_value());
+  EXPECT_EQ(j.reused_from->sweep_id, 1);
+}
+
 // ---- durability ----------------------------------------------------------------------
 
 TEST_F(StoreTest, ReopeningTheStoreKeepsEverything) {
@@ -871,7 +1145,7 @@ TEST_F(StoreTest, AVersionOneDatabaseIsMigratedKeepingItsJobs) {
     ASSERT_TRUE(l.has_value());
     job_id = l->job.id;
   }
-  // Take the file back to version 1: drop what migration 2 added.
+  // Take the file back to version 1: drop what migrations 2 to 4 added.
   const std::string path = (dir_ / "wetbed.sqlite").string();
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
@@ -881,7 +1155,9 @@ TEST_F(StoreTest, AVersionOneDatabaseIsMigratedKeepingItsJobs) {
         "ALTER TABLE attempts DROP COLUMN start_sim_time", "ALTER TABLE attempts DROP COLUMN resumed",
         "ALTER TABLE attempts DROP COLUMN checkpoints", "ALTER TABLE jobs DROP COLUMN estimate_particles",
         "ALTER TABLE jobs DROP COLUMN estimate_cells", "ALTER TABLE jobs DROP COLUMN estimate_bytes",
-        "PRAGMA user_version = 1"})
+        "DROP INDEX jobs_scene_hash", "ALTER TABLE sweeps DROP COLUMN reuse",
+        "ALTER TABLE jobs DROP COLUMN result_scene_hash", "ALTER TABLE jobs DROP COLUMN reused_from",
+        "ALTER TABLE jobs DROP COLUMN checkpoint_from", "PRAGMA user_version = 1"})
     ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sql << ": " << sqlite3_errmsg(db);
   sqlite3_close(db);
   Store s = open();

@@ -387,6 +387,21 @@ TEST(SweepErrors, CheckpointEveryTypeAndRange) {
   EXPECT_EQ(big.find("wrong type"), std::string::npos) << big;
 }
 
+// Issue 25: reuse = true | false at the top level; on unless the file says false.
+TEST(SweepFile, ReuseIsOnUnlessTheFileSaysFalse) {
+  EXPECT_TRUE(parse_sweep(fluidized("")).reuse);
+  EXPECT_FALSE(parse_sweep("name = \"t\"\nreuse = false\n[scene]\npreset = \"fluidized\"\n").reuse);
+  EXPECT_TRUE(parse_sweep("name = \"t\"\nreuse = true\n[scene]\npreset = \"fluidized\"\n").reuse);
+  expect_contains(error_of("name = \"t\"\nreuse = \"no\"\n[scene]\npreset = \"fluidized\"\n"),
+                  {"s.toml:2", "'reuse' = \"no\"", "wrong type", "true or false"});
+  expect_contains(error_of("name = \"t\"\nreuse = 0\n[scene]\npreset = \"fluidized\"\n"), {"s.toml:2", "'reuse'"});
+  // The scene, and so every job's hash, does not depend on it.
+  const auto on = expand_sweep(parse_sweep(fluidized("")));
+  const auto off = expand_sweep(parse_sweep("reuse = false\n" + fluidized("")));
+  ASSERT_EQ(on.size(), off.size());
+  for (size_t i = 0; i < on.size(); ++i) EXPECT_EQ(on[i].scene_hash, off[i].scene_hash);
+}
+
 TEST(SweepErrors, ListModeRules) {
   expect_contains(error_of(fluidized("mode = \"list\"\nBo = [0, 5]\n[[sweep.points]]\nphi = 0.1\n")),
                   {"s.toml:7", "sweep axis 'Bo' is not allowed with mode = \"list\""});
