@@ -44,7 +44,10 @@ Usage:
   wetbed [--server ADDR] [--token TOKEN | --token-file FILE] [--tls-ca FILE] [--json] COMMAND ...
 
 Commands:
-  submit SWEEP.toml [--request-id ID]   submit a sweep file; prints the sweep name
+  submit SWEEP.toml [--request-id ID] [--no-reuse]
+                                        submit a sweep file; prints the sweep name. Jobs whose
+                                        scene_hash matches a succeeded job's take its result
+                                        without running unless --no-reuse is given
   status [SWEEP | JOB]                  sweeps (or one sweep's jobs, or one job with its attempts)
   watch SWEEP [--interval S]            progress bars per job and overall until the sweep ends
                                         (S seconds between updates, 0.1..3600, default 2)
@@ -404,6 +407,7 @@ JsonObject sweep_json(const pb::Sweep& s) {
       .integer("max_attempts", s.max_attempts())
       .integer("priority", s.priority())
       .num("checkpoint_every", s.checkpoint_every())
+      .boolean("reuse", s.reuse())
       .str("request_id", s.request_id())
       .raw("create_time", json_time(s.has_create_time(), s.create_time()))
       .raw("update_time", json_time(s.has_update_time(), s.update_time()));
@@ -517,6 +521,8 @@ std::string job_json(const pb::Job& j, bool full) {
       .raw("progress", progress_json(j))
       .raw("result", result_json(j))
       .str("scene_hash", j.scene_hash())
+      .str("reused_from", j.reused_from())
+      .str("checkpoint_from", j.checkpoint_from())
       .raw("create_time", json_time(j.has_create_time(), j.create_time()))
       .raw("update_time", json_time(j.has_update_time(), j.update_time()));
   if (full) {
@@ -529,7 +535,8 @@ std::string job_json(const pb::Job& j, bool full) {
 
 // ---- submit ------------------------------------------------------------------
 
-const CommandSpec kSubmit{"submit", "SWEEP.toml [--request-id ID]", {"--request-id"}, {}, 1, 1, "needs a sweep file"};
+const CommandSpec kSubmit{"submit", "SWEEP.toml [--request-id ID] [--no-reuse]", {"--request-id"}, {"--no-reuse"}, 1, 1,
+                          "needs a sweep file"};
 
 int cmd_submit(const Cli& c, const std::vector<std::string>& a) {
   const auto p = parse_command(kSubmit, a);
@@ -546,8 +553,11 @@ int cmd_submit(const Cli& c, const std::vector<std::string>& a) {
   req.set_sweep_toml(text);
   req.set_source_name(fs::path(file).filename().string());
   // A retried submission of the same file must not create a second sweep:
-  // by default the request id is the file content's hash.
-  req.set_request_id(request_id.empty() ? wetbed::sha256_hex(text) : request_id);
+  // by default the request id is the file content's hash (marked for
+  // --no-reuse, which asks for another sweep than the plain submission).
+  const bool no_reuse = p->has("--no-reuse");
+  req.set_no_reuse(no_reuse);
+  req.set_request_id(request_id.empty() ? wetbed::sha256_hex(text) + (no_reuse ? "-no-reuse" : "") : request_id);
   pb::SubmitSweepResponse resp;
   grpc::ClientContext ctx;
   c.context(ctx, 120);
@@ -565,7 +575,11 @@ int cmd_submit(const Cli& c, const std::vector<std::string>& a) {
   } else {
     // The first line is parsed by scripts (the sweep name is its first word).
     std::cout << resp.sweep().name() << (resp.duplicate_request() ? " (already submitted)" : "") << "  "
-              << resp.sweep().job_counts().total() << " jobs\n";
+              << resp.sweep().job_counts().total() << " jobs";
+    // A new sweep's succeeded jobs took earlier results (nothing has run yet).
+    if (!resp.duplicate_request() && resp.sweep().job_counts().succeeded() > 0)
+      std::cout << ", " << resp.sweep().job_counts().succeeded() << " reused from earlier results";
+    std::cout << "\n";
   }
   // The hash as request id also means an unchanged file never becomes a new
   // sweep; say how to get one when that is what was meant.
@@ -627,6 +641,8 @@ int status_job(const Cli& c, const std::string& name, bool json) {
             << j.max_attempts() << "\n";
   for (const auto& [k, v] : j.point()) std::cout << "  " << k << " = " << value_text(v) << "\n";
   if (!j.failure_reason().empty()) std::cout << "  failure: " << j.failure_reason() << "\n";
+  if (!j.reused_from().empty()) std::cout << "  reused from " << j.reused_from() << " (same scene_hash; not run)\n";
+  if (!j.checkpoint_from().empty()) std::cout << "  checkpoint from " << j.checkpoint_from() << " (same scene_hash)\n";
   if (j.has_checkpoint_simulated_time_s())
     std::cout << "  checkpoint at t = " << j.checkpoint_simulated_time_s() << " s\n";
   if (j.resumed_attempts() > 0) std::cout << "  resumed " << j.resumed_attempts() << (j.resumed_attempts() == 1 ? " time" : " times") << " from a checkpoint\n";
@@ -675,6 +691,7 @@ int status_sweep(const Cli& c, const std::string& name, bool json) {
     std::cout << "  " << std::left << std::setw(22) << j.name() << std::setw(10) << state_name(j.state());
     for (const auto& [k, v] : j.point()) std::cout << " " << k << "=" << value_text(v);
     if (j.resumed_attempts() > 0) std::cout << "  (resumed)";
+    if (!j.reused_from().empty()) std::cout << "  (reused from " << j.reused_from() << ")";
     std::cout << "\n";
   }
   return 0;

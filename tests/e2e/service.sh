@@ -6,7 +6,9 @@
 # a worker killed with SIGKILL mid-job -> its lease expires -> another worker
 # completes the job, exactly one result; the server killed with SIGKILL and
 # restarted -> the sweep and its results are still there; idempotent
-# resubmission; a malformed sweep is refused with line and key; a checkpoint
+# resubmission; the same sweep under another request id takes the stored
+# results without a worker (byte-identical downloads), --no-reuse queues it;
+# a malformed sweep is refused with line and key; a checkpoint
 # on SIGTERM with checkpoint_every = 0; a result delivered after the server
 # was down when the job ended; --work-dir left in place; the client's --json
 # output of each command, and plot --x with a power of a key and its refusals;
@@ -204,6 +206,31 @@ WETBED_TOKEN=wrong "$CLIENT" status > /dev/null 2>&1; RC=$?
 set -e
 [ "$RC" = 5 ] || fail "wrong token: exit $RC"
 
+# --- the same sweep again: its jobs take the stored results at submission, with
+# no worker running (issue 25); the files downloaded are the first run's bytes.
+# --no-reuse queues it to run again (cancelled here: no worker runs now).
+REUSE=$("$CLIENT" submit --request-id pairs-again "$WORK/pairs.toml")
+echo "$REUSE" | grep -q "2 jobs, 2 reused from earlier results" || fail "resubmission not reused: $REUSE"
+REUSED=$(echo "$REUSE" | awk '{print $1}')
+"$CLIENT" status "$REUSED" | head -1 | grep -q SUCCEEDED || fail "reused sweep: $("$CLIENT" status "$REUSED")"
+"$CLIENT" status "$REUSED" | grep -q "$REUSED/jobs/1 .*(reused from sweeps/1/jobs/1)" ||
+  fail "the sweep listing does not mark reused jobs: $("$CLIENT" status "$REUSED")"
+"$CLIENT" status "$REUSED/jobs/0" | grep -q "reused from sweeps/1/jobs/0" ||
+  fail "status JOB does not say where the result came from: $("$CLIENT" status "$REUSED/jobs/0")"
+"$CLIENT" --json status "$REUSED/jobs/0" > "$WORK/reused.json"
+jcheck "status --json of a reused job" "$WORK/reused.json" '
+assert d["state"] == "SUCCEEDED" and d["reused_from"] == "sweeps/1/jobs/0", d
+assert d["attempt_count"] == 0 and d["attempts"] == [], d'
+"$CLIENT" download "$REUSED" -o "$WORK/dl-reused" > /dev/null || fail "download of the reused sweep"
+for k in 0 1; do
+  cmp -s "$WORK/dl-reused/${REUSED//\//-}-jobs-$k.h5" "$WORK/dl/sweeps-1-jobs-$k.h5" ||
+    fail "the reused job $k's file differs from the first run's: $(ls "$WORK/dl-reused")"
+done
+NOREUSE=$("$CLIENT" submit --no-reuse "$WORK/pairs.toml")
+! echo "$NOREUSE" | grep -q "reused" || fail "--no-reuse reused: $NOREUSE"
+"$CLIENT" status "${NOREUSE%% *}" | grep -q "2 queued" || fail "--no-reuse: $("$CLIENT" status "${NOREUSE%% *}")"
+"$CLIENT" cancel "${NOREUSE%% *}" > /dev/null
+
 # --- a job the solver cannot continue fails at once, with the solver's message --
 cat > "$WORK/blow.toml" <<'TOML'
 name = "blow"
@@ -262,7 +289,8 @@ assert d["attempts"][0]["worker_id"] != d["attempts"][1]["worker_id"], d["attemp
 [ "$(ls "$DATA"/results/*/* 2>/dev/null | wc -l)" -ge 3 ] || fail "result files: $(ls -R "$DATA/results")"
 
 # --- cancel reaches a running worker ---------------------------------------
-CANC=$("$CLIENT" submit --request-id cancel-case "$WORK/slow.toml" | awk '{print $1}')
+# --no-reuse from here on: the same scene as $SLOW, run again.
+CANC=$("$CLIENT" submit --no-reuse --request-id cancel-case "$WORK/slow.toml" | awk '{print $1}')
 start_worker W4 worker4.log --once
 wait_running "$CANC"
 "$CLIENT" cancel "$CANC/jobs/0" --json > "$WORK/cancel.json" || fail "cancel"
@@ -370,7 +398,7 @@ MSG=$("$CLIENT" download "$SWEEP/jobs/0" -o "$D7") || fail "download of identica
   fail "download left other files: $(ls -A "$D7")"
 
 # --- SIGTERM: the worker gives the job back and exits ----------------------
-TERM_SWEEP=$("$CLIENT" submit --request-id term-case "$WORK/slow.toml" | awk '{print $1}')
+TERM_SWEEP=$("$CLIENT" submit --no-reuse --request-id term-case "$WORK/slow.toml" | awk '{print $1}')
 start_worker W5 worker5.log
 wait_running "$TERM_SWEEP"
 sleep 0.5
@@ -380,7 +408,9 @@ wait_exit "$W5" 30 || fail "the worker did not exit after SIGTERM"
 "$CLIENT" cancel "$TERM_SWEEP" > /dev/null
 
 # --- a DEM-only job: SIGTERM checkpoints it, the next worker resumes it, and
-# the result equals an uninterrupted local run bit for bit
+# the result equals an uninterrupted local run bit for bit; the same scene in a
+# new sweep (issue 25; first in the queue) resumes from that job's checkpoint
+# on a second worker, to the same bits
 cat > "$WORK/hc-scene.toml" <<'TOML'
 preset = "homogeneous-cooling"
 Lx = 0.003
@@ -402,14 +432,24 @@ wait_exit "$WH1" 30 || fail "the DEM worker did not exit after SIGTERM"
 "$CLIENT" status "$HC/jobs/0" > "$WORK/hc1.log"
 grep -q "QUEUED" "$WORK/hc1.log" || fail "DEM job not given back: $(cat "$WORK/hc1.log")"
 grep -q "checkpoint at t = " "$WORK/hc1.log" || fail "DEM job has no checkpoint: $(cat "$WORK/hc1.log"; tail -3 "$WORK/worker-hc1.log")"
+{ printf 'name = "hc-again"\npriority = 1\ncheckpoint_every = 0\n[scene]\n'; cat "$WORK/hc-scene.toml"; } > "$WORK/hc-again.toml"
+HC2=$("$CLIENT" submit "$WORK/hc-again.toml" | awk '{print $1}')
 start_worker WH2 worker-hc2.log --once
+start_worker WH3 worker-hc3.log --once
 OMP_NUM_THREADS=1 "$BIN/wetbed-worker" run "$WORK/hc-scene.toml" --out "$WORK/hc-reference.h5" --threads 1 --quiet ||
   fail "local DEM reference run"
-wait_exit "$WH2" 120 || fail "the resuming DEM worker did not finish"
+wait_exit "$WH2" 120 || fail "a resuming DEM worker did not finish"
+wait_exit "$WH3" 120 || fail "a resuming DEM worker did not finish"
 "$CLIENT" status "$HC/jobs/0" > "$WORK/hc2.log"
 grep -q "SUCCEEDED" "$WORK/hc2.log" || fail "resumed DEM job: $(cat "$WORK/hc2.log")"
 grep -q "resumed 1 time from a checkpoint" "$WORK/hc2.log" || fail "DEM job not shown as resumed: $(cat "$WORK/hc2.log")"
+"$CLIENT" status "$HC2/jobs/0" > "$WORK/hc3.log"
+grep -q "SUCCEEDED" "$WORK/hc3.log" && grep -q "resumed 1 time from a checkpoint" "$WORK/hc3.log" &&
+  grep -q "checkpoint from $HC/jobs/0" "$WORK/hc3.log" ||
+  fail "the same scene did not resume from the first job's checkpoint: $(cat "$WORK/hc3.log")"
 "$CLIENT" download "$HC/jobs/0" -o "$WORK/dl-hc" > /dev/null || fail "DEM download"
+"$CLIENT" download "$HC2/jobs/0" -o "$WORK/dl-hc" > /dev/null || fail "DEM download of the same scene's job"
+[ "$(ls "$WORK"/dl-hc/*.h5 | wc -l)" = 2 ] || fail "DEM downloads: $(ls "$WORK/dl-hc")"
 for f in "$WORK"/dl-hc/*.h5; do
   /usr/bin/python3 "$(dirname "$0")/same_result.py" "$WORK/hc-reference.h5" "$f" ||
     fail "the resumed DEM result differs from the uninterrupted run"

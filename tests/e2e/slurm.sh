@@ -141,8 +141,10 @@ OMP_NUM_THREADS=1 "$BIN/wetbed-worker" run "$WORK/long.toml" --out "$WORK/refere
   > "$WORK/out/reference.log" 2>&1 &
 REF=$!
 PIDS+=("$REF")
+# B and C run the same scene: reuse = false, so that neither takes the other's
+# checkpoint or result (issue 25) and each resumes only from its own.
 long_sweep() {  # long_sweep NAME CHECKPOINT_EVERY_MIN [PRIORITY]
-  printf 'name = "%s"\ncheckpoint_every = %s\npriority = %s\n[scene]\n' "$1" "$2" "${3:-0}"
+  printf 'name = "%s"\ncheckpoint_every = %s\npriority = %s\nreuse = false\n[scene]\n' "$1" "$2" "${3:-0}"
   scene_lines
 }
 
