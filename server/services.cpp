@@ -490,9 +490,12 @@ std::optional<std::string> link_checkpoint(const fs::path& data_dir, const JobRe
   try {
     ensure_dir(data_dir, checkpoints_rel(job.sweep_id));
     const fs::path source = data_dir / from.path;
-    if (::link(source.c_str(), target.c_str()) != 0) throw std::runtime_error(sys_error("link " + source.string() + " as", target));
-    made.push_back(target);
+    if (::link(source.c_str(), target.c_str()) != 0)
+      throw std::runtime_error(sys_error("link " + source.string() + " as", target));
+    RemoveOnExit remove_link(target);  // unless it is durable
     fsync_dir(target.parent_path());
+    remove_link.release();
+    made.push_back(target);
   } catch (const std::exception& e) {
     std::cerr << "wetbed-server: " << job_name(job.sweep_id, job.index)
               << " starts without the checkpoint of a job with its scene_hash: " << e.what() << std::endl;
