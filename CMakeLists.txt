@@ -36,6 +36,7 @@ pkg_check_modules(HDF5 REQUIRED IMPORTED_TARGET hdf5-serial)
 find_package(Eigen3 REQUIRED NO_MODULE)
 pkg_check_modules(FFTW REQUIRED IMPORTED_TARGET fftw3 fftw3f)
 find_package(GTest REQUIRED)
+find_package(OpenSSL REQUIRED)
 
 add_compile_definitions(WETBED_VERSION="${PROJECT_VERSION}")
 

@@ -15,6 +15,7 @@ packages=(
   libhdf5-dev hdf5-tools                    # result files (h5dump for inspection)
   libeigen3-dev                            # pressure solver
   libfftw3-dev                              # spectral preconditioner of the pressure solver
+  libssl-dev                                # SHA-256 (OpenSSL EVP): scene hashes, result checksums
   libsqlite3-dev sqlite3                    # server store
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc  # service
   gnuplot-nox                               # wetbed plot

@@ -1,3 +1,8 @@
+# SHA-256 on its own, so that the client can link it without the solver.
+add_library(wetbed_sha256 STATIC src/sha256.cpp)
+target_include_directories(wetbed_sha256 PUBLIC include)
+target_link_libraries(wetbed_sha256 PRIVATE OpenSSL::Crypto)
+
 add_library(wetbed_solver STATIC
   src/balanced_split.cpp
   src/dem_engine.cpp
@@ -6,7 +11,6 @@ add_library(wetbed_solver STATIC
   src/checkpoint.cpp
   src/run_coupled.cpp
   src/filtered_drag.cpp
-  src/sha256.cpp
   src/steady_state.cpp
   src/agglomerates.cpp
   src/presets.cpp
@@ -18,7 +22,7 @@ add_library(wetbed_solver STATIC
 )
 target_include_directories(wetbed_solver PUBLIC include PRIVATE src ${CMAKE_BINARY_DIR}/generated)
 add_dependencies(wetbed_solver wetbed_build_id)
-target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX PRIVATE tomlplusplus::tomlplusplus PkgConfig::HDF5 PkgConfig::FFTW Eigen3::Eigen)
+target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX wetbed_sha256 PRIVATE tomlplusplus::tomlplusplus PkgConfig::HDF5 PkgConfig::FFTW Eigen3::Eigen)
 # GCC 12 reports false 'maybe-uninitialized' warnings inside its own AVX-512
 # intrinsics when Eigen is inlined with -march=native.
 set_source_files_properties(src/gas_solver.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")

@@ -34,8 +34,8 @@ std::string sweep_toml(const std::string& speeds = "[0.1, 0.2, 0.3]", int64_t pr
          "\n[scene]\npreset = \"binary-collision\"\n[sweep]\nnormal_speed = " + speeds + "\n";
 }
 
-const WorkerInfo kWorkerA{"worker-a", "host-a", "4242", 7};
-const WorkerInfo kWorkerB{"worker-b", "host-b", "", std::nullopt};
+const WorkerInfo kWorkerA{"worker-a", "host-a", "4242", 7, std::nullopt};
+const WorkerInfo kWorkerB{"worker-b", "host-b", "", std::nullopt, std::nullopt};
 constexpr int64_t kT0 = 1'700'000'000'000;  // ms since the epoch
 constexpr int64_t kLeaseMs = 30'000;
 
@@ -1210,7 +1210,7 @@ TEST_F(StoreTest, AJobAboveTheMemoryLimitRefusesTheSweepNamingJobEstimateAndLimi
     FAIL() << "expected JobTooLarge";
   } catch (const JobTooLarge& e) {
     const std::string msg = e.what();
-    for (const std::string part : {std::string("phi.toml:"), std::string("job 1 (sweep point 1 (phi = 0.3))"),
+    for (const std::string& part : {std::string("phi.toml:"), std::string("job 1 (sweep point 1 (phi = 0.3))"),
                                    std::to_string(jobs[1].estimate.bytes) + " bytes",
                                    std::to_string(limit) + " bytes, wetbed-server --max-job-memory",
                                    std::string("particles, 216 cells, about ")})
@@ -1301,7 +1301,7 @@ TEST_F(StoreTest, TwoThreadsWithTheirOwnConnectionsNeverLeaseTheSameJob) {
   const auto lease_all = [&](int t) {
     try {
       Store s = Store::open(dir_);
-      const WorkerInfo w{"w" + std::to_string(t), "h", "", std::nullopt};
+      const WorkerInfo w{"w" + std::to_string(t), "h", "", std::nullopt, std::nullopt};
       while (!go) std::this_thread::yield();
       while (auto l = s.lease_job(w, kT0, kLeaseMs)) got[t].push_back(l->job.id);
     } catch (const std::exception& e) {

@@ -1,109 +1,53 @@
-// SHA-256 after FIPS 180-4, section 6.2, fed incrementally.
+// SHA-256 through OpenSSL's EVP digest interface (libcrypto).
 #include "wetbed/sha256.hpp"
 
-#include <algorithm>
-#include <cstring>
+#include <openssl/evp.h>
+
+#include <stdexcept>
 
 namespace wetbed {
 
 namespace {
 
-constexpr uint32_t kK[64] = {
-    0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4, 0xab1c5ed5,
-    0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe, 0x9bdc06a7, 0xc19bf174,
-    0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f, 0x4a7484aa, 0x5cb0a9dc, 0x76f988da,
-    0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7, 0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967,
-    0x27b70a85, 0x2e1b2138, 0x4d2c6dfc, 0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85,
-    0xa2bfe8a1, 0xa81a664b, 0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070,
-    0x19a4c116, 0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
-    0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7, 0xc67178f2};
+[[noreturn]] void fail(const char* what) { throw std::runtime_error(std::string("SHA-256: ") + what + " failed"); }
 
-constexpr uint32_t rotr(uint32_t x, int n) { return (x >> n) | (x << (32 - n)); }
+std::string to_hex(const unsigned char* digest, unsigned int size) {
+  static constexpr char kDigits[] = "0123456789abcdef";
+  std::string out(2 * size, '0');
+  for (unsigned int i = 0; i < size; ++i) {
+    out[2 * i] = kDigits[digest[i] >> 4];
+    out[2 * i + 1] = kDigits[digest[i] & 15];
+  }
+  return out;
+}
 
 }  // namespace
 
-Sha256Stream::Sha256Stream() { reset(); }
+void Sha256Stream::FreeContext::operator()(evp_md_ctx_st* c) const { EVP_MD_CTX_free(c); }
+
+Sha256Stream::Sha256Stream() : ctx_(EVP_MD_CTX_new()) {
+  if (!ctx_) fail("EVP_MD_CTX_new");
+  reset();
+}
+
+Sha256Stream::~Sha256Stream() = default;
 
 void Sha256Stream::reset() {
-  h_ = {0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19};
-  used_ = 0;
+  if (EVP_DigestInit_ex(ctx_.get(), EVP_sha256(), nullptr) != 1) fail("EVP_DigestInit_ex");
   total_ = 0;
 }
 
-void Sha256Stream::block(const unsigned char* p) {
-  uint32_t w[64];
-  for (int i = 0; i < 16; ++i)
-    w[i] = (uint32_t(p[4 * i]) << 24) | (uint32_t(p[4 * i + 1]) << 16) | (uint32_t(p[4 * i + 2]) << 8) |
-           uint32_t(p[4 * i + 3]);
-  for (int i = 16; i < 64; ++i) {
-    const uint32_t s0 = rotr(w[i - 15], 7) ^ rotr(w[i - 15], 18) ^ (w[i - 15] >> 3);
-    const uint32_t s1 = rotr(w[i - 2], 17) ^ rotr(w[i - 2], 19) ^ (w[i - 2] >> 10);
-    w[i] = w[i - 16] + s0 + w[i - 7] + s1;
-  }
-  uint32_t a = h_[0], b = h_[1], c = h_[2], d = h_[3], e = h_[4], f = h_[5], g = h_[6], h = h_[7];
-  for (int i = 0; i < 64; ++i) {
-    const uint32_t S1 = rotr(e, 6) ^ rotr(e, 11) ^ rotr(e, 25);
-    const uint32_t ch = (e & f) ^ (~e & g);
-    const uint32_t t1 = h + S1 + ch + kK[i] + w[i];
-    const uint32_t S0 = rotr(a, 2) ^ rotr(a, 13) ^ rotr(a, 22);
-    const uint32_t maj = (a & b) ^ (a & c) ^ (b & c);
-    const uint32_t t2 = S0 + maj;
-    h = g;
-    g = f;
-    f = e;
-    e = d + t1;
-    d = c;
-    c = b;
-    b = a;
-    a = t1 + t2;
-  }
-  h_[0] += a;
-  h_[1] += b;
-  h_[2] += c;
-  h_[3] += d;
-  h_[4] += e;
-  h_[5] += f;
-  h_[6] += g;
-  h_[7] += h;
-}
-
 void Sha256Stream::update(const void* data, size_t size) {
-  const auto* p = static_cast<const unsigned char*>(data);
+  if (size == 0) return;
+  if (EVP_DigestUpdate(ctx_.get(), data, size) != 1) fail("EVP_DigestUpdate");
   total_ += size;
-  if (used_ > 0) {
-    const size_t take = std::min(size, buf_.size() - used_);
-    std::memcpy(buf_.data() + used_, p, take);
-    used_ += take;
-    p += take;
-    size -= take;
-    if (used_ < buf_.size()) return;
-    block(buf_.data());
-    used_ = 0;
-  }
-  for (; size >= 64; p += 64, size -= 64) block(p);
-  if (size > 0) {
-    std::memcpy(buf_.data(), p, size);
-    used_ = size;
-  }
 }
 
 std::string Sha256Stream::hex_digest() {
-  const uint64_t bits = total_ * 8;
-  const unsigned char pad = 0x80;
-  const uint64_t keep = total_;
-  update(&pad, 1);
-  const unsigned char zero = 0;
-  while (used_ != 56) update(&zero, 1);
-  unsigned char len[8];
-  for (int i = 0; i < 8; ++i) len[i] = static_cast<unsigned char>(bits >> (56 - 8 * i));
-  update(len, 8);
-  total_ = keep;
-  static const char* const kHex = "0123456789abcdef";
-  std::string out;
-  out.reserve(64);
-  for (uint32_t v : h_)
-    for (int s = 28; s >= 0; s -= 4) out += kHex[(v >> s) & 15];
-  return out;
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int size = 0;
+  if (EVP_DigestFinal_ex(ctx_.get(), digest, &size) != 1) fail("EVP_DigestFinal_ex");
+  return to_hex(digest, size);
 }
 
 std::string sha256_hex(const void* data, size_t size) {
