@@ -37,6 +37,7 @@ find_package(Eigen3 REQUIRED NO_MODULE)
 pkg_check_modules(FFTW REQUIRED IMPORTED_TARGET fftw3 fftw3f)
 find_package(GTest REQUIRED)
 find_package(OpenSSL REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
 
 add_compile_definitions(WETBED_VERSION="${PROJECT_VERSION}")
 

@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "bench_common.hpp"
 #include "wetbed/cfd_dem.hpp"
 #include "wetbed/checkpoint.hpp"
@@ -117,17 +119,11 @@ accuracy  Speed against error: the fluidized reference scene (phi 0.05, dry and
       timed per physics variant (default 2000). Progress on stderr.
 )";
 
-// Numbers as a JSON array, four decimals: "[0.5123, 0.4877]".
-std::string json_numbers(const std::vector<double>& values) {
-  std::string out = "[";
-  char buf[32];
-  for (size_t i = 0; i < values.size(); ++i) {
-    std::snprintf(buf, sizeof buf, "%s%.4f", i ? ", " : "", values[i]);
-    out += buf;
-  }
-  return out + "]";
+// One benchmark as one JSON line on stdout (reals in shortest round-trip form).
+void print_line(const nlohmann::ordered_json& line) {
+  std::printf("%s\n", line.dump(-1, ' ', false, nlohmann::ordered_json::error_handler_t::replace).c_str());
+  std::fflush(stdout);
 }
-
 int bench_dem(const std::vector<std::string>& args) {
   CommonArgs c;
   double skin = -1.0;
@@ -159,39 +155,30 @@ int bench_dem(const std::vector<std::string>& args) {
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const auto d = engine->diagnostics();
   const double n = static_cast<double>(engine->particle_count());
-  std::printf(
-      "{\"bench\": \"dem\", \"phi\": %g, \"Bo\": %g, \"Lambda\": %g, \"particles\": %lld, \"steps\": %lld, "
-      "\"wall_s\": %.6f, \"particle_steps_per_s\": %.6g, \"contacts_per_particle\": %.6g, "
-      "\"bridges_per_particle\": %.6g, \"threads\": %d, \"variant\": \"%s\", \"neighbor_rebuilds\": %lld, "
-      "\"cutoff_over_dp\": %.4g, \"pairs_per_particle\": %.6g, \"thread_ns_per_particle_step\": %.4g, "
-      "\"dem_thread_shares\": %s, \"quiet_share\": %.4f}\n",
-      phi, Bo, Lambda, static_cast<long long>(engine->particle_count()), static_cast<long long>(steps), wall,
-      n * static_cast<double>(steps) / wall, 2.0 * static_cast<double>(d.contacts) / n,
-      2.0 * static_cast<double>(d.bridges) / n, omp_get_max_threads(), engine->variant().c_str(),
-      static_cast<long long>(engine->neighbor_rebuilds() - rebuilds0), engine->cutoff() / scene.real("dp"),
-      static_cast<double>(d.interacting_pairs) / n, omp_get_max_threads() * wall * 1e9 / (n * static_cast<double>(steps)),
-      json_numbers(engine->thread_shares()).c_str(),
-      static_cast<double>(engine->quiet_particle_steps() - quiet0) / (n * static_cast<double>(steps)));
+  const double particle_steps = n * static_cast<double>(steps);
+  nlohmann::ordered_json out;
+  out["bench"] = "dem";
+  out["phi"] = phi;
+  out["Bo"] = Bo;
+  out["Lambda"] = Lambda;
+  out["particles"] = engine->particle_count();
+  out["steps"] = steps;
+  out["wall_s"] = wall;
+  out["particle_steps_per_s"] = particle_steps / wall;
+  out["contacts_per_particle"] = 2.0 * static_cast<double>(d.contacts) / n;
+  out["bridges_per_particle"] = 2.0 * static_cast<double>(d.bridges) / n;
+  out["threads"] = omp_get_max_threads();
+  out["variant"] = engine->variant();
+  out["neighbor_rebuilds"] = engine->neighbor_rebuilds() - rebuilds0;
+  out["cutoff_over_dp"] = engine->cutoff() / scene.real("dp");
+  out["pairs_per_particle"] = static_cast<double>(d.interacting_pairs) / n;
+  out["thread_ns_per_particle_step"] = omp_get_max_threads() * wall * 1e9 / particle_steps;
+  out["dem_thread_shares"] = engine->thread_shares();
+  out["quiet_share"] = static_cast<double>(engine->quiet_particle_steps() - quiet0) / particle_steps;
+  print_line(out);
   return 0;
 }
 
-// A string as the inside of a JSON string literal.
-std::string json_escaped(const std::string& text) {
-  std::string out;
-  for (const unsigned char ch : text) {
-    if (ch == '"' || ch == '\\') {
-      out += '\\';
-      out += static_cast<char>(ch);
-    } else if (ch < 0x20) {
-      char b[8];
-      std::snprintf(b, sizeof b, "\\u%04x", ch);
-      out += b;
-    } else {
-      out += static_cast<char>(ch);
-    }
-  }
-  return out;
-}
 
 int bench_fluidized(const std::vector<std::string>& args) {
   CommonArgs c;
@@ -261,15 +248,6 @@ int bench_fluidized(const std::vector<std::string>& args) {
   const int64_t rebuilds = sim.dem().neighbor_rebuilds() - rebuilds0;
   const wetbed::GasPhaseSeconds& gp1 = sim.gas().phase_seconds();
   const wetbed::CouplingPhaseSeconds& cp1 = sim.coupling_phase_seconds();
-  char phases[512];
-  std::snprintf(phases, sizeof phases,
-                "\"gas_phases_s\": {\"explicit_terms\": %.4f, \"predictor\": %.4f, \"pressure\": %.4f, "
-                "\"projection\": %.4f}, \"coupling_phases_s\": {\"deposit\": %.4f, \"deposit_sums\": %.4f, "
-                "\"gather\": %.4f}",
-                gp1.explicit_terms - gas_phases0.explicit_terms, gp1.predictor - gas_phases0.predictor,
-                gp1.pressure - gas_phases0.pressure, gp1.projection - gas_phases0.projection,
-                cp1.deposit - coupling_phases0.deposit, cp1.deposit_sums - coupling_phases0.deposit_sums,
-                cp1.gather - coupling_phases0.gather);
   const double quiet_share = static_cast<double>(sim.dem().quiet_particle_steps() - quiet0) / (n * static_cast<double>(steps));
   double dem_only_rate = 0.0, dem_kernel_rate = 0.0, dem_only_quiet_share = 0.0;
   int64_t dem_only_rebuilds = 0;
@@ -301,25 +279,45 @@ int bench_fluidized(const std::vector<std::string>& args) {
       }
   }
   const double rate = n * static_cast<double>(steps) / wall;
-  std::printf(
-      "{\"bench\": \"fluidized\", \"phi\": %g, \"Bo\": %g, \"Lambda\": %g, \"particles\": %lld, "
-      "\"cells\": %lld, \"steps\": %lld, \"wall_s\": %.6f, \"particle_steps_per_s\": %.6g, "
-      "\"fraction_dem\": %.4f, \"fraction_gas\": %.4f, \"fraction_coupling\": %.4f, "
-      "\"pressure_iterations_mean\": %.3g, \"preconditioner\": \"%s\", \"dem_only_particle_steps_per_s\": %.6g, "
-      "\"coupled_over_dem_only\": %.4g, \"dem_only_coupled_kernel_particle_steps_per_s\": %.6g, "
-      "\"coupled_dem_pass_over_dem_only\": %.4g, \"neighbor_rebuilds\": %lld, \"dem_only_neighbor_rebuilds\": %lld, "
-      "\"threads\": %d, \"gas_threads\": %d, \"variant\": \"%s\", \"t_start_s\": %.6g, \"from\": \"%s\", "
-      "\"pairs_per_particle\": %.6g, \"dem_only_thread_ns_per_particle_step\": %.4g, \"dem_thread_shares\": %s, %s, "
-      "\"quiet_share\": %.4f, \"dem_only_quiet_share\": %.4f}\n",
-      phi, Bo, Lambda, static_cast<long long>(n), static_cast<long long>(cs.gas.grid.cells()),
-      static_cast<long long>(steps), wall, rate, t_dem / wall, t_gas / wall, t_cpl / wall,
-      iterations / static_cast<double>(steps / sub), preconditioner.c_str(), dem_only_rate,
-      dem_only_rate > 0 ? dem_only_rate / rate : 0.0, dem_kernel_rate,
-      dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0,
-      static_cast<long long>(rebuilds), static_cast<long long>(dem_only_rebuilds), omp_get_max_threads(),
-      sim.gas_threads(), sim.dem().variant().c_str(), t_start, json_escaped(from).c_str(), pairs_per_particle,
-      dem_only_rate > 0 ? omp_get_max_threads() * 1e9 / dem_only_rate : 0.0,
-      json_numbers(sim.dem().thread_shares()).c_str(), phases, quiet_share, dem_only_quiet_share);
+  nlohmann::ordered_json out;
+  out["bench"] = "fluidized";
+  out["phi"] = phi;
+  out["Bo"] = Bo;
+  out["Lambda"] = Lambda;
+  out["particles"] = static_cast<int64_t>(n);
+  out["cells"] = cs.gas.grid.cells();
+  out["steps"] = steps;
+  out["wall_s"] = wall;
+  out["particle_steps_per_s"] = rate;
+  out["fraction_dem"] = t_dem / wall;
+  out["fraction_gas"] = t_gas / wall;
+  out["fraction_coupling"] = t_cpl / wall;
+  out["pressure_iterations_mean"] = iterations / static_cast<double>(steps / sub);
+  out["preconditioner"] = preconditioner;
+  out["dem_only_particle_steps_per_s"] = dem_only_rate;
+  out["coupled_over_dem_only"] = dem_only_rate > 0 ? dem_only_rate / rate : 0.0;
+  out["dem_only_coupled_kernel_particle_steps_per_s"] = dem_kernel_rate;
+  out["coupled_dem_pass_over_dem_only"] = dem_only_rate > 0 ? dem_only_rate * t_dem / (n * static_cast<double>(steps)) : 0.0;
+  out["neighbor_rebuilds"] = rebuilds;
+  out["dem_only_neighbor_rebuilds"] = dem_only_rebuilds;
+  out["threads"] = omp_get_max_threads();
+  out["gas_threads"] = sim.gas_threads();
+  out["variant"] = sim.dem().variant();
+  out["t_start_s"] = t_start;
+  out["from"] = from;
+  out["pairs_per_particle"] = pairs_per_particle;
+  out["dem_only_thread_ns_per_particle_step"] = dem_only_rate > 0 ? omp_get_max_threads() * 1e9 / dem_only_rate : 0.0;
+  out["dem_thread_shares"] = sim.dem().thread_shares();
+  out["gas_phases_s"] = {{"explicit_terms", gp1.explicit_terms - gas_phases0.explicit_terms},
+                         {"predictor", gp1.predictor - gas_phases0.predictor},
+                         {"pressure", gp1.pressure - gas_phases0.pressure},
+                         {"projection", gp1.projection - gas_phases0.projection}};
+  out["coupling_phases_s"] = {{"deposit", cp1.deposit - coupling_phases0.deposit},
+                              {"deposit_sums", cp1.deposit_sums - coupling_phases0.deposit_sums},
+                              {"gather", cp1.gather - coupling_phases0.gather}};
+  out["quiet_share"] = quiet_share;
+  out["dem_only_quiet_share"] = dem_only_quiet_share;
+  print_line(out);
   return 0;
 }
 

@@ -2,6 +2,8 @@
 
 #include <google/protobuf/descriptor.h>
 #include <google/protobuf/util/json_util.h>
+
+#include <nlohmann/json.hpp>
 #include <google/protobuf/util/time_util.h>
 
 #include <algorithm>
@@ -81,143 +83,32 @@ void set_time(google::protobuf::Timestamp* ts, int64_t ms) {
 
 namespace {
 
-// A reader for the flat JSON objects the store writes (point_json): string
-// keys; values true/false, integers, reals, strings, [x, y, z].
-class PointReader {
- public:
-  explicit PointReader(const std::string& s) : s_(s) {}
-
-  google::protobuf::Map<std::string, pb::SweepValue> read() {
-    google::protobuf::Map<std::string, pb::SweepValue> out;
-    expect('{');
-    if (peek() == '}') {
-      ++i_;
-      return out;
-    }
-    for (;;) {
-      const std::string key = string();
-      expect(':');
-      out[key] = value();
-      const char c = next();
-      if (c == '}') break;
-      if (c != ',') fail("',' or '}' expected");
-    }
-    return out;
+// One value of a stored point (store.cpp, point_json): true/false, an
+// integer, a real (null: a non-finite one), a string, or [x, y, z].
+pb::SweepValue point_value(const std::string& key, const nlohmann::json& j, const std::string& text) {
+  const auto real = [&](const nlohmann::json& x) {
+    if (x.is_null()) return std::nan("");
+    if (!x.is_number()) throw std::runtime_error("stored point JSON " + text + ": " + key + " holds a non-number");
+    return x.get<double>();
+  };
+  pb::SweepValue v;
+  if (j.is_boolean()) {
+    v.set_bool_value(j.get<bool>());
+  } else if (j.is_number_integer()) {
+    v.set_int64_value(j.get<int64_t>());
+  } else if (j.is_number() || j.is_null()) {
+    v.set_double_value(real(j));
+  } else if (j.is_string()) {
+    v.set_string_value(j.get<std::string>());
+  } else if (j.is_array() && j.size() == 3) {
+    v.mutable_vector_value()->set_x(real(j[0]));
+    v.mutable_vector_value()->set_y(real(j[1]));
+    v.mutable_vector_value()->set_z(real(j[2]));
+  } else {
+    throw std::runtime_error("stored point JSON " + text + ": " + key + " holds an unexpected value");
   }
-
- private:
-  [[noreturn]] void fail(const std::string& what) {
-    throw std::runtime_error("stored point JSON " + s_ + ": " + what + " at " + std::to_string(i_));
-  }
-  void ws() {
-    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\n' || s_[i_] == '\t' || s_[i_] == '\r')) ++i_;
-  }
-  char peek() {
-    ws();
-    if (i_ >= s_.size()) fail("unexpected end");
-    return s_[i_];
-  }
-  char next() {
-    const char c = peek();
-    ++i_;
-    return c;
-  }
-  void expect(char c) {
-    if (next() != c) fail(std::string("'") + c + "' expected");
-  }
-  std::string string() {
-    expect('"');
-    std::string out;
-    while (i_ < s_.size() && s_[i_] != '"') {
-      char c = s_[i_++];
-      if (c == '\\') {
-        if (i_ >= s_.size()) fail("bad escape");
-        c = s_[i_++];
-        if (c == 'u') {
-          if (i_ + 4 > s_.size()) fail("bad \\u escape");
-          unsigned v = 0;
-          const auto r = std::from_chars(s_.data() + i_, s_.data() + i_ + 4, v, 16);
-          if (r.ptr != s_.data() + i_ + 4) fail("bad \\u escape");
-          i_ += 4;
-          if (v >= 0x80) fail("\\u escape beyond ASCII");
-          c = static_cast<char>(v);
-        } else if (c == 'n') {
-          c = '\n';
-        } else if (c == 't') {
-          c = '\t';
-        }
-      }
-      out += c;
-    }
-    if (i_ >= s_.size()) fail("unterminated string");
-    ++i_;
-    return out;
-  }
-  // A number: an integer unless it has '.', 'e' or 'E'.
-  pb::SweepValue number() {
-    ws();
-    const size_t b = i_;
-    while (i_ < s_.size() && (std::isdigit(static_cast<unsigned char>(s_[i_])) || s_[i_] == '-' || s_[i_] == '+' ||
-                              s_[i_] == '.' || s_[i_] == 'e' || s_[i_] == 'E'))
-      ++i_;
-    const std::string t = s_.substr(b, i_ - b);
-    pb::SweepValue v;
-    if (t.find_first_of(".eE") == std::string::npos) {
-      int64_t x = 0;
-      const auto r = std::from_chars(t.data(), t.data() + t.size(), x);
-      if (r.ec != std::errc() || r.ptr != t.data() + t.size()) fail("bad integer");
-      v.set_int64_value(x);
-    } else {
-      double x = 0;
-      const auto r = std::from_chars(t.data(), t.data() + t.size(), x);
-      if (r.ec != std::errc() || r.ptr != t.data() + t.size()) fail("bad number");
-      v.set_double_value(x);
-    }
-    return v;
-  }
-  double real() {
-    if (s_.compare(i_, 4, "null") == 0) {
-      i_ += 4;
-      return std::nan("");
-    }
-    const pb::SweepValue v = number();
-    return v.kind_case() == pb::SweepValue::kInt64Value ? static_cast<double>(v.int64_value()) : v.double_value();
-  }
-  pb::SweepValue value() {
-    const char c = peek();
-    pb::SweepValue v;
-    if (c == '"') {
-      v.set_string_value(string());
-    } else if (s_.compare(i_, 4, "true") == 0) {
-      i_ += 4;
-      v.set_bool_value(true);
-    } else if (s_.compare(i_, 5, "false") == 0) {
-      i_ += 5;
-      v.set_bool_value(false);
-    } else if (s_.compare(i_, 4, "null") == 0) {
-      i_ += 4;
-      v.set_double_value(std::nan(""));
-    } else if (c == '[') {
-      ++i_;
-      double x[3];
-      for (int k = 0; k < 3; ++k) {
-        if (k) expect(',');
-        ws();
-        x[k] = real();
-      }
-      expect(']');
-      v.mutable_vector_value()->set_x(x[0]);
-      v.mutable_vector_value()->set_y(x[1]);
-      v.mutable_vector_value()->set_z(x[2]);
-    } else {
-      v = number();
-    }
-    return v;
-  }
-
-  const std::string& s_;
-  size_t i_ = 0;
-};
+  return v;
+}
 
 pb::SweepValue sweep_value(const SceneValue& v) {
   pb::SweepValue out;
@@ -311,8 +202,12 @@ bool set_scene_field(pb::Scene* scene, const std::string& key, const SceneValue&
 }  // namespace
 
 google::protobuf::Map<std::string, pb::SweepValue> point_values(const std::string& point_json) {
-  if (point_json.empty()) return {};
-  return PointReader(point_json).read();
+  google::protobuf::Map<std::string, pb::SweepValue> out;
+  if (point_json.empty()) return out;
+  const nlohmann::json j = nlohmann::json::parse(point_json, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) throw std::runtime_error("stored point JSON " + point_json + " is not an object");
+  for (const auto& [key, value] : j.items()) out[key] = point_value(key, value, point_json);
+  return out;
 }
 
 void fill_spec(const SweepSpec& spec, pb::SweepSpec* out) {

@@ -17,6 +17,8 @@
 #include <type_traits>
 #include <utility>
 
+#include <nlohmann/json.hpp>
+
 #include "sweep.hpp"
 #include "wetbed/errors.hpp"
 #include "wetbed/message_text.hpp"
@@ -384,61 +386,20 @@ void backfill_estimates(sqlite3* db) {
 
 // ---- JSON of a sweep point ---------------------------------------------------
 
-void json_string(std::string& out, const std::string& s) {
-  out += '"';
-  for (unsigned char c : s) {
-    if (c == '"' || c == '\\') {
-      out += '\\';
-      out += static_cast<char>(c);
-    } else if (c < 0x20) {
-      char buf[8];
-      std::snprintf(buf, sizeof buf, "\\u%04x", c);
-      out += buf;
-    } else {
-      out += static_cast<char>(c);
-    }
-  }
-  out += '"';
-}
-
-// The shortest text that reads back as the same double; reals keep a '.' so
-// they stay reals. JSON has no Inf / NaN: null.
-void json_real(std::string& out, double v) {
-  if (!std::isfinite(v)) {
-    out += "null";
-    return;
-  }
-  char buf[40];
-  const auto r = std::to_chars(buf, buf + sizeof buf, v);
-  const std::string s(buf, r.ptr);
-  out += s;
-  if (s.find_first_of(".e") == std::string::npos) out += ".0";
-}
-
+// Keys in order; reals print in shortest round-trip form and keep a '.' (so
+// they read back as reals), non-finite reals as null (JSON has no Inf/NaN).
 std::string point_json(const std::map<std::string, SceneValue>& point) {
+  nlohmann::json out = nlohmann::json::object();
   struct V {
-    std::string& out;
-    void operator()(bool b) const { out += b ? "true" : "false"; }
-    void operator()(int64_t i) const { out += std::to_string(i); }
-    void operator()(double d) const { json_real(out, d); }
-    void operator()(const std::string& s) const { json_string(out, s); }
-    void operator()(const Vec3& a) const {
-      out += '[';
-      for (int c = 0; c < 3; ++c) {
-        if (c) out += ',';
-        json_real(out, a[c]);
-      }
-      out += ']';
-    }
+    nlohmann::json& slot;
+    void operator()(bool b) const { slot = b; }
+    void operator()(int64_t i) const { slot = i; }
+    void operator()(double d) const { slot = d; }
+    void operator()(const std::string& s) const { slot = s; }
+    void operator()(const Vec3& a) const { slot = nlohmann::json::array({a[0], a[1], a[2]}); }
   };
-  std::string out = "{";
-  for (const auto& [k, v] : point) {
-    if (out.size() > 1) out += ',';
-    json_string(out, k);
-    out += ':';
-    std::visit(V{out}, v);
-  }
-  return out + "}";
+  for (const auto& [k, v] : point) std::visit(V{out[k]}, v);
+  return out.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
 // ---- page tokens -----------------------------------------------------------------

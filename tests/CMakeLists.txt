@@ -34,6 +34,7 @@ wetbed_test(test_load_balance)
 target_include_directories(test_load_balance PRIVATE ${PROJECT_SOURCE_DIR}/solver/src)
 wetbed_test(test_worker_cli)
 add_dependencies(test_worker_cli wetbed-worker wetbed-bench)
+target_link_libraries(test_worker_cli PRIVATE nlohmann_json::nlohmann_json)
 # wetbed-bench accuracy --quick into a temporary directory (the report's files and CSV contract).
 wetbed_test(test_bench_accuracy)
 add_dependencies(test_bench_accuracy wetbed-bench)

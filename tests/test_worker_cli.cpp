@@ -1,6 +1,7 @@
 // wetbed-worker run: the result file's contract (groups, datasets, shapes,
 // summary attributes, units) and exit codes. Runs the real binary.
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 #include <hdf5.h>
 #include <sys/wait.h>
 
@@ -151,17 +152,20 @@ TEST(WorkerCli, UsageErrorsExitTwo) {
 
 namespace {
 
+// The bench's one line of output as JSON (null when it is not one object).
+nlohmann::json bench_line(const std::string& out) {
+  nlohmann::json j = nlohmann::json::parse(out, nullptr, false);
+  return j.is_object() ? j : nlohmann::json();
+}
+
 // "dem_thread_shares": [a, b] for a two-thread bench: two fractions in
-// (0, 1) that add up to 1 (to the four printed decimals).
-void expect_two_thread_shares(const std::string& out) {
-  const std::string key = "\"dem_thread_shares\": [";
-  const size_t at = out.find(key);
-  ASSERT_NE(at, std::string::npos) << out;
-  double a = 0.0, b = 0.0;
-  ASSERT_EQ(std::sscanf(out.c_str() + at + key.size(), "%lf, %lf]", &a, &b), 2) << out;
+// (0, 1) that add up to 1.
+void expect_two_thread_shares(const nlohmann::json& line) {
+  ASSERT_TRUE(line.contains("dem_thread_shares") && line["dem_thread_shares"].size() == 2) << line;
+  const double a = line["dem_thread_shares"][0], b = line["dem_thread_shares"][1];
   EXPECT_GT(a, 0.0);
   EXPECT_GT(b, 0.0);
-  EXPECT_NEAR(a + b, 1.0, 2e-4) << out;
+  EXPECT_NEAR(a + b, 1.0, 1e-12) << line;
 }
 
 }  // namespace
@@ -184,11 +188,15 @@ TEST(BenchCli, BadCountsAndEmptyScenesAreRefused) {
 
 TEST(BenchCli, DemPrintsOneJsonLine) {
   const std::string out = run_capture(std::string(WETBED_BENCH) + " dem --phi 0.05 --steps 20 --warmup 5 --threads 2");
-  for (const char* k : {"\"particles\": 64150", "\"steps\": 20", "\"wall_s\"", "\"particle_steps_per_s\"",
-                        "\"contacts_per_particle\"", "\"bridges_per_particle\"", "\"pairs_per_particle\"",
-                        "\"thread_ns_per_particle_step\""})
-    EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
-  expect_two_thread_shares(out);
+  const nlohmann::json line = bench_line(out);
+  ASSERT_TRUE(line.is_object()) << out;
+  EXPECT_EQ(line.value("particles", 0), 64150) << out;
+  EXPECT_EQ(line.value("steps", 0), 20) << out;
+  for (const char* k : {"wall_s", "particle_steps_per_s", "contacts_per_particle", "bridges_per_particle",
+                        "pairs_per_particle", "thread_ns_per_particle_step", "quiet_share"})
+    EXPECT_TRUE(line.contains(k) && line[k].is_number()) << k << " in " << out;
+  EXPECT_GT(line.value("quiet_share", 0.0), 0.5) << "a gas at phi 0.05 flies mostly quiet: " << out;
+  expect_two_thread_shares(line);
 }
 
 namespace {
@@ -321,17 +329,21 @@ TEST(WorkerCli, InterruptedDemRunResumesFromItsCheckpointToTheSameResult) {
 TEST(BenchCli, FluidizedPrintsOneJsonLineWithTheTimeSplit) {
   const std::string out = run_capture(std::string(WETBED_BENCH) +
                                       " fluidized --phi 0.05 --steps 20 --warmup 10 --threads 2 --no-dem-only");
-  for (const char* k : {"\"particles\": 64150", "\"cells\": 23328", "\"fraction_gas\"", "\"fraction_coupling\"",
-                        "\"fraction_dem\"", "\"particle_steps_per_s\""})
-    EXPECT_NE(out.find(k), std::string::npos) << k << " in " << out;
-  expect_two_thread_shares(out);
+  const nlohmann::json line = bench_line(out);
+  ASSERT_TRUE(line.is_object()) << out;
+  EXPECT_EQ(line.value("particles", 0), 64150) << out;
+  EXPECT_EQ(line.value("cells", 0), 23328) << out;
+  for (const char* k : {"fraction_gas", "fraction_coupling", "fraction_dem", "particle_steps_per_s", "quiet_share"})
+    EXPECT_TRUE(line.contains(k) && line[k].is_number()) << k << " in " << out;
+  expect_two_thread_shares(line);
   // The phases of the gas step and of the coupling, each timed: they add up
   // to the fractions' seconds (to the 4 decimals printed, and the gas step's
   // call around its laps).
   const auto number = [&](const std::string& key) {
-    const size_t at = out.find("\"" + key + "\": ");
-    EXPECT_NE(at, std::string::npos) << key << " in " << out;
-    return at == std::string::npos ? -1.0 : std::stod(out.substr(at + key.size() + 4));
+    for (const char* group : {"gas_phases_s", "coupling_phases_s"})
+      if (line[group].contains(key)) return line[group][key].get<double>();
+    EXPECT_TRUE(line.contains(key)) << key << " in " << out;
+    return line.value(key, -1.0);
   };
   const double wall = number("wall_s");
   double gas = 0.0, coupling = 0.0;
@@ -343,8 +355,8 @@ TEST(BenchCli, FluidizedPrintsOneJsonLineWithTheTimeSplit) {
     EXPECT_GE(number(k), 0.0) << k;
     coupling += number(k);
   }
-  EXPECT_NE(out.find("\"gas_phases_s\": {\"explicit_terms\""), std::string::npos) << out;
-  EXPECT_NE(out.find("\"coupling_phases_s\": {\"deposit\""), std::string::npos) << out;
+  EXPECT_TRUE(line["gas_phases_s"].is_object()) << out;
+  EXPECT_TRUE(line["coupling_phases_s"].is_object()) << out;
   EXPECT_NEAR(gas, number("fraction_gas") * wall, 0.1 * number("fraction_gas") * wall + 5e-4) << out;
   EXPECT_NEAR(coupling, number("fraction_coupling") * wall, 1e-4 * wall + 5e-4) << out;
 }
@@ -361,13 +373,13 @@ TEST(BenchCli, FluidizedFromACheckpointTimesThatSceneFromItsState) {
             6);
   const std::string bench = std::string(WETBED_BENCH) + " fluidized --from " + ckpt.string();
   const std::string out = run_capture(bench + " --steps 20 --warmup 10 --threads 1 --no-dem-only");
-  EXPECT_NE(out.find("\"cells\": 864"), std::string::npos) << out;
-  EXPECT_EQ(out.find("\"particles\": 64150"), std::string::npos) << out;
-  EXPECT_NE(out.find("\"from\": \"" + ckpt.string() + "\""), std::string::npos) << out;
-  const size_t at = out.find("\"t_start_s\": ");
-  ASSERT_NE(at, std::string::npos) << out;
+  const nlohmann::json line = bench_line(out);
+  ASSERT_TRUE(line.is_object()) << out;
+  EXPECT_EQ(line.value("cells", 0), 864) << out;
+  EXPECT_NE(line.value("particles", 0), 64150) << out;
+  EXPECT_EQ(line.value("from", std::string()), ckpt.string()) << out;
   // 20 gas steps in the checkpoint, then the warm-up's one (10 particle steps).
-  EXPECT_NEAR(std::stod(out.substr(at + 13)), 21 * 1e-5, 1e-12) << out;
+  EXPECT_NEAR(line.value("t_start_s", -1.0), 21 * 1e-5, 1e-12) << out;
   const std::string refused = run_capture(bench + " --phi 0.1 --steps 20");
   EXPECT_NE(refused.find("--from takes the scene from the checkpoint"), std::string::npos) << refused;
   const std::string not_a_checkpoint =
