@@ -729,7 +729,15 @@ class DemSystem final : public DemEngine {
   int64_t fly_window(int64_t window) {
     if (!(last_vmax_ > 0.0)) last_vmax_ = std::sqrt(largest_squared_speed());
     const double guard = kGuardOverWindowDrift * last_vmax_ * static_cast<double>(window) * s_.dt;
-    if (guard <= 0.0 || !sort_quiet(guard) || !fly_quiet(window)) return plain_steps(window);
+    if (plain_windows_left_ > 0) {
+      --plain_windows_left_;
+      return plain_steps(window);
+    }
+    if (guard <= 0.0 || !sort_quiet(guard)) {
+      plain_windows_left_ = kPlainWindowsAfterBusy;
+      return plain_steps(window);
+    }
+    if (!fly_quiet(window)) return plain_steps(window);
     double window_drift = 0.0;
     for (int64_t k = 0; k < window; ++k) {
       const double vmax = std::sqrt(std::max(advance<ActiveParticles>(), quiet_vmax2_[k]));
@@ -1279,11 +1287,15 @@ class DemSystem final : public DemEngine {
   // Quiet flight (fly_window). A window is at most one gas step of the
   // default scene (10 particle steps). The guard is 3 times the drift the
   // last step's largest speed gives over the window, so a window ends early
-  // only when speeds grow by half within it. Below one particle in eight
-  // quiet, the window is stepped plainly (same results, less bookkeeping).
+  // only when speeds grow by half within it. Below half the particles quiet
+  // the window is stepped plainly (same results): a developed wet bed with
+  // a fifth quiet ran 4 % slower in windows (docs/performance.md), and the
+  // next 16 windows then skip the sorting too, re-checking every 160 steps.
   static constexpr int64_t kMaxWindow = 10;
   static constexpr double kGuardOverWindowDrift = 3.0;
-  static constexpr int64_t kMinQuietShareInverse = 8;
+  static constexpr int64_t kMinQuietShareInverse = 2;
+  static constexpr int kPlainWindowsAfterBusy = 16;
+  int plain_windows_left_ = 0;
   bool quiet_flight_ = true;
   double last_vmax_ = 0.0;  // largest half-step speed of the last step, m/s
   int64_t quiet_particle_steps_ = 0;
