@@ -45,6 +45,9 @@ Usage:
                          partition's. Before it runs out the worker gets SIGUSR1, checkpoints its
                          job, gives it back and exits, so another worker continues it.
   --partition P          Slurm partition (default: the cluster's default)
+  --mem-per-worker SIZE  memory of each worker's allocation (Slurm --mem), e.g. 16G (K, M, G or
+                         T); the worker gets the same --max-memory, so it leases only jobs whose
+                         estimated memory fits and no job is killed by Slurm for its size
   --dry-run              print the batch script and the sbatch command; submit nothing
 
 Options:
@@ -100,6 +103,14 @@ void check_time(const std::string& t) {
   static const std::regex re(R"(^(\d+-\d{1,2}(:\d{1,2}(:\d{1,2})?)?|\d+(:\d{1,2}(:\d{1,2})?)?)$)");
   if (!std::regex_match(t, re))
     throw Usage("--time = '" + t + "' is not a Slurm time limit (HH:MM:SS, MM, MM:SS, D-HH, D-HH:MM or D-HH:MM:SS)");
+}
+
+// A memory size both Slurm (--mem) and the worker (--max-memory) read the
+// same way: whole units of K, M, G or T (binary multiples in both).
+void check_memory(const std::string& m) {
+  static const std::regex re(R"(^[1-9]\d{0,8}[KMGT]$)");
+  if (!std::regex_match(m, re))
+    throw Usage("--mem-per-worker = '" + m + "' is not a memory size: a whole number of K, M, G or T, e.g. 16G");
 }
 
 // Text that goes into the script inside single quotes.
@@ -179,6 +190,7 @@ SlurmOptions parse(const std::vector<std::string>& args, const char* argv0) {
     else if (a == "--cpus-per-worker") o.cpus = integer_option(a, next(), 1, 4096);
     else if (a == "--time") o.time = next();
     else if (a == "--partition") o.partition = next();
+    else if (a == "--mem-per-worker") o.mem_per_worker = next();
     else if (a == "--dry-run") {
       if (has_value) throw Usage("--dry-run takes no value ('" + args[i] + "')");
       o.dry_run = true;
@@ -196,11 +208,12 @@ SlurmOptions parse(const std::vector<std::string>& args, const char* argv0) {
   if (o.server.empty()) throw Usage("--server is required (or $WETBED_SERVER): the address workers reach the server at");
   if (o.count == 0) throw Usage("--count is required: how many workers to start");
   if (!o.time.empty()) check_time(o.time);
+  if (!o.mem_per_worker.empty()) check_memory(o.mem_per_worker);
   if (o.tls_ca.empty())
     if (const char* ca = std::getenv("WETBED_TLS_CA")) o.tls_ca = ca;
   if (!o.tls_ca.empty()) o.tls_ca = fs::absolute(o.tls_ca).string();
   const std::pair<const char*, const std::string*> plain[] = {
-      {"--server", &o.server}, {"--partition", &o.partition},   {"--job-name", &o.job_name},
+      {"--server", &o.server}, {"--partition", &o.partition},   {"--job-name", &o.job_name}, {"--mem-per-worker", &o.mem_per_worker},
       {"--output", &o.output}, {"--worker-bin", &o.worker_bin}, {"--tls-ca", &o.tls_ca}};
   for (const auto& [flag, value] : plain) check_plain(flag, *value);
   if (!token_file.empty()) o.token = read_token(token_file);
@@ -223,6 +236,7 @@ std::string slurm_batch_script(const SlurmOptionsView& v) {
   s += "#SBATCH --cpus-per-task=" + std::to_string(v.cpus) + "\n";
   if (!v.time.empty()) s += "#SBATCH --time=" + v.time + "\n";
   if (!v.partition.empty()) s += "#SBATCH --partition=" + v.partition + "\n";
+  if (!v.mem_per_worker.empty()) s += "#SBATCH --mem=" + v.mem_per_worker + "\n";
   s += "#SBATCH --output=" + v.output + "\n";
   s += "# The walltime warning: the worker checkpoints, gives its job back and exits.\n";
   s += "#SBATCH --signal=B:USR1@" + std::to_string(v.signal_seconds) + "\n";
@@ -241,6 +255,7 @@ std::string slurm_batch_script(const SlurmOptionsView& v) {
   s += "# exec: the worker itself receives Slurm's signals (SIGUSR1 warning, SIGTERM on scancel).\n";
   s += "exec " + shell_quote(v.worker_bin) + " serve --server " + shell_quote(v.server) + " --threads " +
        std::to_string(v.cpus) + " --idle-exit " + std::to_string(v.idle_exit) +
+       (v.mem_per_worker.empty() ? std::string() : " --max-memory " + v.mem_per_worker) +
        (v.tls_ca.empty() ? std::string() : " --tls-ca " + shell_quote(v.tls_ca)) + "\n";
   return s;
 }

@@ -10,6 +10,7 @@ namespace wetbed::client {
 struct SlurmOptionsView {
   std::string server, partition, time, job_name = "wetbed-worker", output = "wetbed-worker-%A_%a.log";
   std::string worker_bin, tls_ca;
+  std::string mem_per_worker;  // "" or a size like 16G: Slurm --mem and the worker's --max-memory
   long count = 0, cpus = 1, signal_seconds = 120, idle_exit = 300;
 };
 

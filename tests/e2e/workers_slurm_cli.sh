@@ -26,6 +26,11 @@ grep -q '^exec .*wetbed-worker' "$W/out" || fail "the script does not exec the w
 # No --work-dir: the worker makes (and at exit removes) its own folder under
 # $TMPDIR; a --work-dir folder would stay behind after every array task.
 ! grep -q -- "--work-dir" "$W/out" || fail "the batch script passes --work-dir"
+# --mem-per-worker: Slurm's --mem and the worker's --max-memory, the same size.
+"$CLIENT" workers slurm --server node1:50051 --count 1 --mem-per-worker 16G --dry-run > "$W/mem"
+grep -qF -- '#SBATCH --mem=16G' "$W/mem" || fail "no --mem line: $(cat "$W/mem")"
+grep -qF -- "--idle-exit 300 --max-memory 16G" "$W/mem" || fail "the worker lacks --max-memory: $(cat "$W/mem")"
+! grep -q -- "--max-memory" "$W/out" || fail "--max-memory without --mem-per-worker"
 # Global options before `workers` reach it; the command's own --server wins.
 "$CLIENT" --server node2:50051 workers slurm --count 1 --dry-run > "$W/g1"
 grep -qF -- "serve --server 'node2:50051'" "$W/g1" || fail "global --server not passed to workers slurm: $(grep exec "$W/g1")"
@@ -48,6 +53,8 @@ expect_refusal "--count = 0 is out of range: allowed 1 <= count <= 10000" --serv
 expect_refusal "--count is required" --server a:1 --dry-run
 expect_refusal "--cpus-per-worker = 'x' is not an integer (allowed 1 <= cpus-per-worker <= 4096)" --server a:1 --count 1 --cpus-per-worker x --dry-run
 expect_refusal "--partition = 'a\nb' contains a control character" --server a:1 --count 1 --partition "$(printf 'a\nb')" --dry-run
+expect_refusal "--mem-per-worker = '16GB' is not a memory size: a whole number of K, M, G or T, e.g. 16G" --server a:1 --count 1 --mem-per-worker 16GB --dry-run
+expect_refusal "--mem-per-worker = '0G' is not a memory size" --server a:1 --count 1 --mem-per-worker 0G --dry-run
 expect_refusal "--time = '90 min' is not a Slurm time limit" --server a:1 --count 1 --time "90 min" --dry-run
 expect_refusal "--server is required" --count 1 --dry-run
 expect_refusal "no worker token" --server a:1 --count 1
