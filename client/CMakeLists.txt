@@ -1,5 +1,9 @@
 # The client depends only on the API (proto/); the one helper it shares with
 # the solver, SHA-256, is compiled in directly rather than linking the solver.
+# Its text formatting (widths, tables, CSV, statistics) is a library of its
+# own, unit-tested by tests/test_client_format.cpp.
+add_library(wetbed_client_format STATIC format.cpp)
+target_include_directories(wetbed_client_format PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 add_executable(wetbed main.cpp workers_slurm.cpp ${PROJECT_SOURCE_DIR}/solver/src/sha256.cpp)
 target_include_directories(wetbed PRIVATE ${PROJECT_SOURCE_DIR}/solver/include)
-target_link_libraries(wetbed PRIVATE wetbed_proto)
+target_link_libraries(wetbed PRIVATE wetbed_proto wetbed_client_format)

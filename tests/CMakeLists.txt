@@ -74,6 +74,9 @@ wetbed_test(test_server)
 target_link_libraries(test_server PRIVATE wetbed_proto wetbed_health_proto wetbed_server_core)
 target_compile_definitions(test_server PRIVATE WETBED_SERVER="$<TARGET_FILE:wetbed-server>")
 add_dependencies(test_server wetbed-server)
+# The client's text formatting: display widths, aligned tables, CSV, replicates (client/format.hpp).
+wetbed_test(test_client_format)
+target_link_libraries(test_client_format PRIVATE wetbed_client_format)
 # The service end to end with real processes on loopback (tests/e2e/service.sh).
 add_test(NAME e2e.service COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/service.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.service PROPERTIES LABELS e2e TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
