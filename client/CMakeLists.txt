@@ -4,6 +4,6 @@
 # own, unit-tested by tests/test_client_format.cpp.
 add_library(wetbed_client_format STATIC format.cpp)
 target_include_directories(wetbed_client_format PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-add_executable(wetbed main.cpp workers_slurm.cpp ${PROJECT_SOURCE_DIR}/solver/src/sha256.cpp)
+add_executable(wetbed main.cpp help.cpp workers_slurm.cpp ${PROJECT_SOURCE_DIR}/solver/src/sha256.cpp)
 target_include_directories(wetbed PRIVATE ${PROJECT_SOURCE_DIR}/solver/include)
 target_link_libraries(wetbed PRIVATE wetbed_proto wetbed_client_format)

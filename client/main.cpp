@@ -4,6 +4,7 @@
 #include <google/protobuf/util/time_util.h>
 #include <grpcpp/grpcpp.h>
 #include <spawn.h>
+#include <sys/ioctl.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -18,7 +19,6 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <iomanip>
 #include <iostream>
 #include <map>
 #include <optional>
@@ -27,6 +27,8 @@
 #include <stdexcept>
 #include <thread>
 
+#include "format.hpp"
+#include "help.hpp"
 #include "wetbed/sha256.hpp"
 #include "workers_slurm.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"
@@ -37,19 +39,32 @@ namespace {
 
 namespace pb = ::wetbed::v1;
 namespace fs = std::filesystem;
+using wetbed::client::count_noun;
+using wetbed::client::csv_field;
+using wetbed::client::display_width;
+using wetbed::client::enum_word;
+using wetbed::client::pad_right;
+using wetbed::client::shortest;
+using wetbed::client::table_number;
+using wetbed::client::TextTable;
+using wetbed::client::utf8_sequence;
 
 const char* kUsage = R"(wetbed: submit and follow wetbed sweeps
 
 Usage:
   wetbed [--server ADDR] [--token TOKEN | --token-file FILE] [--tls-ca FILE] [--json] COMMAND ...
 
-Commands:
+Commands (wetbed COMMAND --help: one command in full):
   submit SWEEP.toml [--request-id ID]   submit a sweep file; prints the sweep name
   status [SWEEP | JOB]                  sweeps (or one sweep's jobs, or one job with its attempts)
-  watch SWEEP [--interval S]            progress bars per job and overall until the sweep ends
+  watch SWEEP [--interval S]            until the sweep ends: on a terminal progress bars redrawn
+                                        in place, else one line per change of a job's state;
+                                        reasons of failed and cancelled jobs
                                         (S seconds between updates, 0.1..3600, default 2)
-  results SWEEP [--format table|csv|json]
-                                        one row per job: swept values and summary numbers
+  results SWEEP [--format table|csv|json] [--group]
+                                        one row per job: swept values and summary numbers;
+                                        --group: replicates of each point combined (mean,
+                                        standard error across replicates, count)
   download SWEEP|JOB [-o DIR] [--overwrite]
                                         result files, checked against their SHA-256, written
                                         atomically; an existing file with other content is kept
@@ -57,9 +72,12 @@ Commands:
   cancel SWEEP|JOB                      cancel queued and running jobs
   retry JOB                             queue a failed or cancelled job again
   retry SWEEP --failed                  queue every failed job of the sweep again
+  bundle JOB -o DIR [--overwrite] [--no-result]
+                                        one job to reproduce or report: scene as run, attempts,
+                                        result, README and replay.sh (its wetbed-worker run)
   workers slurm --server ADDR --count N [--cpus-per-worker C] [--time HH:MM:SS] [--partition P]
                 [--dry-run]           start N workers as one Slurm job array (--help for more)
-  plot SWEEP --x AXIS --y QUANTITY -o FILE.png
+  plot SWEEP --x AXIS --y QUANTITY -o FILE.png [--script FILE.gp]
                                         QUANTITY from the summary (e.g. slip_over_vt_mean); error
                                         bars from QUANTITY's _std partner when present (gnuplot).
                                         AXIS: a swept key, or a product of powers of swept keys:
@@ -71,8 +89,9 @@ command (submit: sweep, jobs, duplicate_request; status: {"sweeps": [...]}, a sw
 "jobs", or a job with its "attempts"; cancel, retry: the sweep or job (retry --failed: {"sweep",
 "jobs": [...]} with the jobs queued again); results: as --format json;
 download: {"files": [...]} with job, path, status written|unchanged|skipped|error, bytes, sha256;
-plot: file and points), except watch: one JSON object per line per update (newline-delimited).
-Times are RFC 3339 strings (UTC), absent ones null; NaN and infinity are null. Not for workers.
+plot: file and points; bundle: dir, job, state, files), except watch: one JSON object per line
+per update (newline-delimited). Times are RFC 3339 strings (UTC), absent ones null; NaN and
+infinity are null. Not for workers.
 
 Options take their value as the next word or after '=' (--format=csv).
 Names: a sweep is "sweeps/N" or just N; a job is "sweeps/N/jobs/K".
@@ -81,9 +100,11 @@ or --token-file (the server writes DATA_DIR/client.token). A server started with
 --tls-ca FILE / $WETBED_TLS_CA, the PEM CA (or server) certificate to verify it with.
 
 Exit codes: 0 ok, 1 the sweep ended with failed jobs (watch), 2 usage error, 3 refused by the
-server (invalid input: the message names the line and key), 4 not found (or a job without a
-result to download), 5 cannot reach the server or the token was refused, 6 a downloaded file did
-not match its checksum, 7 a local file could not be written or already exists with other content.
+server (invalid input: the message names the line and key), 4 not found (or nothing to
+download: a job or a whole sweep without a result), 5 cannot reach the server, no token given or
+the token was refused, 6 a downloaded file did not match its checksum, 7 a local file could not
+be written or already exists with other content, 8 the sweep ended with cancelled jobs and no
+failed one (watch).
 )";
 
 struct Cli {
@@ -201,7 +222,11 @@ bool json_output(const Cli& c, const ParsedArgs& p) { return c.json || p.has("--
 std::string sweep_name(const std::string& s) { return s.rfind("sweeps/", 0) == 0 ? s : "sweeps/" + s; }
 bool is_job(const std::string& s) { return s.find("/jobs/") != std::string::npos; }
 
+// The API's names ("SUCCEEDED"), for JSON and CSV.
 std::string state_name(pb::Job::State s) { return pb::Job::State_Name(s); }
+// Words for people ("succeeded"), in tables and text.
+std::string state_word(pb::Job::State s) { return enum_word(pb::Job::State_Name(s)); }
+std::string sweep_state_word(pb::Sweep::State s) { return enum_word(pb::Sweep::State_Name(s)); }
 
 std::string value_text(const pb::SweepValue& v) {
   std::ostringstream o;
@@ -218,31 +243,8 @@ std::string value_text(const pb::SweepValue& v) {
   return o.str();
 }
 
-// The shortest text that reads back as the same double (3e-07, 0.1, 42).
-std::string shortest(double x) {
-  char buf[64];
-  const auto r = std::to_chars(buf, buf + sizeof buf, x);
-  return std::string(buf, r.ptr);
-}
-
 // JSON has no NaN or infinity: they become null.
 std::string json_number(double x) { return std::isfinite(x) ? shortest(x) : "null"; }
-
-// Length of the valid UTF-8 sequence at s[i] (1 to 4), or 0 when it is not
-// one (a stray continuation byte, a truncated or overlong sequence, a
-// surrogate, or above U+10FFFF).
-size_t utf8_sequence(const std::string& s, size_t i) {
-  const auto b = [&](size_t k) { return static_cast<unsigned char>(s[k]); };
-  const unsigned char c = b(i);
-  if (c < 0x80) return 1;
-  size_t n = c >= 0xf0 && c <= 0xf4 ? 4 : c >= 0xe0 ? (c < 0xf0 ? 3 : 0) : c >= 0xc2 ? 2 : 0;
-  if (n == 0 || i + n > s.size()) return 0;
-  for (size_t k = 1; k < n; ++k)
-    if ((b(i + k) & 0xc0) != 0x80) return 0;
-  if (n == 3 && ((c == 0xe0 && b(i + 1) < 0xa0) || (c == 0xed && b(i + 1) >= 0xa0))) return 0;  // overlong, surrogate
-  if (n == 4 && ((c == 0xf0 && b(i + 1) < 0x90) || (c == 0xf4 && b(i + 1) >= 0x90))) return 0;  // overlong, > U+10FFFF
-  return n;
-}
 
 std::string json_string(const std::string& s) {
   std::string out = "\"";
@@ -582,13 +584,19 @@ int cmd_submit(const Cli& c, const std::vector<std::string>& a) {
 
 const CommandSpec kStatus{"status", "[SWEEP | JOB]", {}, {}, 0, 1, ""};
 
-void print_counts(const pb::JobCounts& n) {
-  std::cout << n.total() << " jobs: " << n.queued() << " queued, " << n.leased() + n.running() << " running, "
-            << n.succeeded() << " succeeded, " << n.failed() << " failed, " << n.cancelled() << " cancelled";
+// "2 jobs: 0 queued, 1 running, 1 succeeded, 0 failed, 0 cancelled"
+std::string counts_text(const pb::JobCounts& n) {
+  return count_noun(n.total(), "job") + ": " + std::to_string(n.queued()) + " queued, " +
+         std::to_string(n.leased() + n.running()) + " running, " + std::to_string(n.succeeded()) + " succeeded, " +
+         std::to_string(n.failed()) + " failed, " + std::to_string(n.cancelled()) + " cancelled";
 }
+
+void print_counts(const pb::JobCounts& n) { std::cout << counts_text(n); }
 
 int status_all(const Cli& c, bool json) {
   std::vector<std::string> rows;  // --json
+  TextTable table;  // the text: columns as wide as their widest value
+  for (const char* column : {"sweep", "name", "state", "jobs"}) table.add_column(column);
   std::string token;
   do {
     pb::ListSweepsRequest req;
@@ -604,14 +612,12 @@ int status_all(const Cli& c, bool json) {
         rows.push_back(sweep_json(s).text());
         continue;
       }
-      std::cout << std::left << std::setw(12) << s.name() << std::setw(24) << s.display_name() << std::setw(10)
-                << pb::Sweep::State_Name(s.state()) << " ";
-      print_counts(s.job_counts());
-      std::cout << "\n";
+      table.add_row({s.name(), s.display_name(), sweep_state_word(s.state()), counts_text(s.job_counts())});
     }
     token = resp.next_page_token();
   } while (!token.empty());
   if (json) std::cout << JsonObject().raw("sweeps", json_array(rows)).text() << "\n";
+  else std::cout << table.render(false);
   return 0;
 }
 
@@ -623,7 +629,7 @@ int status_job(const Cli& c, const std::string& name, bool json) {
     std::cout << job_json(j, true) << "\n";
     return 0;
   }
-  std::cout << j.name() << "  " << state_name(j.state()) << "  attempts " << j.attempt_count() << " of "
+  std::cout << j.name() << "  " << state_word(j.state()) << "  attempts " << j.attempt_count() << " of "
             << j.max_attempts() << "\n";
   for (const auto& [k, v] : j.point()) std::cout << "  " << k << " = " << value_text(v) << "\n";
   if (!j.failure_reason().empty()) std::cout << "  failure: " << j.failure_reason() << "\n";
@@ -638,8 +644,7 @@ int status_job(const Cli& c, const std::string& name, bool json) {
       if (at.has_slurm_array_task_id()) std::cout << "_" << at.slurm_array_task_id();
       std::cout << ")";
     }
-    const bool running = at.outcome() == pb::ATTEMPT_OUTCOME_UNSPECIFIED && !at.has_end_time();
-    std::cout << "  " << (running ? std::string("RUNNING") : pb::AttemptOutcome_Name(at.outcome())) << "  t " << at.start_simulated_time_s() << " -> "
+    std::cout << "  " << enum_word(outcome_name(at)) << "  t " << at.start_simulated_time_s() << " -> "
               << at.end_simulated_time_s() << " s";
     if (at.resumed_from_checkpoint()) std::cout << "  resumed";
     if (!at.message().empty()) std::cout << "  (" << at.message() << ")";
@@ -665,14 +670,16 @@ int status_sweep(const Cli& c, const std::string& name, bool json) {
     std::cout << sweep_json(s).raw("jobs", json_array(rows)).text() << "\n";
     return 0;
   }
-  std::cout << s.name() << "  " << s.display_name() << "  " << pb::Sweep::State_Name(s.state()) << "\n  ";
+  std::cout << s.name() << "  " << s.display_name() << "  " << sweep_state_word(s.state()) << "\n  ";
   print_counts(s.job_counts());
   std::cout << "\n";
   std::vector<pb::Job> jobs;
   const grpc::Status js = all_jobs(c, s.name(), jobs, pb::JOB_VIEW_BASIC);
   if (!js.ok()) return exit_for(js);
+  size_t name_width = 0;
+  for (const auto& j : jobs) name_width = std::max(name_width, display_width(j.name()));
   for (const auto& j : jobs) {
-    std::cout << "  " << std::left << std::setw(22) << j.name() << std::setw(10) << state_name(j.state());
+    std::cout << "  " << pad_right(j.name(), name_width + 2) << pad_right(state_word(j.state()), 10);
     for (const auto& [k, v] : j.point()) std::cout << " " << k << "=" << value_text(v);
     if (j.resumed_attempts() > 0) std::cout << "  (resumed)";
     std::cout << "\n";
@@ -748,36 +755,147 @@ void watch_json_line(const std::string& sweep, const std::vector<pb::Job>& jobs,
             << std::flush;
 }
 
-// Draws one frame (or, with json, writes one line); returns whether every
-// job has finished.
-bool draw_watch(const std::string& sweep, const std::vector<pb::Job>& jobs, bool tty, bool json, int64_t& failed) {
-  int64_t done = 0;
-  failed = 0;
-  double total_fraction = 0.0;
-  std::ostringstream o;
+bool finished_state(pb::Job::State s) {
+  return s == pb::Job::SUCCEEDED || s == pb::Job::FAILED || s == pb::Job::CANCELLED;
+}
+
+// The sweep's jobs counted by state (as the server's JobCounts), with the
+// mean fraction done (a finished job counts as whole).
+struct WatchTally {
+  pb::JobCounts counts;
+  int64_t finished = 0;
+  double fraction = 1.0;
+  bool done() const { return finished == counts.total(); }
+};
+
+WatchTally tally(const std::vector<pb::Job>& jobs) {
+  WatchTally t;
+  double sum = 0.0;
   for (const auto& j : jobs) {
-    const bool finished = j.state() == pb::Job::SUCCEEDED || j.state() == pb::Job::FAILED ||
-                          j.state() == pb::Job::CANCELLED;
-    const double f = finished ? 1.0 : j.progress().fraction();
-    total_fraction += f;
-    done += finished;
-    failed += j.state() == pb::Job::FAILED;
-    o << std::left << std::setw(22) << j.name() << bar(f) << " " << std::setw(9) << state_name(j.state());
-    if (j.progress().has_slip_over_vt()) {
-      o << " slip/v_t " << std::setprecision(4) << j.progress().slip_over_vt();
-      if (j.progress().has_slip_over_vt_sem()) o << " +- " << j.progress().slip_over_vt_sem();
+    pb::JobCounts& n = t.counts;
+    n.set_total(n.total() + 1);
+    switch (j.state()) {
+      case pb::Job::QUEUED: n.set_queued(n.queued() + 1); break;
+      case pb::Job::LEASED: n.set_leased(n.leased() + 1); break;
+      case pb::Job::RUNNING: n.set_running(n.running() + 1); break;
+      case pb::Job::SUCCEEDED: n.set_succeeded(n.succeeded() + 1); break;
+      case pb::Job::FAILED: n.set_failed(n.failed() + 1); break;
+      case pb::Job::CANCELLED: n.set_cancelled(n.cancelled() + 1); break;
+      default: break;
     }
-    o << "\n";
+    const bool finished = finished_state(j.state());
+    t.finished += finished;
+    sum += finished ? 1.0 : j.progress().fraction();
   }
-  const double overall = jobs.empty() ? 1.0 : total_fraction / static_cast<double>(jobs.size());
-  if (json) {
-    watch_json_line(sweep, jobs, done, failed, overall);
-    return done == static_cast<int64_t>(jobs.size());
+  if (!jobs.empty()) t.fraction = sum / static_cast<double>(jobs.size());
+  return t;
+}
+
+// Text on one line: newlines and tabs of a message become spaces.
+std::string one_line(std::string s) {
+  for (char& ch : s)
+    if (ch == '\n' || ch == '\r' || ch == '\t') ch = ' ';
+  return s;
+}
+
+// What follows a job's state in watch: why a failed or cancelled job ended,
+// and the live slip estimate where there is one.
+std::string job_detail(const pb::Job& j) {
+  std::string out;
+  if ((j.state() == pb::Job::FAILED || j.state() == pb::Job::CANCELLED) && !j.failure_reason().empty())
+    out += ": " + one_line(j.failure_reason());
+  const pb::Progress& g = j.progress();
+  if (g.has_slip_over_vt()) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "  slip/v_t %.4g", g.slip_over_vt());
+    out += buf;
+    if (g.has_slip_over_vt_sem()) {
+      std::snprintf(buf, sizeof buf, " +- %.4g", g.slip_over_vt_sem());
+      out += buf;
+    }
   }
-  o << "overall " << bar(overall, 40) << " " << done << "/" << jobs.size() << " finished\n";
-  if (tty) std::cout << "\x1b[2J\x1b[H";
-  std::cout << o.str() << std::flush;
-  return done == static_cast<int64_t>(jobs.size());
+  return out;
+}
+
+// The size of the terminal on stdout; 0 x 0 when unknown.
+struct TerminalSize {
+  size_t rows = 0, columns = 0;
+};
+
+TerminalSize terminal_size() {
+  winsize w{};
+  if (::ioctl(STDOUT_FILENO, TIOCGWINSZ, &w) != 0) return {};
+  return {w.ws_row, w.ws_col};
+}
+
+// watch on a terminal: the board of progress bars, redrawn in place (the
+// cursor goes back up over the last frame, which is then erased). Lines are
+// cut to the terminal's width and the board to its height, as a wrapped or
+// scrolled-off line could not be drawn over.
+class WatchBoard {
+ public:
+  void draw(const std::vector<pb::Job>& jobs, const WatchTally& t) {
+    const TerminalSize term = terminal_size();
+    size_t name_width = 0;
+    for (const auto& j : jobs) name_width = std::max(name_width, display_width(j.name()));
+    std::vector<std::string> lines;
+    for (const auto& j : jobs) {
+      const double f = finished_state(j.state()) ? 1.0 : j.progress().fraction();
+      lines.push_back(pad_right(j.name(), name_width) + " " + bar(f) + " " + pad_right(state_word(j.state()), 9) +
+                      job_detail(j));
+    }
+    if (term.rows > 3 && lines.size() > term.rows - 2) {
+      const size_t shown = term.rows - 3;
+      const size_t hidden = lines.size() - shown;
+      lines.resize(shown);
+      lines.push_back("(" + count_noun(static_cast<int64_t>(hidden), "more job") + ")");
+    }
+    lines.push_back("overall " + bar(t.fraction, 40) + " " + std::to_string(t.finished) + "/" +
+                    std::to_string(t.counts.total()) + " finished");
+    std::string out;
+    if (drawn_lines_ > 0) out += "\r\x1b[" + std::to_string(drawn_lines_) + "A\x1b[J";
+    for (std::string line : lines) {
+      if (term.columns > 1) line = wetbed::client::truncate_to_width(line, term.columns - 1);
+      while (!line.empty() && line.back() == ' ') line.pop_back();
+      out += line + "\n";
+    }
+    std::cout << out << std::flush;
+    drawn_lines_ = lines.size();
+  }
+
+ private:
+  size_t drawn_lines_ = 0;  // of the frame on screen
+};
+
+// watch into a file or pipe: one line per change of a job's state (a job
+// first seen queued is no change), the counts when it starts and when the
+// sweep has ended.
+class WatchLog {
+ public:
+  void report(const std::string& sweep, const std::vector<pb::Job>& jobs, const WatchTally& t) {
+    std::string out;
+    if (!started_) out += sweep + ": " + counts_text(t.counts) + "\n";
+    for (const auto& j : jobs) {
+      const auto it = last_.find(j.name());
+      const bool changed = it == last_.end() ? j.state() != pb::Job::QUEUED : it->second != j.state();
+      last_[j.name()] = j.state();
+      if (changed) out += j.name() + "  " + state_word(j.state()) + job_detail(j) + "\n";
+    }
+    if (t.done()) out += sweep + " ended: " + counts_text(t.counts) + "\n";
+    started_ = true;
+    std::cout << out << std::flush;
+  }
+
+ private:
+  bool started_ = false;
+  std::map<std::string, pb::Job::State> last_;
+};
+
+// How watch ends: 1 when a job failed, else 8 when a job was cancelled, else 0.
+int watch_exit_code(const WatchTally& t) {
+  if (t.counts.failed() > 0) return 1;
+  if (t.counts.cancelled() > 0) return 8;
+  return 0;
 }
 
 int cmd_watch(const Cli& c, const std::vector<std::string>& a) {
@@ -788,6 +906,8 @@ int cmd_watch(const Cli& c, const std::vector<std::string>& a) {
   const std::string name = sweep_name(p->positionals[0]);
   const bool json = json_output(c, *p);
   const bool tty = !json && isatty(STDOUT_FILENO);
+  WatchBoard board;
+  WatchLog log;
   using Clock = std::chrono::steady_clock;
   std::optional<Clock::time_point> failing_since;
   bool reached = false;
@@ -809,20 +929,248 @@ int cmd_watch(const Cli& c, const std::vector<std::string>& a) {
     }
     reached = true;
     failing_since.reset();
-    int64_t failed = 0;
-    if (draw_watch(name, jobs, tty, json, failed)) return failed > 0 ? 1 : 0;
+    const WatchTally t = tally(jobs);
+    if (json) watch_json_line(name, jobs, t.finished, t.counts.failed(), t.fraction);
+    else if (tty) board.draw(jobs, t);
+    else log.report(name, jobs, t);
+    if (t.done()) return watch_exit_code(t);
     std::this_thread::sleep_for(std::chrono::duration<double>(*interval));
   }
 }
 
 // ---- results -----------------------------------------------------------------
 
-const CommandSpec kResults{"results", "SWEEP [--format table|csv|json]", {"--format"}, {}, 1, 1, "needs a sweep name"};
+const CommandSpec kResults{"results", "SWEEP [--format table|csv|json] [--group]", {"--format"}, {"--group"}, 1, 1,
+                           "needs a sweep name"};
 
 // The summary numbers worth a column, in this order, when any job has them.
 const char* kPreferred[] = {"slip_over_vt_mean", "slip_over_vt_std", "slip_over_vt_sem", "steady", "Z_mean", "Z_std",
                             "agglomerate_mean_size", "agglomerate_weighted_size", "domain_limited", "v_t",
                             "restitution", "contact_time_s", "Z_final", "t_end_s", "wall_seconds"};
+
+bool ends_with(const std::string& s, const std::string& tail) {
+  return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
+}
+
+// A swept value in its exact form, for CSV: numbers shortest (0.1, 3e-07),
+// vectors "[x y z]".
+std::string value_exact(const pb::SweepValue& v) {
+  switch (v.kind_case()) {
+    case pb::SweepValue::kDoubleValue: return shortest(v.double_value());
+    case pb::SweepValue::kVectorValue: {
+      const auto& p = v.vector_value();
+      return "[" + shortest(p.x()) + " " + shortest(p.y()) + " " + shortest(p.z()) + "]";
+    }
+    default: return value_text(v);
+  }
+}
+
+bool is_number(const pb::SweepValue& v) {
+  return v.kind_case() == pb::SweepValue::kDoubleValue || v.kind_case() == pb::SweepValue::kInt64Value;
+}
+
+// A job's summary value `key`, or nothing: when the job has none, and for an
+// error of the mean (`_sem`) of a run that found no steady state, whose
+// summary holds 0 in its place, not a measured error.
+std::optional<double> result_number(const pb::Job& j, const std::string& key) {
+  const auto& numbers = j.result().numbers();
+  const auto it = numbers.find(key);
+  if (it == numbers.end()) return std::nullopt;
+  if (ends_with(key, "_sem")) {
+    const auto steady = numbers.find("steady");
+    if (steady != numbers.end() && steady->second == 0.0) return std::nullopt;
+  }
+  return it->second;
+}
+
+// The columns of a results table: the swept keys in the sweep's axis
+// order, then the jobs' other point keys ("seed") sorted (numeric: every
+// job's value is a number); the preferred summary numbers that any job has.
+struct ResultColumns {
+  std::vector<std::string> axes, numbers;
+  std::set<std::string> numeric_axes;
+};
+
+ResultColumns result_columns(const std::vector<pb::Job>& jobs, const std::vector<std::string>& axis_keys) {
+  ResultColumns c;
+  std::set<std::string> seen, not_numeric, present;
+  for (const auto& j : jobs) {
+    for (const auto& [k, v] : j.point()) {
+      seen.insert(k);
+      if (!is_number(v)) not_numeric.insert(k);
+    }
+    for (const auto& kv : j.result().numbers()) present.insert(kv.first);
+  }
+  for (const auto& k : axis_keys)
+    if (seen.erase(k)) c.axes.push_back(k);
+  c.axes.insert(c.axes.end(), seen.begin(), seen.end());  // a std::set: sorted
+  for (const auto& k : c.axes)
+    if (!not_numeric.count(k)) c.numeric_axes.insert(k);
+  for (const char* k : kPreferred)
+    if (present.count(k)) c.numbers.push_back(k);
+  return c;
+}
+
+// Replicates of one point: the jobs whose points are equal but for "seed".
+struct ReplicateGroup {
+  std::map<std::string, pb::SweepValue> point;  // without "seed"
+  std::vector<const pb::Job*> jobs;
+};
+
+std::vector<ReplicateGroup> group_replicates(const std::vector<pb::Job>& jobs) {
+  std::vector<ReplicateGroup> groups;
+  std::map<std::string, size_t> index;  // the point as text -> its group
+  for (const auto& j : jobs) {
+    std::map<std::string, pb::SweepValue> point;
+    std::string key;
+    for (const auto& [k, v] : j.point()) {
+      if (k == "seed") continue;
+      point[k] = v;
+    }
+    for (const auto& [k, v] : point) key += k + "=" + value_exact(v) + "\n";
+    const auto [it, added] = index.emplace(key, groups.size());
+    if (added) groups.push_back({point, {}});
+    groups[it->second].jobs.push_back(&j);
+  }
+  return groups;
+}
+
+// The summary numbers a group combines: the preferred ones but the per-run
+// errors (_std, _sem), which do not average.
+std::vector<std::string> grouped_numbers(const ResultColumns& c) {
+  std::vector<std::string> out;
+  for (const auto& k : c.numbers)
+    if (!ends_with(k, "_std") && !ends_with(k, "_sem")) out.push_back(k);
+  return out;
+}
+
+// One grouped row's statistics: per quantity, over the group's succeeded jobs.
+struct GroupRow {
+  const ReplicateGroup* group = nullptr;
+  int64_t succeeded = 0;
+  std::vector<wetbed::client::ReplicateStats> stats;  // one per grouped number
+};
+
+std::vector<GroupRow> group_rows(const std::vector<ReplicateGroup>& groups, const std::vector<std::string>& numbers) {
+  std::vector<GroupRow> rows;
+  for (const auto& g : groups) {
+    GroupRow r;
+    r.group = &g;
+    for (const pb::Job* j : g.jobs) r.succeeded += j->state() == pb::Job::SUCCEEDED;
+    for (const auto& k : numbers) {
+      std::vector<double> values;
+      for (const pb::Job* j : g.jobs)
+        if (j->state() == pb::Job::SUCCEEDED)
+          if (const auto v = result_number(*j, k)) values.push_back(*v);
+      r.stats.push_back(wetbed::client::combine_replicates(values));
+    }
+    rows.push_back(std::move(r));
+  }
+  return rows;
+}
+
+bool has_replicates(const std::vector<ReplicateGroup>& groups) {
+  return std::any_of(groups.begin(), groups.end(), [](const ReplicateGroup& g) { return g.jobs.size() > 1; });
+}
+
+std::string axis_cell(const std::map<std::string, pb::SweepValue>& point, const std::string& k, bool exact) {
+  const auto it = point.find(k);
+  if (it == point.end()) return "";
+  return exact ? value_exact(it->second) : value_text(it->second);
+}
+
+std::string axis_cell(const pb::Job& j, const std::string& k, bool exact) {
+  const auto it = j.point().find(k);
+  if (it == j.point().end()) return "";
+  return exact ? value_exact(it->second) : value_text(it->second);
+}
+
+std::vector<std::string> axes_without_seed(const ResultColumns& c) {
+  std::vector<std::string> out;
+  for (const auto& k : c.axes)
+    if (k != "seed") out.push_back(k);
+  return out;
+}
+
+// The grouped view's columns: the point, "replicates" (succeeded jobs
+// combined), "jobs" (all of the point), then per quantity its mean and
+// standard error across replicates (QUANTITY_se).
+std::vector<std::string> group_headers(const ResultColumns& c, const std::vector<std::string>& numbers) {
+  std::vector<std::string> h = axes_without_seed(c);
+  h.push_back("replicates");
+  h.push_back("jobs");
+  for (const auto& k : numbers) {
+    h.push_back(k);
+    h.push_back(k + "_se");
+  }
+  return h;
+}
+
+// One grouped row's cells after the point; `number` formats a finite value
+// (NaN, a missing error, is an empty cell).
+template <class Format>
+std::vector<std::string> group_cells(const GroupRow& r, const ResultColumns& c, bool exact, Format number) {
+  std::vector<std::string> cells;
+  for (const auto& k : axes_without_seed(c)) cells.push_back(axis_cell(r.group->point, k, exact));
+  cells.push_back(std::to_string(r.succeeded));
+  cells.push_back(std::to_string(r.group->jobs.size()));
+  for (const auto& s : r.stats) {
+    cells.push_back(std::isnan(s.mean) ? "" : number(s.mean));
+    cells.push_back(std::isnan(s.standard_error) ? "" : number(s.standard_error));
+  }
+  return cells;
+}
+
+std::string grouped_table(const std::vector<pb::Job>& jobs, const std::vector<std::string>& axis_keys) {
+  const ResultColumns c = result_columns(jobs, axis_keys);
+  const std::vector<std::string> numbers = grouped_numbers(c);
+  const std::vector<std::string> headers = group_headers(c, numbers);
+  const std::vector<std::string> axes = axes_without_seed(c);
+  TextTable t;
+  for (size_t i = 0; i < headers.size(); ++i) {
+    const bool text_axis = i < axes.size() && !c.numeric_axes.count(axes[i]);
+    t.add_column(headers[i], text_axis ? TextTable::Align::left : TextTable::Align::right);
+  }
+  const std::vector<ReplicateGroup> groups = group_replicates(jobs);  // rows point into it
+  for (const auto& r : group_rows(groups, numbers))
+    t.add_row(group_cells(r, c, false, [](double x) { return table_number(x); }));
+  return t.render();
+}
+
+void print_grouped_csv(const std::vector<pb::Job>& jobs, const std::vector<std::string>& axis_keys) {
+  const ResultColumns c = result_columns(jobs, axis_keys);
+  const std::vector<std::string> numbers = grouped_numbers(c);
+  const auto line = [](const std::vector<std::string>& cells) {
+    std::string out;
+    for (size_t i = 0; i < cells.size(); ++i) out += (i ? "," : "") + csv_field(cells[i]);
+    std::cout << out << "\n";
+  };
+  line(group_headers(c, numbers));
+  const std::vector<ReplicateGroup> groups = group_replicates(jobs);  // rows point into it
+  for (const auto& r : group_rows(groups, numbers))
+    line(group_cells(r, c, true, [](double x) { return shortest(x); }));
+}
+
+void print_grouped_json(const std::vector<pb::Job>& jobs, const std::vector<std::string>& axis_keys) {
+  const ResultColumns c = result_columns(jobs, axis_keys);
+  const std::vector<std::string> numbers = grouped_numbers(c);
+  const std::vector<ReplicateGroup> groups = group_replicates(jobs);  // rows point into it
+  const std::vector<GroupRow> rows = group_rows(groups, numbers);
+  std::cout << "[";
+  for (size_t i = 0; i < rows.size(); ++i) {
+    const GroupRow& r = rows[i];
+    JsonObject o;
+    for (const auto& [k, v] : r.group->point) o.raw(k, json_value(v));  // a std::map: sorted
+    std::vector<std::string> names;
+    for (const pb::Job* j : r.group->jobs) names.push_back(json_string(j->name()));
+    o.integer("replicates", r.succeeded).raw("jobs", json_array(names));
+    for (size_t q = 0; q < numbers.size(); ++q)
+      o.raw(numbers[q], optional_json(!std::isnan(r.stats[q].mean), r.stats[q].mean))
+          .raw(numbers[q] + "_se", optional_json(!std::isnan(r.stats[q].standard_error), r.stats[q].standard_error));
+    std::cout << (i ? ",\n " : "\n ") << o.text();
+  }
+  std::cout << "\n]\n";
+}
 
 void print_results_json(const std::vector<pb::Job>& jobs) {
   std::cout << "[";
@@ -833,49 +1181,81 @@ void print_results_json(const std::vector<pb::Job>& jobs) {
     // Keys sorted within the point and within the numbers: a protobuf map's
     // order is unspecified and may change from run to run.
     const std::string point = json_map(j.point(), [](const pb::SweepValue& v) { return json_value(v); });
-    const std::string numbers = json_map(j.result().numbers(), [](double x) { return json_number(x); });
-    for (const std::string* o : {&point, &numbers})
+    std::vector<std::string> keys;
+    for (const auto& kv : j.result().numbers()) keys.push_back(kv.first);
+    std::sort(keys.begin(), keys.end());
+    JsonObject numbers;
+    for (const auto& k : keys) {
+      const std::optional<double> v = result_number(j, k);
+      numbers.raw(k, v ? json_number(*v) : "null");
+    }
+    const std::string numbers_text = numbers.text();
+    for (const std::string* o : {&point, &numbers_text})
       if (o->size() > 2) std::cout << ", " << o->substr(1, o->size() - 2);
+    if (!j.failure_reason().empty()) std::cout << ", \"failure_reason\": " << json_string(j.failure_reason());
     std::cout << "}";
   }
   std::cout << "\n]\n";
 }
 
-void print_results_table(const std::vector<pb::Job>& jobs, bool csv) {
-  std::vector<std::string> axes, columns;
-  std::set<std::string> seen_axes, present;
-  for (const auto& j : jobs) {
-    for (const auto& [k, v] : j.point())
-      if (seen_axes.insert(k).second) axes.push_back(k);
-    for (const auto& [k, v] : j.result().numbers()) present.insert(k);
-  }
-  for (const char* k : kPreferred)
-    if (present.count(k)) columns.push_back(k);
-  const char* sep = csv ? "," : "  ";
-  const auto cell = [&](const std::string& s, size_t w) {
-    if (csv) return s;
-    std::string t = s;
-    if (t.size() < w) t += std::string(w - t.size(), ' ');
-    return t;
+bool any_failure_reason(const std::vector<pb::Job>& jobs) {
+  return std::any_of(jobs.begin(), jobs.end(), [](const pb::Job& j) { return !j.failure_reason().empty(); });
+}
+
+void print_results_csv(const std::vector<pb::Job>& jobs, const std::vector<std::string>& axis_keys) {
+  const ResultColumns c = result_columns(jobs, axis_keys);
+  const bool reasons = any_failure_reason(jobs);
+  std::vector<std::string> header = {"job", "state"};
+  header.insert(header.end(), c.axes.begin(), c.axes.end());
+  header.insert(header.end(), c.numbers.begin(), c.numbers.end());
+  if (reasons) header.push_back("failure_reason");
+  const auto line = [](const std::vector<std::string>& cells) {
+    std::string out;
+    for (size_t i = 0; i < cells.size(); ++i) out += (i ? "," : "") + csv_field(cells[i]);
+    std::cout << out << "\n";
   };
-  std::cout << cell("job", 20) << sep << cell("state", 9);
-  for (const auto& k : axes) std::cout << sep << cell(k, 12);
-  for (const auto& k : columns) std::cout << sep << cell(k, 12);
-  std::cout << "\n";
+  line(header);
   for (const auto& j : jobs) {
-    std::cout << cell(j.name(), 20) << sep << cell(state_name(j.state()), 9);
-    for (const auto& k : axes) {
-      auto it = j.point().find(k);
-      std::cout << sep << cell(it == j.point().end() ? "" : value_text(it->second), 12);
+    std::vector<std::string> cells = {j.name(), state_name(j.state())};
+    for (const auto& k : c.axes) cells.push_back(axis_cell(j, k, true));
+    for (const auto& k : c.numbers) {
+      const std::optional<double> v = result_number(j, k);
+      cells.push_back(v ? shortest(*v) : "");
     }
-    for (const auto& k : columns) {
-      auto it = j.result().numbers().find(k);
-      std::ostringstream v;
-      if (it != j.result().numbers().end()) v << std::setprecision(6) << it->second;
-      std::cout << sep << cell(v.str(), 12);
-    }
-    std::cout << "\n";
+    if (reasons) cells.push_back(j.failure_reason());
+    line(cells);
   }
+}
+
+// The table: one row per job; then why failed and cancelled jobs ended;
+// then, when a point has replicates, the replicates combined.
+void print_results_table(const std::vector<pb::Job>& jobs, const std::vector<std::string>& axis_keys) {
+  const ResultColumns c = result_columns(jobs, axis_keys);
+  TextTable t;
+  t.add_column("job");
+  t.add_column("state");
+  for (const auto& k : c.axes)
+    t.add_column(k, c.numeric_axes.count(k) ? TextTable::Align::right : TextTable::Align::left);
+  for (const auto& k : c.numbers) t.add_column(k, TextTable::Align::right);
+  for (const auto& j : jobs) {
+    std::vector<std::string> cells = {j.name(), state_word(j.state())};
+    for (const auto& k : c.axes) cells.push_back(axis_cell(j, k, false));
+    for (const auto& k : c.numbers) {
+      const std::optional<double> v = result_number(j, k);
+      cells.push_back(v ? table_number(*v) : "");
+    }
+    t.add_row(std::move(cells));
+  }
+  std::cout << t.render();
+  if (any_failure_reason(jobs)) {
+    std::cout << "\n";
+    for (const auto& j : jobs)
+      if (!j.failure_reason().empty())
+        std::cout << j.name() << "  " << state_word(j.state()) << ": " << one_line(j.failure_reason()) << "\n";
+  }
+  if (has_replicates(group_replicates(jobs)))
+    std::cout << "\nreplicates combined (mean over a point's succeeded jobs, _se: standard error across them):\n"
+              << grouped_table(jobs, axis_keys);
 }
 
 int cmd_results(const Cli& c, const std::vector<std::string>& a) {
@@ -890,8 +1270,18 @@ int cmd_results(const Cli& c, const std::vector<std::string>& a) {
   std::vector<pb::Job> jobs;
   const grpc::Status st = all_jobs(c, sweep_name(p->positionals[0]), jobs, pb::JOB_VIEW_FULL);
   if (!st.ok()) return exit_for(st);
-  if (format == "json") print_results_json(jobs);
-  else print_results_table(jobs, format == "csv");
+  pb::GetSweepRequest req;
+  req.set_name(sweep_name(p->positionals[0]));
+  pb::Sweep sweep;
+  grpc::ClientContext ctx;
+  c.context(ctx);
+  if (const grpc::Status ss = c.stub->GetSweep(&ctx, req, &sweep); !ss.ok()) return exit_for(ss);
+  const std::vector<std::string> axes(sweep.axis_keys().begin(), sweep.axis_keys().end());
+  const bool grouped = p->has("--group");
+  if (format == "json") grouped ? print_grouped_json(jobs, axes) : print_results_json(jobs);
+  else if (format == "csv") grouped ? print_grouped_csv(jobs, axes) : print_results_csv(jobs, axes);
+  else if (grouped) std::cout << grouped_table(jobs, axes);
+  else print_results_table(jobs, axes);
   return 0;
 }
 
@@ -1064,7 +1454,7 @@ int download_job(const Cli& c, const pb::Job& j, const fs::path& dir, bool overw
 // "1 FAILED, 1 RUNNING" for the jobs of a sweep that have no result.
 std::string skipped_states(const std::vector<pb::Job>& skipped) {
   std::map<std::string, int> by_state;
-  for (const auto& j : skipped) ++by_state[state_name(j.state())];
+  for (const auto& j : skipped) ++by_state[state_word(j.state())];
   std::string s;
   for (const auto& [state, n] : by_state) s += (s.empty() ? "" : ", ") + std::to_string(n) + " " + state;
   return s;
@@ -1082,7 +1472,7 @@ int cmd_download(const Cli& c, const std::vector<std::string>& a) {
     const grpc::Status st = get_job(c, name, &j);
     if (!st.ok()) return exit_for(st);
     if (j.state() != pb::Job::SUCCEEDED) {
-      std::cerr << "wetbed download: " << j.name() << " is " << state_name(j.state()) << ": no result to download\n";
+      std::cerr << "wetbed download: " << j.name() << " is " << state_word(j.state()) << ": no result to download\n";
       return 4;
     }
     jobs.push_back(j);
@@ -1111,8 +1501,11 @@ int cmd_download(const Cli& c, const std::vector<std::string>& a) {
     std::cout << JsonObject().str("dir", dir.string()).raw("files", json_array(rows)).text() << "\n";
   };
   if (ready.empty()) {
+    // Nothing written is no success: a script that goes on to read the
+    // files must not find an empty folder.
     print_json();
-    return 0;
+    std::cerr << "wetbed download: " << sweep_name(name) << " has no result to download: no job of it has succeeded\n";
+    return 4;
   }
   std::error_code ec;
   fs::create_directories(dir, ec);
@@ -1155,14 +1548,14 @@ int cmd_cancel(const Cli& c, const std::vector<std::string>& a) {
     pb::Job j;
     st = c.stub->CancelJob(&ctx, req, &j);
     if (st.ok() && json) std::cout << job_json(j, false) << "\n";
-    else if (st.ok()) std::cout << j.name() << " " << state_name(j.state()) << "\n";
+    else if (st.ok()) std::cout << j.name() << " " << state_word(j.state()) << "\n";
   } else {
     pb::CancelSweepRequest req;
     req.set_name(sweep_name(name));
     pb::Sweep s;
     st = c.stub->CancelSweep(&ctx, req, &s);
     if (st.ok() && json) std::cout << sweep_json(s).text() << "\n";
-    else if (st.ok()) std::cout << s.name() << " " << pb::Sweep::State_Name(s.state()) << "\n";
+    else if (st.ok()) std::cout << s.name() << " " << sweep_state_word(s.state()) << "\n";
   }
   return st.ok() ? 0 : exit_for(st);
 }
@@ -1194,7 +1587,7 @@ int retry_failed_jobs(const Cli& c, const std::string& sweep, bool json) {
     }
     ++queued;
     if (json) rows.push_back(job_json(again, false));
-    else std::cout << again.name() << " " << state_name(again.state()) << "\n";
+    else std::cout << again.name() << " " << state_word(again.state()) << "\n";
   }
   if (json) std::cout << JsonObject().str("sweep", sweep).raw("jobs", json_array(rows)).text() << "\n";
   else if (queued == 0 && rc == 0) std::cout << sweep << ": no failed job to retry\n";
@@ -1218,14 +1611,205 @@ int cmd_retry(const Cli& c, const std::vector<std::string>& a) {
   const grpc::Status st = retry_job(c, name, j);
   if (!st.ok()) return exit_for(st);
   if (json) std::cout << job_json(j, false) << "\n";
-  else std::cout << j.name() << " " << state_name(j.state()) << "\n";
+  else std::cout << j.name() << " " << state_word(j.state()) << "\n";
+  return 0;
+}
+
+// ---- bundle ------------------------------------------------------------------
+
+const CommandSpec kBundle{"bundle", "JOB -o DIR [--overwrite] [--no-result]", {"-o"}, {"--overwrite", "--no-result"},
+                          1, 1, "needs a job name (sweeps/N/jobs/K)"};
+
+// "sweeps/3" of "sweeps/3/jobs/7".
+std::string sweep_of_job(const std::string& job) { return job.substr(0, job.find("/jobs/")); }
+
+// Text for a cell of a Markdown table: on one line, '|' escaped.
+std::string markdown_cell(const std::string& s) {
+  std::string out;
+  for (const char ch : one_line(s)) out += ch == '|' ? std::string("\\|") : std::string(1, ch);
+  return out;
+}
+
+std::string time_text(bool has, const google::protobuf::Timestamp& t) {
+  return has ? google::protobuf::util::TimeUtil::ToString(t) : std::string("-");
+}
+
+// The attempts as a Markdown table: who ran the job, where, how far, how it ended.
+std::string attempts_markdown(const pb::Job& j) {
+  if (j.attempts().empty()) return "No attempt has started.\n";
+  std::string out =
+      "| # | outcome | worker | host | Slurm job | started | ended | simulated t (s) | resumed | message |\n"
+      "|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const auto& at : j.attempts()) {
+    std::string slurm = at.has_slurm_job_id() ? at.slurm_job_id() : "-";
+    if (at.has_slurm_array_task_id()) slurm += "_" + at.slurm_array_task_id();
+    out += "| " + std::to_string(at.number()) + " | " + enum_word(outcome_name(at)) + " | " +
+           markdown_cell(at.worker_id()) + " | " + markdown_cell(at.host()) + " | " + markdown_cell(slurm) + " | " +
+           time_text(at.has_start_time(), at.start_time()) + " | " + time_text(at.has_end_time(), at.end_time()) +
+           " | " + shortest(at.start_simulated_time_s()) + " -> " + shortest(at.end_simulated_time_s()) + " | " +
+           (at.resumed_from_checkpoint() ? "yes" : "no") + " | " + markdown_cell(at.message()) + " |\n";
+  }
+  return out;
+}
+
+// The one command that replays the job: wetbed-worker run on the scene as
+// run, from the bundle's folder.
+std::string replay_script(const pb::Job& j) {
+  return "#!/bin/sh\n"
+         "# Replays " + j.name() + " locally: the scene as it ran (scene_hash " + j.scene_hash() + "),\n"
+         "# its result written to replay.h5 beside this file. WETBED_WORKER names the\n"
+         "# wetbed-worker binary when it is not on PATH; extra arguments go to it\n"
+         "# (--threads N: the result is the same for any N).\n"
+         "cd \"$(dirname \"$0\")\" && exec \"${WETBED_WORKER:-wetbed-worker}\" run scene.toml --out replay.h5 \"$@\"\n";
+}
+
+// What the bundle cannot hold, and where to look instead.
+std::string missing_markdown(const pb::Job& j) {
+  std::string out = "## Not in this bundle\n\n";
+  if (j.has_checkpoint_simulated_time_s())
+    out += "- The latest checkpoint: the server holds one at t = " + shortest(j.checkpoint_simulated_time_s()) +
+           " s, under `checkpoints/" + sweep_of_job(j.name()).substr(7) +
+           "/` in its data folder. SweepService has no call that gives a client a checkpoint, so it is "
+           "not here; a copy from the server's folder resumes with `wetbed-worker run scene.toml --out "
+           "replay.h5 --restart FILE`.\n";
+  else
+    out += "- A checkpoint: the server holds none of this job (a finished job's is removed; a job "
+           "checkpoints every `checkpoint_every` minutes and when it stops).\n";
+  out += "- Workers' logs: workers do not send their logs to the server (the API has no call for "
+         "them). A worker's log is its stderr; for an attempt under Slurm, the job array's output "
+         "file (`wetbed workers slurm` writes `wetbed-worker-JOB_TASK.log` in the folder it ran from, "
+         "JOB_TASK as in the attempts' Slurm column). What the worker reported about each attempt is "
+         "its message above.\n";
+  return out;
+}
+
+std::string bundle_readme(const pb::Job& j, const pb::Sweep& sweep, const std::vector<std::string>& files,
+                          const std::string& server) {
+  std::string out = "# " + j.name() + "\n\n";
+  out += "Bundled by `wetbed bundle` from the server " + server + " at " +
+         google::protobuf::util::TimeUtil::ToString(google::protobuf::util::TimeUtil::GetCurrentTime()) + ".\n\n";
+  out += "- state: " + state_word(j.state()) + ", attempts " + std::to_string(j.attempt_count()) + " of " +
+         std::to_string(j.max_attempts()) + "\n";
+  if (!j.failure_reason().empty()) out += "- reason: " + one_line(j.failure_reason()) + "\n";
+  out += "- sweep: " + sweep.name() + " (" + sweep.display_name() + ")\n";
+  std::string point;
+  for (const auto& [k, v] : std::map<std::string, pb::SweepValue>(j.point().begin(), j.point().end()))
+    if (k != "seed") point += (point.empty() ? "" : ", ") + k + " = " + value_exact(v);
+  out += "- point: " + (point.empty() ? std::string("(none)") : point) + "; replicate " +
+         std::to_string(j.replicate()) + ", seed " + std::to_string(j.seed()) + "\n";
+  out += "- scene_hash: " + j.scene_hash() + "\n";
+  if (j.has_resource_estimate()) out += "- needs: " + estimate_text(j.resource_estimate()) + " (estimate)\n";
+  for (const char* key : {"solver_version", "solver_build", "resumed_from_build"}) {
+    const auto it = j.result().texts().find(key);
+    if (it != j.result().texts().end()) out += "- " + std::string(key) + ": " + it->second + "\n";
+  }
+  out += "\n## Files\n\n";
+  const std::map<std::string, std::string> about = {
+      {"README.md", "this file"},
+      {"scene.toml", "the scene as run, every default filled in"},
+      {"job.json", "the job with its attempts, as `wetbed --json status " + j.name() + "` prints it"},
+      {"sweep.toml", "the sweep file the job came from"},
+      {"replay.sh", "the one `wetbed-worker run` command that replays the job (below)"},
+      {"result.h5", "the job's result file, checked against its SHA-256 " + j.result().file_sha256()}};
+  for (const auto& f : files) out += "- `" + f + "`: " + about.at(f) + "\n";
+  out += "\n## Replay\n\n    sh replay.sh    # wetbed-worker run scene.toml --out replay.h5\n\n";
+  out += "The replay's `/summary/scene_hash` is the job's when the worker has the same solver version. "
+         "With one build on one CPU type its `/final` and `/timeseries` equal the job's bit for bit, "
+         "for any thread count.\n\n";
+  out += "## Attempts\n\n" + attempts_markdown(j) + "\n";
+  return out + missing_markdown(j);
+}
+
+// DIR ready for the bundle: made when missing; an existing one must be a
+// folder, and empty unless `overwrite`. Returns an error message, "" when ready.
+std::string prepare_bundle_dir(const fs::path& dir, bool overwrite) {
+  std::error_code ec;
+  if (fs::exists(dir, ec)) {
+    if (!fs::is_directory(dir, ec)) return dir.string() + " exists and is not a folder";
+    if (!overwrite && !fs::is_empty(dir, ec))
+      return dir.string() + " is not empty; give another folder, or --overwrite to replace a bundle's files in it";
+    return {};
+  }
+  fs::create_directories(dir, ec);
+  if (ec) return "cannot make " + dir.string() + ": " + ec.message();
+  return {};
+}
+
+// Lets whoever may read the file run it.
+void make_executable(const fs::path& file) {
+  std::error_code ec;
+  const fs::perms p = fs::status(file, ec).permissions();
+  if (ec) return;
+  fs::perms add = fs::perms::owner_exec;
+  if ((p & fs::perms::group_read) != fs::perms::none) add |= fs::perms::group_exec;
+  if ((p & fs::perms::others_read) != fs::perms::none) add |= fs::perms::others_exec;
+  fs::permissions(file, add, fs::perm_options::add, ec);
+}
+
+int cmd_bundle(const Cli& c, const std::vector<std::string>& a) {
+  const auto p = parse_command(kBundle, a);
+  if (!p) return 2;
+  const std::string& name = p->positionals[0];
+  if (!is_job(name)) return usage_error(kBundle, "'" + name + "' is not a job name (sweeps/N/jobs/K)");
+  if (!p->has("-o")) return usage_error(kBundle, "needs -o DIR, the folder to write the bundle to");
+  const fs::path dir = p->value("-o");
+  pb::Job j;
+  if (const grpc::Status st = get_job(c, name, &j); !st.ok()) return exit_for(st);
+  pb::Sweep sweep;
+  {
+    pb::GetSweepRequest req;
+    req.set_name(sweep_of_job(j.name()));
+    grpc::ClientContext ctx;
+    c.context(ctx);
+    if (const grpc::Status st = c.stub->GetSweep(&ctx, req, &sweep); !st.ok()) return exit_for(st);
+  }
+  // The result first: a transfer that fails its checksum leaves no bundle.
+  std::string result, sha;
+  const bool with_result = j.state() == pb::Job::SUCCEEDED && !p->has("--no-result");
+  if (with_result)
+    if (const int rc = fetch_result(c, j, result, sha); rc != 0) return rc;
+  if (const std::string err = prepare_bundle_dir(dir, p->has("--overwrite")); !err.empty()) {
+    std::cerr << "wetbed bundle: -o " << err << "\n";
+    return 7;
+  }
+  std::vector<std::pair<std::string, std::string>> files = {
+      {"scene.toml", j.scene_toml()}, {"job.json", job_json(j, true) + "\n"}};
+  if (!sweep.sweep_toml().empty()) files.emplace_back("sweep.toml", sweep.sweep_toml());
+  files.emplace_back("replay.sh", replay_script(j));
+  if (with_result) files.emplace_back("result.h5", result);
+  std::vector<std::string> names = {"README.md"};
+  for (const auto& f : files) names.push_back(f.first);
+  files.emplace_back("README.md", bundle_readme(j, sweep, names, c.server));
+  for (const auto& [file, content] : files) {
+    if (const std::string err = write_durably(dir / file, content); !err.empty()) {
+      std::cerr << "wetbed bundle: " << err << "\n";
+      return 7;
+    }
+  }
+  make_executable(dir / "replay.sh");
+  if (json_output(c, *p)) {
+    std::vector<std::string> listed;
+    for (const auto& f : names) listed.push_back(json_string(f));
+    std::cout << JsonObject()
+                     .str("dir", dir.string())
+                     .str("job", j.name())
+                     .str("state", state_name(j.state()))
+                     .raw("files", json_array(listed))
+                     .boolean("checkpoint_on_server", j.has_checkpoint_simulated_time_s())
+                     .text()
+              << "\n";
+  } else {
+    std::cout << dir.string() << ": ";
+    for (size_t i = 0; i < names.size(); ++i) std::cout << (i ? ", " : "") << names[i];
+    std::cout << "\n";
+  }
   return 0;
 }
 
 // ---- plot --------------------------------------------------------------------
 
-const CommandSpec kPlot{"plot", "SWEEP --x AXIS --y QUANTITY -o FILE.png", {"--x", "--y", "-o"}, {}, 1, 1,
-                        "needs a sweep name"};
+const CommandSpec kPlot{"plot", "SWEEP --x AXIS --y QUANTITY -o FILE.png [--script FILE.gp]",
+                        {"--x", "--y", "-o", "--script"}, {}, 1, 1, "needs a sweep name"};
 
 // A gnuplot single-quoted string: nothing inside is special except the
 // quote itself, written twice.
@@ -1395,13 +1979,34 @@ std::optional<std::vector<AxisFactor>> parse_axis(const std::string& s, std::str
   }
 }
 
+// The gnuplot script of a plot, its points inline ($points), so that the
+// file alone redraws it. The axes are autoscaled to the points with their
+// error bars, then widened by 5 % of the range on every side, so no point or
+// bar lies on the frame; the key goes below the plot, outside the data.
+// noenhanced: names such as slip_over_vt_mean (and Lambda^0.25) are shown
+// as typed, not with subscripts and superscripts.
+std::string plot_script(const std::vector<PlotPoint>& points, const std::string& x, const std::string& y,
+                        const std::string& err_key, const std::string& out) {
+  std::string s = "set terminal png size 900,600 noenhanced\nset output " + gp_quote(out) + "\n";
+  s += "set xlabel " + gp_quote(x) + "\nset ylabel " + gp_quote(y) + "\nset grid\n";
+  s += "set autoscale fix\nset offsets graph 0.05, graph 0.05, graph 0.05, graph 0.05\n";
+  s += "set key below center horizontal\n";
+  s += "$points << EOD\n";
+  for (const auto& pt : points) s += shortest(pt.x) + " " + shortest(pt.y) + " " + shortest(pt.err) + "\n";
+  s += "EOD\n";
+  s += "plot $points using 1:2:3 with yerrorbars pt 7 title " + gp_quote(y + " (error bars: " + err_key + ")") +
+       ", $points using 1:2 with lines notitle\n";
+  return s;
+}
+
 int cmd_plot(const Cli& c, const std::vector<std::string>& a) {
   const auto p = parse_command(kPlot, a);
   if (!p) return 2;
   const std::string x = p->value("--x"), y = p->value("--y"), out = p->value("-o");
   if (x.empty() || y.empty() || out.empty()) return usage_error(kPlot, "needs --x, --y and -o");
   // A newline would end the gnuplot string and start a command.
-  const std::pair<const char*, std::string> checked[] = {{"--x", x}, {"--y", y}, {"-o", out}};
+  const std::pair<const char*, std::string> checked[] = {{"--x", x}, {"--y", y}, {"-o", out},
+                                                        {"--script", p->value("--script")}};
   for (const auto& [flag, v] : checked)
     if (has_control_char(v)) return usage_error(kPlot, std::string(flag) + " contains a control character");
   std::string parse_error;
@@ -1461,16 +2066,15 @@ int cmd_plot(const Cli& c, const std::vector<std::string>& a) {
   }
   // The line joins the points in file order: sorted, it does not zigzag.
   std::stable_sort(points.begin(), points.end(), [](const PlotPoint& l, const PlotPoint& r) { return l.x < r.x; });
-  std::string data;
-  for (const auto& pt : points) data += shortest(pt.x) + " " + shortest(pt.y) + " " + shortest(pt.err) + "\n";
-  TempFile data_file("wetbed-plot"), script_file("wetbed-plot");
-  data_file.write(data);
-  // noenhanced: names such as slip_over_vt_mean (and Lambda^0.25) are shown
-  // as typed, not with subscripts and superscripts.
-  script_file.write("set terminal png size 900,600 noenhanced\nset output " + gp_quote(out) + "\nset xlabel " +
-                    gp_quote(x) + "\nset ylabel " + gp_quote(y) + "\nset grid\nplot " + gp_quote(data_file.path()) +
-                    " using 1:2:3 with yerrorbars pt 7 title " + gp_quote(y + " (error bars: " + err_key + ")") +
-                    ", '' using 1:2 with lines notitle\n");
+  const std::string script = plot_script(points, x, y, err_key, out);
+  if (p->has("--script")) {
+    if (const std::string err = write_durably(p->value("--script"), script); !err.empty()) {
+      std::cerr << "wetbed plot: --script: " << err << "\n";
+      return 7;
+    }
+  }
+  TempFile script_file("wetbed-plot");
+  script_file.write(script);
   const int rc = run_gnuplot(script_file.path());
   if (rc != 0) {
     std::cerr << "wetbed plot: gnuplot failed (exit " << rc
@@ -1490,7 +2094,7 @@ int cmd_plot(const Cli& c, const std::vector<std::string>& a) {
                      .text()
               << "\n";
   } else {
-    std::cout << out << "  " << points.size() << " points\n";
+    std::cout << out << "  " << count_noun(static_cast<int64_t>(points.size()), "point") << "\n";
   }
   return 0;
 }
@@ -1580,11 +2184,19 @@ int dispatch(const std::string& cmd, const std::vector<std::string>& args, Cli& 
   using Command = int (*)(const Cli&, const std::vector<std::string>&);
   static const std::map<std::string, Command> commands = {
       {"submit", cmd_submit},     {"status", cmd_status}, {"watch", cmd_watch}, {"results", cmd_results},
-      {"download", cmd_download}, {"cancel", cmd_cancel}, {"retry", cmd_retry}, {"plot", cmd_plot}};
+      {"download", cmd_download}, {"cancel", cmd_cancel}, {"retry", cmd_retry}, {"plot", cmd_plot},
+      {"bundle", cmd_bundle}};
   const auto it = commands.find(cmd);
   if (it == commands.end()) {
     std::cerr << "wetbed: unknown command '" << cmd << "'\n\n" << kUsage;
     return 2;
+  }
+  // Every call needs the client token: without one, say so instead of
+  // asking the server to refuse it.
+  if (c.token.empty()) {
+    std::cerr << "wetbed: no token given: pass --token TOKEN or --token-file FILE, or set WETBED_TOKEN "
+                 "(the server writes the client token to DATA_DIR/client.token)\n";
+    return 5;
   }
   const auto creds = credentials(c);
   if (!creds) {
@@ -1627,7 +2239,8 @@ int run(int argc, char** argv) {
   for (const auto& a : args) {
     if (a == "--") break;
     if (a == "--help" || a == "-h") {
-      std::cout << kUsage;
+      const std::string help = wetbed::client::command_help(cmd);
+      std::cout << (help.empty() ? std::string(kUsage) : help);
       return 0;
     }
   }

@@ -80,6 +80,9 @@ target_link_libraries(test_client_format PRIVATE wetbed_client_format)
 # The service end to end with real processes on loopback (tests/e2e/service.sh).
 add_test(NAME e2e.service COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/service.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.service PROPERTIES LABELS e2e TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
+# The client as people use it: watch, status, results, download, plot, bundle (tests/e2e/client.sh).
+add_test(NAME e2e.client COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/client.sh $<TARGET_FILE_DIR:wetbed-server>)
+set_tests_properties(e2e.client PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
 # Issue 25's server restart under short leases, a killed worker's kept result,
 # and jobs above a worker's --max-memory (tests/e2e/resilience.sh).
 add_test(NAME e2e.resilience COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/resilience.sh $<TARGET_FILE_DIR:wetbed-server>)

@@ -75,16 +75,16 @@ W1=$!
 PIDS+=("$W1")
 wait_log "$WORK/worker1.log" "running $JOB" 30 || fail "the worker did not start $JOB: $(cat "$WORK/worker1.log")"
 # Progress reached the server: the worker is well into the job.
-for _ in $(seq 1 100); do "$CLIENT" status "$JOB" | head -1 | grep -q RUNNING && break; sleep 0.1; done
+for _ in $(seq 1 100); do "$CLIENT" status "$JOB" | head -1 | grep -q running && break; sleep 0.1; done
 kill -TERM "$SERVER"; wait_exit "$SERVER" 20 || true
 sleep 4  # the outage
 start_server 6 2
 wait_exit "$W1" 120 || fail "the worker did not finish $JOB after the outage: $(tail -5 "$WORK/worker1.log")"
 "$CLIENT" status "$JOB" > "$WORK/job1.txt"
-grep -q SUCCEEDED "$WORK/job1.txt" || fail "after the outage: $(cat "$WORK/job1.txt"; tail -5 "$WORK/worker1.log")"
+grep -q succeeded "$WORK/job1.txt" || fail "after the outage: $(cat "$WORK/job1.txt"; tail -5 "$WORK/worker1.log")"
 [ "$(grep -c "  attempt " "$WORK/job1.txt")" = 1 ] ||
   fail "the outage cost an attempt: $(cat "$WORK/job1.txt"; cat "$WORK/worker1.log")"
-grep -q "LEASE_EXPIRED" "$WORK/job1.txt" && fail "the lease expired over the outage: $(cat "$WORK/job1.txt")"
+grep -q "lease expired" "$WORK/job1.txt" && fail "the lease expired over the outage: $(cat "$WORK/job1.txt")"
 grep -q "resumed" "$WORK/job1.txt" && fail "the job was restarted: $(cat "$WORK/job1.txt")"
 
 # --- 2. a worker killed with its finished result not yet delivered -------------
@@ -115,7 +115,7 @@ kill_before_delivery "$JOB2" "$WORK/wd2" killed2.log 3
 grep -q "delivered the kept result of $JOB2" "$WORK/worker2.log" ||
   fail "the kept result was not delivered: $(cat "$WORK/worker2.log")"
 "$CLIENT" status "$JOB2" > "$WORK/job2.txt"
-grep -q SUCCEEDED "$WORK/job2.txt" || fail "the delivered job: $(cat "$WORK/job2.txt")"
+grep -q succeeded "$WORK/job2.txt" || fail "the delivered job: $(cat "$WORK/job2.txt")"
 [ "$(grep -c "  attempt " "$WORK/job2.txt")" = 1 ] || fail "the delivery cost an attempt: $(cat "$WORK/job2.txt")"
 [ -z "$(ls -A "$WORK/wd2")" ] || fail "files left in the work folder: $(ls -A "$WORK/wd2")"
 "$CLIENT" download "$JOB2" -o "$WORK/dl2" > /dev/null || fail "download of the delivered result"
@@ -124,7 +124,7 @@ grep -q SUCCEEDED "$WORK/job2.txt" || fail "the delivered job: $(cat "$WORK/job2
 sed -e 's/^seed = \[1\]/seed = [2]/' "$WORK/short.toml" > "$WORK/short2.toml"
 JOB3=$("$CLIENT" submit "$WORK/short2.toml" | awk '{print $1}')/jobs/0
 kill_before_delivery "$JOB3" "$WORK/wd3" killed3.log 4
-wait_state "$JOB3" QUEUED 60 || fail "the lease of $JOB3 did not expire: $("$CLIENT" status "$JOB3")"
+wait_state "$JOB3" queued 60 || fail "the lease of $JOB3 did not expire: $("$CLIENT" status "$JOB3")"
 "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$WORK/wd3" \
   > "$WORK/worker3.log" 2>&1 || fail "the restarted worker failed: $(cat "$WORK/worker3.log")"
 grep -q "deleted the kept result .*no longer holds its lease" "$WORK/worker3.log" ||
@@ -144,10 +144,10 @@ JOB4=$("$CLIENT" submit "$WORK/short3.toml" | awk '{print $1}')/jobs/0
 grep -q "jobs up to 1.00 MiB of memory" "$WORK/worker4.log" || fail "worker4: $(cat "$WORK/worker4.log")"
 grep -q "running sweeps/" "$WORK/worker4.log" && fail "a job above --max-memory was run: $(cat "$WORK/worker4.log")"
 "$CLIENT" status "$JOB4" > "$WORK/job4.txt"
-grep -q "QUEUED  attempts 0 of" "$WORK/job4.txt" || fail "the refused job spent an attempt: $(cat "$WORK/job4.txt")"
+grep -q "queued  attempts 0 of" "$WORK/job4.txt" || fail "the refused job spent an attempt: $(cat "$WORK/job4.txt")"
 "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once \
   > "$WORK/worker5.log" 2>&1 || fail "the big worker failed: $(cat "$WORK/worker5.log")"
-"$CLIENT" status "$JOB4" | grep -q "SUCCEEDED  attempts 1 of" || fail "after the big worker: $("$CLIENT" status "$JOB4")"
+"$CLIENT" status "$JOB4" | grep -q "succeeded  attempts 1 of" || fail "after the big worker: $("$CLIENT" status "$JOB4")"
 
 # 3b. An allocation that fails while the job runs fails the job at once, for
 # good, naming what ran out (it was retryable: every attempt on every worker
@@ -174,7 +174,7 @@ JOB5=$("$CLIENT" submit "$WORK/huge.toml" | awk '{print $1}')/jobs/0
 (ulimit -v 1048576; exec "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once \
   --max-memory 4T > "$WORK/worker6.log" 2>&1) || fail "the capped worker failed: $(cat "$WORK/worker6.log")"
 "$CLIENT" status "$JOB5" > "$WORK/job5.txt"
-grep -q "FAILED  attempts 1 of 3" "$WORK/job5.txt" || fail "out of memory was retried: $(cat "$WORK/job5.txt"; cat "$WORK/worker6.log")"
+grep -q "failed  attempts 1 of 3" "$WORK/job5.txt" || fail "out of memory was retried: $(cat "$WORK/job5.txt"; cat "$WORK/worker6.log")"
 grep -q "failure: solver error: out of memory (an allocation failed): the scene needs 227 particles, 1,073,741,824 cells" \
   "$WORK/job5.txt" || fail "the failure does not name what ran out: $(cat "$WORK/job5.txt")"
 

@@ -60,7 +60,7 @@ exec(sys.argv[2])' "$file" "$@" || fail "$what: $(head -c 3000 "$file")"
 # Waits (up to 10 s) until a job of sweep $1 is leased or running.
 wait_running() {
   for _ in $(seq 1 100); do
-    "$CLIENT" status "$1" | grep -q "LEASED\|RUNNING" && return 0
+    "$CLIENT" status "$1" | grep -q "leased\|running" && return 0
     sleep 0.1
   done
 }
@@ -251,7 +251,7 @@ kill -9 "$W2" || fail "the first worker finished before it could be killed (make
 start_worker W3 worker3.log --once
 timeout 180 "$CLIENT" watch "$SLOW" --interval 0.5 > "$WORK/watch2.log" || fail "slow sweep did not finish: $(tail -5 "$WORK/watch2.log")"
 "$CLIENT" status "$SLOW/jobs/0" > "$WORK/job.log"
-grep -q "SUCCEEDED" "$WORK/job.log" || fail "slow job: $(cat "$WORK/job.log")"
+grep -q "succeeded" "$WORK/job.log" || fail "slow job: $(cat "$WORK/job.log")"
 [ "$(grep -c "attempt " "$WORK/job.log")" = 2 ] || fail "expected two attempts: $(cat "$WORK/job.log")"
 "$CLIENT" --json status "$SLOW/jobs/0" > "$WORK/job.json"
 jcheck "status --json of the killed worker's job" "$WORK/job.json" '
@@ -271,7 +271,7 @@ wait_running "$CANC"
 jcheck "cancel --json" "$WORK/cancel.json" '
 assert d["name"] == sys.argv[3] + "/jobs/0" and d["state"] in ("LEASED", "RUNNING", "CANCELLED"), d' "$CANC"
 wait_exit "$W4" 30 || fail "the worker did not stop after cancel"
-"$CLIENT" status "$CANC/jobs/0" | grep -q CANCELLED || fail "cancelled job: $("$CLIENT" status "$CANC/jobs/0")"
+"$CLIENT" status "$CANC/jobs/0" | grep -q cancelled || fail "cancelled job: $("$CLIENT" status "$CANC/jobs/0")"
 "$CLIENT" status "$CANC/jobs/0" --json > "$WORK/cancelled.json"
 jcheck "status --json of the cancelled job" "$WORK/cancelled.json" '
 assert d["state"] == "CANCELLED" and d["failure_reason"] and d["result"] is None, d
@@ -281,7 +281,7 @@ assert [a["outcome"] for a in d["attempts"]] == ["CANCELLED"], d["attempts"]'
 # no longer matches its checksum (6), a file already there with other content
 # (7 unless --overwrite). No worker runs here; $SWEEP's two jobs SUCCEEDED and
 # $WORK/dl holds their files as first downloaded.
-for case in "$CANC/jobs/0:CANCELLED" "$BLOW/jobs/0:FAILED"; do
+for case in "$CANC/jobs/0:cancelled" "$BLOW/jobs/0:failed"; do
   job=${case%:*} state=${case#*:}
   set +e
   MSG=$("$CLIENT" download "$job" -o "$WORK/dl-none" 2>&1); RC=$?
@@ -376,7 +376,7 @@ wait_running "$TERM_SWEEP"
 sleep 0.5
 kill -TERM "$W5"
 wait_exit "$W5" 30 || fail "the worker did not exit after SIGTERM"
-"$CLIENT" status "$TERM_SWEEP/jobs/0" | grep -q "QUEUED" || fail "job not given back: $("$CLIENT" status "$TERM_SWEEP/jobs/0")"
+"$CLIENT" status "$TERM_SWEEP/jobs/0" | grep -q "queued" || fail "job not given back: $("$CLIENT" status "$TERM_SWEEP/jobs/0")"
 "$CLIENT" cancel "$TERM_SWEEP" > /dev/null
 
 # --- a DEM-only job: SIGTERM checkpoints it, the next worker resumes it, and
@@ -400,14 +400,14 @@ sleep 1.5
 kill -TERM "$WH1"
 wait_exit "$WH1" 30 || fail "the DEM worker did not exit after SIGTERM"
 "$CLIENT" status "$HC/jobs/0" > "$WORK/hc1.log"
-grep -q "QUEUED" "$WORK/hc1.log" || fail "DEM job not given back: $(cat "$WORK/hc1.log")"
+grep -q "queued" "$WORK/hc1.log" || fail "DEM job not given back: $(cat "$WORK/hc1.log")"
 grep -q "checkpoint at t = " "$WORK/hc1.log" || fail "DEM job has no checkpoint: $(cat "$WORK/hc1.log"; tail -3 "$WORK/worker-hc1.log")"
 start_worker WH2 worker-hc2.log --once
 OMP_NUM_THREADS=1 "$BIN/wetbed-worker" run "$WORK/hc-scene.toml" --out "$WORK/hc-reference.h5" --threads 1 --quiet ||
   fail "local DEM reference run"
 wait_exit "$WH2" 120 || fail "the resuming DEM worker did not finish"
 "$CLIENT" status "$HC/jobs/0" > "$WORK/hc2.log"
-grep -q "SUCCEEDED" "$WORK/hc2.log" || fail "resumed DEM job: $(cat "$WORK/hc2.log")"
+grep -q "succeeded" "$WORK/hc2.log" || fail "resumed DEM job: $(cat "$WORK/hc2.log")"
 grep -q "resumed 1 time from a checkpoint" "$WORK/hc2.log" || fail "DEM job not shown as resumed: $(cat "$WORK/hc2.log")"
 "$CLIENT" download "$HC/jobs/0" -o "$WORK/dl-hc" > /dev/null || fail "DEM download"
 for f in "$WORK"/dl-hc/*.h5; do
@@ -421,7 +421,7 @@ TINY=$("$CLIENT" submit "$WORK/tiny.toml" | awk '{print $1}')
 start_worker W6 worker6.log --once
 wait_exit "$W6" 60 || fail "the worker did not finish the failing job"
 "$CLIENT" status "$TINY/jobs/0" > "$WORK/tiny.log"
-grep -q "FAILED" "$WORK/tiny.log" || fail "tiny-box job: $(cat "$WORK/tiny.log")"
+grep -q "failed" "$WORK/tiny.log" || fail "tiny-box job: $(cat "$WORK/tiny.log")"
 grep -q "interaction cut-off" "$WORK/tiny.log" || fail "failure reason lacks the solver's message: $(cat "$WORK/tiny.log")"
 grep -q "attempts 1 of" "$WORK/tiny.log" || fail "a solver error was retried: $(cat "$WORK/tiny.log")"
 
@@ -429,8 +429,8 @@ grep -q "attempts 1 of" "$WORK/tiny.log" || fail "a solver error was retried: $(
 # runs now, so it stays QUEUED); once cancelled, the sweep has none to retry;
 # --failed with a job name is a usage error
 "$CLIENT" retry "$TINY" --failed > "$WORK/retry.log" || fail "retry --failed: $(cat "$WORK/retry.log")"
-grep -q "^$TINY/jobs/0 QUEUED" "$WORK/retry.log" || fail "retry --failed did not queue the failed job: $(cat "$WORK/retry.log")"
-"$CLIENT" status "$TINY/jobs/0" | grep -q "QUEUED" || fail "the retried job is not queued: $("$CLIENT" status "$TINY/jobs/0")"
+grep -q "^$TINY/jobs/0 queued" "$WORK/retry.log" || fail "retry --failed did not queue the failed job: $(cat "$WORK/retry.log")"
+"$CLIENT" status "$TINY/jobs/0" | grep -q "queued" || fail "the retried job is not queued: $("$CLIENT" status "$TINY/jobs/0")"
 "$CLIENT" cancel "$TINY" > /dev/null || fail "cancel after retry --failed"
 "$CLIENT" --json retry "$TINY" --failed > "$WORK/retry.json" || fail "retry --failed --json"
 jcheck "retry --failed --json of a sweep without failed jobs" "$WORK/retry.json" '
@@ -472,7 +472,7 @@ grep -q "the upload of .* failed" "$WORK/deliver-worker.log" ||
 start_deliver_server 2
 wait_exit "$DLV_WORKER" 90 || fail "the worker did not deliver after the server came back: $(tail -5 "$WORK/deliver-worker.log")"
 "$CLIENT" --server "$DLV_ADDR" --token "$DLV_TOKEN" status "$DLV/jobs/0" > "$WORK/deliver.log"
-grep -q "SUCCEEDED" "$WORK/deliver.log" || fail "delivered job: $(cat "$WORK/deliver.log"; tail -5 "$WORK/deliver-worker.log")"
+grep -q "succeeded" "$WORK/deliver.log" || fail "delivered job: $(cat "$WORK/deliver.log"; tail -5 "$WORK/deliver-worker.log")"
 [ "$(grep -c "attempt " "$WORK/deliver.log")" = 1 ] || fail "the delivery cost a rerun: $(cat "$WORK/deliver.log")"
 [ -d "$WORK/wd" ] || fail "the worker removed the --work-dir folder"
 [ -z "$(ls -A "$WORK/wd")" ] || fail "the worker left files in --work-dir: $(ls -A "$WORK/wd")"
@@ -517,6 +517,6 @@ else
   WETBED_TLS_CA="$WORK/tls.crt" "$BIN/wetbed-worker" serve --server "$TLS_ADDR" --token-file "$TLS_DATA/worker.token" \
     --threads 1 --idle-exit 2 > "$WORK/tls-worker.log" 2>&1 || fail "TLS worker: $(tail -3 "$WORK/tls-worker.log")"
   "$CLIENT" --server "$TLS_ADDR" --token "$TLS_TOKEN" --tls-ca "$WORK/tls.crt" status "$TLS_SWEEP" | head -1 |
-    grep -q SUCCEEDED || fail "the TLS worker did not finish the sweep"
+    grep -q succeeded || fail "the TLS worker did not finish the sweep"
 fi
 echo "e2e service: all cases passed"

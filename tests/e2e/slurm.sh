@@ -77,7 +77,7 @@ workers() {  # workers NAME COUNT [extra options]: submits an array, prints its 
     --worker-token-file "$DATA/worker.token" --job-name "$name" --output "$WORK/out/$name-%A_%a.log" "$@"
 }
 in_queue() { [ -n "$(squeue -h -j "$1" 2>/dev/null)" ]; }
-sweep_done() { "$CLIENT" status "$1" | head -1 | grep -q "SUCCEEDED"; }
+sweep_done() { "$CLIENT" status "$1" | head -1 | grep -q "succeeded"; }
 
 # The token must not be in the batch script.
 workers dry 1 --dry-run > "$WORK/dry.txt"
@@ -159,7 +159,7 @@ checkpoint_time() { "$CLIENT" status "$JOB_B" | sed -n 's/.*checkpoint at t = \(
 ARRAY_B1=$(workers cancelled 1 --idle-exit 2)
 wait_for 120 has_checkpoint || fail "B1: no checkpoint was uploaded: $("$CLIENT" status "$JOB_B")"
 scancel "$ARRAY_B1"
-wait_for 60 bash -c "'$CLIENT' status '$JOB_B' | grep -q 'attempt 1: .*ATTEMPT_OUTCOME_RELEASED.*(SIGTERM)'" ||
+wait_for 60 bash -c "'$CLIENT' status '$JOB_B' | grep -q 'attempt 1: .*  released .*(SIGTERM)'" ||
   fail "B1: scancel did not make the worker give the job back: $("$CLIENT" status "$JOB_B")"
 T1=$(checkpoint_time)
 echo "B1: worker $ARRAY_B1 cancelled; checkpoint at t = $T1 s"
@@ -170,7 +170,7 @@ wait_for 120 bash -c "[ \"\$('$CLIENT' status '$JOB_B' | sed -n 's/.*checkpoint 
 LOST_PID=$(sed -n 's/.*(pid \([0-9]*\)).*/\1/p' "$WORK"/out/lost-*.log | head -1)
 [ -n "$LOST_PID" ] || fail "B2: the worker did not log its pid"
 kill -9 "$LOST_PID"
-wait_for 60 bash -c "'$CLIENT' status '$JOB_B' | grep -q 'attempt 2: .*ATTEMPT_OUTCOME_LEASE_EXPIRED'" ||
+wait_for 60 bash -c "'$CLIENT' status '$JOB_B' | grep -q 'attempt 2: .*  lease expired '" ||
   fail "B2: the lost worker's lease did not expire: $("$CLIENT" status "$JOB_B")"
 echo "B2: worker $ARRAY_B2 (pid $LOST_PID) killed; checkpoint at t = $(checkpoint_time) s"
 
@@ -180,11 +180,11 @@ long_sweep slurm-walltime 60 10 > "$WORK/walltime.toml"   # only the walltime ch
 SWEEP_C=$("$CLIENT" submit "$WORK/walltime.toml" | awk '{print $1}')
 JOB_C=$SWEEP_C/jobs/0
 ARRAY_C=$(workers walltime 1 --time 00:10:00 --signal-seconds 60 --idle-exit 2)
-wait_for 60 bash -c "'$CLIENT' status '$JOB_C' | grep -q RUNNING" || fail "C: the job did not start"
+wait_for 60 bash -c "'$CLIENT' status '$JOB_C' | grep -q running" || fail "C: the job did not start"
 sleep 2
 # The limit now ends within a minute, inside the warning window: Slurm signals.
 scontrol update JobId="${ARRAY_C}_0" TimeLimit=1 || scontrol update JobId="$ARRAY_C" TimeLimit=1
-wait_for 100 bash -c "'$CLIENT' status '$JOB_C' | grep -q 'ATTEMPT_OUTCOME_RELEASED.*walltime warning'" ||
+wait_for 100 bash -c "'$CLIENT' status '$JOB_C' | grep -q '  released .*walltime warning'" ||
   fail "C: the worker did not give the job back on the walltime warning: $("$CLIENT" status "$JOB_C")"
 "$CLIENT" status "$JOB_C" | grep -q "checkpoint at t = " || fail "C: no checkpoint at the walltime"
 wait_for 30 bash -c "! squeue -h -j $ARRAY_C | grep -q ." || fail "C: the worker did not exit after the warning"
@@ -196,7 +196,7 @@ wait_for 600 sweep_done "$SWEEP_B" || fail "B: not finished after resuming: $("$
 wait_for 600 sweep_done "$SWEEP_C" || fail "C: not finished after resuming: $("$CLIENT" status "$JOB_C")"
 for j in "$JOB_B" "$JOB_C"; do
   st=$("$CLIENT" status "$j")
-  echo "$st" | grep -Eq "attempt [23]: .*\(slurm ${ARRAY_R}_[01]\).*SUCCEEDED  t 0\.[0-9]*[1-9][0-9]* -> 0\.6 s  resumed" ||
+  echo "$st" | grep -Eq "attempt [23]: .*\(slurm ${ARRAY_R}_[01]\).*succeeded  t 0\.[0-9]*[1-9][0-9]* -> 0\.6 s  resumed" ||
     fail "$j: the last attempt did not resume from t > 0 on array $ARRAY_R: $st"
 done
 "$CLIENT" status "$JOB_B" | grep -q "resumed 2 times from a checkpoint" || fail "B is not shown as resumed twice"
