@@ -75,9 +75,15 @@ wetbed_test(test_server)
 target_link_libraries(test_server PRIVATE wetbed_proto wetbed_health_proto wetbed_server_core)
 target_compile_definitions(test_server PRIVATE WETBED_SERVER="$<TARGET_FILE:wetbed-server>")
 add_dependencies(test_server wetbed-server)
+# The client's text formatting: display widths, aligned tables, CSV, replicates (client/format.hpp).
+wetbed_test(test_client_format)
+target_link_libraries(test_client_format PRIVATE wetbed_client_format)
 # The service end to end with real processes on loopback (tests/e2e/service.sh).
 add_test(NAME e2e.service COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/service.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.service PROPERTIES LABELS e2e TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
+# The client as people use it: watch, status, results, download, plot, bundle (tests/e2e/client.sh).
+add_test(NAME e2e.client COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/client.sh $<TARGET_FILE_DIR:wetbed-server>)
+set_tests_properties(e2e.client PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
 # Issue 25's server restart under short leases, a killed worker's kept result,
 # and jobs above a worker's --max-memory (tests/e2e/resilience.sh).
 add_test(NAME e2e.resilience COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/resilience.sh $<TARGET_FILE_DIR:wetbed-server>)
