@@ -26,6 +26,14 @@ target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX wetbed_sha256 PRIV
 # GCC 12 reports false 'maybe-uninitialized' warnings inside its own AVX-512
 # intrinsics when Eigen is inlined with -march=native.
 set_source_files_properties(src/gas_solver.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
+# The DEM kernels without FMA contraction: with contraction on, which a * b + c
+# become one fused operation depends on GCC's inlining, and that depends on
+# everything else in the translation unit. Adding the quiet-flight functions
+# (docs/dem-model.md) changed the liquid-transfer pair kernel's rounding
+# although its source did not change. Without contraction every operation
+# rounds as written, so a refactor keeps every bit (docs/performance.md,
+# fourteenth pass).
+set_source_files_properties(src/dem_engine.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 # The drag-law pass of the coupling (cfd_dem.cpp) vectorizes only when the
 # compiler may evaluate both sides of the law's Re -> 0 select: FP traps are
 # never enabled here, so this changes no value (issue 3, docs/performance.md).

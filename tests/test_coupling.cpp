@@ -342,9 +342,17 @@ TEST(GasCoupling, TheGasStepsTeamSizeChangesNoResult) {
 // sub-steps with the frozen drag, in registers. Same bits as every particle
 // through the pair pass, on one and two threads.
 TEST(GasCoupling, QuietFlightChangesNoResult) {
-  ParticleInit init;
-  const CfdDemSettings s = small_fluidized(0.05, init);
+  for (const char* physics : {"dry", "clbv", "lt"})
   for (const int threads : {1, 2}) {
+    ParticleInit init;
+    CfdDemSettings s = small_fluidized(0.05, init);
+    if (std::string(physics) != "dry") {
+      s.dem.liquid.wet = true;
+      s.dem.liquid.surface_tension = 10.0 * kDp * kDp * 1600.0 * 9.81 / 6.0;  // Bo 10
+      s.dem.liquid.Lambda = 0.0061;
+      if (std::string(physics) == "lt") s.dem.liquid.model = LiquidModel::Transfer;
+    }
+    SCOPED_TRACE(std::string(physics) + ", " + std::to_string(threads) + " threads");
     omp_set_num_threads(threads);
     CfdDem plain(s, init), quiet(s, init);
     plain.dem().set_quiet_flight(false);
