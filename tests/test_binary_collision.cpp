@@ -56,7 +56,7 @@ struct ContactRecord {
   double tangential_impulse = 0.0;  // |integral of f^t dt|, N s
   double max_ratio = 0.0;           // max |f^t| / (mu |f^n|) over the contact
   double min_ratio = 1e300;         // min of the same
-  double torque_impulse_z = 0.0;    // integral of (dist/2) (n x f^t)_z dt
+  double torque_impulse_z = 0.0;    // integral of r (n x f^t)_z dt, r = dp/2 the lever arm
   double spin_change_a = 0.0, spin_change_b = 0.0;  // rad/s about z
   int contact_steps = 0;
 };
@@ -87,7 +87,7 @@ ContactRecord oblique(double vn, double vt, double spin) {
       const double ratio = norm(ft) / (mu * std::abs(fn));
       c.max_ratio = std::max(c.max_ratio, ratio);
       c.min_ratio = std::min(c.min_ratio, ratio);
-      c.torque_impulse_z += 0.5 * dist * cross(n, ft).z * s.dt;
+      c.torque_impulse_z += 0.5 * dp * cross(n, ft).z * s.dt;
     }
     e->step(1);
   }
@@ -130,8 +130,26 @@ TEST(ObliqueCollision, SpinConsistentWithTangentialImpulse) {
     // Leapfrog: the spin change is exactly the sum of torque kicks.
     EXPECT_NEAR(c.spin_change_a, c.torque_impulse_z / I, 1e-9 * std::abs(c.torque_impulse_z / I)) << vt;
     EXPECT_DOUBLE_EQ(c.spin_change_a, c.spin_change_b) << "equal spheres get the same spin";
-    // And the torque is r x the tangential impulse, with r within 2 % of dp/2.
+    // And the torque is r x the tangential impulse (r = dp/2; 2 % for the
+    // turn of n, which the y-only impulse leaves out).
     EXPECT_NEAR(std::abs(c.spin_change_a), r * c.tangential_impulse / I, 0.02 * r * c.tangential_impulse / I) << vt;
+  }
+}
+
+// The spin an oblique impact leaves (normal 0.1 m/s, tangential 0.01 to
+// 0.3 m/s: sticking, partly sliding, sliding), against LAMMPS 29 Sep 2021
+// pair gran/hooke/history from the same start (scripts/bench/oblique-spin.sh).
+// wetbed has its slider and its lever arm (the radius), so the spins agree
+// to a few 1e-6; the spring kept at kt |t| = mu |f^n| along t (the law before
+// 2026-12-22) left 1089.6 rad/s at 0.1 m/s, LAMMPS's slider with a lever arm
+// of dist/2 857.9 (LIGGGHTS 3.8, which has that lever and its own slider: 867.0).
+TEST(ObliqueCollision, SpinMatchesLammpsGranHookeHistory) {
+  const std::pair<double, double> lammps[] = {
+      {0.01, -85.38275928}, {0.05, -428.9268364}, {0.1, -852.7940558}, {0.3, -1151.219174}};
+  for (auto [vt, spin] : lammps) {
+    const RunResult r = collide({{"normal_speed", 0.1}, {"tangential_speed", vt}});
+    EXPECT_NEAR(r.final_state.angular_velocity[0].z, spin, 1e-4 * std::abs(spin)) << vt;
+    EXPECT_EQ(r.final_state.angular_velocity[1].z, r.final_state.angular_velocity[0].z) << vt;
   }
 }
 

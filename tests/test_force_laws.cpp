@@ -98,14 +98,67 @@ TEST(Coulomb, StickingBelowTheLimit) {
   EXPECT_DOUBLE_EQ(spring.x, 1e-7);
 }
 
+// Sliding, the LAMMPS gran/hooke/history rescale (docs/dem-model.md): the
+// whole trial force -kt t - gamma_t v^t goes onto the limit mu |f^n| along its
+// own direction, and the spring becomes t' = s t + (s - 1) (gamma_t / kt) v^t,
+// s = limit / |trial|. Hand-computed: t = (1e-3, 0, 0) m, v^t = (0.01, 0, 0) m/s,
+// |f^n| = 1e-4 N: trial = -5.860343e-4 N, limit 5e-5 N, s = 0.08531923814015664
 TEST(Coulomb, SlidingCapsAndRescalesTheSpring) {
   const CoulombTangentialContact c{0.586, 3.43e-6, 0.5};
   Vec3 spring{1e-3, 0, 0};
   const double fn = 1e-4;
   const Vec3 f = c.force(spring, Vec3{0.01, 0, 0}, fn);
-  EXPECT_NEAR(norm(f), 0.5 * fn, 1e-18);
-  EXPECT_LT(f.x, 0.0);
-  EXPECT_NEAR(c.kt * norm(spring), 0.5 * fn, 1e-18);
+  EXPECT_NEAR(f.x, -5e-5, 1e-19);
+  EXPECT_EQ(f.y, 0.0);
+  const double s = 5e-5 / 5.860343e-4;
+  EXPECT_NEAR(spring.x, s * 1e-3 + (s - 1.0) * (3.43e-6 / 0.586) * 0.01, 1e-18);
+  EXPECT_NEAR(spring.x, 8.526569965870308e-05, 1e-19);  // below limit / kt = 8.532e-5 m
+}
+
+// Spring along x, sliding along y: the force is the trial force's direction
+// (not the spring's), and the stored spring turns with it. Hand-computed:
+// trial = (-5.86e-6, -6.86e-8, 0) N, |trial| = 5.86040151866747e-6 N,
+// limit 5e-6 N, s = 0.8531838619031846.
+TEST(Coulomb, SlidingForceFollowsTheTrialForceAndTheSpringGivesIt) {
+  const CoulombTangentialContact c{0.586, 3.43e-6, 0.5};
+  Vec3 spring{1e-5, 0, 0};
+  const Vec3 vt{0, 0.02, 0};
+  const Vec3 f = c.force(spring, vt, 1e-5);
+  EXPECT_NEAR(f.x, -4.999657430752661e-06, 1e-20);
+  EXPECT_NEAR(f.y, -5.852841292655847e-08, 1e-22);
+  EXPECT_NEAR(norm(f), 5e-6, 1e-20);
+  EXPECT_NEAR(spring.x, 8.531838619031847e-06, 1e-20);
+  EXPECT_NEAR(spring.y, -1.7187008657750064e-08, 1e-22);
+  // The stored spring with this step's damping gives the returned force.
+  const Vec3 again = -c.kt * spring - c.gamma_t * vt;
+  EXPECT_NEAR(again.x, f.x, 1e-20);
+  EXPECT_NEAR(again.y, f.y, 1e-22);
+}
+
+// The spring alone is below the limit (kt |t| = 4.8052e-6 N < 5e-6 N) and the
+// damping pushes the trial force over it (5.1482e-6 N). Scaling the spring to
+// kt |t| = mu |f^n| (the law before 2026-12-22) would stretch it to 8.5324e-6 m
+// and raise its elastic energy from 1.970e-11 J to 2.133e-11 J in a step that
+// dissipates; the rescale shortens it to 7.947098976109217e-6 m.
+TEST(Coulomb, DampingOverTheLimitDoesNotStretchTheSpring) {
+  const CoulombTangentialContact c{0.586, 3.43e-6, 0.5};
+  Vec3 spring{8.2e-6, 0, 0};
+  const double energy_before = c.elastic_energy(spring);
+  const Vec3 f = c.force(spring, Vec3{0.1, 0, 0}, 1e-5);
+  EXPECT_NEAR(f.x, -5e-6, 1e-20);
+  EXPECT_NEAR(spring.x, 7.947098976109217e-06, 1e-20);
+  EXPECT_LT(c.elastic_energy(spring), energy_before);
+}
+
+// kt = 0: the slider alone, along the damping force; no division by kt.
+TEST(Coulomb, SlidingWithoutASpringIsFinite) {
+  const CoulombTangentialContact c{0.0, 3.43e-6, 0.5};
+  Vec3 spring{1e-6, 0, 0};
+  const Vec3 f = c.force(spring, Vec3{0, 1.0, 0}, 1e-6);
+  EXPECT_TRUE(all_finite(f));
+  EXPECT_TRUE(all_finite(spring));
+  EXPECT_NEAR(f.y, -5e-7, 1e-21);
+  EXPECT_EQ(f.x, 0.0);
 }
 
 TEST(Coulomb, SpringRotatesIntoTheTangentPlaneKeepingItsLength) {

@@ -55,6 +55,28 @@ TEST(GranularGas, TotalMomentumConstantDryAndWet) {
   }
 }
 
+// verification.md's granular-gas cooling (phi 0.05, rms 0.1 m/s per
+// component, Table 1 contacts, 20 ms) in an eighth of its box: 8019 particles.
+// LAMMPS 29 Sep 2021 (pair gran/hooke/history) from this very start keeps
+// KE(20 ms)/KE(0) = 0.235421 of the translational energy and 0.377387 of
+// translational plus rotational (scripts/bench/lammps-cooling.sh --box
+// "0.004 0.016 0.004" --seeds 1). The runs part ways after a few collisions,
+// so a run's ratio is one sample: over seeds 1-8 wetbed's differed from
+// LAMMPS's by -1.1 to +1.4 % (both ratios). The slider before 2026-12-22
+// (spring rescaled to kt |t| = mu |f^n| along t) kept 8.1 to 11.2 % more
+// translational energy, 16.5 to 18.7 % more in all.
+TEST(GranularGas, FrictionalCoolingMatchesLammpsFromTheSameStart) {
+  const RunResult r = run_gas({{"Lx", 0.004}, {"Ly", 0.016}, {"Lz", 0.004}, {"phi", 0.05}, {"rms_velocity", 0.1},
+                               {"t_end", 0.02}, {"seed", int64_t{1}}, {"output_every", int64_t{1000}}});
+  ASSERT_EQ(r.final_state.velocity.size(), 8019u);
+  const TimeSeries& ts = r.timeseries;
+  const double translational = ts.kinetic_energy.back() / ts.kinetic_energy.front();
+  const double total = (ts.kinetic_energy.back() + ts.rotational_energy.back()) /
+                       (ts.kinetic_energy.front() + ts.rotational_energy.front());
+  EXPECT_NEAR(translational, 0.235421, 0.03 * 0.235421);
+  EXPECT_NEAR(total, 0.377387, 0.03 * 0.377387);
+}
+
 TEST(GranularGas, InelasticGasCools) {
   auto v = small_gas(0.15);
   v["t_end"] = 0.005;

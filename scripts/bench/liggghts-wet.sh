@@ -62,7 +62,9 @@
 #   that overlap get a bridge; pairs that were bridged at a gap in the wetbed
 #   result start without one (the warm-up re-forms bridges on contact).
 # - Tangential spring: LIGGGHTS projects it onto the tangent plane (wetbed
-#   rotates it keeping its length), and while sliding drops the damping term.
+#   rotates it keeping its length), slides when the spring alone exceeds the
+#   Coulomb limit and then drops the damping term (wetbed: LAMMPS's slider,
+#   docs/dem-model.md), and takes the lever arm at dist/2 (wetbed: dp/2).
 # - LIGGGHTS lists every pair out to dp * maxSeparationDistanceRatio + skin;
 #   wetbed lists unbridged pairs only out to dp + skin.
 # - This model combination is not in the Debian build's contact-model

@@ -978,7 +978,10 @@ class DemSystem final : public DemEngine {
     const double overlap = dp_ - dist;
     if (overlap > 0.0) {
       h.flags |= kContact;
-      const double arm = 0.5 * dist;  // centre to contact point
+      // Lever arm from each centre to the contact, for the surface velocity
+      // and the torque: the radius, as in LAMMPS gran/hooke/history (the
+      // stiff-particle limit; docs/dem-model.md, tangential slider).
+      const double arm = radius_;
       Vec3 v_rel = v_[a] - v_[b];
       if constexpr (Friction) v_rel += arm * cross(w_[a] + w_[b], n);
       const double vn = dot(v_rel, n);  // > 0: approaching

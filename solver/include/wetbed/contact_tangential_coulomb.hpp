@@ -2,7 +2,8 @@
 // Tangential spring-dashpot with a Coulomb slider (Cundall & Strack 1979),
 // physics.md section 2:
 //   f^t = -kt t - gamma_t v^t                 if |f^t| < mu |f^n|
-//   f^t = -mu |f^n| t/|t|, t rescaled so kt |t| = mu |f^n|   otherwise
+//   f^t = mu |f^n| f_trial/|f_trial|, f_trial = -kt t - gamma_t v^t,
+//         t rescaled so that -kt t - gamma_t v^t = f^t              otherwise
 // t is pair history: the tangential displacement of i relative to j.
 #include <cmath>
 
@@ -29,23 +30,21 @@ struct CoulombTangentialContact {
   }
 
   // Tangential force on i (N). normal_force_magnitude is |f^n| of the contact
-  // alone: the bridge force never enters the Coulomb limit.
+  // alone: the bridge force never enters the Coulomb limit. Sliding (the
+  // trial force over the limit) scales the whole trial force onto the limit,
+  // keeping its direction, and leaves the spring that gives that force with
+  // this step's damping, -kt t' - gamma_t v^t = s (-kt t - gamma_t v^t):
+  //   t' = s t + (s - 1) (gamma_t / kt) v^t,   s = mu |f^n| / |trial|
+  // (LAMMPS gran/hooke/history's rescale; docs/dem-model.md says why).
   Vec3 force(Vec3& spring, const Vec3& tangential_velocity, double normal_force_magnitude) const {
     const Vec3 trial = -kt * spring - gamma_t * tangential_velocity;
     const double limit = mu * normal_force_magnitude;
     const double trial2 = norm2(trial);
     if (trial2 <= limit * limit) return trial;
-    const double spring_len = norm(spring);
-    if (spring_len > 0.0) {
-      const Vec3 dir = spring * (1.0 / spring_len);
-      spring = dir * (kt > 0.0 ? limit / kt : 0.0);
-      return -limit * dir;
-    }
-    // A spring of exactly zero with the trial force over the limit: only
-    // when this step's advance cancelled the rotated spring exactly (the
-    // first step of a contact already has spring = v_t dt). The slider then
-    // opposes the damping force's direction.
-    return trial * (limit / std::sqrt(trial2));
+    const double scale = limit / std::sqrt(trial2);
+    // kt = 0: the spring carries no force and is left as it is.
+    if (kt > 0.0) spring = scale * spring + ((scale - 1.0) * gamma_t / kt) * tangential_velocity;
+    return scale * trial;
   }
   double elastic_energy(const Vec3& spring) const { return 0.5 * kt * norm2(spring); }
 };
