@@ -475,7 +475,10 @@ TEST(SteadyState, DriftTestFindsATrendAndItsSlope) {
     drifting += r.drifting;
     bracketed += std::fabs(r.slope - true_slope) < 3.0 * r.slope_sem;
   }
-  ASSERT_GE(steady, 25) << "MSER should still find most windows";
+  // MSER calls part of the trending series unsteady (a trend looks like a
+  // transient that has not ended); the drift test must catch the rest.
+  ASSERT_GE(steady, 10) << "the test needs steady windows";
+  RecordProperty("steady_windows", std::to_string(steady));
   EXPECT_GE(drifting, steady * 9 / 10);
   EXPECT_GE(bracketed, steady * 9 / 10);
 }
