@@ -2,7 +2,9 @@
 # The main job: sets everything up, starts a wetbed-server with its SQLite
 # store in demo-output/service, starts a worker, submits the bundled demo
 # sweep (examples/demo-sweep.toml), watches it, prints the results table and
-# writes the slip-versus-Bond plot. About a minute on two cores.
+# writes the slip-versus-Bond plot. On two cores, once built: 40 s in all, the
+# three jobs 4, 11 and 11 s (measured 2026-12-22). From a fresh clone
+# scripts/setup.sh first builds the project, about 8 minutes more.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
