@@ -1,5 +1,5 @@
 // wetbed: the command-line client. Talks to wetbed-server only through the
-// gRPC API in proto/ (service.md "Flow", step 6).
+// gRPC API in proto/ (docs/service.md "Flow", step 6).
 #include <fcntl.h>
 #include <google/protobuf/util/time_util.h>
 #include <grpcpp/grpcpp.h>

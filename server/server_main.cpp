@@ -1,4 +1,4 @@
-// wetbed-server: the sweep service's gRPC server (service.md, issue 5).
+// wetbed-server: the sweep service's gRPC server (docs/service.md, issue 5).
 //
 //   wetbed-server --data-dir DIR [--listen ADDR] [--client-token-file F] [--worker-token-file F]
 //                 [--tls-cert F --tls-key F] [--lease-seconds S] [--max-jobs-per-sweep N]

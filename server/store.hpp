@@ -1,6 +1,6 @@
 #pragma once
 // The server's persistent job store: sweeps, jobs, leases, attempts and
-// results in SQLite (service.md, "Storage"). No gRPC in here; the gRPC layer
+// results in SQLite (docs/service.md, "Storage"). No gRPC in here; the gRPC layer
 // maps the exceptions below to status codes.
 //
 // The database is DATA_DIR/wetbed.sqlite, opened in WAL mode with

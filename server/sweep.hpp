@@ -1,6 +1,6 @@
 #pragma once
 // Sweep files: a base scene plus axes, expanded into one validated scene per
-// job. The server parses and expands what a client submits (service.md,
+// job. The server parses and expands what a client submits (docs/service.md,
 // "Flow" 1), so every rule is checked here, never trusted from the client.
 //
 //   name = "bond-scan"

@@ -1,5 +1,5 @@
 #pragma once
-// Bearer tokens of wetbed-server (service.md, "Security"): one for clients
+// Bearer tokens of wetbed-server (docs/service.md, "Security"): one for clients
 // (SweepService), one for workers (WorkerService).
 #include <cstddef>
 #include <filesystem>

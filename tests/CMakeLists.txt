@@ -46,7 +46,7 @@ wetbed_test(test_steady_state)
 wetbed_test(test_sweep)
 target_link_libraries(test_sweep PRIVATE wetbed_sweep)
 target_compile_definitions(test_sweep PRIVATE WETBED_EXAMPLES="${PROJECT_SOURCE_DIR}/examples")
-# Hard cases (physics.md section 6): quick enough for the default suite; `ctest -L hard` runs them alone.
+# Hard cases (docs/model.md section 6): quick enough for the default suite; `ctest -L hard` runs them alone.
 wetbed_test(test_hard_cases hard)
 # The DEM-only hard cases of section 6 live beside the DEM tests (label unit);
 # these entries put them under `ctest -L hard` too (the default suite then runs

@@ -1,4 +1,4 @@
-// Agglomerate statistics (physics.md, "Agglomerates"): hand-built bridge
+// Agglomerate statistics (docs/model.md, "Agglomerates"): hand-built bridge
 // graphs with exact expected sizes, and the periodic-wrap ("spans the
 // domain") detection on rings, open chains and clusters sitting across faces.
 #include <gtest/gtest.h>

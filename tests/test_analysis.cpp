@@ -1,4 +1,4 @@
-// What a job reports (verification.md, analysis table): filtered drag on
+// What a job reports (docs/verification.md, analysis table): filtered drag on
 // uniform fields, the coarse-grid correction, the scene hash, and a small wet
 // fluidized run end to end with the full summary contract.
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// verification.md, DEM table: binary collisions (dry, oblique, wet) and the
+// docs/verification.md, DEM table: binary collisions (dry, oblique, wet) and the
 // periodic boundary.
 #include <gtest/gtest.h>
 
@@ -270,7 +270,7 @@ TEST(WetCollision, WillettForceInTheEngineAtAKnownGap) {
   EXPECT_GT(std::fabs(e->force_of(0).x - mikami_force), 0.01 * mikami_force);
 }
 
-// Liquid transfer (physics.md section 2): on contact each partner gives
+// Liquid transfer (docs/model.md section 2): on contact each partner gives
 // 0.5 (1 - sqrt(3)/2) of its free liquid, so V_b = (V_i + V_j)(1 - sqrt(3)/2) / 2;
 // at rupture each takes back half the bridge. Unequal free liquids, so a
 // wrong split at either event would show.
@@ -415,7 +415,7 @@ TEST(Frictionless, SpinsStayWithTheirParticlesThroughTheCellSort) {
 }
 
 // Two centres given at the same point (duplicated input): pushed apart along
-// y, never NaN (physics.md section 6: overlapping starts run finite).
+// y, never NaN (docs/model.md section 6: overlapping starts run finite).
 TEST(CoincidentCentres, ArePushedApartWithoutNaN) {
   DemSettings s;
   s.box = {0.003, 0.003, 0.003};

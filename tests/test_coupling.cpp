@@ -1,4 +1,4 @@
-// Gas-particle coupling (verification.md, gas and coupling table): single
+// Gas-particle coupling (docs/verification.md, gas and coupling table): single
 // particle settling, homogeneous suspension slip, mixture momentum, restart.
 #include <gtest/gtest.h>
 #include <hdf5.h>

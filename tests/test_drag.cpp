@@ -1,5 +1,5 @@
-// verification.md, gas and coupling table: drag laws against golden values
-// at several (phi, Re), computed from physics.md's formulas (see below), the
+// docs/verification.md, gas and coupling table: drag laws against golden values
+// at several (phi, Re), computed from docs/model.md's formulas (see below), the
 // single-particle terminal velocity and the homogeneous-suspension
 // force-balance slip of Table 1.
 #include <gtest/gtest.h>
@@ -16,7 +16,7 @@ constexpr double kDp = 1.45e-4;
 const GasProperties kGas{2.28, 2.5e-5};
 }  // namespace
 
-// Golden values: physics.md section 3's formulas evaluated in double
+// Golden values: docs/model.md section 3's formulas evaluated in double
 // precision (Python 3, ** for the powers), independently of the code's
 // fast::log/exp. Beetstra:
 //   F = 10 phi/(1-phi)^2 + (1-phi)^2 (1 + 1.5 phi^0.5)                       ("Stokes" part)

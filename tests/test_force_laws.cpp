@@ -1,4 +1,4 @@
-// Golden values of the force laws (computed from physics.md's formulas and
+// Golden values of the force laws (computed from docs/model.md's formulas and
 // Table 1 in double precision with Python 3, math.log/exp and ** for the
 // powers; the inputs and intermediate values are given at each test) and
 // the contact-law building blocks.

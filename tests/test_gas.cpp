@@ -1,5 +1,5 @@
 // Gas solver alone: Taylor-Green decay and order, continuity, and the dense
-// stationary bed that explicit drag cannot hold (verification.md, gas table).
+// stationary bed that explicit drag cannot hold (docs/verification.md, gas table).
 #include <gtest/gtest.h>
 
 #include <cmath>

@@ -1,4 +1,4 @@
-// verification.md, DEM table: the closed periodic granular gas (momentum,
+// docs/verification.md, DEM table: the closed periodic granular gas (momentum,
 // energy), thread-count reproducibility, liquid conservation of the LT model,
 // NaN detection.
 #include <gtest/gtest.h>
@@ -55,7 +55,7 @@ TEST(GranularGas, TotalMomentumConstantDryAndWet) {
   }
 }
 
-// verification.md's granular-gas cooling (phi 0.05, rms 0.1 m/s per
+// docs/verification.md's granular-gas cooling (phi 0.05, rms 0.1 m/s per
 // component, Table 1 contacts, 20 ms) in an eighth of its box: 8019 particles.
 // LAMMPS 29 Sep 2021 (pair gran/hooke/history) from this very start keeps
 // KE(20 ms)/KE(0) = 0.235421 of the translational energy and 0.377387 of
@@ -257,7 +257,7 @@ TEST(Diagnostics, InteractingPairsCountEachTouchingOrBridgedPairOnce) {
 TEST(QuietFlight, ChangesNoBitOfTheState) {
   for (const char* physics : {"dry", "frictionless", "clbv", "lt"}) {
     auto v = small_gas(0.05);
-    v["rms_velocity"] = 0.5;
+    v["rms_velocity"] = 0.1;
     if (std::string(physics) == "frictionless") v["friction"] = false;
     if (std::string(physics) == "clbv" || std::string(physics) == "lt") {
       v["Bo"] = 25.0;

@@ -1,4 +1,4 @@
-// Hard cases for the coupled solver (physics.md section 6): dense beds (phi
+// Hard cases for the coupled solver (docs/model.md section 6): dense beds (phi
 // 0.3, 0.5 and 0.6, the local phi of dense clusters), a
 // denser gas, particles on periodic faces and overlapping at the start, and a
 // poisoned value. Each must run with finite, bounded outputs or stop with a
@@ -90,7 +90,7 @@ TEST(StrongestCohesion, Bond200RunsAndIsFlaggedDomainLimited) {
   const RunResult r = run_scene(s);
   const TimeSeries& ts = r.timeseries;
   EXPECT_EQ(r.summary.number("domain_limited"), 1.0);
-  EXPECT_EQ(r.summary.number("largest_spans_width"), 1.0);  // physics.md's own test: the largest spans the width
+  EXPECT_EQ(r.summary.number("largest_spans_width"), 1.0);  // docs/model.md's own test: the largest spans the width
   const double n = r.summary.number("particles");
   // Most particles end up in the spanning agglomerate.
   EXPECT_GT(r.summary.number("agglomerate_weighted_size"), 0.5 * n);

@@ -1,4 +1,4 @@
-// The worker's service loop (service.md "Flow", steps 2-5): lease a job
+// The worker's service loop (docs/service.md "Flow", steps 2-5): lease a job
 // (long poll), run it with the solver while a second thread heartbeats the
 // progress, upload the result file in chunks with its SHA-256, complete.
 // A solver or scene error fails the job with the solver's message (not

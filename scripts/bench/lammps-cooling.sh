@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Homogeneous cooling of the dry granular gas in wetbed, LAMMPS and (when
 # installed) LIGGGHTS, from the same start, and the ratio of the energies
-# they keep: verification.md's granular-gas case. If lmp is missing we say
+# they keep: docs/verification.md's granular-gas case. If lmp is missing we say
 # so and exit 0 (an optional comparison, as lammps-dem.sh).
 #
 # Scene (the `homogeneous-cooling` preset): a periodic box, no gravity, Table 1
@@ -28,7 +28,7 @@
 # LAMMPS: pair gran/hooke/history Kn Kt gamma_n gamma_t xmu 1 (dampflag 1),
 # whose gammas are rates (1/s) multiplied by meff = m/2, so gamma = 3.43e-6 kg/s
 # / (m/2); its spring is projected onto the tangent plane (wetbed rotates it
-# keeping its length) and its lever arm is the radius (wetbed's dist/2).
+# keeping its length) and its lever arm is the radius (as wetbed's since 2026-12-22).
 # LIGGGHTS 3.8: model hooke/stiffness, tangential history, absolute_damping on
 # (gammas in kg/s as given), limitForce off, as liggghts-wet.sh; lever arm
 # dist/2. lammps-granular (optional, not in the default --engines): LAMMPS's

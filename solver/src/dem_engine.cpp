@@ -1,4 +1,4 @@
-// Picks the compiled DEM variant for a scene's physics (physics.md section 5:
+// Picks the compiled DEM variant for a scene's physics (docs/model.md section 5:
 // the hot loops contain only the physics the scene uses).
 #include <cmath>
 #include <numbers>

@@ -806,7 +806,7 @@ class DemSystem final : public DemEngine {
     for (const int64_t c : sort_counts_) quiet_total += c;
     quiet_count_ = quiet_total;
     active_count_ = n_ - quiet_total;
-    return quiet_total * kMinQuietShareInverse >= n_;
+    return static_cast<double>(quiet_total) >= kMinQuietShare * static_cast<double>(n_);
   }
 
   // One quiet particle's steps from (x, v), as advance() takes them with a
@@ -1290,13 +1290,15 @@ class DemSystem final : public DemEngine {
   // Quiet flight (fly_window). A window is at most one gas step of the
   // default scene (10 particle steps). The guard is 3 times the drift the
   // last step's largest speed gives over the window, so a window ends early
-  // only when speeds grow by half within it. Below half the particles quiet
-  // the window is stepped plainly (same results): a developed wet bed with
-  // a fifth quiet ran 4 % slower in windows (docs/performance.md), and the
-  // next 16 windows then skip the sorting too, re-checking every 160 steps.
+  // only when speeds grow by half within it. Below 80 % of the particles
+  // quiet the window is stepped plainly (same results): a developed wet bed
+  // with a fifth quiet ran 4 % slower in windows, the full-size developed
+  // dry bed with 73 % quiet 1.5 % slower, the small one with 87 % 1.09x
+  // faster (docs/performance.md); the next 16 windows then skip the sorting
+  // too, re-checking every 160 steps.
   static constexpr int64_t kMaxWindow = 10;
   static constexpr double kGuardOverWindowDrift = 3.0;
-  static constexpr int64_t kMinQuietShareInverse = 2;
+  static constexpr double kMinQuietShare = 0.8;
   static constexpr int kPlainWindowsAfterBusy = 16;
   int plain_windows_left_ = 0;
   bool quiet_flight_ = true;

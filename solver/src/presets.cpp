@@ -222,7 +222,7 @@ ParticleInit initial_state(const Scene& sc) {
       break;
     }
     case Preset::Fluidized: {
-      // Nearly homogeneous, non-overlapping, at rest (physics.md section 3).
+      // Nearly homogeneous, non-overlapping, at rest (docs/model.md section 3).
       Random rng(static_cast<uint64_t>(sc.integer("seed")));
       const double phi = sc.real("phi");
       const int64_t n = particle_count_for(phi, box, dp);

@@ -82,7 +82,7 @@ std::string snapshot_name(size_t k) {
 
 void write_filtered_drag(hid_t file, const FilteredDragTable& t) {
   h5::Handle g = h5::create_group(file, "filtered_drag");
-  h5::describe(g, "", "filtered drag analysis over the steady window (physics.md section 4); 0 where count is 0");
+  h5::describe(g, "", "filtered drag analysis over the steady window (docs/model.md section 4); 0 where count is 0");
   const hsize_t nf = t.filter_cells.size(), nb = t.phi_bins.size() - 1;
   std::vector<int64_t> k(t.filter_cells.begin(), t.filter_cells.end());
   h5::dataset(g, "filter_cells", k, "cells", "filter width k (k x k x k cells, periodic box filter)");

@@ -23,7 +23,7 @@ using Clock = std::chrono::steady_clock;
 
 Vec3 initial_gas_velocity(const Scene& sc, double drag_correction) {
   if (sc.preset != Preset::Fluidized) return Vec3{};
-  // Gas at the homogeneous-suspension slip of the domain phi (physics.md section 3).
+  // Gas at the homogeneous-suspension slip of the domain phi (docs/model.md section 3).
   const GasProperties gp{sc.real("rho_g"), sc.real("mu_g")};
   const double dp = sc.real("dp"), rho_p = sc.real("rho_p"), g = sc.real("g");
   const Vec3 box{sc.real("Lx"), sc.real("Ly"), sc.real("Lz")};
@@ -341,7 +341,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
         "agglomerate samples averaged (spaced agglomerate_every; 1, the last, when none fell in the window)");
   s.set("largest_spans_width", int64_t{agg.largest_spans_width ? 1 : 0}, "1",
         "1 when the largest agglomerate spanned the box width (x or z: connected to its own image) in the window "
-        "(or in the last sample when none fell in it); physics.md's domain-limited test");
+        "(or in the last sample when none fell in it); docs/model.md's domain-limited test");
   s.set("domain_limited", int64_t{agg.domain_limited ? 1 : 0}, "1",
         "1 when an agglomerate spanned the periodic box (connected to its own image) in the window "
         "(or in the last sample when none fell in it)");

@@ -103,7 +103,7 @@ std::vector<SceneKeySpec> build_schema() {
   k.push_back(real_key("dt_p", "s", "particle time step", 0, 1, true));
   k.push_back(bool_key("allow_large_dt", "accept dt_p above 1/10 of the collision time"));
   k.push_back(real_key("neighbor_skin_over_dp", "1", "Verlet skin over dp", 0, 2, true));
-  // Liquid (physics.md section 2).
+  // Liquid (docs/model.md section 2).
   k.push_back(real_key("Bo", "1", "granular Bond number 6 gamma / (dp^2 rho_p g); 0 = dry", 0, 1e6, false));
   k.push_back(real_key("Lambda", "1", "liquid loading V_bridge / V_p (LT: initial free liquid / V_p)", 0, 0.5, false));
   k.push_back(real_key("theta", "rad", "contact angle", 0, std::numbers::pi / 2, false));
@@ -118,7 +118,7 @@ std::vector<SceneKeySpec> build_schema() {
   k.push_back(real_key("t_end", "s", "simulated time to run (hard limit)", 0, 1e6, true));
   k.push_back(int_key("seed", "1", "random seed", 0, 9.2e18));
   k.push_back(int_key("output_every", "steps", "particle steps between time-series samples", 1, 1e9));
-  // Gas and coupling (physics.md section 3; gas presets).
+  // Gas and coupling (docs/model.md section 3; gas presets).
   k.push_back(int_key("Nx", "cells", "fluid cells along x", 1, 4096, kGas));
   k.push_back(int_key("Ny", "cells", "fluid cells along y (vertical)", 1, 4096, kGas));
   k.push_back(int_key("Nz", "cells", "fluid cells along z", 1, 4096, kGas));
@@ -136,7 +136,7 @@ std::vector<SceneKeySpec> build_schema() {
                        {"two-way", "one-way"}, kGas));
   k.push_back(real_key("pressure_tol", "1", "relative residual of the pressure equation", 0, 1e-2, true, kGas));
   k.push_back(real_key("phi_max", "1", "deposited solids fraction is clamped below this", 0.3, 0.74, false, kGas));
-  // Coarse-grid drag correction (physics.md section 4).
+  // Coarse-grid drag correction (docs/model.md section 4).
   k.push_back(text_key("drag_correction",
                        "none; dry-filtered: drag times H_dry(phi) = 1 - 1.2 phi - 6.6 phi^2 + 17 phi^3 (the study's "
                        "9.2 dp filter); wet-filtered: times c_wet H_dry",
@@ -146,7 +146,7 @@ std::vector<SceneKeySpec> build_schema() {
                        "liquid bridges on (false with Bo, Lambda and wet-filtered: the study's dry system with wet "
                        "filtered drag)",
                        kGas));
-  // Analysis (physics.md section 4).
+  // Analysis (docs/model.md section 4).
   k.push_back(real_key("sem_tol", "1",
                        "stop once steady, not drifting, and the standard error of the mean slip / v_t is below this "
                        "(0: run to t_end)",

@@ -1,5 +1,5 @@
 #pragma once
-// Agglomerate statistics of a wet scene (physics.md, "Agglomerates"):
+// Agglomerate statistics of a wet scene (docs/model.md, "Agglomerates"):
 // particles connected through liquid bridges form agglomerates; particles in
 // no bridge are left out. The study reports the mean size n = sum n_i / m and
 // the weighted size n_w = sum n_i^2 / sum n_i, and excludes scenes whose
@@ -66,7 +66,7 @@ struct AgglomerateWindow {
   double weighted_size = 0.0;
   int64_t samples = 0;
   bool domain_limited = false;
-  // physics.md's own test: the largest agglomerate spans the width (x or z;
+  // docs/model.md's own test: the largest agglomerate spans the width (x or z;
   // y is the vertical) in some sample. domain_limited also counts the other
   // agglomerates and the vertical axis (docs/analysis.md).
   bool largest_spans_width = false;

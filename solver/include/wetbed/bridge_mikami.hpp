@@ -1,7 +1,7 @@
 #pragma once
 // Mikami et al. (1998) regression for the capillary force of a pendular
 // liquid bridge between equal spheres, with the Lian et al. (1993) rupture
-// distance (physics.md section 2):
+// distance (docs/model.md section 2):
 //   |f_b| = pi r gamma ( exp(A h + B) + C ),  r = dp/2, h = surface gap / r
 //   A = -1.1 V^-0.53
 //   B = (-0.34 ln V - 0.96) theta^2 - 0.019 ln V + 0.48      ("study" reading)

@@ -1,5 +1,5 @@
 #pragma once
-// Two-way coupled CFD-DEM (physics.md section 3): the DEM engine sub-steps
+// Two-way coupled CFD-DEM (docs/model.md section 3): the DEM engine sub-steps
 // dt_p with the gas frozen, its drag re-evaluated every sub-step from the
 // particle's current velocity; then the gas takes one dt_g step with the
 // sub-step-averaged exchange.
@@ -49,7 +49,7 @@ struct CfdDemSettings {
   double drag_correction = 0.0;
 };
 
-// The study's dry filtered-drag correction for a 9.2 dp filter (physics.md
+// The study's dry filtered-drag correction for a 9.2 dp filter (docs/model.md
 // section 4), H_dry = 1 - 1.2 phi - 6.6 phi^2 + 17 phi^3, fitted for phi in
 // [0.05, 0.5]: below 0.05 the polynomial continues smoothly to H(0) = 1, above
 // 0.5 phi is held at 0.5.

@@ -1,7 +1,7 @@
 #pragma once
 // Cohesion policies for the DEM pair kernel, chosen at compile time so that a
 // dry scene compiles no bridge code and a constant-volume scene no liquid
-// bookkeeping (physics.md section 5). Each policy says how a bridge forms and
+// bookkeeping (docs/model.md section 5). Each policy says how a bridge forms and
 // which force law it uses; the kernel does the rest.
 #include <cmath>
 #include <limits>

@@ -1,5 +1,5 @@
 #pragma once
-// Linear spring-dashpot normal contact (physics.md section 2):
+// Linear spring-dashpot normal contact (docs/model.md section 2):
 //   f^n_ij = -kn delta_ij n_ij - gamma_n v^n_ij
 // with n_ij the unit vector from i to j and v_ij the velocity of i's contact
 // point relative to j's.

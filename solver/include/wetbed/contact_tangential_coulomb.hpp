@@ -1,6 +1,6 @@
 #pragma once
 // Tangential spring-dashpot with a Coulomb slider (Cundall & Strack 1979),
-// physics.md section 2:
+// docs/model.md section 2:
 //   f^t = -kt t - gamma_t v^t                 if |f^t| < mu |f^n|
 //   f^t = mu |f^n| f_trial/|f_trial|, f_trial = -kt t - gamma_t v^t,
 //         t rescaled so that -kt t - gamma_t v^t = f^t              otherwise

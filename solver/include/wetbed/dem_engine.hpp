@@ -1,7 +1,7 @@
 #pragma once
 // The DEM engine: equal spheres in a fully periodic box, linear
 // spring-dashpot contacts, optional Coulomb friction, optional capillary
-// bridges (physics.md section 2). The physics is chosen at construction and
+// bridges (docs/model.md section 2). The physics is chosen at construction and
 // compiled into the pair kernel; this interface hides which variant runs.
 #include <cstdint>
 #include <memory>

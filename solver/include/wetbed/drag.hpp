@@ -1,5 +1,5 @@
 #pragma once
-// Gas-particle drag laws (physics.md section 3), as small types so that the
+// Gas-particle drag laws (docs/model.md section 3), as small types so that the
 // coupling loop can take the law as a template parameter. Each gives the
 // drag coefficient K (kg/s) in f_d = K (u_g - v_p), finite at zero slip.
 #include <algorithm>

@@ -1,5 +1,5 @@
 #pragma once
-// Filtered drag analysis (physics.md section 4): box filters of k x k x k
+// Filtered drag analysis (docs/model.md section 4): box filters of k x k x k
 // cells, per-particle effective filtered drag coefficient, binned by filtered
 // phi, ratio to the microscopic law at the filtered state, and the
 // extrapolation to infinite filter size.

@@ -1,6 +1,6 @@
 #pragma once
 // Volume-averaged incompressible gas on a fully periodic grid of cubic cells
-// (physics.md section 3, "model A": the pressure is shared by both phases).
+// (docs/model.md section 3, "model A": the pressure is shared by both phases).
 //
 // Discretisation (documented in docs/gas-model.md):
 // - Staggered (MAC) grid: eps, phi and p at cell centres, the velocity

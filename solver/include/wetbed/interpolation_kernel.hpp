@@ -1,6 +1,6 @@
 #pragma once
 // The one smooth kernel used both to deposit particle quantities on the gas
-// grid and to interpolate gas fields to the particles (physics.md section 3):
+// grid and to interpolate gas fields to the particles (docs/model.md section 3):
 // trilinear weights between cell centres, periodic. Using the same weights
 // both ways makes the exchange momentum-consistent: what a particle receives
 // is exactly what the cells give.

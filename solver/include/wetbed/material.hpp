@@ -1,5 +1,5 @@
 #pragma once
-// Particle material and contact parameters (physics.md section 2, Table 1).
+// Particle material and contact parameters (docs/model.md section 2, Table 1).
 #include <cmath>
 #include <numbers>
 

@@ -105,7 +105,7 @@ struct RunOptions {
   int64_t stop_after_steps = -1;
 };
 
-// One snapshot of a coupled run (physics.md section 4, "Snapshots").
+// One snapshot of a coupled run (docs/model.md section 4, "Snapshots").
 struct Snapshot {
   double time = 0.0;                   // s
   std::vector<Vec3> position, velocity;  // by particle id

@@ -1,5 +1,5 @@
 #pragma once
-// Steady-state statistics of a monitored time series (physics.md: "detect the
+// Steady-state statistics of a monitored time series (docs/model.md: "detect the
 // end of the initial transient automatically (e.g. MSER or a moving-window
 // test), then report mean and standard deviation over the steady window and
 // the standard error of the mean with the autocorrelation accounted for").
