@@ -20,7 +20,7 @@ using namespace wetbed;
 
 namespace {
 
-// About 1000 particles in a 2 x 4 x 2 mm box: collisions every few hundred
+// About 500 particles per 0.05 of phi in a 2 x 4 x 2 mm box: collisions every few hundred
 // steps per particle, cheap enough for the default suite.
 std::map<std::string, SceneValue> small_gas(double phi) {
   return {{"Lx", 0.002}, {"Ly", 0.004}, {"Lz", 0.002}, {"phi", phi}, {"rms_velocity", 0.1}, {"seed", int64_t{3}}};
