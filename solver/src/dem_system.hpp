@@ -727,12 +727,12 @@ class DemSystem final : public DemEngine {
   // Returns the steps taken: fewer than `window` when a rebuild falls due or
   // the drift reaches the guard, after which the next window starts.
   int64_t fly_window(int64_t window) {
-    if (!(last_vmax_ > 0.0)) last_vmax_ = std::sqrt(largest_squared_speed());
-    const double guard = kGuardOverWindowDrift * last_vmax_ * static_cast<double>(window) * s_.dt;
     if (plain_windows_left_ > 0) {
       --plain_windows_left_;
       return plain_steps(window);
     }
+    if (!(last_vmax_ > 0.0)) last_vmax_ = std::sqrt(largest_squared_speed());
+    const double guard = kGuardOverWindowDrift * last_vmax_ * static_cast<double>(window) * s_.dt;
     if (guard <= 0.0 || !sort_quiet(guard)) {
       plain_windows_left_ = kPlainWindowsAfterBusy;
       return plain_steps(window);
