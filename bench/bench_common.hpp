@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "wetbed/dem_engine.hpp"
 #include "wetbed/errors.hpp"
 
 namespace wetbed_bench {
@@ -68,6 +69,8 @@ struct CommonArgs {
   int64_t steps = 2000, warmup = 100, seed = 1;
   int threads = 0;
   bool quiet_flight = true;  // --no-quiet-flight: every particle through the pair pass
+  // --pair-mode auto|lanes|one: how the pair pass evaluates the law (same results)
+  wetbed::DemEngine::PairMode pair_mode = wetbed::DemEngine::PairMode::Auto;
 };
 
 template <class Extra>
@@ -86,6 +89,13 @@ bool parse_args(const std::vector<std::string>& args, CommonArgs& c, Extra&& ext
     else if (a == "--threads") c.threads = static_cast<int>(arg_int(a, next(), 0, 1024));  // 0: all cores
     else if (a == "--seed") c.seed = arg_int(a, next(), 0, int64_t{1} << 53);
     else if (a == "--no-quiet-flight") c.quiet_flight = false;
+    else if (a == "--pair-mode") {
+      const std::string m = next();
+      if (m == "auto") c.pair_mode = wetbed::DemEngine::PairMode::Auto;
+      else if (m == "lanes") c.pair_mode = wetbed::DemEngine::PairMode::Lanes;
+      else if (m == "one") c.pair_mode = wetbed::DemEngine::PairMode::OnePairAtATime;
+      else throw wetbed::SceneError("--pair-mode is '" + m + "'; allowed: auto, lanes, one");
+    }
     else if (a == "--help" || a == "-h") {
       std::cout << usage();
       return false;

@@ -31,7 +31,7 @@ const char* kUsage = R"(wetbed-bench: speed benchmarks (one JSON line per run on
 Usage:
   wetbed-bench dem --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
                    [--warmup N] [--seed S] [--skin SKIN_OVER_DP] [--frictionless]
-                   [--no-quiet-flight]
+                   [--no-quiet-flight] [--pair-mode auto|lanes|one]
 
 dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       Table 1 particles and contacts), random non-overlapping positions, random
@@ -47,13 +47,17 @@ dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       mean uneven cores), quiet_share (the share of the particle steps taken
       in quiet flight, out of reach of any pair force: docs/dem-model.md).
       --no-quiet-flight steps every particle through the pair pass (same
-      results, to time what quiet flight saves).
+      results, to time what quiet flight saves). --pair-mode auto|lanes|one:
+      the pair law over lanes of pairs where pairs are dense (auto, the
+      default), always, or one pair at a time; the same results
+      (docs/dem-model.md, "Pair lanes").
 
   wetbed-bench fluidized --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
                    [--warmup N] [--seed S] [--preconditioner spectral|ic|diagonal]
-                   [--no-dem-only] [--no-quiet-flight]
+                   [--no-dem-only] [--no-quiet-flight] [--pair-mode ...]
   wetbed-bench fluidized --from CHECKPOINT [--steps N] [--threads T] [--warmup N]
                    [--preconditioner ...] [--no-dem-only] [--no-quiet-flight]
+                   [--pair-mode ...]
 
 fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       values, dry unless Bo > 0), started as a run starts: particles at rest,
@@ -144,6 +148,7 @@ int bench_dem(const std::vector<std::string>& args) {
   wetbed::check_time_step(scene);
   auto engine = wetbed::make_dem_engine(scene.dem_settings(), wetbed::initial_state(scene));
   engine->set_quiet_flight(c.quiet_flight);
+  engine->set_pair_mode(c.pair_mode);
   // Per-particle figures of no particles would print as nan (not JSON).
   if (engine->particle_count() == 0)
     throw wetbed::SceneError("--phi " + wetbed_bench::fmt_g(phi) + " gives no particle in the box: nothing to time");
@@ -224,6 +229,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
     throw wetbed::SceneError("the scene has no particle: nothing to time");
   if (!from.empty()) sim.load_state(checkpoint.state);
   sim.dem().set_quiet_flight(c.quiet_flight);
+  sim.dem().set_pair_mode(c.pair_mode);
   const int sub = sim.substeps();
   if (steps % sub != 0 || warmup % sub != 0)
     throw wetbed::SceneError("--steps and --warmup must be whole numbers of gas steps (" + std::to_string(sub) +
@@ -266,6 +272,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
       for (const bool coupled_kernel : {false, true}) {
         auto engine = wetbed::make_dem_engine(ds, init, coupled_kernel);
         engine->set_quiet_flight(c.quiet_flight);
+        engine->set_pair_mode(c.pair_mode);
         const int64_t q0 = engine->quiet_particle_steps();
         const auto t1 = std::chrono::steady_clock::now();
         const int64_t b0 = engine->neighbor_rebuilds();

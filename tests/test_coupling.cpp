@@ -370,6 +370,41 @@ TEST(GasCoupling, QuietFlightChangesNoResult) {
   omp_set_num_threads(1);
 }
 
+// The coupled kernel with pair lanes against one pair at a time (the pair
+// law's bits are checked in depth in test_granular_gas, PairLanes).
+TEST(GasCoupling, PairLanesChangeNoResult) {
+  for (const char* physics : {"dry", "clbv"})
+  for (const int threads : {1, 2}) {
+    ParticleInit init;
+    CfdDemSettings s = small_fluidized(0.3, init);
+    // Moving particles, so that contacts and bridges form within the run.
+    Random rng(11);
+    for (Vec3& v : init.velocity) v = Vec3{rng.normal(), rng.normal(), rng.normal()} * 0.2;
+    if (std::string(physics) != "dry") {
+      s.dem.liquid.wet = true;
+      s.dem.liquid.surface_tension = 10.0 * kDp * kDp * 1600.0 * 9.81 / 6.0;  // Bo 10
+      s.dem.liquid.Lambda = 0.0061;
+    }
+    SCOPED_TRACE(std::string(physics) + ", " + std::to_string(threads) + " threads");
+    omp_set_num_threads(threads);
+    CfdDem one(s, init), lanes(s, init);
+    one.dem().set_pair_mode(DemEngine::PairMode::OnePairAtATime);
+    lanes.dem().set_pair_mode(DemEngine::PairMode::Lanes);
+    one.step(30);
+    lanes.step(30);
+    EXPECT_GT(one.dem().diagnostics().contacts, 10);
+    if (std::string(physics) != "dry") {
+      EXPECT_GT(one.dem().diagnostics().bridges, 10);
+    }
+    expect_same_state(one, lanes, std::to_string(threads) + " threads");
+    const StateBlobs a = one.dem().save_state(), b = lanes.dem().save_state();
+    ASSERT_EQ(a.items.size(), b.items.size());
+    for (size_t k = 0; k < a.items.size(); ++k)
+      EXPECT_TRUE(a.items[k].second == b.items[k].second) << a.items[k].first << " differs";
+  }
+  omp_set_num_threads(1);
+}
+
 namespace {
 
 Scene small_fluidized_scene(double t_end) {

@@ -8,6 +8,8 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <utility>
+#include <vector>
 
 #include "wetbed/errors.hpp"
 #include "wetbed/load_balance.hpp"
@@ -281,6 +283,66 @@ TEST(QuietFlight, ChangesNoBitOfTheState) {
       EXPECT_GT(plain->neighbor_rebuilds(), 5) << what << ": the windows must meet rebuilds";
       EXPECT_GT(plain->diagnostics().contacts + plain->diagnostics().bridges, 0) << what;
       const StateBlobs a = plain->save_state(), b = quiet->save_state();
+      ASSERT_EQ(a.items.size(), b.items.size());
+      for (size_t k = 0; k < a.items.size(); ++k)
+        EXPECT_TRUE(a.items[k].second == b.items[k].second) << what << ": " << a.items[k].first << " differs";
+    }
+  }
+  omp_set_num_threads(2);
+}
+
+// Pair lanes (solver/src/pair_lanes.hpp) evaluate the pair law over lanes
+// of pairs with selects for its branches; every bit must be that of one pair
+// at a time, in the pair pass and in the forces output reads. A dense, fast
+// gas makes every branch happen: touching and apart, sticking and sliding,
+// bridges forming, stretching (h > 0, the law's exp) and rupturing.
+TEST(PairLanes, ChangeNoBitOfTheState) {
+  for (const char* physics : {"dry", "frictionless", "mikami", "willett"}) {
+    auto v = small_gas(0.3);
+    v["rms_velocity"] = 0.3;
+    if (std::string(physics) == "frictionless") v["friction"] = false;
+    const bool wet = std::string(physics) == "mikami" || std::string(physics) == "willett";
+    if (wet) {
+      v["Bo"] = 5.0;
+      v["Lambda"] = 0.01;
+      v["bridge_law"] = std::string(physics);
+    }
+    const Scene sc = make_scene(Preset::HomogeneousCooling, v);
+    for (const int threads : {1, 2}) {
+      const std::string what = std::string(physics) + ", " + std::to_string(threads) + " threads";
+      omp_set_num_threads(threads);
+      auto one = make_dem_engine(sc.dem_settings(), initial_state(sc));
+      auto lanes = make_dem_engine(sc.dem_settings(), initial_state(sc));
+      one->set_pair_mode(DemEngine::PairMode::OnePairAtATime);
+      lanes->set_pair_mode(DemEngine::PairMode::Lanes);
+      one->set_quiet_flight(false);
+      lanes->set_quiet_flight(false);
+      int64_t ruptured = 0;
+      std::vector<std::pair<int64_t, int64_t>> before;
+      for (int piece = 0; piece < 12; ++piece) {
+        one->step(50);
+        lanes->step(50);
+        const DemDiagnostics a = one->diagnostics(), b = lanes->diagnostics();
+        EXPECT_EQ(a.kinetic_energy, b.kinetic_energy) << what;
+        EXPECT_EQ(a.elastic_energy, b.elastic_energy) << what;
+        EXPECT_EQ(a.contacts, b.contacts) << what;
+        EXPECT_EQ(a.bridges, b.bridges) << what;
+        std::vector<std::pair<int64_t, int64_t>> now;
+        for (const BridgePair& p : lanes->bridge_list()) now.emplace_back(p.a, p.b);
+        std::sort(now.begin(), now.end());
+        for (const auto& p : before) ruptured += !std::binary_search(now.begin(), now.end(), p);
+        before = now;
+      }
+      EXPECT_GT(one->diagnostics().contacts, 10) << what;
+      if (wet) {
+        EXPECT_GT(one->diagnostics().bridges, 10) << what;
+        EXPECT_GT(ruptured, 0) << what << ": the scene must rupture bridges";
+      }
+      const ParticleSnapshot sa = one->snapshot(), sb = lanes->snapshot();
+      // Synchronised velocities take the output's force evaluation.
+      EXPECT_TRUE(sa.velocity == sb.velocity) << what << ": output velocities differ";
+      EXPECT_TRUE(sa.angular_velocity == sb.angular_velocity) << what << ": output spins differ";
+      const StateBlobs a = one->save_state(), b = lanes->save_state();
       ASSERT_EQ(a.items.size(), b.items.size());
       for (size_t k = 0; k < a.items.size(); ++k)
         EXPECT_TRUE(a.items[k].second == b.items[k].second) << what << ": " << a.items[k].first << " differs";

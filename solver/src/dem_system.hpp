@@ -36,6 +36,7 @@
 #include <vector>
 
 #include "balanced_split.hpp"
+#include "pair_lanes.hpp"
 #include "wetbed/cohesion.hpp"
 #include "wetbed/contact_normal_linear.hpp"
 #include "wetbed/contact_tangential_coulomb.hpp"
@@ -197,6 +198,7 @@ class DemSystem final : public DemEngine {
     inv_inertia_ = 1.0 / m.inertia();
     normal_ = LinearNormalContact{m.kn, m.gamma_n};
     tangential_ = CoulombTangentialContact{m.kt, m.gamma_t, m.mu_pp};
+    pair_constants_ = PairConstants{dp_, radius_, s.dt, m.kn, m.gamma_n, m.kt, m.gamma_t, m.mu_pp};
     box_ = s.box;
     half_box_ = box_ * 0.5;
     const size_t n = static_cast<size_t>(n_);
@@ -243,6 +245,7 @@ class DemSystem final : public DemEngine {
   double time() const override { return time_; }
   int64_t quiet_particle_steps() const override { return quiet_particle_steps_; }
   void set_quiet_flight(bool on) override { quiet_flight_ = on; }
+  void set_pair_mode(PairMode mode) override { pair_mode_ = mode; }
   int64_t steps_done() const override { return steps_; }
   int64_t particle_count() const override { return n_; }
   int64_t neighbor_rebuilds() const override { return rebuilds_; }
@@ -361,6 +364,10 @@ class DemSystem final : public DemEngine {
     index_of_id_.resize(static_cast<size_t>(n_));
     for (int64_t i = 0; i < n_; ++i) index_of_id_[id_[i]] = static_cast<int32_t>(i);
     peek_flags_.assign(flags_.size(), 0);
+    max_entries_ = 0;
+    for (int64_t i = 0; i < n_; ++i) max_entries_ = std::max(max_entries_, offset_[i + 1] - offset_[i]);
+    const auto with_history = std::count_if(flags_.begin(), flags_.end(), [](uint8_t f) { return f != 0; });
+    dense_pairs_ = static_cast<double>(with_history) >= kLanesFromActivePerParticle * static_cast<double>(n_);
     forces_valid_ = false;
   }
 
@@ -610,6 +617,10 @@ class DemSystem final : public DemEngine {
       if constexpr (Friction) self->spring_[e] = h.spring;
       if constexpr (kLT) self->bridge_[e] = h.bridge;
     }
+    void store_lane(int64_t e, const PairLanes& L, int64_t k) const {
+      self->flags_[e] = static_cast<uint8_t>(L.flags[k]);
+      if constexpr (Friction) self->spring_[e] = Vec3{L.sx[k], L.sy[k], L.sz[k]};
+    }
     void untouched(int64_t) const {}
   };
   // History access for a peek: the stored history is left as it is; the
@@ -621,8 +632,148 @@ class DemSystem final : public DemEngine {
       self->peek_flags_[e] = h.flags;
       if constexpr (kLT) self->peek_volume_[e] = h.bridge.volume;
     }
+    void store_lane(int64_t e, const PairLanes& L, int64_t k) const {
+      self->peek_flags_[e] = static_cast<uint8_t>(L.flags[k]);
+    }
     void untouched(int64_t e) const { self->peek_flags_[e] = 0; }
   };
+
+  // Pair lanes (pair_lanes.hpp) for every variant but liquid transfer, whose
+  // bridges form and rupture with per-pair liquid bookkeeping and stay with
+  // the scalar pair_force.
+  static constexpr bool kLanes = !kLT;
+  // A run: at most kRunParticles particles with at most kRunLanes active
+  // entries between them (more when one particle alone has more), so the
+  // lanes stay in the level-1 and level-2 caches.
+  static constexpr int64_t kRunParticles = 32;
+  static constexpr int64_t kRunLanes = 128;
+  struct ThreadScratch {
+    PairLanes lanes;
+    std::vector<ParticleForce> force;  // per particle of the run
+  };
+
+  bool use_lanes() const {
+    return pair_mode_ == PairMode::Lanes || (pair_mode_ == PairMode::Auto && dense_pairs_);
+  }
+
+  void reserve_scratch() const {
+    const size_t threads = static_cast<size_t>(omp_get_max_threads());
+    if (scratch_.size() < threads) scratch_.resize(threads);
+    for (auto& t : scratch_) {
+      t.lanes.reserve_lanes(std::max(kRunLanes, max_entries_), kRunParticles);
+      if (t.force.size() < static_cast<size_t>(kRunParticles)) t.force.resize(static_cast<size_t>(kRunParticles));
+    }
+  }
+
+  // The pair forces of the selected particles from r on, a run of them:
+  // their active entries (those particle_force evaluates) go into lanes,
+  // the law runs over the lanes, the history goes back through hist, and
+  // each particle's forces are summed in entry order, as particle_force
+  // sums them, into S.force. Returns the end of the run.
+  template <class Selection, class HistoryAccess>
+  int64_t pair_run(int64_t r, int64_t end, ThreadScratch& S, const HistoryAccess& hist) const {
+    PairLanes& L = S.lanes;
+    const int64_t cap = L.capacity();
+    const int64_t r0 = r;
+    // Raw pointers: stores through the lanes must not make the compiler
+    // reload every vector's data pointer.
+    int64_t* __restrict entry = L.entry.data();
+    int64_t* __restrict lane_flags = L.flags.data();
+    uint8_t* __restrict i_is_a_of = L.i_is_a.data();
+    double* __restrict dx = L.dx.data();
+    double* __restrict dy = L.dy.data();
+    double* __restrict dz = L.dz.data();
+    double* __restrict r2_of = L.r2.data();
+    double* __restrict vrx = L.vrx.data();
+    double* __restrict vry = L.vry.data();
+    double* __restrict vrz = L.vrz.data();
+    double* __restrict wsx = L.wsx.data();
+    double* __restrict wsy = L.wsy.data();
+    double* __restrict wsz = L.wsz.data();
+    double* __restrict sx = L.sx.data();
+    double* __restrict sy = L.sy.data();
+    double* __restrict sz = L.sz.data();
+    int32_t* __restrict lane_end = L.lane_end.data();
+    const Vec3* __restrict x = x_.data();
+    const Vec3* __restrict v = v_.data();
+    const Vec3* __restrict w = w_.data();
+    const int32_t* __restrict id = id_.data();
+    const int32_t* __restrict partner = partner_.data();
+    const uint8_t* __restrict stored_flags = flags_.data();
+    const int64_t* __restrict offset = offset_.data();
+    int64_t lanes = 0;
+    for (int64_t p = 0; r < end && p < kRunParticles; ++r, ++p) {
+      const int64_t i = Selection::index(*this, r);
+      const int64_t e0 = offset[i], e1 = offset[i + 1];
+      if (p > 0 && lanes + (e1 - e0) > cap) break;
+      const int32_t id_i = id[i];
+      for (int64_t e = e0; e < e1; ++e) {
+        const int64_t j = partner[e];
+        const bool i_is_a = id_i < id[j];
+        const int64_t a = i_is_a ? i : j;
+        const int64_t b = i_is_a ? j : i;
+        const Vec3 d = min_image(x[b] - x[a]);
+        const double r2 = norm2(d);
+        const uint8_t flags = stored_flags[e];
+        hist.untouched(e);  // an active entry's history is stored below
+        const bool active = !(r2 >= dp2_ && flags == 0);
+        // Dry beds: almost every entry is inactive, a branch the predictor
+        // learns. Wet beds: a coin toss, so every entry is written to the
+        // next lane and kept only when active.
+        if constexpr (!Cohesion::wet) {
+          if (!active) continue;
+        }
+        entry[lanes] = e;
+        i_is_a_of[lanes] = i_is_a;
+        lane_flags[lanes] = flags;
+        dx[lanes] = d.x;
+        dy[lanes] = d.y;
+        dz[lanes] = d.z;
+        r2_of[lanes] = r2;
+        const Vec3 v_rel = v[a] - v[b];
+        vrx[lanes] = v_rel.x;
+        vry[lanes] = v_rel.y;
+        vrz[lanes] = v_rel.z;
+        if constexpr (Friction) {
+          const Vec3 w_sum = w[a] + w[b];
+          wsx[lanes] = w_sum.x;
+          wsy[lanes] = w_sum.y;
+          wsz[lanes] = w_sum.z;
+          const Vec3& spring = spring_[e];
+          sx[lanes] = spring.x;
+          sy[lanes] = spring.y;
+          sz[lanes] = spring.z;
+        }
+        lanes += active;
+      }
+      lane_end[p] = static_cast<int32_t>(lanes);
+    }
+    if constexpr (Cohesion::wet) {
+      contact_lanes<Friction, true>(L, lanes, pair_constants_, cohesion_.law.rupture_h);
+      bridge_lanes(L, lanes, cohesion_.law, cohesion_.pi_r_gamma);
+    } else {
+      contact_lanes<Friction, false>(L, lanes, pair_constants_, 0.0);
+    }
+    for (int64_t k = 0; k < lanes; ++k) hist.store_lane(entry[k], L, k);
+    const double* __restrict fx = L.fx.data();
+    const double* __restrict fy = L.fy.data();
+    const double* __restrict fz = L.fz.data();
+    const double* __restrict tx = L.tx.data();
+    const double* __restrict ty = L.ty.data();
+    const double* __restrict tz = L.tz.data();
+    int64_t k = 0;
+    for (int64_t p = 0; p < r - r0; ++p) {
+      ParticleForce out;
+      for (; k < lane_end[p]; ++k) {
+        const Vec3 f{fx[k], fy[k], fz[k]};
+        if (i_is_a_of[k]) out.force += f;
+        else out.force -= f;
+        if constexpr (Friction) out.torque += Vec3{tx[k], ty[k], tz[k]};
+      }
+      S.force[static_cast<size_t>(p)] = out;
+    }
+    return r;
+  }
 
   // All particles, or those of active_ only (quiet flight).
   struct AllParticles {
@@ -643,6 +794,14 @@ class DemSystem final : public DemEngine {
   // buffers, so the cuts change no value.
   template <class Selection>
   double advance() {
+    if constexpr (kLanes) {
+      if (use_lanes()) return advance_with<Selection, true>();
+    }
+    return advance_with<Selection, false>();
+  }
+
+  template <class Selection, bool Lanes>
+  double advance_with() {
     const double dt = s_.dt;
     const double w_scale = inv_inertia_ * dt;
     const Vec3 g = s_.gravity;
@@ -654,14 +813,26 @@ class DemSystem final : public DemEngine {
     int bad = 0;
     const LiveHistory live{this};
     const int64_t items = Selection::count(*this);
+    if constexpr (Lanes) reserve_scratch();
     advance_split_.begin(omp_get_max_threads(), items);
 #pragma omp parallel reduction(max : vmax2) reduction(| : bad)
     {
       const double started = omp_get_wtime();
       const auto [begin, end] = advance_split_.range(items, 16);
+      [[maybe_unused]] ThreadScratch* S = Lanes ? &scratch_[static_cast<size_t>(omp_get_thread_num())] : nullptr;
+      [[maybe_unused]] int64_t run_begin = begin, run_end = begin;
       for (int64_t r = begin; r < end; ++r) {
         const int64_t i = Selection::index(*this, r);
-        const ParticleForce pf = particle_force(i, live);
+        ParticleForce pf;
+        if constexpr (Lanes) {
+          if (r == run_end) {
+            run_begin = r;
+            run_end = pair_run<Selection>(r, end, *S, live);
+          }
+          pf = S->force[static_cast<size_t>(r - run_begin)];
+        } else {
+          pf = particle_force(i, live);
+        }
         Vec3 force = pf.force;
         if constexpr (Coupled) {
           force += (drag_velocity_[i] - v_[i]) * drag_coefficient_[i];
@@ -902,14 +1073,41 @@ class DemSystem final : public DemEngine {
       peek_give_.resize(static_cast<size_t>(n_));
     }
     const PeekHistory peek{this};
+    bool one_pair_at_a_time = true;
+    if constexpr (kLanes) {
+      one_pair_at_a_time = !use_lanes();
+      if (!one_pair_at_a_time) forces_in_lanes();
+    }
+    if (one_pair_at_a_time) {
 #pragma omp parallel for schedule(static)
-    for (int64_t i = 0; i < n_; ++i) {
-      const ParticleForce pf = particle_force(i, peek);
-      f_[i] = pf.force;
-      t_[i] = pf.torque;
-      if constexpr (kLT) peek_give_[i] = pf.give;
+      for (int64_t i = 0; i < n_; ++i) {
+        const ParticleForce pf = particle_force(i, peek);
+        f_[i] = pf.force;
+        t_[i] = pf.torque;
+        if constexpr (kLT) peek_give_[i] = pf.give;
+      }
     }
     forces_valid_ = true;
+  }
+
+  // evaluate_forces over pair lanes: each thread a block of the particles.
+  void forces_in_lanes() const {
+    const PeekHistory peek{this};
+    reserve_scratch();
+#pragma omp parallel
+    {
+      ThreadScratch& S = scratch_[static_cast<size_t>(omp_get_thread_num())];
+      const int64_t t = omp_get_thread_num(), team = omp_get_num_threads();
+      const int64_t begin = n_ * t / team, end = n_ * (t + 1) / team;
+      for (int64_t r = begin; r < end;) {
+        const int64_t run_end = pair_run<AllParticles>(r, end, S, peek);
+        for (int64_t i = r; i < run_end; ++i) {
+          f_[i] = S.force[static_cast<size_t>(i - r)].force;
+          t_[i] = S.force[static_cast<size_t>(i - r)].torque;
+        }
+        r = run_end;
+      }
+    }
   }
 
   [[noreturn]] void report_non_finite() const {
@@ -994,6 +1192,11 @@ class DemSystem final : public DemEngine {
     }
 
     gather_active_history();
+    // Lanes pay where pairs are many (a wet bed: 3.6 active entries per
+    // particle); a dilute dry bed (0.016) steps faster one pair at a time,
+    // its few active entries skipped by a well-predicted branch. The same
+    // bits either way.
+    dense_pairs_ = static_cast<double>(act_offset_.back()) >= kLanesFromActivePerParticle * static_cast<double>(n_);
 
     permute(x_, perm_, vec_scratch_);
     permute(v_, perm_, vec_scratch_);
@@ -1095,7 +1298,11 @@ class DemSystem final : public DemEngine {
     }
     offset_.resize(n + 1);
     offset_[0] = 0;
-    for (int64_t i = 0; i < n_; ++i) offset_[i + 1] = offset_[i] + count_[i];
+    max_entries_ = 0;
+    for (int64_t i = 0; i < n_; ++i) {
+      offset_[i + 1] = offset_[i] + count_[i];
+      max_entries_ = std::max<int64_t>(max_entries_, count_[i]);
+    }
     const size_t entries = static_cast<size_t>(offset_[n_]);
     partner_.resize(entries);
     flags_.assign(entries, 0);
@@ -1241,6 +1448,7 @@ class DemSystem final : public DemEngine {
   double fixed_rupture_h_ = 0.0;
   LinearNormalContact normal_{};
   CoulombTangentialContact tangential_{};
+  PairConstants pair_constants_{};  // the same laws' constants, for pair lanes
   int64_t n_ = 0;
   double dp_ = 0, dp2_ = 0, radius_ = 0, inv_mass_ = 0, inv_inertia_ = 0;
   Vec3 box_, half_box_;
@@ -1280,6 +1488,8 @@ class DemSystem final : public DemEngine {
   std::vector<int32_t> act_partner_;
   std::vector<History> act_hist_;
   int32_t stride_ = 16;
+  int64_t max_entries_ = 0;  // the most entries of one particle
+  mutable std::vector<ThreadScratch> scratch_;  // per thread, pair lanes
   double cutoff_ = 0.0;
   double drift_bound_ = 0.0;
 
@@ -1302,6 +1512,11 @@ class DemSystem final : public DemEngine {
   static constexpr int kPlainWindowsAfterBusy = 16;
   int plain_windows_left_ = 0;
   bool quiet_flight_ = true;
+  PairMode pair_mode_ = PairMode::Auto;
+  // Pair lanes from this many entries with history per particle (at the
+  // last rebuild) on: docs/performance.md, fifteenth pass.
+  static constexpr double kLanesFromActivePerParticle = 0.5;
+  bool dense_pairs_ = false;
   double last_vmax_ = 0.0;  // largest half-step speed of the last step, m/s
   int64_t quiet_particle_steps_ = 0;
   std::vector<uint8_t> quiet_mark_;

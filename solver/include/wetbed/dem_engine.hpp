@@ -113,6 +113,15 @@ class DemEngine {
   // Test and benchmark hook: quiet flight on (the default) or off. The
   // results are the same bits either way.
   virtual void set_quiet_flight(bool on) = 0;
+  // Test and benchmark hook: how the pair pass evaluates the pair law
+  // (docs/dem-model.md, "Pair lanes"). The results are the same bits in
+  // every mode; liquid transfer always takes one pair at a time.
+  enum class PairMode {
+    Auto,            // lanes where pairs are dense (the default)
+    Lanes,           // always lanes
+    OnePairAtATime,  // never lanes
+  };
+  virtual void set_pair_mode(PairMode mode) = 0;
   // The fraction of the particles each thread took in the last step: cut by
   // the threads' measured speeds (wetbed/load_balance.hpp), so uneven
   // fractions mean uneven cores. Empty before the first step.
