@@ -643,10 +643,13 @@ class DemSystem final : public DemEngine {
   // the scalar pair_force.
   static constexpr bool kLanes = !kLT;
   // A run: at most kRunParticles particles with at most kRunLanes active
-  // entries between them (more when one particle alone has more), so the
-  // lanes stay in the level-1 and level-2 caches.
-  static constexpr int64_t kRunParticles = 32;
-  static constexpr int64_t kRunLanes = 128;
+  // entries between them (more when one particle alone has more): about
+  // 120 KB of lanes per thread, in the level-2 cache. Measured on the
+  // developed wet bed, one thread: runs of 16/64 took 2.80-2.90 s of DEM per
+  // 2000 steps, 32/128 2.44-2.52, 64/256 2.18-2.26, 128/512 2.06-2.14,
+  // 256/1024 2.06-2.14 (docs/performance.md, fifteenth pass).
+  static constexpr int64_t kRunParticles = 128;
+  static constexpr int64_t kRunLanes = 512;
   struct ThreadScratch {
     PairLanes lanes;
     std::vector<ParticleForce> force;  // per particle of the run
