@@ -62,6 +62,7 @@ add_custom_target(wetbed_build_id
 
 enable_testing()
 add_subdirectory(solver)
+add_subdirectory(common)
 add_subdirectory(worker)
 add_subdirectory(bench)
 add_subdirectory(proto)

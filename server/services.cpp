@@ -15,10 +15,11 @@
 #include <vector>
 
 #include "convert.hpp"
-#include "sha256_stream.hpp"
 #include "spec_toml.hpp"
+#include "submission.hpp"
 #include "sweep.hpp"
 #include "tokens.hpp"
+#include "wetbed/hash.hpp"
 
 namespace fs = std::filesystem;
 
@@ -668,8 +669,8 @@ grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::S
         return;
       }
       const SubmitResult r =
-          core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms(),
-                                     cfg.max_job_memory_bytes, req->no_reuse());
+          submit_sweep_file(core_.store(), req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms(),
+                            cfg.max_job_memory_bytes, req->no_reuse());
       *resp->mutable_sweep() = sweep_message(core_.store(), r.sweep_id);
       resp->set_duplicate_request(r.existing);
     } catch (const SweepTooLarge&) {

@@ -2,7 +2,6 @@
 
 #include <fcntl.h>
 #include <sqlite3.h>
-#include <sys/random.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -19,7 +18,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "sweep.hpp"
+#include "wetbed/random.hpp"
+#include "wetbed/scene.hpp"
 #include "wetbed/errors.hpp"
 #include "wetbed/message_text.hpp"
 
@@ -60,33 +60,6 @@ int64_t StateCounts::of(JobState s) const {
     case JobState::Cancelled: return cancelled;
   }
   return 0;
-}
-
-std::string random_hex(size_t n_bytes) {
-  std::string bytes(n_bytes, '\0');
-  size_t got = 0;
-  while (got < n_bytes) {
-    const ssize_t r = getrandom(bytes.data() + got, n_bytes - got, 0);
-    if (r > 0) {
-      got += static_cast<size_t>(r);
-    } else if (r < 0 && errno != EINTR) {
-      break;
-    }
-  }
-  if (got < n_bytes) {  // no getrandom (old kernel): read the device itself
-    std::ifstream urandom("/dev/urandom", std::ios::binary);
-    urandom.read(bytes.data() + got, static_cast<std::streamsize>(n_bytes - got));
-    if (urandom.gcount() != static_cast<std::streamsize>(n_bytes - got))
-      throw StoreError("cannot read random bytes (getrandom and /dev/urandom failed)");
-  }
-  static const char* const kHex = "0123456789abcdef";
-  std::string out;
-  out.reserve(2 * n_bytes);
-  for (unsigned char b : bytes) {
-    out += kHex[b >> 4];
-    out += kHex[b & 15];
-  }
-  return out;
 }
 
 std::string new_lease_id() { return random_hex(16); }
@@ -382,24 +355,6 @@ void backfill_estimates(sqlite3* db) {
     }
   }
   t.commit();
-}
-
-// ---- JSON of a sweep point ---------------------------------------------------
-
-// Keys in order; reals print in shortest round-trip form and keep a '.' (so
-// they read back as reals), non-finite reals as null (JSON has no Inf/NaN).
-std::string point_json(const std::map<std::string, SceneValue>& point) {
-  nlohmann::json out = nlohmann::json::object();
-  struct V {
-    nlohmann::json& slot;
-    void operator()(bool b) const { slot = b; }
-    void operator()(int64_t i) const { slot = i; }
-    void operator()(double d) const { slot = d; }
-    void operator()(const std::string& s) const { slot = s; }
-    void operator()(const Vec3& a) const { slot = nlohmann::json::array({a[0], a[1], a[2]}); }
-  };
-  for (const auto& [k, v] : point) std::visit(V{out[k]}, v);
-  return out.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
 // ---- page tokens -----------------------------------------------------------------
@@ -889,9 +844,15 @@ int64_t Store::schema_version() const {
 }
 
 SubmitResult Store::submit_sweep(const std::string& request_id, const std::string& sweep_toml,
-                                 const std::string& source_name, int64_t max_jobs, int64_t now_ms,
-                                 int64_t max_job_bytes, bool no_reuse) {
+                                 const std::string& source_name, const std::function<NewSweep()>& plan,
+                                 int64_t now_ms, bool no_reuse) {
   const std::string source = source_name.empty() ? "sweep" : source_name;
+  // The plan, made once: it parses and expands the file (the expensive part).
+  std::optional<NewSweep> planned;
+  const auto the_plan = [&]() -> const NewSweep& {
+    if (!planned) planned = plan();
+    return *planned;
+  };
   // The answer to a request id seen before (checked again under the write lock).
   const auto previous = [&](sqlite3* db) -> std::optional<SubmitResult> {
     if (request_id.empty()) return std::nullopt;
@@ -905,7 +866,7 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
     // The same file: the same reuse line, so only no_reuse can differ (and
     // matters only when the file allows reuse).
     const bool stored_reuse = q.next_bool();
-    if (stored_reuse == !no_reuse || (!stored_reuse && !parse_sweep(sweep_toml, source).reuse)) return r;
+    if (stored_reuse == !no_reuse || (!stored_reuse && !the_plan().reuse)) return r;
     throw InvalidArgument("request_id '" + request_id + "' was already used for sweep " + std::to_string(r.sweep_id) +
                           (stored_reuse ? " with reuse on; this request has no_reuse"
                                         : " with no_reuse; this request has reuse on") +
@@ -913,9 +874,8 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
   };
   if (auto r = impl_->read(previous)) return *r;
 
-  // Validation and expansion (the expensive part) outside the write lock.
-  const SweepSpec spec = parse_sweep(sweep_toml, source);
-  const std::vector<SweepJob> jobs = expand_sweep(spec, max_jobs, max_job_bytes);
+  // The plan outside the write lock.
+  const NewSweep& spec = the_plan();
   const bool reuse = spec.reuse && !no_reuse;
   const std::filesystem::path data_dir = impl_->path.parent_path();
 
@@ -924,20 +884,18 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
     Stmt(db,
          "INSERT INTO sweeps (name, request_id, source_name, sweep_toml, preset, priority, max_attempts, "
          "job_count, created_at, checkpoint_every_s, reuse) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)")
-        .bind(spec.name, nonempty(request_id), source, sweep_toml, preset_name(spec.preset), spec.priority,
-              spec.max_attempts, static_cast<int64_t>(jobs.size()), now_ms, spec.checkpoint_every_min * 60.0, reuse)
+        .bind(spec.name, nonempty(request_id), source, sweep_toml, spec.preset, spec.priority, spec.max_attempts,
+              static_cast<int64_t>(spec.jobs.size()), now_ms, spec.checkpoint_every_s, reuse)
         .run();
     const int64_t sweep_id = sqlite3_last_insert_rowid(db);
     int64_t reused = 0;
-    for (const SweepJob& j : jobs) {
-      std::optional<int64_t> seed;
-      if (j.scene.has("seed")) seed = j.scene.integer("seed");
+    for (const NewJob& j : spec.jobs) {
       Stmt(db,
            "INSERT INTO jobs (sweep_id, job_index, priority, point_json, replicate, seed, scene_toml, "
            "scene_hash, state, created_at, updated_at, estimate_particles, estimate_cells, estimate_bytes) "
            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'QUEUED', ?, ?, ?, ?, ?)")
-          .bind(sweep_id, j.index, spec.priority, point_json(j.point), j.replicate, seed, j.scene_toml,
-                j.scene_hash, now_ms, now_ms, j.estimate.particles, j.estimate.cells, j.estimate.bytes)
+          .bind(sweep_id, j.index, spec.priority, j.point_json, j.replicate, j.seed, j.scene_toml, j.scene_hash,
+                now_ms, now_ms, j.estimate.particles, j.estimate.cells, j.estimate.bytes)
           .run();
       const int64_t job_id = sqlite3_last_insert_rowid(db);
       if (!reuse) continue;
@@ -946,7 +904,7 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
         ++reused;
       }
     }
-    return SubmitResult{sweep_id, static_cast<int64_t>(jobs.size()), false, reused};
+    return SubmitResult{sweep_id, static_cast<int64_t>(spec.jobs.size()), false, reused};
   });
 }
 

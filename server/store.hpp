@@ -242,6 +242,29 @@ struct AttemptRecord {
   int64_t checkpoints = 0;        // checkpoints it uploaded
 };
 
+// One job of a sweep to store: parsed, validated and expanded by the
+// caller (server/submission.hpp), so the store does not read sweep files.
+struct NewJob {
+  int64_t index = 0;            // 0-based position in the expansion
+  std::string point_json;       // the swept values as JSON, keys sorted
+  int64_t replicate = 0;
+  std::optional<int64_t> seed;  // the scene's seed, for presets that have one
+  std::string scene_toml;       // canonical scene text, defaults filled
+  std::string scene_hash;
+  JobEstimate estimate;
+};
+
+// A sweep to store, with every job.
+struct NewSweep {
+  std::string name;    // the display name
+  std::string preset;  // its name ("fluidized")
+  int64_t priority = 0;
+  int64_t max_attempts = 3;
+  double checkpoint_every_s = 600.0;
+  bool reuse = true;  // the file's setting (the request's no_reuse is apart)
+  std::vector<NewJob> jobs;
+};
+
 struct SubmitResult {
   int64_t sweep_id = 0;
   int64_t job_count = 0;
@@ -306,19 +329,18 @@ class Store {
   const std::filesystem::path& database_path() const;
   int64_t schema_version() const;
 
-  // Parses and expands the sweep file (server/sweep.hpp; SweepError and
-  // SweepTooLarge propagate and nothing is stored), then stores the sweep and
-  // all its jobs (QUEUED) in one transaction. A non-empty request id seen
-  // before returns the first answer (existing = true) and creates nothing; the
-  // same id with a different sweep file is refused (InvalidArgument).
-  // Every job's resource estimate is stored with it; a job whose estimated
-  // memory is above max_job_bytes refuses the whole sweep (JobTooLarge).
-  // The sweep reuses results unless the file says reuse = false or
+  // Stores a sweep and all its jobs (QUEUED) in one transaction. `plan`
+  // gives them, parsed and expanded (server/submission.hpp makes it from a
+  // sweep file); it is called at most once, outside the write lock, and what
+  // it throws propagates with nothing stored. A non-empty request id seen
+  // before returns the first answer (existing = true) and creates nothing;
+  // the same id with a different sweep file is refused (InvalidArgument).
+  // The sweep reuses results unless its plan says reuse = false or
   // `no_reuse` is given (see "Reuse" above); a request id seen before with
   // the other setting is refused (InvalidArgument).
   SubmitResult submit_sweep(const std::string& request_id, const std::string& sweep_toml,
-                            const std::string& source_name, int64_t max_jobs, int64_t now_ms,
-                            int64_t max_job_bytes = INT64_MAX, bool no_reuse = false);
+                            const std::string& source_name, const std::function<NewSweep()>& plan, int64_t now_ms,
+                            bool no_reuse = false);
 
   // Reads. NotFound for an unknown id. Lists are in id / index order; a page
   // token continues after the last item returned, so a list read page by page
@@ -408,10 +430,6 @@ class Store {
   explicit Store(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
-
-// n_bytes from the OS's random source as 2 n_bytes lowercase hex digits
-// (getrandom, else /dev/urandom; StoreError if neither gives them).
-std::string random_hex(size_t n_bytes);
 
 // A new lease id: 32 lowercase hex digits (128 random bits).
 std::string new_lease_id();

@@ -1,6 +1,6 @@
 #include "tokens.hpp"
 
-#include "store.hpp"  // random_hex
+#include "wetbed/random.hpp"
 
 #include <fcntl.h>
 #include <sys/stat.h>

@@ -66,7 +66,7 @@ set_tests_properties(hard.TimeStep.StiffContactRunsWithTheSmallerStep
 wetbed_test(test_store)
 # The test also opens the database file directly (schema version, WAL, a second writer).
 find_package(SQLite3 REQUIRED)
-target_link_libraries(test_store PRIVATE wetbed_store SQLite::SQLite3)
+target_link_libraries(test_store PRIVATE wetbed_submission SQLite::SQLite3)
 wetbed_test(test_proto)
 target_link_libraries(test_proto PRIVATE wetbed_proto)
 # The real wetbed-server over loopback (started per test on a free port), plus

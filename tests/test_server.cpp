@@ -30,8 +30,9 @@
 #include "convert.hpp"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "services.hpp"
-#include "sha256_stream.hpp"
+#include "wetbed/hash.hpp"
 #include "store.hpp"
+#include "submission.hpp"
 #include "spec_toml.hpp"
 #include "tokens.hpp"
 #include "wetbed/scene.hpp"
@@ -1696,7 +1697,7 @@ Store store_with_jobs(const fs::path& data, int jobs) {
   std::string toml = "name = \"parts\"\n[scene]\npreset = \"binary-collision\"\n[sweep]\nnormal_speed = [";
   for (int i = 0; i < jobs; ++i) toml += (i ? ", " : "") + std::to_string(i + 1) + ".0";
   toml += "]\n";
-  EXPECT_EQ(s.submit_sweep("", toml, "parts", 100, kNow).job_count, jobs);
+  EXPECT_EQ(submit_sweep_file(s, "", toml, "parts", 100, kNow).job_count, jobs);
   return s;
 }
 

@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "store.hpp"
+#include "submission.hpp"
 #include "sweep.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/scene.hpp"
@@ -53,7 +54,7 @@ class StoreTest : public ::testing::Test {
 
   // Submits a sweep without a request id; its id.
   static int64_t submit(Store& s, const std::string& toml, int64_t now = kT0) {
-    return s.submit_sweep("", toml, "s.toml", 10000, now).sweep_id;
+    return submit_sweep_file(s, "", toml, "s.toml", 10000, now).sweep_id;
   }
 
   static std::vector<JobRecord> all_jobs(Store& s, int64_t sweep_id) {
@@ -79,7 +80,7 @@ std::string stale_message(F&& f) {
 
 TEST_F(StoreTest, SubmitStoresTheSweepAndOneQueuedJobPerPoint) {
   Store s = open();
-  const SubmitResult r = s.submit_sweep("req-1", sweep_toml("[0.1, 0.2, 0.3]", 4, 2, "speeds"), "speeds.toml", 100, kT0);
+  const SubmitResult r = submit_sweep_file(s, "req-1", sweep_toml("[0.1, 0.2, 0.3]", 4, 2, "speeds"), "speeds.toml", 100, kT0);
   EXPECT_FALSE(r.existing);
   EXPECT_EQ(r.job_count, 3);
 
@@ -126,29 +127,29 @@ TEST_F(StoreTest, SubmitStoresTheSweepAndOneQueuedJobPerPoint) {
 
 TEST_F(StoreTest, ARepeatedRequestIdReturnsTheFirstAnswerAndCreatesNothing) {
   Store s = open();
-  const SubmitResult first = s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0);
-  const SubmitResult again = s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0 + 5);
+  const SubmitResult first = submit_sweep_file(s, "req-1", sweep_toml(), "s.toml", 100, kT0);
+  const SubmitResult again = submit_sweep_file(s, "req-1", sweep_toml(), "s.toml", 100, kT0 + 5);
   EXPECT_TRUE(again.existing);
   EXPECT_EQ(again.sweep_id, first.sweep_id);
   EXPECT_EQ(again.job_count, 3);
   // The same id with another file is a client bug, not a retry.
-  EXPECT_THROW(s.submit_sweep("req-1", sweep_toml("[0.5]"), "s.toml", 100, kT0), InvalidArgument);
+  EXPECT_THROW(submit_sweep_file(s, "req-1", sweep_toml("[0.5]"), "s.toml", 100, kT0), InvalidArgument);
   EXPECT_EQ(s.list_sweeps(0, "").items.size(), 1u);
   EXPECT_EQ(all_jobs(s, first.sweep_id).size(), 3u);
   // Another id, or none, is a new sweep.
-  EXPECT_NE(s.submit_sweep("req-2", sweep_toml(), "s.toml", 100, kT0).sweep_id, first.sweep_id);
-  EXPECT_FALSE(s.submit_sweep("", sweep_toml(), "s.toml", 100, kT0).existing);
-  EXPECT_FALSE(s.submit_sweep("", sweep_toml(), "s.toml", 100, kT0).existing);
+  EXPECT_NE(submit_sweep_file(s, "req-2", sweep_toml(), "s.toml", 100, kT0).sweep_id, first.sweep_id);
+  EXPECT_FALSE(submit_sweep_file(s, "", sweep_toml(), "s.toml", 100, kT0).existing);
+  EXPECT_FALSE(submit_sweep_file(s, "", sweep_toml(), "s.toml", 100, kT0).existing);
   EXPECT_EQ(s.list_sweeps(0, "").items.size(), 4u);
 }
 
 TEST_F(StoreTest, AnInvalidSweepStoresNothing) {
   Store s = open();
-  EXPECT_THROW(s.submit_sweep("req-1", "name = \n", "bad.toml", 100, kT0), SweepError);
-  EXPECT_THROW(s.submit_sweep("req-1", sweep_toml("[0.1, -1e9]"), "bad.toml", 100, kT0), SweepError);
-  EXPECT_THROW(s.submit_sweep("req-1", sweep_toml("[0.1, 0.2, 0.3]"), "big.toml", 2, kT0), SweepTooLarge);
+  EXPECT_THROW(submit_sweep_file(s, "req-1", "name = \n", "bad.toml", 100, kT0), SweepError);
+  EXPECT_THROW(submit_sweep_file(s, "req-1", sweep_toml("[0.1, -1e9]"), "bad.toml", 100, kT0), SweepError);
+  EXPECT_THROW(submit_sweep_file(s, "req-1", sweep_toml("[0.1, 0.2, 0.3]"), "big.toml", 2, kT0), SweepTooLarge);
   try {
-    s.submit_sweep("req-1", "name = \"x\"\n[scene]\npreset = \"binary-collision\"\nphi = 0.1\n", "bad.toml", 100, kT0);
+    submit_sweep_file(s, "req-1", "name = \"x\"\n[scene]\npreset = \"binary-collision\"\nphi = 0.1\n", "bad.toml", 100, kT0);
     ADD_FAILURE() << "expected a SweepError";
   } catch (const SweepError& e) {
     EXPECT_NE(std::string(e.what()).find("bad.toml"), std::string::npos) << e.what();
@@ -156,7 +157,7 @@ TEST_F(StoreTest, AnInvalidSweepStoresNothing) {
   EXPECT_TRUE(s.list_sweeps(0, "").items.empty());
   EXPECT_FALSE(s.lease_job(kWorkerA, kT0, kLeaseMs).has_value());
   // The refused request id was not used up.
-  EXPECT_FALSE(s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0).existing);
+  EXPECT_FALSE(submit_sweep_file(s, "req-1", sweep_toml(), "s.toml", 100, kT0).existing);
 }
 
 // ---- leasing ---------------------------------------------------------------------
@@ -493,7 +494,7 @@ TEST_F(StoreTest, OnlyTheCurrentLeaseMayStoreACheckpoint) {
 TEST_F(StoreTest, ARetriedJobKeepsItsCheckpointAndTheSweepItsInterval) {
   Store s = open();
   const int64_t sweep =
-      s.submit_sweep("", "name = \"c\"\ncheckpoint_every = 2.5\n[scene]\npreset = \"binary-collision\"\n", "c.toml",
+      submit_sweep_file(s, "", "name = \"c\"\ncheckpoint_every = 2.5\n[scene]\npreset = \"binary-collision\"\n", "c.toml",
                      10, kT0)
           .sweep_id;
   EXPECT_DOUBLE_EQ(s.get_sweep(sweep).checkpoint_every_s, 150.0);
@@ -785,7 +786,7 @@ TEST_F(StoreTest, ASecondIdenticalSubmissionTakesTheResultsAndIsNeverLeased) {
   run_all(s, dir_, kT0);
   const auto done = all_jobs(s, first);
 
-  const SubmitResult again = s.submit_sweep("", sweep_toml("[0.1, 0.2]"), "s.toml", 100, kT0 + 10);
+  const SubmitResult again = submit_sweep_file(s, "", sweep_toml("[0.1, 0.2]"), "s.toml", 100, kT0 + 10);
   EXPECT_EQ(again.reused, 2);
   EXPECT_TRUE(s.get_sweep(again.sweep_id).reuse);
   EXPECT_EQ(s.count_jobs(again.sweep_id), (StateCounts{0, 0, 2, 0, 0}));
@@ -819,11 +820,11 @@ TEST_F(StoreTest, NoReuseOrReuseFalseInTheFileGivesRunnableJobs) {
   Store s = open();
   submit(s, sweep_toml("[0.1]"));
   run_all(s, dir_, kT0);
-  const SubmitResult flagged = s.submit_sweep("", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 10, INT64_MAX, true);
+  const SubmitResult flagged = submit_sweep_file(s, "", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 10, INT64_MAX, true);
   EXPECT_EQ(flagged.reused, 0);
   EXPECT_FALSE(s.get_sweep(flagged.sweep_id).reuse);
   const std::string off = "reuse = false\n" + sweep_toml("[0.1]");
-  const SubmitResult in_file = s.submit_sweep("", off, "s.toml", 100, kT0 + 11);
+  const SubmitResult in_file = submit_sweep_file(s, "", off, "s.toml", 100, kT0 + 11);
   EXPECT_FALSE(s.get_sweep(in_file.sweep_id).reuse);
   for (const int64_t sweep : {flagged.sweep_id, in_file.sweep_id}) {
     const auto l = s.lease_job(kWorkerA, kT0 + 12, kLeaseMs);
@@ -831,7 +832,7 @@ TEST_F(StoreTest, NoReuseOrReuseFalseInTheFileGivesRunnableJobs) {
     EXPECT_EQ(l->job.sweep_id, sweep);
     EXPECT_FALSE(l->job.reused_from.has_value());
   }
-  EXPECT_THROW(s.submit_sweep("", "reuse = 1\n" + sweep_toml("[0.1]"), "s.toml", 100, kT0), SweepError);
+  EXPECT_THROW(submit_sweep_file(s, "", "reuse = 1\n" + sweep_toml("[0.1]"), "s.toml", 100, kT0), SweepError);
 }
 
 TEST_F(StoreTest, ASceneWithOneKeyChangedIsNotReused) {
@@ -884,7 +885,7 @@ TEST_F(StoreTest, QueuedJobsTakeTheResultWhenAJobWithTheirHashSucceedsOrBeforeAL
   const auto lease = s.lease_job(kWorkerA, kT0, kLeaseMs);
   ASSERT_TRUE(lease.has_value());
   const int64_t waiting = submit(s, sweep_toml("[0.1]"), kT0 + 1);  // nothing to reuse yet
-  const int64_t unreused = s.submit_sweep("", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 1, INT64_MAX, true).sweep_id;
+  const int64_t unreused = submit_sweep_file(s, "", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 1, INT64_MAX, true).sweep_id;
   EXPECT_EQ(all_jobs(s, waiting).at(0).state, JobState::Queued);
   const auto [rel, size] = write_result(dir_, lease->job);
   std::vector<std::string> freed;
@@ -899,7 +900,7 @@ TEST_F(StoreTest, QueuedJobsTakeTheResultWhenAJobWithTheirHashSucceedsOrBeforeAL
   // A job queued again after its twin succeeded takes the result when a
   // worker asks, instead of being leased; its checkpoint goes to the caller.
   const int64_t late = submit(s, sweep_toml("[0.2]"), kT0 + 3);
-  const int64_t twin = s.submit_sweep("", sweep_toml("[0.2]"), "s.toml", 100, kT0 + 3, INT64_MAX, true).sweep_id;
+  const int64_t twin = submit_sweep_file(s, "", sweep_toml("[0.2]"), "s.toml", 100, kT0 + 3, INT64_MAX, true).sweep_id;
   auto l = s.lease_job(kWorkerA, kT0 + 4, kLeaseMs);  // sweep `unreused`
   ASSERT_TRUE(l.has_value());
   s.fail_job(l->lease_id, "x", false, kT0 + 4);
@@ -941,7 +942,7 @@ TEST_F(StoreTest, AFirstLeaseResumesFromTheCheckpointOfAnUnfinishedJobWithTheSam
   s.release_job(l->lease_id, kT0 + 5);
   EXPECT_EQ(s.get_job(l->job.id).state, JobState::Cancelled);
 
-  const int64_t plain = s.submit_sweep("", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 6, INT64_MAX, true).sweep_id;
+  const int64_t plain = submit_sweep_file(s, "", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 6, INT64_MAX, true).sweep_id;
   const int64_t fresh = submit(s, sweep_toml("[0.1]"), kT0 + 6);
   std::vector<std::pair<int64_t, CheckpointRecord>> calls;
   const CheckpointLinker link = [&](const JobRecord& job, const CheckpointRecord& from) -> std::optional<std::string> {
@@ -980,21 +981,21 @@ TEST_F(StoreTest, AFirstLeaseResumesFromTheCheckpointOfAnUnfinishedJobWithTheSam
 
 TEST_F(StoreTest, ARequestIdSeenWithTheOtherReuseSettingIsRefused) {
   Store s = open();
-  const SubmitResult first = s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0);
-  EXPECT_TRUE(s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, false).existing);
+  const SubmitResult first = submit_sweep_file(s, "req-1", sweep_toml(), "s.toml", 100, kT0);
+  EXPECT_TRUE(submit_sweep_file(s, "req-1", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, false).existing);
   try {
-    s.submit_sweep("req-1", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true);
+    submit_sweep_file(s, "req-1", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true);
     ADD_FAILURE() << "no_reuse under a request id used with reuse was accepted";
   } catch (const InvalidArgument& e) {
     EXPECT_NE(std::string(e.what()).find("with reuse on; this request has no_reuse"), std::string::npos) << e.what();
   }
-  s.submit_sweep("req-2", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true);
-  EXPECT_TRUE(s.submit_sweep("req-2", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true).existing);
-  EXPECT_THROW(s.submit_sweep("req-2", sweep_toml(), "s.toml", 100, kT0), InvalidArgument);
+  submit_sweep_file(s, "req-2", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true);
+  EXPECT_TRUE(submit_sweep_file(s, "req-2", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true).existing);
+  EXPECT_THROW(submit_sweep_file(s, "req-2", sweep_toml(), "s.toml", 100, kT0), InvalidArgument);
   // A file that says reuse = false: the flag changes nothing, so it is the same request.
   const std::string off = "reuse = false\n" + sweep_toml();
-  s.submit_sweep("req-3", off, "s.toml", 100, kT0);
-  EXPECT_TRUE(s.submit_sweep("req-3", off, "s.toml", 100, kT0, INT64_MAX, true).existing);
+  submit_sweep_file(s, "req-3", off, "s.toml", 100, kT0);
+  EXPECT_TRUE(submit_sweep_file(s, "req-3", off, "s.toml", 100, kT0, INT64_MAX, true).existing);
   EXPECT_EQ(s.list_sweeps(0, "").items.size(), 3u);
   EXPECT_EQ(first.sweep_id, 1);
 }
@@ -1031,7 +1032,7 @@ TEST_F(StoreTest, ReopeningTheStoreKeepsEverything) {
   std::vector<JobRecord> before;
   {
     Store s = open();
-    sweep = s.submit_sweep("req-1", sweep_toml("[0.1, 0.2, 0.3]"), "s.toml", 100, kT0).sweep_id;
+    sweep = submit_sweep_file(s, "req-1", sweep_toml("[0.1, 0.2, 0.3]"), "s.toml", 100, kT0).sweep_id;
     const auto a = s.lease_job(kWorkerA, kT0, kLeaseMs);
     const auto b = s.lease_job(kWorkerA, kT0, kLeaseMs);
     const auto c = s.lease_job(kWorkerB, kT0, kLeaseMs);
@@ -1067,7 +1068,7 @@ TEST_F(StoreTest, ReopeningTheStoreKeepsEverything) {
   EXPECT_EQ(after[1].failure_reason, "bad");
   EXPECT_EQ(after[2].progress->sim_time, 0.25);
   // The idempotency record and the running lease survive too.
-  EXPECT_TRUE(s.submit_sweep("req-1", sweep_toml("[0.1, 0.2, 0.3]"), "s.toml", 100, kT0).existing);
+  EXPECT_TRUE(submit_sweep_file(s, "req-1", sweep_toml("[0.1, 0.2, 0.3]"), "s.toml", 100, kT0).existing);
   EXPECT_FALSE(s.heartbeat(running_lease, {}, kT0 + 50, kLeaseMs).cancelled);
   EXPECT_EQ(s.complete_job(running_lease, "c.h5", 3, "sha-c", "{}", kT0 + 60).state, JobState::Succeeded);
 }
@@ -1080,7 +1081,7 @@ TEST_F(StoreTest, AKilledProcessLosesNothingItAcknowledged) {
     // Every call below has returned (been acknowledged) before the kill.
     try {
       Store s = Store::open(dir_);
-      s.submit_sweep("req-k", sweep_toml("[0.1, 0.2]"), "s.toml", 100, kT0);
+      submit_sweep_file(s, "req-k", sweep_toml("[0.1, 0.2]"), "s.toml", 100, kT0);
       const auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
       if (l) s.complete_job(l->lease_id, "k.h5", 5, "sha-k", "{}", kT0 + 1);
     } catch (...) {
@@ -1206,7 +1207,7 @@ TEST_F(StoreTest, AJobAboveTheMemoryLimitRefusesTheSweepNamingJobEstimateAndLimi
   const auto jobs = expand_sweep(parse_sweep(toml));
   const int64_t limit = (jobs[0].estimate.bytes + jobs[1].estimate.bytes) / 2;  // the second does not fit
   try {
-    s.submit_sweep("", toml, "phi.toml", 10000, kT0, limit);
+    submit_sweep_file(s, "", toml, "phi.toml", 10000, kT0, limit);
     FAIL() << "expected JobTooLarge";
   } catch (const JobTooLarge& e) {
     const std::string msg = e.what();
@@ -1218,7 +1219,7 @@ TEST_F(StoreTest, AJobAboveTheMemoryLimitRefusesTheSweepNamingJobEstimateAndLimi
   }
   EXPECT_TRUE(s.list_sweeps(0, "").items.empty());  // nothing stored
   // At the limit it fits.
-  EXPECT_EQ(s.submit_sweep("", toml, "phi.toml", 10000, kT0, jobs[1].estimate.bytes).job_count, 2);
+  EXPECT_EQ(submit_sweep_file(s, "", toml, "phi.toml", 10000, kT0, jobs[1].estimate.bytes).job_count, 2);
 }
 
 TEST_F(StoreTest, AWorkerIsLeasedOnlyJobsThatFitItsMemory) {

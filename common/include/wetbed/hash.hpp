@@ -1,5 +1,6 @@
 #pragma once
-// SHA-256 helpers for files; the hash itself is wetbed::Sha256Stream (solver).
+// SHA-256 of buffers (wetbed/sha256.hpp: sha256_hex, Sha256Stream) and of
+// files (hash.cpp), as 64 lowercase hex digits.
 #include <string>
 
 #include "wetbed/sha256.hpp"

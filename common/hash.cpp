@@ -1,4 +1,4 @@
-#include "sha256_stream.hpp"
+#include "wetbed/hash.hpp"
 
 #include <algorithm>
 #include <cerrno>
