@@ -4,10 +4,12 @@
 #include <wchar.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <charconv>
 #include <cctype>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <stdexcept>
 
 namespace wetbed::client {
@@ -190,6 +192,15 @@ ReplicateStats combine_replicates(const std::vector<double>& values) {
     if (std::isfinite(v)) squares += (v - s.mean) * (v - s.mean);
   s.standard_error = std::sqrt(squares / (n - 1.0)) / std::sqrt(n);
   return s;
+}
+
+std::optional<double> parse_double(const std::string& s) {
+  if (s.empty()) return std::nullopt;
+  char* end = nullptr;
+  errno = 0;
+  const double x = std::strtod(s.c_str(), &end);
+  if (*end != '\0' || errno == ERANGE) return std::nullopt;
+  return x;
 }
 
 }  // namespace wetbed::client

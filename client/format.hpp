@@ -6,6 +6,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -80,5 +81,10 @@ struct ReplicateStats {
   size_t count = 0;
 };
 ReplicateStats combine_replicates(const std::vector<double>& values);
+
+// Checked number parsing for options: the whole word must be the number
+// (strtod's forms: "0.5", "1e-3", "inf", "nan"); nothing when it is not one
+// or is out of double's range.
+std::optional<double> parse_double(const std::string& s);
 
 }  // namespace wetbed::client

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "format.hpp"
+#include "plot_axis.hpp"
 
 using namespace wetbed::client;
 
@@ -120,4 +121,46 @@ TEST(Replicates, MeanOfMeansAndStandardErrorAcross) {
   EXPECT_EQ(with_nan.count, 2u);
   EXPECT_DOUBLE_EQ(with_nan.mean, 2.0);
   EXPECT_TRUE(std::isnan(combine_replicates({}).mean));
+}
+
+// plot --x (client/plot_axis.hpp): a product of powers of swept keys.
+TEST(PlotAxis, ProductsQuotientsAndPowersOfKeys) {
+  std::string error;
+  const auto f = parse_axis("Bo*Lambda^0.25 / phi^(-1.5e0)", error);
+  ASSERT_TRUE(f) << error;
+  ASSERT_EQ(f->size(), 3u);
+  EXPECT_EQ((*f)[0].key, "Bo");
+  EXPECT_EQ((*f)[0].power, 1.0);
+  EXPECT_FALSE((*f)[0].divide);
+  EXPECT_EQ((*f)[1].key, "Lambda");
+  EXPECT_EQ((*f)[1].power, 0.25);
+  EXPECT_EQ((*f)[2].key, "phi");
+  EXPECT_EQ((*f)[2].power, -1.5);
+  EXPECT_TRUE((*f)[2].divide);
+  // A space multiplies.
+  const auto g = parse_axis("Bo Lambda^2", error);
+  ASSERT_TRUE(g) << error;
+  ASSERT_EQ(g->size(), 2u);
+  EXPECT_FALSE((*g)[1].divide);
+  EXPECT_EQ((*g)[1].power, 2.0);
+}
+
+TEST(PlotAxis, ErrorsSayWhatIsWrongWhere) {
+  std::string error;
+  EXPECT_FALSE(parse_axis("normal_speed^*2", error));
+  EXPECT_EQ(error, "expected a number after '^' at character 14 ('*2')");
+  EXPECT_FALSE(parse_axis("Bo*", error));
+  EXPECT_EQ(error, "expected a swept key at the end");
+  EXPECT_FALSE(parse_axis("Bo^(2", error));
+  EXPECT_EQ(error, "expected ')' at the end");
+  EXPECT_FALSE(parse_axis("Bo^1e999", error));
+  EXPECT_EQ(error, "the exponent is out of range at character 4 ('1e999')");
+}
+
+TEST(ParseDouble, TheWholeWordMustBeTheNumber) {
+  EXPECT_EQ(parse_double("0.5"), 0.5);
+  EXPECT_EQ(parse_double("-1e-3"), -1e-3);
+  EXPECT_FALSE(parse_double(""));
+  EXPECT_FALSE(parse_double("2s"));
+  EXPECT_FALSE(parse_double("1e999"));
 }
