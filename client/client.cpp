@@ -11,6 +11,7 @@
 #include <iostream>
 
 #include "format.hpp"
+#include "wetbed/cli.hpp"
 #include "wetbed/hash.hpp"
 
 namespace wetbed::client {
@@ -39,53 +40,37 @@ int usage_error(const CommandSpec& spec, const std::string& message) {
   return 2;
 }
 
-// Splits a command's words into positionals and options; prints the
+// Splits a command's words (CLI11) into positionals and options; prints the
 // refusal and returns nothing on a usage error. "--" ends the options.
 // Every command also takes --json (the global option, given after the
 // command), as a switch.
 std::optional<ParsedArgs> parse_command(const CommandSpec& spec, const std::vector<std::string>& words) {
-  const auto fail = [&](const std::string& message) {
-    usage_error(spec, message);
-    return std::optional<ParsedArgs>();
-  };
+  CLI::App app(std::string("wetbed ") + spec.name, std::string("wetbed ") + spec.name);
+  wetbed::cli::setup(app);
   ParsedArgs p;
-  bool options_done = false;
-  for (size_t i = 0; i < words.size(); ++i) {
-    const std::string& w = words[i];
-    if (options_done || w.size() < 2 || w[0] != '-') {
-      p.positionals.push_back(w);
-      continue;
-    }
-    if (w == "--") {
-      options_done = true;
-      continue;
-    }
-    std::string flag = w, value;
-    bool inline_value = false;
-    if (const size_t eq = w.find('='); w.rfind("--", 0) == 0 && eq != std::string::npos) {
-      flag = w.substr(0, eq);
-      value = w.substr(eq + 1);
-      inline_value = true;
-    }
-    if (spec.switches.count(flag) || flag == "--json") {
-      if (inline_value) return fail(flag + " takes no value ('" + w + "')");
-      p.switches.insert(flag);
-      continue;
-    }
-    if (!spec.value_flags.count(flag)) return fail("unknown option '" + w + "'");
-    // A following option is not taken as the value: "-o --overwrite" lacks
-    // its folder. A value that starts with "--" can be given as --flag=VALUE.
-    if (!inline_value) {
-      if (i + 1 >= words.size() || words[i + 1].rfind("--", 0) == 0)
-        return fail(flag + " needs a value");
-      value = words[++i];
-    }
-    if (value.empty()) return fail(flag + " needs a value (got an empty one)");
-    p.values[flag] = value;
+  std::map<std::string, std::string> values;
+  for (const std::string& flag : spec.value_flags) app.add_option(flag, values[flag]);
+  for (const std::string& flag : spec.switches) app.add_flag(flag);
+  if (!spec.switches.count("--json")) app.add_flag("--json");  // the global option, after the command
+  std::vector<std::string> slots(spec.max_positionals);
+  for (size_t i = 0; i < slots.size(); ++i) app.add_option("WORD" + std::to_string(i + 1), slots[i]);
+  try {
+    wetbed::cli::parse(app, words);
+  } catch (const wetbed::cli::UsageError& e) {
+    usage_error(spec, e.what());
+    return std::nullopt;
   }
-  if (p.positionals.size() > spec.max_positionals)
-    return fail("unexpected argument '" + p.positionals[spec.max_positionals] + "'");
-  if (p.positionals.size() < spec.min_positionals) return fail(spec.missing);
+  for (const auto& [flag, value] : values)
+    if (app.count(flag) > 0) p.values[flag] = value;
+  for (const std::string& flag : spec.switches)
+    if (app.count(flag) > 0) p.switches.insert(flag);
+  if (app.count("--json") > 0) p.switches.insert("--json");
+  for (size_t i = 0; i < slots.size(); ++i)
+    if (app.count("WORD" + std::to_string(i + 1)) > 0) p.positionals.push_back(slots[i]);
+  if (p.positionals.size() < spec.min_positionals) {
+    usage_error(spec, spec.missing);
+    return std::nullopt;
+  }
   return p;
 }
 

@@ -64,8 +64,9 @@ struct ParsedArgs {
 
 // Prints "wetbed NAME: message" and the command's usage line; returns 2.
 int usage_error(const CommandSpec& spec, const std::string& message);
-// Splits a command's words into positionals and options; prints the
-// refusal and returns nothing on a usage error. "--" ends the options.
+// Parses a command's words (CLI11, by the rules of common/include/wetbed/cli.hpp)
+// into positionals and options; prints the refusal and returns nothing on a
+// usage error. "--" ends the options. Every command also takes --json.
 std::optional<ParsedArgs> parse_command(const CommandSpec& spec, const std::vector<std::string>& words);
 // Whether the command prints JSON: --json before or after the command.
 bool json_output(const Cli& c, const ParsedArgs& p);

@@ -8,7 +8,6 @@
 #include <iostream>
 #include <map>
 #include <optional>
-#include <set>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -16,6 +15,7 @@
 #include "client.hpp"
 #include "commands/commands.hpp"
 #include "help.hpp"
+#include "wetbed/cli.hpp"
 #include "workers_slurm.hpp"
 
 namespace {
@@ -92,52 +92,33 @@ struct Globals {
 };
 
 std::optional<int> parse_globals(std::vector<std::string>& args, Cli& c, Globals& g) {
-  static const std::set<std::string> kValueFlags = {"--server", "--tls-ca", "--token", "--token-file"};
-  while (!args.empty() && args[0].size() > 1 && args[0][0] == '-') {
-    std::string flag = args[0], value;
-    size_t used = 1;
-    if (flag == "--help" || flag == "-h") {
-      std::cout << kUsage;
-      return 0;
-    }
-    const size_t eq = flag.find('=');
-    const bool inline_value = flag.rfind("--", 0) == 0 && eq != std::string::npos;
-    if (inline_value) {
-      value = flag.substr(eq + 1);
-      flag = flag.substr(0, eq);
-    }
-    if (flag == "--json") {
-      if (inline_value) {
-        std::cerr << "wetbed: --json takes no value ('" << args[0] << "')\n\n" << kUsage;
-        return 2;
-      }
-      c.json = true;
-      args.erase(args.begin());
-      continue;
-    }
-    if (!kValueFlags.count(flag)) {
-      std::cerr << "wetbed: unknown option '" << args[0] << "'\n\n" << kUsage;
+  CLI::App app("wetbed", "wetbed");
+  wetbed::cli::setup(app);
+  std::string server, tls_ca, token, token_file;
+  app.add_option("--server", server);
+  app.add_option("--tls-ca", tls_ca);
+  app.add_option("--token", token);
+  app.add_option("--token-file", token_file);
+  app.add_flag("--json");
+  try {
+    args = wetbed::cli::parse_before_command(app, args);
+  } catch (const CLI::CallForHelp&) {
+    std::cout << kUsage;
+    return 0;
+  } catch (const wetbed::cli::UsageError& e) {
+    std::cerr << "wetbed: " << e.what() << "\n\n" << kUsage;
+    return 2;
+  }
+  c.json = app.count("--json") > 0;
+  if (app.count("--server")) c.server = g.server_flag = server;
+  if (app.count("--tls-ca")) c.tls_ca = g.tls_ca_flag = tls_ca;
+  if (app.count("--token")) c.token = token;
+  if (app.count("--token-file")) {
+    std::ifstream in(token_file);
+    if (!(in >> c.token)) {
+      std::cerr << "wetbed: cannot read token file " << token_file << "\n";
       return 2;
     }
-    if (!inline_value && args.size() >= 2) {
-      value = args[1];
-      used = 2;
-    }
-    if (value.empty()) {
-      std::cerr << "wetbed: " << flag << " needs a value\n\n" << kUsage;
-      return 2;
-    }
-    if (flag == "--server") c.server = g.server_flag = value;
-    else if (flag == "--tls-ca") c.tls_ca = g.tls_ca_flag = value;
-    else if (flag == "--token") c.token = value;
-    else {
-      std::ifstream in(value);
-      if (!(in >> c.token)) {
-        std::cerr << "wetbed: cannot read token file " << value << "\n";
-        return 2;
-      }
-    }
-    args.erase(args.begin(), args.begin() + static_cast<std::ptrdiff_t>(used));
   }
   return std::nullopt;
 }

@@ -26,6 +26,8 @@
 #include <string>
 #include <vector>
 
+#include "wetbed/cli.hpp"
+
 namespace wetbed::client {
 
 namespace fs = std::filesystem;
@@ -170,41 +172,34 @@ std::string default_worker_bin(const char* argv0) {
 SlurmOptions parse(const std::vector<std::string>& args, const char* argv0) {
   SlurmOptions o;
   if (const char* s = std::getenv("WETBED_SERVER")) o.server = s;
-  std::string token_file;
-  for (size_t i = 0; i < args.size(); ++i) {
-    std::string a = args[i];
-    std::string value;
-    bool has_value = false;
-    if (const size_t eq = a.find('='); a.rfind("--", 0) == 0 && eq != std::string::npos) {
-      value = a.substr(eq + 1);
-      a = a.substr(0, eq);
-      has_value = true;
-    }
-    const auto next = [&]() -> std::string {
-      if (has_value) return value;
-      if (i + 1 >= args.size()) throw Usage(a + " needs a value");
-      return args[++i];
-    };
-    if (a == "--server") o.server = next();
-    else if (a == "--count") o.count = integer_option(a, next(), 1, 10000);
-    else if (a == "--cpus-per-worker") o.cpus = integer_option(a, next(), 1, 4096);
-    else if (a == "--time") o.time = next();
-    else if (a == "--partition") o.partition = next();
-    else if (a == "--mem-per-worker") o.mem_per_worker = next();
-    else if (a == "--dry-run") {
-      if (has_value) throw Usage("--dry-run takes no value ('" + args[i] + "')");
-      o.dry_run = true;
-    }
-    else if (a == "--worker-token-file") token_file = next();
-    else if (a == "--signal-seconds") o.signal_seconds = integer_option(a, next(), 1, 65535);
-    else if (a == "--idle-exit") o.idle_exit = integer_option(a, next(), 0, LONG_MAX / 2);
-    else if (a == "--job-name") o.job_name = next();
-    else if (a == "--output") o.output = next();
-    else if (a == "--worker-bin") o.worker_bin = next();
-    else if (a == "--tls-ca") o.tls_ca = next();
-    else if (a == "--sbatch-arg") o.sbatch_args.push_back(next());
-    else throw Usage("unknown option '" + args[i] + "'");
+  CLI::App app("wetbed workers slurm", "wetbed workers slurm");
+  wetbed::cli::setup(app);
+  std::string token_file, count, cpus, signal_seconds, idle_exit;
+  app.add_option("--server", o.server);
+  app.add_option("--count", count);
+  app.add_option("--cpus-per-worker", cpus);
+  app.add_option("--time", o.time);
+  app.add_option("--partition", o.partition);
+  app.add_option("--mem-per-worker", o.mem_per_worker);
+  app.add_flag("--dry-run");
+  app.add_option("--worker-token-file", token_file);
+  app.add_option("--signal-seconds", signal_seconds);
+  app.add_option("--idle-exit", idle_exit);
+  app.add_option("--job-name", o.job_name);
+  app.add_option("--output", o.output);
+  app.add_option("--worker-bin", o.worker_bin);
+  app.add_option("--tls-ca", o.tls_ca);
+  app.add_option("--sbatch-arg", o.sbatch_args)->multi_option_policy(CLI::MultiOptionPolicy::TakeAll)->allow_extra_args(false);
+  try {
+    wetbed::cli::parse(app, args);
+  } catch (const wetbed::cli::UsageError& e) {
+    throw Usage(e.what());
   }
+  o.dry_run = app.count("--dry-run") > 0;
+  if (app.count("--count")) o.count = integer_option("--count", count, 1, 10000);
+  if (app.count("--cpus-per-worker")) o.cpus = integer_option("--cpus-per-worker", cpus, 1, 4096);
+  if (app.count("--signal-seconds")) o.signal_seconds = integer_option("--signal-seconds", signal_seconds, 1, 65535);
+  if (app.count("--idle-exit")) o.idle_exit = integer_option("--idle-exit", idle_exit, 0, LONG_MAX / 2);
   if (o.server.empty()) throw Usage("--server is required (or $WETBED_SERVER): the address workers reach the server at");
   if (o.count == 0) throw Usage("--count is required: how many workers to start");
   if (!o.time.empty()) check_time(o.time);

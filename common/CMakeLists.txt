@@ -4,3 +4,9 @@
 add_library(wetbed_common STATIC random.cpp hash.cpp)
 target_include_directories(wetbed_common PUBLIC include)
 target_link_libraries(wetbed_common PUBLIC wetbed_sha256)
+
+# Command lines (CLI11, header-only: libcli11-dev) with the rules every binary
+# keeps (include/wetbed/cli.hpp).
+add_library(wetbed_cli STATIC cli.cpp)
+target_include_directories(wetbed_cli PUBLIC include)
+target_link_libraries(wetbed_cli PUBLIC CLI11::CLI11)

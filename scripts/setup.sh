@@ -17,7 +17,8 @@ packages=(
   libfftw3-dev                              # spectral preconditioner of the pressure solver
   libssl-dev                                # SHA-256 (OpenSSL EVP): scene hashes, result checksums
   libsqlite3-dev sqlite3                    # server store
-  nlohmann-json3-dev                        # JSON of sweep points (server) and benchmark lines
+  nlohmann-json3-dev                        # JSON: sweep points (server), benchmark lines, the client's --json
+  libcli11-dev                              # command lines of the four binaries (CLI11, header-only)
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc  # service
   gnuplot-nox                               # wetbed plot
   python3-grpcio python3-protobuf           # the Python package wetbed (build/python) and its tests

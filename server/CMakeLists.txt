@@ -24,7 +24,7 @@ target_include_directories(wetbed_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
 target_link_libraries(wetbed_server_core PUBLIC wetbed_submission wetbed_common wetbed_proto PRIVATE nlohmann_json::nlohmann_json)
 
 add_executable(wetbed-server server_main.cpp)
-target_link_libraries(wetbed-server PRIVATE wetbed_server_core wetbed_grpc_reflection)
+target_link_libraries(wetbed-server PRIVATE wetbed_server_core wetbed_cli wetbed_grpc_reflection)
 if(WETBED_HAVE_GRPC_REFLECTION)
   target_compile_definitions(wetbed-server PRIVATE WETBED_HAVE_GRPC_REFLECTION)
 endif()

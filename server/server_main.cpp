@@ -35,6 +35,7 @@
 #include "wetbed/scene.hpp"
 #include "store.hpp"
 #include "tokens.hpp"
+#include "wetbed/cli.hpp"
 
 namespace fs = std::filesystem;
 using namespace wetbed;
@@ -101,40 +102,35 @@ int64_t parse_int(const std::string& flag, const std::string& text, int64_t lo, 
 // nullopt: --help.
 std::optional<Options> parse_args(int argc, char** argv) {
   Options o;
-  for (int i = 1; i < argc; ++i) {
-    std::string a = argv[i];
-    std::optional<std::string> inline_value;
-    if (a.rfind("--", 0) == 0) {
-      const size_t eq = a.find('=');
-      if (eq != std::string::npos) {
-        inline_value = a.substr(eq + 1);
-        a = a.substr(0, eq);
-      }
-    }
-    const auto value = [&]() -> std::string {
-      if (inline_value) return *inline_value;
-      if (i + 1 >= argc) throw UsageError(a + " needs a value");
-      return argv[++i];
-    };
-    if (a == "--help" || a == "-h") return std::nullopt;
-    else if (a == "--data-dir") o.data_dir = value();
-    else if (a == "--listen") o.listen = value();
-    else if (a == "--client-token-file") o.client_token_file = value();
-    else if (a == "--worker-token-file") o.worker_token_file = value();
-    else if (a == "--tls-cert") o.tls_cert = value();
-    else if (a == "--tls-key") o.tls_key = value();
-    else if (a == "--lease-seconds") o.lease_seconds = parse_int(a, value(), 1, 86400);
-    else if (a == "--max-jobs-per-sweep") o.max_jobs = parse_int(a, value(), 1, 100'000'000);
-    else if (a == "--max-upload-bytes") o.max_upload_bytes = parse_int(a, value(), 0, INT64_MAX);
-    else if (a == "--max-job-memory") {
-      const std::string text = value();
-      const auto v = parse_byte_size(text);
-      if (!v || *v < 1)
-        throw UsageError("--max-job-memory = '" + text +
-                         "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 64G)");
-      o.max_job_memory = *v;
-    }
-    else throw UsageError("unknown argument '" + a + "'");
+  CLI::App app("wetbed-server", "wetbed-server");
+  wetbed::cli::setup(app);
+  std::string lease_seconds, max_jobs, max_upload_bytes, max_job_memory;
+  app.add_option("--data-dir", o.data_dir);
+  app.add_option("--listen", o.listen);
+  app.add_option("--client-token-file", o.client_token_file);
+  app.add_option("--worker-token-file", o.worker_token_file);
+  app.add_option("--tls-cert", o.tls_cert);
+  app.add_option("--tls-key", o.tls_key);
+  app.add_option("--lease-seconds", lease_seconds);
+  app.add_option("--max-jobs-per-sweep", max_jobs);
+  app.add_option("--max-upload-bytes", max_upload_bytes);
+  app.add_option("--max-job-memory", max_job_memory);
+  try {
+    wetbed::cli::parse(app, argc, argv);
+  } catch (const CLI::CallForHelp&) {
+    return std::nullopt;
+  } catch (const wetbed::cli::UsageError& e) {
+    throw UsageError(e.what());
+  }
+  if (app.count("--lease-seconds")) o.lease_seconds = parse_int("--lease-seconds", lease_seconds, 1, 86400);
+  if (app.count("--max-jobs-per-sweep")) o.max_jobs = parse_int("--max-jobs-per-sweep", max_jobs, 1, 100'000'000);
+  if (app.count("--max-upload-bytes")) o.max_upload_bytes = parse_int("--max-upload-bytes", max_upload_bytes, 0, INT64_MAX);
+  if (app.count("--max-job-memory")) {
+    const auto v = parse_byte_size(max_job_memory);
+    if (!v || *v < 1)
+      throw UsageError("--max-job-memory = '" + max_job_memory +
+                       "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 64G)");
+    o.max_job_memory = *v;
   }
   if (o.data_dir.empty()) throw UsageError("--data-dir is required");
   if (o.tls_cert.empty() != o.tls_key.empty()) throw UsageError("--tls-cert and --tls-key go together");

@@ -108,6 +108,10 @@ if(TARGET wetbed_python)
   set_tests_properties(e2e.python PROPERTIES LABELS "e2e;python" TIMEOUT 300
                        ENVIRONMENT "OMP_NUM_THREADS=1;PYTHONDONTWRITEBYTECODE=1")
 endif()
+# The command lines of wetbed, wetbed-server and wetbed-worker without a server:
+# usage errors exit 2 naming the word, --help exits 0 (tests/e2e/client_cli.sh).
+add_test(NAME client.cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/client_cli.sh $<TARGET_FILE_DIR:wetbed>)
+set_tests_properties(client.cli PROPERTIES LABELS e2e TIMEOUT 60)
 # `wetbed workers slurm --dry-run`: the batch script and the option checks, without Slurm.
 add_test(NAME client.workers_slurm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/workers_slurm_cli.sh $<TARGET_FILE_DIR:wetbed>)
 set_tests_properties(client.workers_slurm PROPERTIES LABELS e2e TIMEOUT 60)

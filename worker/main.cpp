@@ -15,6 +15,7 @@
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
 #include "serve.hpp"
+#include "wetbed/cli.hpp"
 
 namespace {
 
@@ -110,41 +111,49 @@ int cmd_run(const std::vector<std::string>& args) {
   bool quiet = false, restart_any_build = false;
   double checkpoint_every = 0.0;
   int64_t stop_after = -1, stop_after_steps = -1;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    if (a == "--out" && i + 1 < args.size()) out_path = args[++i];
-    else if (a == "--checkpoint" && i + 1 < args.size()) checkpoint_path = args[++i];
-    else if (a == "--restart" && i + 1 < args.size()) restart_path = args[++i];
-    else if (a == "--restart-any-build") restart_any_build = true;
-    else if (a == "--checkpoint-every" && i + 1 < args.size()) {
-      try {
-        checkpoint_every = std::stod(args[++i]);
-      } catch (...) {
-        checkpoint_every = -1.0;
-      }
-      if (!(checkpoint_every > 0.0))
-        return usage_error("--checkpoint-every must be a positive number of seconds, got '" + args[i] + "'");
-    } else if (a == "--stop-after-gas-steps" && i + 1 < args.size()) {
-      // Testing aid: behave as if SIGTERM arrived after N gas steps.
-      stop_after = std::stoll(args[++i]);
-    } else if (a == "--stop-after-steps" && i + 1 < args.size()) {
-      // The same for DEM-only scenes, after N particle steps.
-      stop_after_steps = std::stoll(args[++i]);
+  CLI::App app("wetbed-worker run", "wetbed-worker run");
+  wetbed::cli::setup(app);
+  std::string threads_text, every_text, stop_after_text, stop_after_steps_text;
+  app.add_option("SCENE", scene_path);
+  app.add_option("--out", out_path);
+  app.add_option("--checkpoint", checkpoint_path);
+  app.add_option("--restart", restart_path);
+  app.add_flag("--restart-any-build");
+  app.add_option("--checkpoint-every", every_text);
+  // Testing aids: behave as if SIGTERM arrived after N gas steps (or, for
+  // DEM-only scenes, N particle steps).
+  app.add_option("--stop-after-gas-steps", stop_after_text);
+  app.add_option("--stop-after-steps", stop_after_steps_text);
+  app.add_option("--threads", threads_text);
+  app.add_flag("--quiet");
+  try {
+    wetbed::cli::parse(app, args);
+  } catch (const CLI::CallForHelp&) {
+    std::cout << kUsage;
+    return kExitOk;
+  } catch (const wetbed::cli::UsageError& e) {
+    return usage_error(e.what());
+  }
+  restart_any_build = app.count("--restart-any-build") > 0;
+  quiet = app.count("--quiet") > 0;
+  if (app.count("--checkpoint-every")) {
+    try {
+      checkpoint_every = std::stod(every_text);
+    } catch (...) {
+      checkpoint_every = -1.0;
     }
-    else if (a == "--threads" && i + 1 < args.size()) {
-      try {
-        threads = std::stoi(args[++i]);
-      } catch (...) {
-        threads = -1;
-      }
-      if (threads < 1) return usage_error("--threads must be a positive integer, got '" + args[i] + "'");
-    } else if (a == "--quiet") quiet = true;
-    else if (a == "--help" || a == "-h") {
-      std::cout << kUsage;
-      return kExitOk;
-    } else if (!a.empty() && a[0] == '-') return usage_error("unknown option '" + a + "'");
-    else if (scene_path.empty()) scene_path = a;
-    else return usage_error("unexpected argument '" + a + "'");
+    if (!(checkpoint_every > 0.0))
+      return usage_error("--checkpoint-every must be a positive number of seconds, got '" + every_text + "'");
+  }
+  if (app.count("--stop-after-gas-steps")) stop_after = std::stoll(stop_after_text);
+  if (app.count("--stop-after-steps")) stop_after_steps = std::stoll(stop_after_steps_text);
+  if (app.count("--threads")) {
+    try {
+      threads = std::stoi(threads_text);
+    } catch (...) {
+      threads = -1;
+    }
+    if (threads < 1) return usage_error("--threads must be a positive integer, got '" + threads_text + "'");
   }
   if (scene_path.empty()) return usage_error("run needs a scene file");
   if (out_path.empty()) return usage_error("run needs --out RESULT.h5");

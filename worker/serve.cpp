@@ -55,6 +55,7 @@
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
 #include "wetbed/sha256.hpp"
+#include "wetbed/cli.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"
 
 namespace wetbed::worker {
@@ -781,35 +782,36 @@ int cmd_serve(const std::vector<std::string>& args) {
   o.server = env_or("WETBED_SERVER", "127.0.0.1:50051");
   o.token = env_or("WETBED_WORKER_TOKEN", env_or("WETBED_TOKEN", ""));
   o.tls_ca = env_or("WETBED_TLS_CA", "");
+  CLI::App app("wetbed-worker serve", "wetbed-worker serve");
+  wetbed::cli::setup(app);
+  std::string token, token_file, threads, idle_exit, max_memory;
+  app.add_option("--server", o.server);
+  app.add_option("--token", token);
+  app.add_option("--token-file", token_file);
+  app.add_option("--threads", threads);
+  app.add_option("--work-dir", o.work_dir);
+  app.add_option("--worker-id", o.worker_id);
+  app.add_option("--tls-ca", o.tls_ca);
+  app.add_flag("--once");
+  app.add_option("--idle-exit", idle_exit);
+  app.add_option("--max-memory", max_memory);
   try {
-    for (size_t i = 0; i < args.size(); ++i) {
-      const std::string& a = args[i];
-      const auto next = [&]() -> std::string {
-        if (i + 1 >= args.size()) throw std::invalid_argument(a + " needs a value");
-        return args[++i];
-      };
-      if (a == "--server") o.server = next();
-      else if (a == "--token") o.token = next();
-      else if (a == "--token-file") o.token = read_token_file(next());
-      else if (a == "--threads") o.threads = std::stoi(next());
-      else if (a == "--work-dir") o.work_dir = next();
-      else if (a == "--worker-id") o.worker_id = next();
-      else if (a == "--tls-ca") o.tls_ca = next();
-      else if (a == "--once") o.once = true;
-      else if (a == "--idle-exit") o.idle_exit = std::stod(next());
-      else if (a == "--max-memory") {
-        const std::string text = next();
-        const auto v = parse_byte_size(text);
-        if (!v || *v < 1)
-          throw std::invalid_argument("--max-memory = '" + text +
-                                      "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 16G)");
-        o.max_memory = *v;
-      }
-      else if (a == "--help" || a == "-h") {
-        std::cout << kServeUsage;
-        return 0;
-      } else throw std::invalid_argument("unknown option '" + a + "'");
+    wetbed::cli::parse(app, args);
+    if (app.count("--token")) o.token = token;
+    if (app.count("--token-file")) o.token = read_token_file(token_file);
+    if (app.count("--threads")) o.threads = std::stoi(threads);
+    o.once = app.count("--once") > 0;
+    if (app.count("--idle-exit")) o.idle_exit = std::stod(idle_exit);
+    if (app.count("--max-memory")) {
+      const auto v = parse_byte_size(max_memory);
+      if (!v || *v < 1)
+        throw std::invalid_argument("--max-memory = '" + max_memory +
+                                    "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 16G)");
+      o.max_memory = *v;
     }
+  } catch (const CLI::CallForHelp&) {
+    std::cout << kServeUsage;
+    return 0;
   } catch (const std::exception& e) {
     std::cerr << "wetbed-worker serve: " << e.what() << "\n\n" << kServeUsage;
     return 2;
