@@ -10,6 +10,6 @@ add_executable(wetbed main.cpp client.cpp json.cpp help.cpp workers_slurm.cpp
                commands/submit.cpp commands/status_watch.cpp commands/results.cpp commands/download.cpp
                commands/cancel_retry.cpp commands/bundle.cpp commands/plot.cpp)
 target_include_directories(wetbed PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(wetbed PRIVATE wetbed_proto wetbed_common wetbed_cli wetbed_client_format)
+target_link_libraries(wetbed PRIVATE wetbed_proto wetbed_common wetbed_cli wetbed_client_format nlohmann_json::nlohmann_json)
 # The Python package wetbed (build/python/wetbed; client/python/CMakeLists.txt).
 add_subdirectory(python)

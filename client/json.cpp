@@ -4,7 +4,6 @@
 #include <google/protobuf/util/time_util.h>
 
 #include <cmath>
-#include <cstdio>
 
 #include "client.hpp"
 #include "format.hpp"
@@ -12,72 +11,30 @@
 namespace wetbed::client {
 
 // JSON has no NaN or infinity: they become null.
-std::string json_number(double x) { return std::isfinite(x) ? shortest(x) : "null"; }
+std::string json_text(const Json& j) { return j.dump(-1, ' ', false, Json::error_handler_t::replace); }
 
-std::string json_string(const std::string& s) {
-  std::string out = "\"";
-  for (size_t i = 0; i < s.size(); ++i) {
-    const char ch = s[i];
-    const auto u = static_cast<unsigned char>(ch);
-    if (u >= 0x80) {
-      // JSON text is UTF-8 (RFC 8259): a byte that starts no valid sequence
-      // (a local file name in another encoding) becomes U+FFFD.
-      const size_t n = utf8_sequence(s, i);
-      if (n == 0) {
-        out += "\xEF\xBF\xBD";
-      } else {
-        out.append(s, i, n);
-        i += n - 1;
-      }
-      continue;
-    }
-    switch (ch) {
-      case '"': out += "\\\""; break;
-      case '\\': out += "\\\\"; break;
-      case '\n': out += "\\n"; break;
-      case '\r': out += "\\r"; break;
-      case '\t': out += "\\t"; break;
-      case '\b': out += "\\b"; break;
-      case '\f': out += "\\f"; break;
-      default:
-        if (u < 0x20 || u == 0x7f) {
-          char hex[8];
-          std::snprintf(hex, sizeof hex, "\\u%04x", u);
-          out += hex;
-        } else {
-          out += ch;
-        }
-    }
-  }
-  return out + "\"";
-}
+Json json_number(double x) { return std::isfinite(x) ? Json(x) : Json(); }
 
-std::string json_value(const pb::SweepValue& v) {
+Json json_value(const pb::SweepValue& v) {
   switch (v.kind_case()) {
     case pb::SweepValue::kDoubleValue: return json_number(v.double_value());
-    case pb::SweepValue::kInt64Value: return std::to_string(v.int64_value());
-    case pb::SweepValue::kStringValue: return json_string(v.string_value());
-    case pb::SweepValue::kBoolValue: return v.bool_value() ? "true" : "false";
+    case pb::SweepValue::kInt64Value: return v.int64_value();
+    case pb::SweepValue::kStringValue: return v.string_value();
+    case pb::SweepValue::kBoolValue: return v.bool_value();
     case pb::SweepValue::kVectorValue: {
       const auto& p = v.vector_value();
-      return "[" + json_number(p.x()) + ", " + json_number(p.y()) + ", " + json_number(p.z()) + "]";
+      return Json::array({json_number(p.x()), json_number(p.y()), json_number(p.z())});
     }
-    default: return "null";
+    default: return Json();
   }
-}
-
-std::string json_array(const std::vector<std::string>& items) {
-  std::string out = "[";
-  for (size_t i = 0; i < items.size(); ++i) out += (i ? ", " : "") + items[i];
-  return out + "]";
 }
 
 // RFC 3339 in UTC ("2024-05-01T12:00:00.250Z"); null when not set.
-std::string json_time(bool has, const google::protobuf::Timestamp& t) {
-  return has ? json_string(google::protobuf::util::TimeUtil::ToString(t)) : "null";
+Json json_time(bool has, const google::protobuf::Timestamp& t) {
+  return has ? Json(google::protobuf::util::TimeUtil::ToString(t)) : Json();
 }
 
-std::string counts_json(const pb::JobCounts& n) {
+Json counts_json(const pb::JobCounts& n) {
   return JsonObject()
       .integer("total", n.total())
       .integer("queued", n.queued())
@@ -86,18 +43,18 @@ std::string counts_json(const pb::JobCounts& n) {
       .integer("succeeded", n.succeeded())
       .integer("failed", n.failed())
       .integer("cancelled", n.cancelled())
-      .text();
+      .json();
 }
 
 JsonObject sweep_json(const pb::Sweep& s) {
-  std::vector<std::string> keys;
-  for (const auto& k : s.axis_keys()) keys.push_back(json_string(k));
+  Json keys = Json::array();
+  for (const auto& k : s.axis_keys()) keys.push_back(k);
   JsonObject o;
   o.str("name", s.name())
       .str("display_name", s.display_name())
       .str("state", pb::Sweep::State_Name(s.state()))
       .raw("job_counts", counts_json(s.job_counts()))
-      .raw("axis_keys", json_array(keys))
+      .raw("axis_keys", keys)
       .integer("max_attempts", s.max_attempts())
       .integer("priority", s.priority())
       .num("checkpoint_every", s.checkpoint_every())
@@ -108,10 +65,10 @@ JsonObject sweep_json(const pb::Sweep& s) {
   return o;
 }
 
-std::string optional_json(bool has, double x) { return has ? json_number(x) : "null"; }
+Json optional_json(bool has, double x) { return has ? json_number(x) : Json(); }
 
-std::string progress_json(const pb::Job& j) {
-  if (!j.has_progress()) return "null";
+Json progress_json(const pb::Job& j) {
+  if (!j.has_progress()) return Json();
   const pb::Progress& g = j.progress();
   return JsonObject()
       .num("fraction", g.fraction())
@@ -122,41 +79,41 @@ std::string progress_json(const pb::Job& j) {
       .boolean("steady", g.steady())
       .num("wall_seconds", g.wall_seconds())
       .raw("update_time", json_time(g.has_update_time(), g.update_time()))
-      .text();
+      .json();
 }
 
 // The result's numbers, units, file size and checksum (texts such as
 // scene_toml are left out); null without a result.
-std::string result_json(const pb::Job& j) {
-  if (!j.has_result()) return "null";
+Json result_json(const pb::Job& j) {
+  if (!j.has_result()) return Json();
   const pb::ResultSummary& r = j.result();
   return JsonObject()
       .raw("numbers", json_map(r.numbers(), [](double x) { return json_number(x); }))
-      .raw("units", json_map(r.units(), [](const std::string& u) { return json_string(u); }))
+      .raw("units", json_map(r.units(), [](const std::string& u) { return Json(u); }))
       .integer("file_size_bytes", r.file_size_bytes())
       .str("file_sha256", r.file_sha256())
-      .text();
+      .json();
 }
 
-std::string attempt_json(const pb::Attempt& at) {
+Json attempt_json(const pb::Attempt& at) {
   return JsonObject()
       .integer("number", at.number())
       .str("outcome", outcome_name(at))
       .str("message", at.message())
       .str("worker_id", at.worker_id())
       .str("host", at.host())
-      .raw("slurm_job_id", at.has_slurm_job_id() ? json_string(at.slurm_job_id()) : "null")
-      .raw("slurm_array_task_id", at.has_slurm_array_task_id() ? json_string(at.slurm_array_task_id()) : "null")
+      .raw("slurm_job_id", at.has_slurm_job_id() ? Json(at.slurm_job_id()) : Json())
+      .raw("slurm_array_task_id", at.has_slurm_array_task_id() ? Json(at.slurm_array_task_id()) : Json())
       .raw("start_time", json_time(at.has_start_time(), at.start_time()))
       .raw("end_time", json_time(at.has_end_time(), at.end_time()))
       .num("start_simulated_time_s", at.start_simulated_time_s())
       .num("end_simulated_time_s", at.end_simulated_time_s())
       .boolean("resumed_from_checkpoint", at.resumed_from_checkpoint())
-      .text();
+      .json();
 }
 
 // One job; with `full`, also its scene and attempts (JOB_VIEW_FULL).
-std::string job_json(const pb::Job& j, bool full) {
+Json job_json(const pb::Job& j, bool full) {
   JsonObject o;
   o.str("name", j.name())
       .integer("index", j.index())
@@ -172,8 +129,8 @@ std::string job_json(const pb::Job& j, bool full) {
                                  .integer("particles", j.resource_estimate().particles())
                                  .integer("cells", j.resource_estimate().cells())
                                  .integer("memory_bytes", j.resource_estimate().memory_bytes())
-                                 .text()
-                           : std::string("null"))
+                                 .json()
+                           : Json())
       .raw("checkpoint_simulated_time_s",
            optional_json(j.has_checkpoint_simulated_time_s(), j.checkpoint_simulated_time_s()))
       .str("failure_reason", j.failure_reason())
@@ -185,11 +142,11 @@ std::string job_json(const pb::Job& j, bool full) {
       .raw("create_time", json_time(j.has_create_time(), j.create_time()))
       .raw("update_time", json_time(j.has_update_time(), j.update_time()));
   if (full) {
-    std::vector<std::string> attempts;
+    Json attempts = Json::array();
     for (const auto& at : j.attempts()) attempts.push_back(attempt_json(at));
-    o.raw("attempts", json_array(attempts)).str("scene_toml", j.scene_toml());
+    o.raw("attempts", attempts).str("scene_toml", j.scene_toml());
   }
-  return o.text();
+  return o.json();
 }
 
 }  // namespace wetbed::client

@@ -181,7 +181,7 @@ int cmd_bundle(const Cli& c, const std::vector<std::string>& a) {
     return 7;
   }
   std::vector<std::pair<std::string, std::string>> files = {
-      {"scene.toml", j.scene_toml()}, {"job.json", job_json(j, true) + "\n"}};
+      {"scene.toml", j.scene_toml()}, {"job.json", json_text(job_json(j, true)) + "\n"}};
   if (!sweep.sweep_toml().empty()) files.emplace_back("sweep.toml", sweep.sweep_toml());
   files.emplace_back("replay.sh", replay_script(j));
   if (with_result) files.emplace_back("result.h5", result);
@@ -196,13 +196,12 @@ int cmd_bundle(const Cli& c, const std::vector<std::string>& a) {
   }
   make_executable(dir / "replay.sh");
   if (json_output(c, *p)) {
-    std::vector<std::string> listed;
-    for (const auto& f : names) listed.push_back(json_string(f));
+    const Json listed = names;
     std::cout << JsonObject()
                      .str("dir", dir.string())
                      .str("job", j.name())
                      .str("state", state_name(j.state()))
-                     .raw("files", json_array(listed))
+                     .raw("files", listed)
                      .boolean("checkpoint_on_server", j.has_checkpoint_simulated_time_s())
                      .text()
               << "\n";

@@ -38,7 +38,7 @@ int cmd_cancel(const Cli& c, const std::vector<std::string>& a) {
     req.set_name(name);
     pb::Job j;
     st = c.stub->CancelJob(&ctx, req, &j);
-    if (st.ok() && json) std::cout << job_json(j, false) << "\n";
+    if (st.ok() && json) std::cout << json_text(job_json(j, false)) << "\n";
     else if (st.ok()) std::cout << j.name() << " " << state_word(j.state()) << "\n";
   } else {
     pb::CancelSweepRequest req;
@@ -68,7 +68,7 @@ grpc::Status retry_job(const Cli& c, const std::string& name, pb::Job& out) {
 int retry_failed_jobs(const Cli& c, const std::string& sweep, bool json) {
   std::vector<pb::Job> jobs;
   if (const grpc::Status st = all_jobs(c, sweep, jobs, pb::JOB_VIEW_BASIC); !st.ok()) return exit_for(st);
-  std::vector<std::string> rows;
+  Json rows = Json::array();
   int rc = 0, queued = 0;
   for (const pb::Job& j : jobs) {
     if (j.state() != pb::Job::FAILED) continue;
@@ -82,7 +82,7 @@ int retry_failed_jobs(const Cli& c, const std::string& sweep, bool json) {
     if (json) rows.push_back(job_json(again, false));
     else std::cout << again.name() << " " << state_word(again.state()) << "\n";
   }
-  if (json) std::cout << JsonObject().str("sweep", sweep).raw("jobs", json_array(rows)).text() << "\n";
+  if (json) std::cout << JsonObject().str("sweep", sweep).raw("jobs", rows).text() << "\n";
   else if (queued == 0 && rc == 0) std::cout << sweep << ": no failed job to retry\n";
   return rc;
 }
@@ -105,7 +105,7 @@ int cmd_retry(const Cli& c, const std::vector<std::string>& a) {
   pb::Job j;
   const grpc::Status st = retry_job(c, name, j);
   if (!st.ok()) return exit_for(st);
-  if (json) std::cout << job_json(j, false) << "\n";
+  if (json) std::cout << json_text(job_json(j, false)) << "\n";
   else std::cout << j.name() << " " << state_word(j.state()) << "\n";
   return 0;
 }

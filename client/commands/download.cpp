@@ -32,16 +32,16 @@ struct Downloaded {
   std::optional<int64_t> bytes;
   std::string sha256;
   int exit_code = 0;
-  std::string json() const {
+  Json json() const {
     return JsonObject()
         .str("job", job)
         .str("state", state)
-        .raw("path", path.empty() ? "null" : json_string(path))
+        .raw("path", path.empty() ? Json() : Json(path))
         .str("status", status)
-        .raw("bytes", bytes ? std::to_string(*bytes) : "null")
-        .raw("sha256", sha256.empty() ? "null" : json_string(sha256))
+        .raw("bytes", bytes ? Json(*bytes) : Json())
+        .raw("sha256", sha256.empty() ? Json() : Json(sha256))
         .integer("exit_code", exit_code)
-        .text();
+        .json();
   }
 };
 
@@ -151,9 +151,9 @@ int cmd_download(const Cli& c, const std::vector<std::string>& a) {
   // One document for the whole command, written once every file is done.
   const auto print_json = [&] {
     if (!json) return;
-    std::vector<std::string> rows;
+    Json rows = Json::array();
     for (const auto& d : done) rows.push_back(d.json());
-    std::cout << JsonObject().str("dir", dir.string()).raw("files", json_array(rows)).text() << "\n";
+    std::cout << JsonObject().str("dir", dir.string()).raw("files", rows).text() << "\n";
   };
   if (ready.empty()) {
     // Nothing written is no success: a script that goes on to read the

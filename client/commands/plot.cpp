@@ -217,15 +217,15 @@ int cmd_plot(const Cli& c, const std::vector<std::string>& a) {
     return 7;
   }
   if (json_output(c, *p)) {
-    std::vector<std::string> rows;
+    Json rows = Json::array();
     for (const auto& pt : points)
-      rows.push_back(JsonObject().str("job", pt.job).num("x", pt.x).num("y", pt.y).num("error", pt.err).text());
+      rows.push_back(JsonObject().str("job", pt.job).num("x", pt.x).num("y", pt.y).num("error", pt.err).json());
     std::cout << JsonObject()
                      .str("file", out)
                      .str("x", x)
                      .str("y", y)
                      .str("error", err_key)
-                     .raw("points", json_array(rows))
+                     .raw("points", rows)
                      .text()
               << "\n";
   } else {

@@ -227,9 +227,9 @@ void print_grouped_json(const std::vector<pb::Job>& jobs, const std::vector<std:
     const GroupRow& r = rows[i];
     JsonObject o;
     for (const auto& [k, v] : r.group->point) o.raw(k, json_value(v));  // a std::map: sorted
-    std::vector<std::string> names;
-    for (const pb::Job* j : r.group->jobs) names.push_back(json_string(j->name()));
-    o.integer("replicates", r.succeeded).raw("jobs", json_array(names));
+    Json names = Json::array();
+    for (const pb::Job* j : r.group->jobs) names.push_back(j->name());
+    o.integer("replicates", r.succeeded).raw("jobs", names);
     for (size_t q = 0; q < numbers.size(); ++q)
       o.raw(numbers[q], optional_json(!std::isnan(r.stats[q].mean), r.stats[q].mean))
           .raw(numbers[q] + "_se", optional_json(!std::isnan(r.stats[q].standard_error), r.stats[q].standard_error));
@@ -242,24 +242,21 @@ void print_results_json(const std::vector<pb::Job>& jobs) {
   std::cout << "[";
   for (size_t r = 0; r < jobs.size(); ++r) {
     const auto& j = jobs[r];
-    std::cout << (r ? ",\n " : "\n ") << "{\"job\": " << json_string(j.name())
-              << ", \"state\": " << json_string(state_name(j.state()));
     // Keys sorted within the point and within the numbers: a protobuf map's
     // order is unspecified and may change from run to run.
-    const std::string point = json_map(j.point(), [](const pb::SweepValue& v) { return json_value(v); });
+    JsonObject o;
+    o.str("job", j.name()).str("state", state_name(j.state()));
+    const Json point = json_map(j.point(), [](const pb::SweepValue& v) { return json_value(v); });
+    for (const auto& [k, v] : point.items()) o.raw(k, v);
     std::vector<std::string> keys;
     for (const auto& kv : j.result().numbers()) keys.push_back(kv.first);
     std::sort(keys.begin(), keys.end());
-    JsonObject numbers;
     for (const auto& k : keys) {
       const std::optional<double> v = result_number(j, k);
-      numbers.raw(k, v ? json_number(*v) : "null");
+      o.raw(k, v ? json_number(*v) : Json());
     }
-    const std::string numbers_text = numbers.text();
-    for (const std::string* o : {&point, &numbers_text})
-      if (o->size() > 2) std::cout << ", " << o->substr(1, o->size() - 2);
-    if (!j.failure_reason().empty()) std::cout << ", \"failure_reason\": " << json_string(j.failure_reason());
-    std::cout << "}";
+    if (!j.failure_reason().empty()) o.str("failure_reason", j.failure_reason());
+    std::cout << (r ? ",\n " : "\n ") << o.text();
   }
   std::cout << "\n]\n";
 }

@@ -30,7 +30,7 @@ const CommandSpec kStatus{"status", "[SWEEP | JOB]", {}, {}, 0, 1, ""};
 void print_counts(const pb::JobCounts& n) { std::cout << counts_text(n); }
 
 int status_all(const Cli& c, bool json) {
-  std::vector<std::string> rows;  // --json
+  Json rows = Json::array();  // --json
   TextTable table;  // the text: columns as wide as their widest value
   for (const char* column : {"sweep", "name", "state", "jobs"}) table.add_column(column);
   std::string token;
@@ -45,14 +45,14 @@ int status_all(const Cli& c, bool json) {
     if (!st.ok()) return exit_for(st);
     for (const auto& s : resp.sweeps()) {
       if (json) {
-        rows.push_back(sweep_json(s).text());
+        rows.push_back(sweep_json(s).json());
         continue;
       }
       table.add_row({s.name(), s.display_name(), sweep_state_word(s.state()), counts_text(s.job_counts())});
     }
     token = resp.next_page_token();
   } while (!token.empty());
-  if (json) std::cout << JsonObject().raw("sweeps", json_array(rows)).text() << "\n";
+  if (json) std::cout << JsonObject().raw("sweeps", rows).text() << "\n";
   else std::cout << table.render(false);
   return 0;
 }
@@ -62,7 +62,7 @@ int status_job(const Cli& c, const std::string& name, bool json) {
   const grpc::Status st = get_job(c, name, &j);
   if (!st.ok()) return exit_for(st);
   if (json) {
-    std::cout << job_json(j, true) << "\n";
+    std::cout << json_text(job_json(j, true)) << "\n";
     return 0;
   }
   std::cout << j.name() << "  " << state_word(j.state()) << "  attempts " << j.attempt_count() << " of "
@@ -103,9 +103,9 @@ int status_sweep(const Cli& c, const std::string& name, bool json) {
     std::vector<pb::Job> jobs;
     const grpc::Status js = all_jobs(c, s.name(), jobs, pb::JOB_VIEW_BASIC);
     if (!js.ok()) return exit_for(js);
-    std::vector<std::string> rows;
+    Json rows = Json::array();
     for (const auto& j : jobs) rows.push_back(job_json(j, false));
-    std::cout << sweep_json(s).raw("jobs", json_array(rows)).text() << "\n";
+    std::cout << sweep_json(s).raw("jobs", rows).text() << "\n";
     return 0;
   }
   std::cout << s.name() << "  " << s.display_name() << "  " << sweep_state_word(s.state()) << "\n  ";
@@ -171,7 +171,7 @@ std::optional<double> watch_interval(const ParsedArgs& p) {
 // One update as a line of JSON (watch --json).
 void watch_json_line(const std::string& sweep, const std::vector<pb::Job>& jobs, int64_t done, int64_t failed,
                      double overall) {
-  std::vector<std::string> rows;
+  Json rows = Json::array();
   for (const auto& j : jobs) {
     const bool finished = j.state() == pb::Job::SUCCEEDED || j.state() == pb::Job::FAILED ||
                           j.state() == pb::Job::CANCELLED;
@@ -183,7 +183,7 @@ void watch_json_line(const std::string& sweep, const std::vector<pb::Job>& jobs,
                        .raw("slip_over_vt", optional_json(g.has_slip_over_vt(), g.slip_over_vt()))
                        .raw("slip_over_vt_sem", optional_json(g.has_slip_over_vt_sem(), g.slip_over_vt_sem()))
                        .str("failure_reason", j.failure_reason())
-                       .text());
+                       .json());
   }
   std::cout << JsonObject()
                    .str("sweep", sweep)
@@ -192,7 +192,7 @@ void watch_json_line(const std::string& sweep, const std::vector<pb::Job>& jobs,
                    .integer("failed", failed)
                    .num("fraction", overall)
                    .boolean("done", done == static_cast<int64_t>(jobs.size()))
-                   .raw("jobs", json_array(rows))
+                   .raw("jobs", rows)
                    .text()
             << "\n"
             << std::flush;
