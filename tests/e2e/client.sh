@@ -176,7 +176,16 @@ for g in groups:
         assert math.isclose(g[key], statistics.mean(values), rel_tol=1e-12), (key, g, values)
         se = statistics.stdev(values) / math.sqrt(len(values))
         assert math.isclose(g[key + "_se"], se, rel_tol=1e-9, abs_tol=1e-300), (key, g, values)
-assert "wall_seconds_se" in open(sys.argv[5]).readline()' \
+assert "wall_seconds_se" in open(sys.argv[5]).readline()
+# JSON numbers in their shortest round-trip form too: every real in the
+# text reads back as itself and is no longer than Python'"'"'s shortest repr.
+reals = 0
+for path in (sys.argv[3], sys.argv[4]):
+    for tok in re.findall(r"(?<![\w./-])-?\d+(?:\.\d+(?:[eE][-+]?\d+)?|[eE][-+]?\d+)", open(path).read()):
+        x = float(tok)
+        assert float(repr(x)) == x and len(tok) <= len(repr(x)), (path, tok, repr(x))
+        reals += 1
+assert reals > 10, reals' \
   "$WORK/rep.txt" "$WORK/rep.csv" "$WORK/rep.json" "$WORK/rep-group.json" "$WORK/rep-group.csv" ||
   fail "results of the replicates: $(cat "$WORK/rep.txt" "$WORK/rep-group.json")"
 
