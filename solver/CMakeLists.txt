@@ -5,6 +5,7 @@ target_link_libraries(wetbed_sha256 PRIVATE OpenSSL::Crypto)
 
 add_library(wetbed_solver STATIC
   src/balanced_split.cpp
+  src/branch.cpp
   src/dem_engine.cpp
   src/gas_solver.cpp
   src/cfd_dem.cpp

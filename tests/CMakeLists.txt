@@ -40,6 +40,8 @@ wetbed_test(test_bench_accuracy)
 add_dependencies(test_bench_accuracy wetbed-bench)
 wetbed_test(test_gas)
 wetbed_test(test_coupling)
+# Branching a run: a restart with new numerical settings (docs/model.md, "Branching a run").
+wetbed_test(test_branch)
 wetbed_test(test_analysis)
 wetbed_test(test_agglomerates)
 wetbed_test(test_steady_state)

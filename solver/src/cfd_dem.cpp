@@ -386,4 +386,25 @@ void CfdDem::load_state(const StateBlobs& b) {
   gas_steps_ = b.get_value<int64_t>("gas_steps");
 }
 
+void CfdDem::refresh_coupling() {
+  const CouplingArrays a = dem_->coupling_arrays();
+  const TrilinearKernel::Placer placer(s_.gas.grid);
+  place_.resize(static_cast<size_t>(a.n));
+  for (int64_t i = 0; i < a.n; ++i) place_[i] = placer(a.position[i]);
+  kick_and_update_drag(/*kick=*/false);
+}
+
+void CfdDem::load_particle_state(const StateBlobs& b, const Vec3& gas_velocity) {
+  StateBlobs dem;
+  for (const auto& [name, bytes] : b.items)
+    if (name.rfind("dem/", 0) == 0) dem.items.emplace_back(name.substr(4), bytes);
+  dem_->load_state(dem);
+  gas_steps_ = b.get_value<int64_t>("gas_steps");
+  GasExchange ex0;
+  ex0.resize(s_.gas.grid.cells());
+  deposit(ex0);
+  gas_ = std::make_unique<GasSolver>(s_.gas, ex0.phi, gas_velocity);
+  kick_and_update_drag(/*kick=*/false);  // places from the deposit
+}
+
 }  // namespace wetbed

@@ -3,8 +3,10 @@
 #include <omp.h>
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <new>
 #include <stdexcept>
 
@@ -252,10 +254,9 @@ std::string without_t_end(const std::string& toml) {
 
 }  // namespace
 
-Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml, bool any_build) {
+Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml, bool any_build,
+                                   BranchPlan* plan) {
   Checkpoint cp = read_checkpoint(path);
-  if (without_t_end(cp.scene_toml) != without_t_end(scene_toml))
-    throw SceneError(path + ": the checkpoint belongs to another scene (only t_end may differ)");
   if (cp.solver_version != solver_version())
     throw SolverError(path + ": written by solver " + cp.solver_version + ", this is " + solver_version() +
                       "; restart with the same version");
@@ -264,7 +265,100 @@ Checkpoint read_restart_checkpoint(const std::string& path, const std::string& s
                       "', this is '" + solver_build() +
                       "'; a resumed run is bitwise equal to an uninterrupted one only on the same build and CPU "
                       "type (accept it anyway with --restart-any-build)");
+  // Equal but for t_end: a resume. Otherwise a branch, which may change only
+  // the numerical and run keys.
+  BranchPlan changes;
+  if (without_t_end(cp.scene_toml) != without_t_end(scene_toml))
+    changes = plan_branch(parse_scene(cp.scene_toml, path + " (the checkpoint's scene)"),
+                          parse_scene(scene_toml, "scene"), path + ": ");
+  if (plan) *plan = changes;
   return cp;
+}
+
+namespace {
+
+std::string text_item(const StateBlobs& b, const std::string& name) {
+  if (!b.has(name)) return "";
+  std::vector<char> text;
+  b.get(name, text);
+  return std::string(text.begin(), text.end());
+}
+
+void put_text(StateBlobs& b, const std::string& name, const std::string& text) {
+  b.put(name, std::vector<char>(text.begin(), text.end()));
+}
+
+std::string describe_branch(const std::string& from, const BranchPoint& p, const std::string& keys) {
+  char t[40];
+  std::snprintf(t, sizeof t, "%.17g", p.time_s);
+  return from + " (scene_hash " + p.run_hash + ", t = " + t + " s: " + keys + ")";
+}
+
+}  // namespace
+
+std::string BranchRecord::run_hash(const std::string& scene_toml) const {
+  return branched() ? branched_scene_hash(scene_toml, point) : scene_hash(scene_toml);
+}
+
+void BranchRecord::load(const StateBlobs& b) {
+  *this = BranchRecord{};
+  if (b.has("run/time_origin")) time_origin = b.get_value<double>("run/time_origin");
+  from = text_item(b, "run/branched_from");
+  if (branched()) {
+    point.run_hash = text_item(b, "run/branched_from_scene_hash");
+    point.time_s = b.get_value<double>("run/branched_from_time_s");
+    keys = text_item(b, "run/branched_keys");
+  }
+  earlier = text_item(b, "run/branched_earlier");
+}
+
+void BranchRecord::branch(const Checkpoint& cp, const std::string& label, const BranchPlan& plan) {
+  BranchRecord before;
+  before.load(cp.state);
+  earlier = before.earlier;
+  if (before.branched())
+    earlier += (earlier.empty() ? "" : "; ") + describe_branch(before.from, before.point, before.keys);
+  from = label;
+  point = branch_point(cp);
+  keys = plan.text();
+}
+
+void BranchRecord::save(StateBlobs& b, const std::string& scene_toml, double time) const {
+  b.put_value("run/time", time);
+  b.put_value("run/time_origin", time_origin);
+  put_text(b, "run/scene_hash", run_hash(scene_toml));
+  if (branched()) {
+    put_text(b, "run/branched_from", from);
+    put_text(b, "run/branched_from_scene_hash", point.run_hash);
+    b.put_value("run/branched_from_time_s", point.time_s);
+    put_text(b, "run/branched_keys", keys);
+  }
+  if (!earlier.empty()) put_text(b, "run/branched_earlier", earlier);
+}
+
+void BranchRecord::record(Summary& s, const std::string& scene_toml) const {
+  if (!branched()) return;
+  for (SummaryItem& it : s.items)
+    if (it.name == "scene_hash") {
+      it.value = run_hash(scene_toml);
+      it.description =
+          "SHA-256 of the canonical scene text, the branch point (branched_from_scene_hash, branched_from_time_s) "
+          "and the solver version: a branched run's differs from an unbranched run's of the same scene";
+    }
+  s.set("branched_from", from, "",
+        "the checkpoint this run branched from: its path, or the stored job a sweep's start_from named");
+  s.set("branched_from_scene_hash", point.run_hash, "", "scene_hash of the run that wrote that checkpoint");
+  s.set("branched_from_time_s", point.time_s, "s", "simulated time of that checkpoint, where this run branched");
+  s.set("branched_keys", keys, "", "the scene keys the branch changed: key, the checkpoint's value -> this run's");
+  if (!earlier.empty())
+    s.set("branched_earlier", earlier, "",
+          "earlier branches of the run that checkpoint belongs to, oldest first: checkpoint (scene_hash, time: keys)");
+}
+
+RestartFrom read_restart(const RunOptions& opt, const std::string& scene_toml) {
+  RestartFrom r;
+  r.cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build, &r.plan);
+  return r;
 }
 
 namespace {
@@ -310,7 +404,7 @@ RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt) {
   auto engine = make_dem_engine(settings, initial_state(scene));
   const double dp = settings.material.dp;
   const double t_end = scene.real("t_end");
-  const int64_t total_steps = std::llround(t_end / settings.dt);
+  int64_t total_steps = std::llround(t_end / settings.dt);
   const int64_t every = scene.integer("output_every");
   const bool binary = scene.preset == Preset::BinaryCollision;
 
@@ -322,11 +416,27 @@ RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt) {
   const bool checkpoints = has_checkpoints(scene.preset);
   const std::string scene_toml = scene.to_toml();
   BuildProvenance provenance;
+  BranchRecord branch;
+  // The run's simulated time (the engine counts steps from the time origin).
+  const auto now = [&] { return branch.time_origin + engine->time(); };
   if (!opt.restart_path.empty()) {
     if (!checkpoints)
       throw SceneError(opt.restart_path + ": " + preset_name(scene.preset) + " scenes have no checkpoints to restart from");
-    const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build);
+    RestartFrom from = read_restart(opt, scene_toml);
+    Checkpoint& cp = from.cp;
     try {
+      if (from.plan.branches()) {
+        // A branch (dt_p, the run keys): the step count of the new dt_p at
+        // the checkpoint's time; nothing else in the state depends on dt_p.
+        branch.branch(cp, opt.restart_label.empty() ? opt.restart_path : opt.restart_label, from.plan);
+        const auto [steps, origin] = steps_at(branch.point.time_s, settings.dt);
+        branch.time_origin = origin;
+        cp.state.set_value<int64_t>("steps", steps);
+        cp.state.set_value<double>("time", static_cast<double>(steps) * settings.dt);
+        total_steps = steps_to(t_end, origin, settings.dt);
+      } else {
+        branch.load(cp.state);
+      }
       engine->load_state(cp.state);
       res.timeseries.load(cp.state);
     } catch (const std::exception& e) {
@@ -341,8 +451,9 @@ RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt) {
     StateBlobs b = engine->save_state();
     res.timeseries.save(b);
     provenance.save(b);
+    branch.save(b, scene_toml, now());
     write_checkpoint(opt.checkpoint_path, scene_toml, b);
-    if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, engine->time());
+    if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, now());
   };
   auto last_report = Clock::now(), last_checkpoint = Clock::now();
   std::string stop = "t_end";
@@ -361,11 +472,11 @@ RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt) {
         break;
       }
     } else if (sample) {
-      res.timeseries.append(engine->time(), engine->diagnostics(), dp);
+      res.timeseries.append(now(), engine->diagnostics(), dp);
     }
     if (opt.progress && std::chrono::duration<double>(Clock::now() - last_report).count() >= opt.progress_interval_s) {
       last_report = Clock::now();
-      opt.progress({engine->time(), t_end, engine->steps_done(),
+      opt.progress({now(), t_end, engine->steps_done(),
                     std::chrono::duration<double>(Clock::now() - t0).count(), engine->particle_count()});
     }
     // A stop request (cancel, SIGTERM in a worker) writes a checkpoint
@@ -381,11 +492,13 @@ RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt) {
     }
   }
   const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
-  if (opt.progress) opt.progress({engine->time(), t_end, engine->steps_done(), wall, engine->particle_count()});
+  if (opt.progress) opt.progress({now(), t_end, engine->steps_done(), wall, engine->particle_count()});
 
   res.final_state = engine->snapshot();
   record_common(res.summary, scene, *engine, wall, stop);
+  res.summary.set("t_end_s", now(), "s", "simulated time reached");
   provenance.record(res.summary);
+  branch.record(res.summary, scene_toml);
   const TimeSeries& ts = res.timeseries;
   const double n = static_cast<double>(engine->particle_count());
   record_end_state(res.summary, ts, n);

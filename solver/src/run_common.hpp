@@ -3,7 +3,9 @@
 // restart checks and when to checkpoint.
 #include <chrono>
 #include <string>
+#include <utility>
 
+#include "wetbed/branch.hpp"
 #include "wetbed/checkpoint.hpp"
 #include "wetbed/run.hpp"
 
@@ -22,6 +24,40 @@ struct BuildProvenance {
   void record(Summary& s) const;
 };
 void record_end_state(Summary& s, const TimeSeries& ts, double n);
+
+// A run's branch record (docs/model.md, "Branching a run"): the time origin
+// of its step counts and the checkpoints it branched from. Kept in its
+// checkpoints (run/ items), so that a resumed branch, and a branch of a
+// branch, keep it; written to the summary (branched_from, ...), whose
+// scene_hash is then the branched hash (branch.hpp).
+struct BranchRecord {
+  // s: the run's simulated time is time_origin + steps x dt. 0 unless a
+  // branch's checkpoint time was no whole number of the new steps.
+  double time_origin = 0.0;
+  std::string from;       // the latest branch's checkpoint (its path, or the job a sweep named); "" when none
+  BranchPoint point;      // where that checkpoint stood
+  std::string keys;       // what the branch changed (BranchPlan::text)
+  std::string earlier;    // the branches before it, "; "-separated
+  bool branched() const { return !from.empty(); }
+  // The hash the result declares: scene_hash(scene_toml), or the branched hash.
+  std::string run_hash(const std::string& scene_toml) const;
+  // A resume: the record kept in the checkpoint (none in older checkpoints).
+  void load(const StateBlobs& b);
+  // A branch from checkpoint `cp`, called `label`, with `plan`; the
+  // checkpoint's own record becomes `earlier`. time_origin is left as it is.
+  void branch(const Checkpoint& cp, const std::string& label, const BranchPlan& plan);
+  // Into a checkpoint taken at simulated time `time` of a run of scene_toml.
+  void save(StateBlobs& b, const std::string& scene_toml, double time) const;
+  void record(Summary& s, const std::string& scene_toml) const;
+};
+
+
+// The checkpoint a restart reads, with what it changes (run_scene's restart).
+struct RestartFrom {
+  Checkpoint cp;
+  BranchPlan plan;
+};
+RestartFrom read_restart(const RunOptions& opt, const std::string& scene_toml);
 
 // Calls write() when a checkpoint is due: the run is about to stop
 // (stop_now), checkpoint_interval_s of wall time has passed since `last`,

@@ -39,9 +39,10 @@ Vec3 initial_gas_velocity(const Scene& sc, double drag_correction) {
   return {0.0, slip, 0.0};
 }
 
-void sample(TimeSeries& ts, const CfdDem& sim, double dp, double v_t) {
+// A sample at the run's simulated time t.
+void sample(TimeSeries& ts, const CfdDem& sim, double t, double dp, double v_t) {
   const CoupledDiagnostics d = sim.diagnostics();
-  ts.append(sim.time(), d.dem, dp);
+  ts.append(t, d.dem, dp);
   ts.append_gas(d, sim.last_gas_report(), v_t);
 }
 
@@ -50,9 +51,9 @@ int64_t period_in_gas_steps(double seconds, double dt_g) {
   return seconds > 0.0 ? std::max<int64_t>(1, std::llround(seconds / dt_g)) : 0;
 }
 
-Snapshot take_snapshot(const CfdDem& sim) {
+Snapshot take_snapshot(const CfdDem& sim, double t) {
   Snapshot s;
-  s.time = sim.time();
+  s.time = t;
   const ParticleSnapshot p = sim.dem().snapshot();
   s.position = p.position;
   s.velocity = p.velocity;
@@ -142,6 +143,44 @@ std::pair<double, double> mean_std(const std::vector<double>& x, size_t from) {
   return {m, n > 1 ? std::sqrt(v / static_cast<double>(n - 1)) : 0.0};
 }
 
+// The Favre-averaged gas velocity of a checkpoint's gas (its gas/ items on
+// the grid of its scene).
+Vec3 checkpoint_gas_velocity(const Checkpoint& cp, const std::string& path) {
+  const GasSettings gs = parse_scene(cp.scene_toml, path + " (the checkpoint's scene)").cfd_dem_settings().gas;
+  GasSolver gas(gs, std::vector<double>(static_cast<size_t>(gs.grid.cells()), 0.0), Vec3{});
+  StateBlobs items;
+  for (const auto& [name, bytes] : cp.state.items)
+    if (name.rfind("gas/", 0) == 0) items.items.emplace_back(name.substr(4), bytes);
+  gas.load_state(items);
+  return gas.favre_velocity();
+}
+
+// A branch (docs/model.md, "Branching a run"): the checkpoint's state, its
+// step counts those of the new dt_g and dt_p at its time, loaded into sim;
+// with a new grid the gas starts afresh from the particles.
+void load_branch(CfdDem& sim, const CfdDemSettings& cs, const RunOptions& opt, RestartFrom& from,
+                 BranchRecord& branch) {
+  Checkpoint& cp = from.cp;
+  branch.branch(cp, opt.restart_label.empty() ? opt.restart_path : opt.restart_label, from.plan);
+  const auto [gas_steps, origin] = steps_at(branch.point.time_s, cs.gas.dt);
+  branch.time_origin = origin;
+  StateBlobs& st = cp.state;
+  const int64_t dem_steps = gas_steps * sim.substeps();
+  st.set_value<int64_t>("gas_steps", gas_steps);
+  st.set_value<int64_t>("gas/steps", gas_steps);
+  st.set_value<int64_t>("dem/steps", dem_steps);
+  st.set_value<double>("dem/time", static_cast<double>(dem_steps) * cs.dem.dt);
+  // Adams-Bashforth's previous explicit terms belong to the old dt_g: the
+  // first step after the branch is a forward Euler step, as a run's first.
+  if (from.plan.changed("dt_g")) st.set_value<int>("gas/have_prev", 0);
+  if (from.plan.grid_changed()) {
+    sim.load_particle_state(st, checkpoint_gas_velocity(cp, opt.restart_path));
+  } else {
+    sim.load_state(st);
+    sim.refresh_coupling();  // the drag and start offsets with the new dt_p and drag_correction
+  }
+}
+
 }  // namespace
 
 RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
@@ -156,7 +195,7 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   const double dp = cs.dem.material.dp;
   const double v_t = scene.terminal_velocity();
   const double t_end = scene.real("t_end");
-  const int64_t total = std::llround(t_end / cs.gas.dt);
+  int64_t total = std::llround(t_end / cs.gas.dt);
   const int64_t every = scene.integer("output_every") / sim.substeps();
   const std::string scene_toml = scene.to_toml();
   const double sem_tol = scene.real("sem_tol");
@@ -179,25 +218,38 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   std::vector<AgglomerateSample> agglomerate_samples;
   std::vector<Snapshot> snapshots;
   const Vec3 box_m = cs.gas.grid.box();
+  BranchRecord branch;
+  // The run's simulated time (the step counts start at the time origin).
+  const auto now = [&] { return branch.time_origin + sim.time(); };
   const auto sample_agglomerates = [&] {
     const ParticleSnapshot p = sim.dem().snapshot();
     agglomerate_samples.push_back(
-        {sim.time(), analyse_agglomerates(sim.dem().particle_count(), sim.dem().bridge_list(), p.position, box_m)});
+        {now(), analyse_agglomerates(sim.dem().particle_count(), sim.dem().bridge_list(), p.position, box_m)});
   };
 
   BuildProvenance provenance;
   if (!opt.restart_path.empty()) {
-    const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build);
+    RestartFrom from = read_restart(opt, scene_toml);
+    const Checkpoint& cp = from.cp;
     provenance.from_checkpoint(cp);
     try {
-      sim.load_state(cp.state);
+      if (from.plan.branches()) {
+        load_branch(sim, cs, opt, from, branch);
+        total = steps_to(t_end, branch.time_origin, cs.gas.dt);
+      } else {
+        branch.load(cp.state);
+        sim.load_state(cp.state);
+      }
       res.timeseries.load(cp.state);
       load_samples(cp.state, fd_samples, agglomerate_samples, snapshots);
+      // Filtered-drag samples of another grid or filter set do not add up
+      // with this run's: the analysis starts again at the branch.
+      if (from.plan.filters_changed()) fd_samples.clear();
     } catch (const std::exception& e) {
       throw UnusableCheckpoint(opt.restart_path + ": its state does not fit this solver (" + e.what() + ")");
     }
   } else {
-    sample(res.timeseries, sim, dp, v_t);
+    sample(res.timeseries, sim, now(), dp, v_t);
   }
 
   const auto checkpoint = [&] {
@@ -205,15 +257,16 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
     StateBlobs b = sim.save_state();
     res.timeseries.save(b);
     provenance.save(b);
+    branch.save(b, scene_toml, now());
     save_samples(b, fd_samples, agglomerate_samples, snapshots);
     write_checkpoint(opt.checkpoint_path, scene_toml, b);
-    if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, sim.time());
+    if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, now());
   };
   auto last_report = Clock::now(), last_checkpoint = Clock::now();
   std::string stop = "t_end";
   int64_t steps_here = 0;
   const auto progress = [&](double wall) {
-    Progress p{sim.time(), t_end, sim.dem().steps_done(), wall, sim.dem().particle_count()};
+    Progress p{now(), t_end, sim.dem().steps_done(), wall, sim.dem().particle_count()};
     const TimeSeries& ts = res.timeseries;
     if (!ts.slip_over_vt.empty()) {
       p.has_slip = true;
@@ -230,8 +283,8 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
     const int64_t gs = sim.gas_steps();
     bool steady_enough = false;
     if (gs % every == 0 || gs == total) {
-      sample(res.timeseries, sim, dp, v_t);
-      if (sem_tol > 0.0 && sim.time() >= sem_min_time) {
+      sample(res.timeseries, sim, now(), dp, v_t);
+      if (sem_tol > 0.0 && now() >= sem_min_time) {
         const SteadyStats st = analyse_steady_state(res.timeseries.time, res.timeseries.slip_over_vt);
         // A mean that still moves is not steady enough however small its SEM.
         steady_enough = st.steady && !st.drifting && st.sem < sem_tol;
@@ -239,9 +292,9 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
     }
     if (filter_period > 0 && gs % filter_period == 0)
       fd_samples.push_back(sample_filtered_drag(filtered_drag_particles(sim), cs.gas.grid, sim.gas().cell_state(),
-                                                fd_law, fd_settings, sim.time()));
+                                                fd_law, fd_settings, now()));
     if (agglomerate_period > 0 && gs % agglomerate_period == 0) sample_agglomerates();
-    if (snapshot_period > 0 && gs % snapshot_period == 0) snapshots.push_back(take_snapshot(sim));
+    if (snapshot_period > 0 && gs % snapshot_period == 0) snapshots.push_back(take_snapshot(sim, now()));
     if (steady_enough) {
       stop = "sem_tol";
       break;
@@ -267,12 +320,13 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   Summary& s = res.summary;
   record_common(s, scene, sim.dem(), wall, stop);
   provenance.record(s);
+  branch.record(s, scene_toml);
   const TimeSeries& ts = res.timeseries;
   const double n = static_cast<double>(sim.dem().particle_count());
   record_end_state(s, ts, n);
   const GasGrid& g = cs.gas.grid;
   const Vec3 box = g.box();
-  s.set("t_end_s", sim.time(), "s", "simulated time reached");
+  s.set("t_end_s", now(), "s", "simulated time reached");
   s.set("v_t", v_t, "m/s", "single-particle terminal velocity of the scene's drag law (phi = 0)");
   s.set("slip_over_vt_final", ts.slip_over_vt.back(), "1", "vertical slip over v_t at the last sample");
   s.set("phi_actual", n * cs.dem.material.volume() / (box.x * box.y * box.z), "1",

@@ -107,6 +107,18 @@ class CfdDem {
 
   StateBlobs save_state() const;
   void load_state(const StateBlobs& state);
+  // Branching a run (docs/model.md, "Branching a run"). After load_state of
+  // a state saved with another dt_p or drag correction: the drag
+  // coefficients, the gas velocity at the particles and the sub-step start
+  // offsets again from the loaded gas, with this object's settings (for an
+  // unchanged scene the values loaded, bit for bit).
+  void refresh_coupling();
+  // Loads the particles and step count of a state (its dem/ items and
+  // gas_steps; its gas items are not read: they may be of another grid) and
+  // starts the gas afresh from the particles on this object's grid, as the
+  // constructor does: phi deposited by the kernel, the velocity uniform at
+  // gas_velocity, p' = 0, no Adams-Bashforth history; then refresh_coupling.
+  void load_particle_state(const StateBlobs& state, const Vec3& gas_velocity);
 
  private:
   void deposit(GasExchange& ex);

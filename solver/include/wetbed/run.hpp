@@ -6,6 +6,7 @@
 #include <variant>
 #include <vector>
 
+#include "wetbed/branch.hpp"
 #include "wetbed/cfd_dem.hpp"
 #include "wetbed/checkpoint.hpp"
 #include "wetbed/dem_engine.hpp"
@@ -92,8 +93,15 @@ struct RunOptions {
   // Called after each checkpoint is in place (path, simulated time in s),
   // e.g. to upload it; the file stays until the next checkpoint replaces it.
   std::function<void(const std::string&, double)> checkpoint_written;
-  // Continue from this checkpoint instead of the initial state.
+  // Continue from this checkpoint instead of the initial state. Its scene
+  // may differ in t_end (a resume) and in the numerical and run keys
+  // (branch.hpp; a branch, recorded in the summary as branched_from ...);
+  // a physical key that differs is refused.
   std::string restart_path;
+  // The name a branch records for that checkpoint (summary branched_from):
+  // "" for restart_path itself; a worker names the stored job a sweep's
+  // start_from named, instead of its download's path.
+  std::string restart_label;
   // Accept a checkpoint of another build of the same solver version (another
   // commit, compiler, flags or CPU type): the run continues, but its result
   // is then not bitwise equal to an uninterrupted run of either build.
@@ -133,10 +141,13 @@ struct RunResult {
 RunResult run_scene(const Scene& scene, const RunOptions& options = {});
 // The checkpoint at `path`, refused (SceneError, SolverError) unless it was
 // written by this solver version and build (solver_build(); any build of
-// the version with `any_build`) for this scene; only t_end may differ (a run
-// may be extended). run_scene reads a restart file through it; a worker
-// checks a downloaded checkpoint with it before resuming.
-Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml, bool any_build = false);
+// the version with `any_build`) for this scene: t_end may differ (a run may
+// be extended), and so may the numerical and run keys (a branch,
+// branch.hpp), listed in *plan when given; a physical key that differs is
+// refused, named with both values. run_scene reads a restart file through
+// it; a worker checks a downloaded checkpoint with it before resuming.
+Checkpoint read_restart_checkpoint(const std::string& path, const std::string& scene_toml, bool any_build = false,
+                                   BranchPlan* plan = nullptr);
 // The gas presets' loop (run_scene dispatches to it).
 RunResult run_coupled_scene(const Scene& scene, const RunOptions& options);
 

@@ -27,6 +27,21 @@ struct StateBlobs {
     put(name, std::vector<T>{x});
   }
 
+  // Replaces item `name` by the single value x (appends it when missing):
+  // how a branch rewrites a checkpoint's step counts before loading them.
+  template <class T>
+  void set_value(const std::string& name, const T& x) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    std::vector<unsigned char> bytes(sizeof(T));
+    std::memcpy(bytes.data(), &x, sizeof(T));
+    for (auto& item : items)
+      if (item.first == name) {
+        item.second = std::move(bytes);
+        return;
+      }
+    items.emplace_back(name, std::move(bytes));
+  }
+
   bool has(const std::string& name) const {
     for (const auto& item : items)
       if (item.first == name) return true;
