@@ -326,6 +326,55 @@ TEST(WorkerCli, InterruptedDemRunResumesFromItsCheckpointToTheSameResult) {
             2);
 }
 
+namespace {
+std::string read_attr_text(hid_t file, const char* obj, const char* name) {
+  hid_t a = H5Aopen_by_name(file, obj, name, H5P_DEFAULT, H5P_DEFAULT);
+  if (a < 0) return "(missing)";
+  hid_t type = H5Aget_type(a);
+  std::string s(H5Tget_size(type), '\0');
+  H5Aread(a, type, s.data());
+  H5Tclose(type);
+  H5Aclose(a);
+  while (!s.empty() && s.back() == '\0') s.pop_back();
+  return s;
+}
+}  // namespace
+
+// Branching a run from the command line: a restart whose scene changes dt_p
+// runs and records the checkpoint in the result's /summary; one that
+// changes a physical key exits 3 naming it with both values.
+TEST(WorkerCli, ARestartWithANewParticleStepBranchesAndAPhysicalChangeIsRefused) {
+  const fs::path dir = temp_dir();
+  write(dir / "br.toml", kSmallFluidized);
+  const fs::path ckpt = dir / "br.ckpt";
+  const std::string worker = std::string(WETBED_WORKER) + " run ";
+  EXPECT_EQ(run(worker + (dir / "br.toml").string() + " --out " + (dir / "br0.h5").string() + " --checkpoint " +
+                ckpt.string() + " --stop-after-gas-steps 80"),
+            6);
+  ASSERT_TRUE(fs::exists(ckpt));
+  write(dir / "br-fine.toml", std::string(kSmallFluidized) + "dt_p = 5e-7\npressure_tol = 1e-9\n");
+  const fs::path out = dir / "br-fine.h5";
+  ASSERT_EQ(run(worker + (dir / "br-fine.toml").string() + " --out " + out.string() + " --restart " + ckpt.string()),
+            0);
+  hid_t f = H5Fopen(out.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(f, 0);
+  EXPECT_EQ(read_attr_text(f, "/summary", "branched_from"), ckpt.string());
+  EXPECT_EQ(read_attr_text(f, "/summary", "branched_keys"), "dt_p 1e-06 -> 5e-07, pressure_tol 1e-08 -> 1e-09");
+  EXPECT_NEAR(read_attr_double(f, "/summary", "branched_from_time_s"), 0.0008, 1e-15);
+  EXPECT_EQ(read_attr_text(f, "/summary", "branched_from_scene_hash").size(), 64u);
+  EXPECT_NEAR(read_attr_double(f, "/summary", "t_end_s"), 0.002, 1e-15);
+  EXPECT_EQ(read_attr_double(f, "/summary", "substeps"), 20.0);
+  H5Fclose(f);
+  write(dir / "br-wet.toml", std::string(kSmallFluidized) + "Bo = 10\nLambda = 0.0061\n");
+  const std::string msg = run_capture("{ " + worker + (dir / "br-wet.toml").string() + " --out " +
+                                      (dir / "br-wet.h5").string() + " --restart " + ckpt.string() +
+                                      "; echo exit $?; }");
+  EXPECT_NE(msg.find("'Bo' = 10 here, 0 in the checkpoint"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("'Lambda' = 0.0061 here, 0 in the checkpoint"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("exit 3"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(dir / "br-wet.h5"));
+}
+
 TEST(BenchCli, FluidizedPrintsOneJsonLineWithTheTimeSplit) {
   const std::string out = run_capture(std::string(WETBED_BENCH) +
                                       " fluidized --phi 0.05 --steps 20 --warmup 10 --threads 2 --no-dem-only");

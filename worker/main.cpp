@@ -68,7 +68,14 @@ run     Runs one scene locally (no server) and writes the HDF5 result file:
                                   the same build (solver_build: version, commit,
                                   compiler and flags, CPU vector level). The
                                   result equals an uninterrupted run's bit for
-                                  bit, for any thread count.
+                                  bit, for any thread count. A scene that also
+                                  changes numerical keys (dt_p, dt_g, the grid
+                                  Nx Ny Nz for the same box, drag_correction,
+                                  pressure_tol, ...) or sampling keys branches
+                                  the run: the result records the checkpoint
+                                  (summary branched_from, branched_keys); a
+                                  changed physical key is refused (exit 3).
+                                  docs/model.md, "Branching a run".
         --restart-any-build       also take a checkpoint of another build of the
                                   same version (the result is then not bitwise
                                   equal to an uninterrupted run of either).
