@@ -216,6 +216,7 @@ void fill_spec(const SweepSpec& spec, pb::SweepSpec* out) {
   out->set_priority(spec.priority);
   out->set_checkpoint_every(spec.checkpoint_every_min);
   out->set_reuse(spec.reuse);
+  if (!spec.start_from.empty()) out->set_start_from(spec.start_from);
   out->set_replicates(spec.replicates);
   pb::Scene* base = out->mutable_base();
   if (const auto* ev = enum_value_for(pb::Preset_descriptor(), preset_name(spec.preset)))
@@ -359,6 +360,7 @@ pb::Job to_job(const JobRecord& j, pb::JobView view, const std::vector<AttemptRe
   out.set_resumed_attempts(j.resumed_attempts);
   if (j.reused_from) out.set_reused_from(job_name(j.reused_from->sweep_id, j.reused_from->index));
   if (j.checkpoint_from) out.set_checkpoint_from(job_name(j.checkpoint_from->sweep_id, j.checkpoint_from->index));
+  if (j.start_from) out.set_start_from(job_name(j.start_from->sweep_id, j.start_from->index));
   if (j.estimate) {
     pb::ResourceEstimate* e = out.mutable_resource_estimate();
     e->set_particles(j.estimate->particles);

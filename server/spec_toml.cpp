@@ -210,6 +210,7 @@ std::string sweep_spec_to_toml(const pb::SweepSpec& spec) {
   if (spec.has_priority()) out += "priority = " + std::to_string(spec.priority()) + "\n";
   if (spec.has_checkpoint_every()) out += "checkpoint_every = " + real_text(spec.checkpoint_every()) + "\n";
   if (spec.has_reuse()) out += std::string("reuse = ") + (spec.reuse() ? "true" : "false") + "\n";
+  if (spec.has_start_from()) out += "start_from = " + toml_string(spec.start_from()) + "\n";
   out += "[scene]\n" + scene_lines(spec.base());
   out += "[sweep]\n";
   if (const std::string mode = mode_text(spec); !mode.empty()) out += "mode = " + toml_string(mode) + "\n";

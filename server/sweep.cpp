@@ -1,6 +1,7 @@
 #include "sweep.hpp"
 
 #include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -359,13 +360,19 @@ void read_top(const toml::table& tbl, SweepSpec& spec) {
       const auto v = node->value_exact<bool>();
       if (!v) throw SweepError(loc + "'reuse' = " + node_text(*node) + " has the wrong type: expected true or false");
       spec.reuse = *v;
+    } else if (key == "start_from") {
+      const auto v = node->value_exact<std::string>();
+      if (!v)
+        throw SweepError(loc + "'start_from' = " + node_text(*node) +
+                         " has the wrong type: expected a stored job, \"sweeps/{sweep}/jobs/{job}\"");
+      spec.start_from = *v;
     } else if (key == "scene") {
       scene = &table_field(*node, key, loc);
     } else if (key == "sweep") {
       sweep = &table_field(*node, key, loc);
     } else {
       throw SweepError(loc + "unknown top-level key '" + key +
-                       "' (a sweep file has: name, max_attempts, priority, checkpoint_every, reuse, [scene], [sweep]; scene keys go in [scene])");
+                       "' (a sweep file has: name, max_attempts, priority, checkpoint_every, reuse, start_from, [scene], [sweep]; scene keys go in [scene])");
     }
   }
   if (!tbl.contains("name")) throw SweepError(where(spec.source, 0) + "'name' is missing: name the sweep, e.g. name = \"bond-scan\"");
@@ -421,8 +428,24 @@ void check_axes(const SweepSpec& spec) {
                        std::to_string(a.values.size()));
 }
 
+// start_from names a stored job ("sweeps/3/jobs/0"), and a branch has one
+// replicate: nothing after its start depends on the seed.
+void check_start_from(const SweepSpec& spec) {
+  if (spec.start_from.empty()) return;
+  const std::string loc = at(spec, "start_from");
+  int64_t sweep = 0, job = 0;
+  if (!parse_start_from(spec.start_from, &sweep, &job))
+    throw SweepError(loc + "'start_from' = \"" + cut_for_message(spec.start_from) +
+                     "\" is not a stored job: expected \"sweeps/{sweep}/jobs/{job}\", e.g. \"sweeps/3/jobs/0\"");
+  if (spec.replicates > 1)
+    throw SweepError(at(spec, "sweep.replicates") + "'replicates' = " + std::to_string(spec.replicates) +
+                     " with start_from: the replicates of a branch would be identical (nothing after the checkpoint "
+                     "depends on the seed); give replicates = 1");
+}
+
 void check_spec(const SweepSpec& spec) {
   check_name(spec);
+  check_start_from(spec);
   check_field(spec.max_attempts, "max_attempts", kMaxAttemptsMin, kMaxAttemptsMax, at(spec, "max_attempts"));
   check_field(spec.priority, "priority", kPriorityMin, kPriorityMax, at(spec, "priority"));
   check_checkpoint_every(spec);
@@ -589,6 +612,24 @@ std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs, int6
     }
   }
   return out;
+}
+
+bool parse_start_from(const std::string& name, int64_t* sweep, int64_t* job) {
+  const auto number = [&](size_t& at, int64_t* out, int64_t least) {
+    const auto r = std::from_chars(name.data() + at, name.data() + name.size(), *out);
+    if (r.ec != std::errc() || r.ptr == name.data() + at || *out < least) return false;
+    if (name[at] == '0' && r.ptr - (name.data() + at) > 1) return false;  // no leading zeros: one name per job
+    at = static_cast<size_t>(r.ptr - name.data());
+    return true;
+  };
+  size_t at = 0;
+  if (name.rfind("sweeps/", 0) != 0) return false;
+  at = 7;
+  if (!number(at, sweep, 1)) return false;
+  if (name.compare(at, 6, "/jobs/") != 0) return false;
+  at += 6;
+  if (at >= name.size() || name[at] == '+' || name[at] == '-' || !number(at, job, 0)) return false;
+  return at == name.size();
 }
 
 int64_t replicate_seed(int64_t point_seed, int64_t replicate) {

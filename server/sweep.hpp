@@ -13,6 +13,9 @@
 //                                # running, and one without a checkpoint starts
 //                                # from a same-hash job's; false runs every job
 //                                # from t = 0 (issue 25)
+//   start_from = "sweeps/3/jobs/0"  # optional: every job branches from that stored
+//                                # job's latest checkpoint (issue 24; its physical
+//                                # keys must match, docs/model.md "Branching a run")
 //   [scene]                      # any scene key; preset required
 //   preset = "fluidized"
 //   [sweep]
@@ -67,6 +70,10 @@ struct SweepSpec {
   // Whether jobs may take the result (or a checkpoint) of an earlier job of
   // the same scene_hash instead of running (from t = 0).
   bool reuse = true;
+  // A stored job, "sweeps/{sweep}/jobs/{job}", whose latest checkpoint every
+  // job branches from; "" when the jobs start at t = 0. The server checks
+  // that the job and its checkpoint exist and that the physical keys match.
+  std::string start_from;
   Preset preset = Preset::Fluidized;
   std::map<std::string, SceneValue> base;  // [scene] values as given (without preset)
   std::string mode = "cartesian";
@@ -121,6 +128,10 @@ int64_t sweep_job_count(const SweepSpec& spec);
 // for the first job whose estimated memory is above max_job_bytes.
 std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs = 10000,
                                    int64_t max_job_bytes = INT64_MAX);
+
+// start_from's sweep and job ("sweeps/3/jobs/0": 3 and 0); false for any
+// other text.
+bool parse_start_from(const std::string& name, int64_t* sweep, int64_t* job);
 
 // Replicate r's seed from the point's seed: r = 0 keeps it; otherwise
 // 1 + splitmix64(seed + r) mod (9.2e18 - 1), so within the scene key's range.

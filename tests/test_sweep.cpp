@@ -513,3 +513,31 @@ TEST(SweepErrors, MessagesQuoteAtMostAFewHundredBytesOfAValue) {
   expect_contains(text, {"s.toml:6", "'Bo'", "(100002 bytes)"});
   EXPECT_LT(text.size(), 1000u);
 }
+
+// start_from (issue 24): a stored job whose checkpoint every job branches
+// from. The file names it in the API's form; the server checks the rest.
+TEST(SweepFile, StartFromNamesAStoredJob) {
+  EXPECT_EQ(parse_sweep(fluidized("")).start_from, "");
+  const SweepSpec spec =
+      parse_sweep("name = \"t\"\nstart_from = \"sweeps/3/jobs/0\"\n[scene]\npreset = \"fluidized\"\n");
+  EXPECT_EQ(spec.start_from, "sweeps/3/jobs/0");
+  int64_t sweep = -1, job = -1;
+  ASSERT_TRUE(parse_start_from("sweeps/12/jobs/305", &sweep, &job));
+  EXPECT_EQ(sweep, 12);
+  EXPECT_EQ(job, 305);
+  for (const char* bad : {"", "sweeps/3", "sweeps/3/jobs/", "sweeps/0/jobs/1", "sweeps/-1/jobs/0", "sweeps/3/jobs/-1",
+                          "sweeps/03/jobs/1", "sweeps/3/jobs/1/", "jobs/3", "sweeps/3/jobs/1x", "sweeps/3/jobs/+1"})
+    EXPECT_FALSE(parse_start_from(bad, &sweep, &job)) << bad;
+}
+
+TEST(SweepErrors, StartFromFormTypeAndReplicates) {
+  expect_contains(error_of("name = \"t\"\nstart_from = \"sweep 3, job 0\"\n[scene]\npreset = \"fluidized\"\n"),
+                  {"s.toml:2", "'start_from' = \"sweep 3, job 0\" is not a stored job", "sweeps/{sweep}/jobs/{job}"});
+  expect_contains(error_of("name = \"t\"\nstart_from = 3\n[scene]\npreset = \"fluidized\"\n"),
+                  {"s.toml:2", "'start_from' = 3 has the wrong type"});
+  expect_contains(error_of("name = \"t\"\nstart_from = \"sweeps/1/jobs/0\"\n[scene]\npreset = \"fluidized\"\n"
+                           "[sweep]\nreplicates = 4\n"),
+                  {"s.toml:6", "'replicates' = 4 with start_from", "identical"});
+  expect_contains(error_of("name = \"t\"\nstart = \"sweeps/1/jobs/0\"\n[scene]\npreset = \"fluidized\"\n"),
+                  {"unknown top-level key 'start'", "start_from"});
+}
