@@ -19,6 +19,9 @@
 #include "spec_toml.hpp"
 #include "sweep.hpp"
 #include "tokens.hpp"
+#include "wetbed/branch.hpp"
+#include "wetbed/checkpoint.hpp"
+#include "wetbed/errors.hpp"
 
 namespace fs = std::filesystem;
 
@@ -504,6 +507,72 @@ std::optional<std::string> link_checkpoint(const fs::path& data_dir, const JobRe
   return rel.string();
 }
 
+// A sweep's start_from (issue 24): the job it names and that job's latest
+// checkpoint, held under a staging name of its own ("....h5.tmp", removed by
+// the caller, or at the next start after a crash) so that a checkpoint the
+// job replaces meanwhile stays readable until the new jobs have their links.
+// The file is read whole and checked against every job of the sweep: this
+// solver version, and no physical key that differs (docs/model.md,
+// "Branching a run"). The staging file is appended to `made`.
+BranchStart resolve_start_from(Store& store, const fs::path& data_dir, const SweepSpec& spec,
+                               const std::vector<SweepJob>& jobs, std::vector<fs::path>& made) {
+  const auto line = spec.lines.find("start_from");
+  const std::string what = spec.source + ":" + (line != spec.lines.end() ? std::to_string(line->second) + ":" : "") +
+                           " start_from = \"" + spec.start_from + "\": ";
+  int64_t sweep = 0, index = 0;
+  if (!parse_start_from(spec.start_from, &sweep, &index)) invalid_argument(what + "not a stored job");
+  JobRecord from;
+  try {
+    from = store.get_job_at(sweep, index);
+  } catch (const NotFound& e) {
+    invalid_argument(what + e.what());
+  }
+  if (!from.checkpoint)
+    failed_precondition(what + "that job has no checkpoint to branch from (it is " + job_state_name(from.state) +
+                        "; a job's checkpoint is dropped when it succeeds: branch from a job that runs, or was "
+                        "stopped or failed with a checkpoint)");
+  const fs::path rel = fs::path("checkpoints") / ("start-from-" + new_lease_id() + ".h5.tmp");
+  ensure_dir(data_dir, "checkpoints");
+  const fs::path staged = data_dir / rel;
+  if (::link((data_dir / from.checkpoint->path).c_str(), staged.c_str()) != 0)
+    fail(grpc::StatusCode::UNAVAILABLE,
+         what + sys_error("link its checkpoint as", staged) + " (the job may have replaced it just now: submit again)");
+  made.push_back(staged);
+  if (sha256_file_hex(staged.string()) != from.checkpoint->sha256)
+    fail(grpc::StatusCode::UNAVAILABLE, what + "its checkpoint changed while it was read (submit again)");
+  Checkpoint cp;
+  try {
+    cp = read_checkpoint(staged.string());
+  } catch (const std::exception& e) {
+    failed_precondition(what + "its checkpoint cannot be read: " + e.what());
+  }
+  if (cp.solver_version != solver_version())
+    failed_precondition(what + "its checkpoint was written by solver " + cp.solver_version + "; this server's is " +
+                        solver_version());
+  Scene base;
+  try {
+    base = parse_scene(cp.scene_toml, spec.start_from + " (its scene)");
+  } catch (const SceneError& e) {
+    failed_precondition(what + "its checkpoint's scene is not one this solver reads: " + e.what());
+  }
+  for (const SweepJob& j : jobs) {
+    try {
+      plan_branch(base, j.scene, "");
+    } catch (const SceneError& e) {
+      throw SweepError(what + "job " + std::to_string(j.index) + ": " + e.what());
+    }
+  }
+  const BranchPoint at = branch_point(cp);
+  BranchStart start;
+  start.from_job_id = from.id;
+  start.checkpoint = *from.checkpoint;
+  start.checkpoint.path = rel.string();
+  start.checkpoint.sim_time = at.time_s;
+  start.run_hash = at.run_hash;
+  start.time_s = at.time_s;
+  return start;
+}
+
 }  // namespace
 
 // ---- Core -----------------------------------------------------------------------
@@ -649,9 +718,19 @@ grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::S
                                                      std::to_string(cfg.max_sweep_toml_bytes));
     const std::string source = !req->source_name().empty() ? req->source_name() : typed ? "spec" : "sweep";
     try {
+      // Files made for a start_from: the staged checkpoint (removed in any
+      // case) and the jobs' links (kept only when the sweep is stored).
+      std::vector<fs::path> staged, linked;
+      struct Remove {
+        std::vector<fs::path>& files;
+        ~Remove() {
+          for (const fs::path& p : files) ::unlink(p.c_str());
+        }
+      } remove_staged{staged};
       if (req->validate_only()) {
         const SweepSpec spec = parse_sweep(toml, source);
         const std::vector<SweepJob> jobs = expand_sweep(spec, cfg.max_jobs_per_sweep, cfg.max_job_memory_bytes);
+        if (!spec.start_from.empty()) resolve_start_from(core_.store(), cfg.data_dir, spec, jobs, staged);
         pb::Sweep* s = resp->mutable_sweep();
         s->set_display_name(spec.name);
         s->set_state(pb::Sweep::QUEUED);
@@ -667,9 +746,21 @@ grpc::Status SweepServiceImpl::SubmitSweep(grpc::ServerContext* ctx, const pb::S
         s->set_request_id(req->request_id());
         return;
       }
-      const SubmitResult r =
-          core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms(),
-                                     cfg.max_job_memory_bytes, req->no_reuse());
+      std::optional<BranchStart> start;
+      if (const SweepSpec spec = parse_sweep(toml, source); !spec.start_from.empty())
+        start = resolve_start_from(core_.store(), cfg.data_dir, spec,
+                                   expand_sweep(spec, cfg.max_jobs_per_sweep, cfg.max_job_memory_bytes), staged);
+      const CheckpointLinker link = [&](const JobRecord& job, const CheckpointRecord& from) {
+        return link_checkpoint(cfg.data_dir, job, from, linked);
+      };
+      SubmitResult r;
+      try {
+        r = core_.store().submit_sweep(req->request_id(), toml, source, cfg.max_jobs_per_sweep, now_ms(),
+                                       cfg.max_job_memory_bytes, req->no_reuse(), start ? &*start : nullptr, link);
+      } catch (...) {
+        for (const fs::path& p : linked) ::unlink(p.c_str());
+        throw;
+      }
       *resp->mutable_sweep() = sweep_message(core_.store(), r.sweep_id);
       resp->set_duplicate_request(r.existing);
     } catch (const SweepTooLarge&) {
@@ -902,6 +993,7 @@ grpc::Status WorkerServiceImpl::LeaseJob(grpc::ServerContext* ctx, const pb::Lea
           l->set_heartbeat_interval_seconds(interval);
           l->set_attempt_number(lease->attempt_number);
           l->set_checkpoint_every_seconds(lease->job.checkpoint_every_s);
+          if (const auto& from = lease->job.start_from) l->set_start_from(job_name(from->sweep_id, from->index));
           if (const auto& c = lease->job.checkpoint) {
             pb::CheckpointInfo* info = l->mutable_checkpoint();
             info->set_simulated_time_s(c->sim_time);

@@ -20,6 +20,7 @@
 #include <nlohmann/json.hpp>
 
 #include "sweep.hpp"
+#include "wetbed/branch.hpp"
 #include "wetbed/errors.hpp"
 #include "wetbed/message_text.hpp"
 
@@ -329,6 +330,11 @@ CREATE INDEX jobs_scene_hash ON jobs (scene_hash);
 UPDATE jobs SET result_scene_hash = json_extract(summary_json, '$.texts.scene_hash')
   WHERE state = 'SUCCEEDED' AND json_valid(summary_json);
 )sql"},
+    // Issue 24: a sweep's start_from, the stored job whose checkpoint its
+    // jobs branch from.
+    {5, R"sql(
+ALTER TABLE jobs ADD COLUMN start_from INTEGER;  -- jobs.id of the job whose checkpoint it branches from
+)sql"},
 };
 
 static_assert(sizeof kMigrations / sizeof kMigrations[0] == kSchemaVersion,
@@ -484,9 +490,10 @@ const char* const kJobColumns =
     "j.checkpoint_at, s.checkpoint_every_s, "
     "(SELECT COUNT(*) FROM attempts a WHERE a.job_id = j.id AND a.resumed = 1), "
     "j.created_at, j.updated_at, j.finished_at, j.estimate_particles, j.estimate_cells, j.estimate_bytes, "
-    "s.reuse, j.reused_from, rf.sweep_id, rf.job_index, j.checkpoint_from, cf.sweep_id, cf.job_index "
+    "s.reuse, j.reused_from, rf.sweep_id, rf.job_index, j.checkpoint_from, cf.sweep_id, cf.job_index, "
+    "j.start_from, sf.sweep_id, sf.job_index "
     "FROM jobs j JOIN sweeps s ON s.id = j.sweep_id LEFT JOIN jobs rf ON rf.id = j.reused_from "
-    "LEFT JOIN jobs cf ON cf.id = j.checkpoint_from ";
+    "LEFT JOIN jobs cf ON cf.id = j.checkpoint_from LEFT JOIN jobs sf ON sf.id = j.start_from ";
 
 // Three columns: a job's id, sweep and index (all NULL for none).
 std::optional<JobRef> read_job_ref(Stmt& q) {
@@ -550,6 +557,7 @@ JobRecord read_job(Stmt& q) {
   j.reuse = q.next_bool();
   j.reused_from = read_job_ref(q);
   j.checkpoint_from = read_job_ref(q);
+  j.start_from = read_job_ref(q);
   return j;
 }
 
@@ -890,7 +898,8 @@ int64_t Store::schema_version() const {
 
 SubmitResult Store::submit_sweep(const std::string& request_id, const std::string& sweep_toml,
                                  const std::string& source_name, int64_t max_jobs, int64_t now_ms,
-                                 int64_t max_job_bytes, bool no_reuse) {
+                                 int64_t max_job_bytes, bool no_reuse, const BranchStart* start,
+                                 const CheckpointLinker& link) {
   const std::string source = source_name.empty() ? "sweep" : source_name;
   // The answer to a request id seen before (checked again under the write lock).
   const auto previous = [&](sqlite3* db) -> std::optional<SubmitResult> {
@@ -932,19 +941,40 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
     for (const SweepJob& j : jobs) {
       std::optional<int64_t> seed;
       if (j.scene.has("seed")) seed = j.scene.integer("seed");
+      // A branch's hash holds its branch point (branch.hpp), as its result's will.
+      const std::string hash =
+          start ? branched_scene_hash(j.scene_toml, BranchPoint{start->run_hash, start->time_s}) : j.scene_hash;
       Stmt(db,
            "INSERT INTO jobs (sweep_id, job_index, priority, point_json, replicate, seed, scene_toml, "
            "scene_hash, state, created_at, updated_at, estimate_particles, estimate_cells, estimate_bytes) "
            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'QUEUED', ?, ?, ?, ?, ?)")
           .bind(sweep_id, j.index, spec.priority, point_json(j.point), j.replicate, seed, j.scene_toml,
-                j.scene_hash, now_ms, now_ms, j.estimate.particles, j.estimate.cells, j.estimate.bytes)
+                hash, now_ms, now_ms, j.estimate.particles, j.estimate.cells, j.estimate.bytes)
           .run();
       const int64_t job_id = sqlite3_last_insert_rowid(db);
-      if (!reuse) continue;
-      if (const auto twin = result_twin(db, data_dir, j.scene_hash, job_id)) {
-        take_result(db, job_id, *twin, now_ms);
-        ++reused;
+      if (start) Stmt(db, "UPDATE jobs SET start_from = ? WHERE id = ?").bind(start->from_job_id, job_id).run();
+      if (reuse) {
+        if (const auto twin = result_twin(db, data_dir, hash, job_id)) {
+          take_result(db, job_id, *twin, now_ms);
+          ++reused;
+          continue;
+        }
       }
+      if (!start) continue;
+      // The branch's checkpoint, as a file of the job's own.
+      JobRecord own;
+      own.id = job_id;
+      own.sweep_id = sweep_id;
+      own.index = j.index;
+      const std::optional<std::string> path = link ? link(own, start->checkpoint) : std::nullopt;
+      if (!path || path->empty())
+        throw StoreError("cannot give job " + std::to_string(j.index) + " the checkpoint of its start_from");
+      Stmt(db,
+           "UPDATE jobs SET checkpoint_path = ?, checkpoint_sha256 = ?, checkpoint_size = ?, checkpoint_sim_time = ?, "
+           "checkpoint_at = ?, checkpoint_from = ? WHERE id = ?")
+          .bind(*path, start->checkpoint.sha256, start->checkpoint.size, start->checkpoint.sim_time, now_ms,
+                start->from_job_id, job_id)
+          .run();
     }
     return SubmitResult{sweep_id, static_cast<int64_t>(jobs.size()), false, reused};
   });

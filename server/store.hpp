@@ -211,6 +211,7 @@ struct JobRecord {
   bool reuse = true;                           // the sweep's
   std::optional<JobRef> reused_from;           // SUCCEEDED with this job's result, without running
   std::optional<JobRef> checkpoint_from;       // its checkpoint came from this job's
+  std::optional<JobRef> start_from;            // it branches from this job's checkpoint (its sweep's start_from)
   int64_t created_at_ms = 0;
   int64_t updated_at_ms = 0;
   std::optional<int64_t> finished_at_ms;  // when it reached a terminal state
@@ -256,6 +257,17 @@ struct SubmitResult {
 // the files it made.
 using CheckpointLinker = std::function<std::optional<std::string>(const JobRecord& job, const CheckpointRecord& from)>;
 
+// A sweep's start_from (issue 24): the job named, its checkpoint (the file
+// to link for each job, relative to the data folder) and where that
+// checkpoint stands (branch.hpp's BranchPoint: the hash of the run that
+// wrote it and its simulated time).
+struct BranchStart {
+  int64_t from_job_id = 0;
+  CheckpointRecord checkpoint;
+  std::string run_hash;
+  double time_s = 0.0;
+};
+
 struct Lease {
   std::string lease_id;  // 32 hex digits (128 random bits)
   int64_t expires_at_ms = 0;
@@ -287,7 +299,7 @@ struct Page {
 
 // ---- the store -----------------------------------------------------------
 
-inline constexpr int64_t kSchemaVersion = 4;
+inline constexpr int64_t kSchemaVersion = 5;
 inline constexpr int64_t kDefaultPageSize = 50;
 inline constexpr int64_t kMaxPageSize = 1000;  // larger sizes are reduced to this
 inline constexpr int kBusyTimeoutMs = 5000;
@@ -316,9 +328,16 @@ class Store {
   // The sweep reuses results unless the file says reuse = false or
   // `no_reuse` is given (see "Reuse" above); a request id seen before with
   // the other setting is refused (InvalidArgument).
+  // With `start` (the sweep's start_from, resolved and checked by the
+  // caller), every job records start_from, its scene_hash is the branched
+  // hash (branch.hpp) and, unless it takes a result, it gets its own
+  // checkpoint made by `link` from start->checkpoint (checkpoint_from the
+  // same job); a link that fails refuses the whole sweep (StoreError), and
+  // the caller removes the files it made.
   SubmitResult submit_sweep(const std::string& request_id, const std::string& sweep_toml,
                             const std::string& source_name, int64_t max_jobs, int64_t now_ms,
-                            int64_t max_job_bytes = INT64_MAX, bool no_reuse = false);
+                            int64_t max_job_bytes = INT64_MAX, bool no_reuse = false,
+                            const BranchStart* start = nullptr, const CheckpointLinker& link = {});
 
   // Reads. NotFound for an unknown id. Lists are in id / index order; a page
   // token continues after the last item returned, so a list read page by page

@@ -34,6 +34,8 @@
 #include "store.hpp"
 #include "spec_toml.hpp"
 #include "tokens.hpp"
+#include "wetbed/branch.hpp"
+#include "wetbed/checkpoint.hpp"
 #include "wetbed/scene.hpp"
 #include "wetbed/sha256.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"
@@ -1437,6 +1439,76 @@ TEST(Server, AJobWithTheHashOfAFailedJobResumesFromItsCheckpoint) {
   std::string back;
   ASSERT_TRUE(c.download("sweeps/1/jobs/0", &back, &total, &sha).ok());
   EXPECT_EQ(back, result);
+}
+
+// start_from (issue 24): every job of the sweep branches from the named
+// job's latest checkpoint. The server refuses a job that does not exist,
+// one without a checkpoint and a physical key that differs (named with both
+// values); an accepted job has its own link of the checkpoint, the branched
+// scene_hash, and its lease says where it starts from.
+TEST(Server, AStartFromSweepBranchesFromTheNamedJobsCheckpoint) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  const std::string scene =
+      "preset = \"fluidized\"\ncell_size = 4.4515e-4\nNx = 6\nNy = 24\nNz = 6\nphi = 0.05\nt_end = 0.002\n"
+      "output_every = 100\n";
+  c.submit_ok("name = \"base\"\n[scene]\n" + scene);
+  pb::LeaseJobResponse a;
+  ASSERT_TRUE(c.lease(&a, 0, "worker-a").ok());
+  ASSERT_EQ(a.lease().job(), "sweeps/1/jobs/0");
+  const auto branch = [&](const std::string& from, const std::string& extra) {
+    return "name = \"branch\"\nstart_from = \"" + from + "\"\n[scene]\n" + scene + extra;
+  };
+  pb::SubmitSweepResponse resp;
+  expect_status(c.submit(branch("sweeps/1/jobs/0", "dt_p = 5e-7\n"), &resp), grpc::StatusCode::FAILED_PRECONDITION,
+                {"tiny.toml:2: start_from = \"sweeps/1/jobs/0\"", "has no checkpoint", "LEASED"});
+  // A real checkpoint of the job's scene, uploaded by its worker.
+  std::ofstream(dir.path() / "job.toml") << a.job().scene_toml();
+  const fs::path ck_path = dir.path() / "ck.h5";
+  ASSERT_EQ(std::system((std::string(WETBED_WORKER) + " run " + (dir.path() / "job.toml").string() + " --out " +
+                         (dir.path() / "x.h5").string() + " --checkpoint " + ck_path.string() +
+                         " --stop-after-gas-steps 20 --quiet > /dev/null 2>&1")
+                            .c_str()) >> 8,
+            6);
+  const std::string ck = slurp(ck_path);
+  ASSERT_TRUE(c.upload_checkpoint(a.lease().lease_id(), a.lease().job(), ck, 0.0002).ok());
+
+  expect_status(c.submit(branch("sweeps/9/jobs/0", ""), &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                {"start_from = \"sweeps/9/jobs/0\"", "9"});
+  expect_status(c.submit(branch("sweeps/1/jobs/0", "mu_pp = 0.3\n"), &resp), grpc::StatusCode::INVALID_ARGUMENT,
+                {"start_from = \"sweeps/1/jobs/0\"", "job 0", "'mu_pp' = 0.3 here, 0.5 in the checkpoint"});
+  EXPECT_EQ(c.sweep_count(), 1);
+
+  const pb::Sweep s = c.submit_ok(branch("sweeps/1/jobs/0", "dt_p = 5e-7\n"));
+  EXPECT_EQ(s.spec().start_from(), "sweeps/1/jobs/0");
+  const pb::Job job = c.get_job("sweeps/2/jobs/0");
+  EXPECT_EQ(job.start_from(), "sweeps/1/jobs/0");
+  EXPECT_EQ(job.checkpoint_from(), "sweeps/1/jobs/0");
+  const wetbed::BranchPoint at = wetbed::branch_point(wetbed::read_checkpoint(ck_path.string()));
+  EXPECT_NEAR(at.time_s, 0.0002, 1e-15);
+  EXPECT_EQ(at.run_hash, a.job().scene_hash());
+  EXPECT_EQ(job.scene_hash(), wetbed::branched_scene_hash(job.scene_toml(), at));
+  EXPECT_NE(job.scene_hash(), a.job().scene_hash());
+  EXPECT_DOUBLE_EQ(job.checkpoint_simulated_time_s(), at.time_s);
+  // No staging file is left; the job has a link of its own.
+  for (const auto& e : fs::recursive_directory_iterator(data / "checkpoints"))
+    EXPECT_EQ(e.path().filename().string().find("start-from-"), std::string::npos) << e.path();
+  pb::LeaseJobResponse b;
+  ASSERT_TRUE(c.lease(&b, 0, "worker-b").ok());
+  ASSERT_EQ(b.lease().job(), "sweeps/2/jobs/0");
+  EXPECT_EQ(b.lease().start_from(), "sweeps/1/jobs/0");
+  ASSERT_TRUE(b.lease().has_checkpoint());
+  std::string got, sha;
+  int64_t total = 0;
+  double t = 0;
+  ASSERT_TRUE(c.download_checkpoint(b.lease().lease_id(), b.lease().job(), &got, &total, &sha, &t).ok());
+  EXPECT_EQ(got, ck);
+  // The source job's checkpoint is untouched by the branch's.
+  std::string own;
+  ASSERT_TRUE(c.download_checkpoint(a.lease().lease_id(), a.lease().job(), &own, &total, &sha, &t).ok());
+  EXPECT_EQ(own, ck);
 }
 
 TEST(Server, LeaseJobWaitsForAJobAndReturnsEmptyWhenNoneComes) {

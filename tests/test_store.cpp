@@ -1012,7 +1012,8 @@ TEST_F(StoreTest, ResultsOfAVersionThreeDatabaseAreReusedAfterTheMigration) {
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
   for (const char* sql : {"DROP INDEX jobs_scene_hash", "ALTER TABLE sweeps DROP COLUMN reuse",
                           "ALTER TABLE jobs DROP COLUMN result_scene_hash", "ALTER TABLE jobs DROP COLUMN reused_from",
-                          "ALTER TABLE jobs DROP COLUMN checkpoint_from", "PRAGMA user_version = 3"})
+                          "ALTER TABLE jobs DROP COLUMN checkpoint_from", "ALTER TABLE jobs DROP COLUMN start_from",
+                          "PRAGMA user_version = 3"})
     ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sql << ": " << sqlite3_errmsg(db);
   sqlite3_close(db);
   Store s = open();
@@ -1145,7 +1146,7 @@ TEST_F(StoreTest, AVersionOneDatabaseIsMigratedKeepingItsJobs) {
     ASSERT_TRUE(l.has_value());
     job_id = l->job.id;
   }
-  // Take the file back to version 1: drop what migrations 2 to 4 added.
+  // Take the file back to version 1: drop what migrations 2 to 5 added.
   const std::string path = (dir_ / "wetbed.sqlite").string();
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
@@ -1157,7 +1158,8 @@ TEST_F(StoreTest, AVersionOneDatabaseIsMigratedKeepingItsJobs) {
         "ALTER TABLE jobs DROP COLUMN estimate_cells", "ALTER TABLE jobs DROP COLUMN estimate_bytes",
         "DROP INDEX jobs_scene_hash", "ALTER TABLE sweeps DROP COLUMN reuse",
         "ALTER TABLE jobs DROP COLUMN result_scene_hash", "ALTER TABLE jobs DROP COLUMN reused_from",
-        "ALTER TABLE jobs DROP COLUMN checkpoint_from", "PRAGMA user_version = 1"})
+        "ALTER TABLE jobs DROP COLUMN checkpoint_from", "ALTER TABLE jobs DROP COLUMN start_from",
+        "PRAGMA user_version = 1"})
     ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sql << ": " << sqlite3_errmsg(db);
   sqlite3_close(db);
   Store s = open();

@@ -70,6 +70,10 @@ struct BranchPoint {
 // From a checkpoint read whole (read_checkpoint; the header alone has no state).
 BranchPoint branch_point(const Checkpoint& cp);
 
+// This solver's version (run.hpp), declared here too for callers that check
+// a checkpoint's before branching from it without run.hpp (the server).
+std::string solver_version();
+
 // The scene_hash of a run of `scene_toml` branched at `from`: the scene's
 // text, the branch point and the solver version, so that it differs from an
 // unbranched run of the same scene and from a branch at another point (the
