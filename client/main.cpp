@@ -648,7 +648,8 @@ int status_job(const Cli& c, const std::string& name, bool json) {
   for (const auto& [k, v] : j.point()) std::cout << "  " << k << " = " << value_text(v) << "\n";
   if (!j.failure_reason().empty()) std::cout << "  failure: " << j.failure_reason() << "\n";
   if (!j.reused_from().empty()) std::cout << "  reused from " << j.reused_from() << " (same scene_hash; not run)\n";
-  if (!j.checkpoint_from().empty()) std::cout << "  checkpoint from " << j.checkpoint_from() << " (same scene_hash)\n";
+  if (!j.start_from().empty()) std::cout << "  branches from " << j.start_from() << "'s checkpoint (start_from)\n";
+  else if (!j.checkpoint_from().empty()) std::cout << "  checkpoint from " << j.checkpoint_from() << " (same scene_hash)\n";
   if (j.has_checkpoint_simulated_time_s())
     std::cout << "  checkpoint at t = " << j.checkpoint_simulated_time_s() << " s\n";
   if (j.resumed_attempts() > 0) std::cout << "  resumed " << j.resumed_attempts() << (j.resumed_attempts() == 1 ? " time" : " times") << " from a checkpoint\n";

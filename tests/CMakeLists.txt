@@ -90,6 +90,9 @@ set_tests_properties(e2e.client PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "O
 # and jobs above a worker's --max-memory (tests/e2e/resilience.sh).
 add_test(NAME e2e.resilience COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/resilience.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.resilience PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
+# A sweep's start_from: a stored job's checkpoint branched by a worker (tests/e2e/branch.sh).
+add_test(NAME e2e.branch COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/branch.sh $<TARGET_FILE_DIR:wetbed-server>)
+set_tests_properties(e2e.branch PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
 # Workers under Slurm on a private one-node cluster (tests/e2e/slurm.sh; needs
 # root and Debian's Slurm and munge, else it reports itself skipped). It runs
 # alone: it gives the cluster every core, and its walltime case must not be

@@ -486,6 +486,17 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   opt.stop_requested = [&] { return g_stop.load() || hb.cancelled() || hb.lost(); };
   const std::string pid = std::to_string(::getpid());
   std::string resume_path;
+  // A job of a sweep with start_from branches from that job's checkpoint
+  // (issue 24): it must not start from t = 0 instead, which would give an
+  // unbranched result under the branch's scene_hash; it fails (retryably:
+  // another worker may fetch or read the file) when it cannot branch.
+  const std::string& start_from = lease.start_from();
+  opt.restart_label = start_from;
+  const auto cannot_branch = [&](const std::string& why) {
+    fail(stub, o, lease, "cannot start from the checkpoint of " + start_from + " (start_from): " + why, true);
+    return !g_stop;
+  };
+  if (!start_from.empty() && !lease.has_checkpoint()) return cannot_branch("the lease carries no checkpoint");
   if (lease.has_checkpoint()) {
     resume_path = o.work_dir + "/resume-" + pid + ".h5";
     const std::string why = download_checkpoint(stub, o, lease, resume_path);
@@ -493,6 +504,10 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
       opt.restart_path = resume_path;
       std::cerr << "wetbed-worker: resuming " << lease.job() << " from its checkpoint at t = "
                 << lease.checkpoint().simulated_time_s() << " s\n";
+    } else if (!start_from.empty()) {
+      std::error_code ec;
+      std::filesystem::remove(resume_path, ec);
+      return cannot_branch(why);
     } else {
       std::cerr << "wetbed-worker: the checkpoint of " << lease.job() << " cannot be used (" << why
                 << "); starting from t = 0\n";
@@ -545,12 +560,19 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
       // (/summary/resumed_from_build).
       opt.restart_any_build = true;
       try {
-        const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene.to_toml(), /*any_build=*/true);
+        BranchPlan plan;
+        const Checkpoint cp =
+            read_restart_checkpoint(opt.restart_path, scene.to_toml(), /*any_build=*/true, &plan);
         if (cp.solver_build != solver_build())
           std::cerr << "wetbed-worker: resuming " << lease.job() << " from a checkpoint of build '"
                     << (cp.solver_build.empty() ? "unrecorded" : cp.solver_build) << "' with build '" << solver_build()
                     << "': the result will not be bitwise equal to an uninterrupted run\n";
+        if (plan.branches())
+          std::cerr << "wetbed-worker: " << lease.job() << " branches from "
+                    << (start_from.empty() ? "its checkpoint" : start_from + "'s checkpoint") << ": " << plan.text()
+                    << "\n";
       } catch (const std::exception& e) {
+        if (!start_from.empty()) return cannot_branch(e.what());
         std::cerr << "wetbed-worker: the checkpoint of " << lease.job() << " cannot be used (" << e.what()
                   << "); starting from t = 0\n";
         opt.restart_path.clear();
@@ -559,6 +581,7 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
     try {
       result = run_scene(scene, opt);
     } catch (const UnusableCheckpoint& e) {
+      if (!start_from.empty()) return cannot_branch(e.what());
       // Another build's checkpoint whose state this build cannot load:
       // nothing has run, so the job starts again from t = 0 (it must not fail).
       std::cerr << "wetbed-worker: " << e.what() << "; starting " << lease.job() << " from t = 0\n";

@@ -1,0 +1,96 @@
+#!/usr/bin/env bash
+# A sweep's start_from end to end (issue 24, docs/model.md "Branching a run"),
+# with real processes on loopback. Usage: branch.sh BIN_DIR
+#   1. a job runs, uploads a checkpoint and is stopped (SIGTERM: it is given
+#      back with its checkpoint);
+#   2. a sweep naming it in start_from with a physical key changed is
+#      refused, naming the key; one with a new dt_g is accepted;
+#   3. a worker leases the branch, downloads the named job's checkpoint,
+#      branches from it and completes; the result's /summary records
+#      branched_from = that job, the changed key and the branched scene_hash.
+# Waits are bounded polls for events, not timing thresholds.
+set -euo pipefail
+# shellcheck source=tests/e2e/lib.sh
+source "$(dirname "$0")/lib.sh" "$1" wetbed-e2e-branch
+CLIENT="$BIN/wetbed"
+export WETBED_SERVER=$ADDR
+mkdir -p "$DATA"
+"$BIN/wetbed-server" --data-dir "$DATA" --listen "$ADDR" > "$WORK/server.log" 2>&1 &
+PIDS+=("$!")
+for _ in $(seq 1 100); do grep -q listening "$WORK/server.log" 2>/dev/null && break; sleep 0.1; done
+grep -q listening "$WORK/server.log" || fail "server did not start: $(cat "$WORK/server.log")"
+export WETBED_TOKEN=$(cat "$DATA/client.token")
+wait_log() {
+  for _ in $(seq 1 $(($3 * 10))); do
+    grep -q "$2" "$1" 2>/dev/null && return 0
+    sleep 0.1
+  done
+  return 1
+}
+
+# A small fluidized bed (2,380 particles), checkpointed every 0.6 s of wall time.
+SCENE='preset = "fluidized"
+cell_size = 4.4515e-4
+Nx = 6
+Ny = 24
+Nz = 6
+phi = 0.05
+t_end = 0.05
+output_every = 100'
+printf 'name = "base"\ncheckpoint_every = 0.01\n[scene]\n%s\n' "$SCENE" > "$WORK/base.toml"
+BASE=$("$CLIENT" submit "$WORK/base.toml" | awk '{print $1}')/jobs/0
+[ "$BASE" = "sweeps/1/jobs/0" ] || fail "unexpected job $BASE"
+
+# --- 1. the base job's checkpoint ---------------------------------------------
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$WORK/wd1" \
+  > "$WORK/worker1.log" 2>&1 &
+W1=$!
+PIDS+=("$W1")
+wait_log "$WORK/worker1.log" "checkpoint of $BASE at t = .* uploaded" 60 ||
+  fail "no checkpoint of $BASE was uploaded: $(cat "$WORK/worker1.log")"
+kill -TERM "$W1"
+timeout 60 bash -c "while kill -0 $W1 2>/dev/null; do sleep 0.2; done" || fail "the worker did not stop"
+"$CLIENT" status "$BASE" > "$WORK/base-status.txt"
+grep -q queued "$WORK/base-status.txt" || fail "the stopped job is not queued: $(cat "$WORK/base-status.txt")"
+
+# --- 2. refused and accepted branches ------------------------------------------
+printf 'name = "wet"\nstart_from = "%s"\n[scene]\n%s\nBo = 10\nLambda = 0.0061\n' "$BASE" "$SCENE" > "$WORK/wet.toml"
+if "$CLIENT" submit "$WORK/wet.toml" > "$WORK/wet.log" 2>&1; then fail "a branch with another Bo was accepted"; fi
+grep -q "'Bo' = 10 here, 0 in the checkpoint" "$WORK/wet.log" || fail "the refusal does not name Bo: $(cat "$WORK/wet.log")"
+printf 'name = "coarse-step"\npriority = 10\nstart_from = "%s"\n[scene]\n%s\ndt_g = 2e-5\n' "$BASE" "$SCENE" \
+  > "$WORK/branch.toml"
+BRANCH=$("$CLIENT" submit "$WORK/branch.toml" | awk '{print $1}')/jobs/0
+[ "$BRANCH" = "sweeps/2/jobs/0" ] || fail "unexpected branch job $BRANCH"
+
+# --- 3. the branch runs from the base job's checkpoint -------------------------
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$WORK/wd2" \
+  > "$WORK/worker2.log" 2>&1 || fail "the worker failed: $(cat "$WORK/worker2.log")"
+grep -q "running $BRANCH" "$WORK/worker2.log" || fail "the worker ran another job: $(cat "$WORK/worker2.log")"
+grep -q "$BRANCH branches from $BASE's checkpoint: dt_g 1e-05 -> 2e-05" "$WORK/worker2.log" ||
+  fail "the worker did not branch: $(cat "$WORK/worker2.log")"
+"$CLIENT" status "$BRANCH" > "$WORK/branch-status.txt"
+grep -q succeeded "$WORK/branch-status.txt" || fail "the branch did not succeed: $(cat "$WORK/branch-status.txt")"
+grep -q "branches from $BASE's checkpoint (start_from)" "$WORK/branch-status.txt" ||
+  fail "status does not say where the branch starts: $(cat "$WORK/branch-status.txt")"
+"$CLIENT" --json status "$BRANCH" > "$WORK/branch-status.json"
+"$CLIENT" --json status "$BASE" > "$WORK/base-status.json"
+"$CLIENT" download "$BRANCH" -o "$WORK/dl" > "$WORK/dl.log" || fail "download: $(cat "$WORK/dl.log")"
+RESULT=$(ls "$WORK"/dl/*.h5 | head -1)
+/usr/bin/python3 - "$RESULT" "$WORK/branch-status.json" "$WORK/base-status.json" "$BASE" <<'PY' || fail "the branch's result"
+import json, sys, h5py
+f = h5py.File(sys.argv[1], "r")
+s = f["summary"].attrs
+text = lambda k: s[k].decode() if isinstance(s[k], bytes) else str(s[k])
+branch = json.load(open(sys.argv[2]))
+base = json.load(open(sys.argv[3]))
+find = lambda d, k: d[k] if k in d else d["job"][k]
+assert text("branched_from") == sys.argv[4], text("branched_from")
+assert text("branched_keys") == "dt_g 1e-05 -> 2e-05", text("branched_keys")
+assert text("branched_from_scene_hash") == find(base, "scene_hash"), (text("branched_from_scene_hash"), base)
+assert text("scene_hash") == find(branch, "scene_hash") != find(base, "scene_hash"), (text("scene_hash"), branch)
+t0 = float(s["branched_from_time_s"])
+assert 0 < t0 < 0.05 and abs(float(s["t_end_s"]) - 0.05) < 2e-5, (t0, s["t_end_s"])
+time = f["timeseries/time"][:]
+assert (time[1:] > time[:-1]).all() and time[0] == 0, time
+PY
+echo "e2e branch: ok"
