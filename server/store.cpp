@@ -302,6 +302,11 @@ CREATE INDEX jobs_scene_hash ON jobs (scene_hash);
 UPDATE jobs SET result_scene_hash = json_extract(summary_json, '$.texts.scene_hash')
   WHERE state = 'SUCCEEDED' AND json_valid(summary_json);
 )sql"},
+    // Issue 24: a sweep's start_from, the stored job whose checkpoint its
+    // jobs branch from.
+    {5, R"sql(
+ALTER TABLE jobs ADD COLUMN start_from INTEGER;  -- jobs.id of the job whose checkpoint it branches from
+)sql"},
 };
 
 static_assert(sizeof kMigrations / sizeof kMigrations[0] == kSchemaVersion,
@@ -439,9 +444,10 @@ const char* const kJobColumns =
     "j.checkpoint_at, s.checkpoint_every_s, "
     "(SELECT COUNT(*) FROM attempts a WHERE a.job_id = j.id AND a.resumed = 1), "
     "j.created_at, j.updated_at, j.finished_at, j.estimate_particles, j.estimate_cells, j.estimate_bytes, "
-    "s.reuse, j.reused_from, rf.sweep_id, rf.job_index, j.checkpoint_from, cf.sweep_id, cf.job_index "
+    "s.reuse, j.reused_from, rf.sweep_id, rf.job_index, j.checkpoint_from, cf.sweep_id, cf.job_index, "
+    "j.start_from, sf.sweep_id, sf.job_index "
     "FROM jobs j JOIN sweeps s ON s.id = j.sweep_id LEFT JOIN jobs rf ON rf.id = j.reused_from "
-    "LEFT JOIN jobs cf ON cf.id = j.checkpoint_from ";
+    "LEFT JOIN jobs cf ON cf.id = j.checkpoint_from LEFT JOIN jobs sf ON sf.id = j.start_from ";
 
 // Three columns: a job's id, sweep and index (all NULL for none).
 std::optional<JobRef> read_job_ref(Stmt& q) {
@@ -505,6 +511,7 @@ JobRecord read_job(Stmt& q) {
   j.reuse = q.next_bool();
   j.reused_from = read_job_ref(q);
   j.checkpoint_from = read_job_ref(q);
+  j.start_from = read_job_ref(q);
   return j;
 }
 
@@ -845,7 +852,7 @@ int64_t Store::schema_version() const {
 
 SubmitResult Store::submit_sweep(const std::string& request_id, const std::string& sweep_toml,
                                  const std::string& source_name, const std::function<NewSweep()>& plan,
-                                 int64_t now_ms, bool no_reuse) {
+                                 int64_t now_ms, bool no_reuse, const CheckpointLinker& link) {
   const std::string source = source_name.empty() ? "sweep" : source_name;
   // The plan, made once: it parses and expands the file (the expensive part).
   std::optional<NewSweep> planned;
@@ -853,7 +860,11 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
     if (!planned) planned = plan();
     return *planned;
   };
-  // The answer to a request id seen before (checked again under the write lock).
+  // The answer to a request id seen before (checked again under the write
+  // lock); nullopt for a new one, and also, before the plan is made, when
+  // the answer depends on the file's reuse setting: the plan is never made
+  // under the lock, since it may read the store (a start_from's job), and
+  // the check under the write lock has it.
   const auto previous = [&](sqlite3* db) -> std::optional<SubmitResult> {
     if (request_id.empty()) return std::nullopt;
     Stmt q(db, "SELECT id, job_count, sweep_toml, reuse FROM sweeps WHERE request_id = ?");
@@ -866,7 +877,9 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
     // The same file: the same reuse line, so only no_reuse can differ (and
     // matters only when the file allows reuse).
     const bool stored_reuse = q.next_bool();
-    if (stored_reuse == !no_reuse || (!stored_reuse && !the_plan().reuse)) return r;
+    if (stored_reuse == !no_reuse) return r;
+    if (!stored_reuse && !planned) return std::nullopt;
+    if (!stored_reuse && !planned->reuse) return r;
     throw InvalidArgument("request_id '" + request_id + "' was already used for sweep " + std::to_string(r.sweep_id) +
                           (stored_reuse ? " with reuse on; this request has no_reuse"
                                         : " with no_reuse; this request has reuse on") +
@@ -874,7 +887,7 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
   };
   if (auto r = impl_->read(previous)) return *r;
 
-  // The plan outside the write lock.
+  // The plan outside the lock (then, under the write lock, `previous` has it).
   const NewSweep& spec = the_plan();
   const bool reuse = spec.reuse && !no_reuse;
   const std::filesystem::path data_dir = impl_->path.parent_path();
@@ -889,6 +902,7 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
         .run();
     const int64_t sweep_id = sqlite3_last_insert_rowid(db);
     int64_t reused = 0;
+    const std::optional<BranchStart>& start = spec.start;
     for (const NewJob& j : spec.jobs) {
       Stmt(db,
            "INSERT INTO jobs (sweep_id, job_index, priority, point_json, replicate, seed, scene_toml, "
@@ -898,11 +912,29 @@ SubmitResult Store::submit_sweep(const std::string& request_id, const std::strin
                 now_ms, now_ms, j.estimate.particles, j.estimate.cells, j.estimate.bytes)
           .run();
       const int64_t job_id = sqlite3_last_insert_rowid(db);
-      if (!reuse) continue;
-      if (const auto twin = result_twin(db, data_dir, j.scene_hash, job_id)) {
-        take_result(db, job_id, *twin, now_ms);
-        ++reused;
+      if (start) Stmt(db, "UPDATE jobs SET start_from = ? WHERE id = ?").bind(start->from_job_id, job_id).run();
+      if (reuse) {
+        if (const auto twin = result_twin(db, data_dir, j.scene_hash, job_id)) {
+          take_result(db, job_id, *twin, now_ms);
+          ++reused;
+          continue;
+        }
       }
+      if (!start) continue;
+      // The branch's checkpoint, as a file of the job's own.
+      JobRecord own;
+      own.id = job_id;
+      own.sweep_id = sweep_id;
+      own.index = j.index;
+      const std::optional<std::string> path = link ? link(own, start->checkpoint) : std::nullopt;
+      if (!path || path->empty())
+        throw StoreError("cannot give job " + std::to_string(j.index) + " the checkpoint of its start_from");
+      Stmt(db,
+           "UPDATE jobs SET checkpoint_path = ?, checkpoint_sha256 = ?, checkpoint_size = ?, checkpoint_sim_time = ?, "
+           "checkpoint_at = ?, checkpoint_from = ? WHERE id = ?")
+          .bind(*path, start->checkpoint.sha256, start->checkpoint.size, start->checkpoint.sim_time, now_ms,
+                start->from_job_id, job_id)
+          .run();
     }
     return SubmitResult{sweep_id, static_cast<int64_t>(spec.jobs.size()), false, reused};
   });

@@ -40,6 +40,8 @@ wetbed_test(test_bench_accuracy)
 add_dependencies(test_bench_accuracy wetbed-bench)
 wetbed_test(test_gas)
 wetbed_test(test_coupling)
+# Branching a run: a restart with new numerical settings (docs/model.md, "Branching a run").
+wetbed_test(test_branch)
 wetbed_test(test_analysis)
 wetbed_test(test_agglomerates)
 wetbed_test(test_steady_state)
@@ -88,6 +90,9 @@ set_tests_properties(e2e.client PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "O
 # and jobs above a worker's --max-memory (tests/e2e/resilience.sh).
 add_test(NAME e2e.resilience COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/resilience.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.resilience PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
+# A sweep's start_from: a stored job's checkpoint branched by a worker (tests/e2e/branch.sh).
+add_test(NAME e2e.branch COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/branch.sh $<TARGET_FILE_DIR:wetbed-server>)
+set_tests_properties(e2e.branch PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
 # Workers under Slurm on a private one-node cluster (tests/e2e/slurm.sh; needs
 # root and Debian's Slurm and munge, else it reports itself skipped). It runs
 # alone: it gives the cluster every core, and its walltime case must not be
