@@ -19,6 +19,7 @@
 #include "store.hpp"
 #include "submission.hpp"
 #include "sweep.hpp"
+#include "wetbed/branch.hpp"
 #include "wetbed/presets.hpp"
 #include "wetbed/scene.hpp"
 
@@ -998,6 +999,97 @@ TEST_F(StoreTest, ARequestIdSeenWithTheOtherReuseSettingIsRefused) {
   EXPECT_TRUE(submit_sweep_file(s, "req-3", off, "s.toml", 100, kT0, INT64_MAX, true).existing);
   EXPECT_EQ(s.list_sweeps(0, "").items.size(), 3u);
   EXPECT_EQ(first.sweep_id, 1);
+}
+
+// The plan is made outside the store's lock, also when a request id seen
+// before with no_reuse needs the file's reuse setting: a plan may read the
+// store (the server resolves a start_from there), and must not deadlock.
+TEST_F(StoreTest, APlanMayReadTheStoreForARequestIdSeenWithTheOtherReuseSetting) {
+  Store s = open();
+  submit_sweep_file(s, "req-1", sweep_toml(), "s.toml", 100, kT0, INT64_MAX, true);
+  int plans = 0;
+  const auto plan_of = [&](const std::string& toml) {
+    return [&, toml] {
+      ++plans;
+      EXPECT_EQ(s.get_sweep(1).id, 1);  // reads the store
+      return plan_sweep(toml, "s.toml", 100);
+    };
+  };
+  EXPECT_THROW(s.submit_sweep("req-1", sweep_toml(), "s.toml", plan_of(sweep_toml()), kT0), InvalidArgument);
+  EXPECT_EQ(plans, 1);
+  const std::string off = "reuse = false\n" + sweep_toml();
+  submit_sweep_file(s, "req-2", off, "s.toml", 100, kT0, INT64_MAX, true);
+  EXPECT_TRUE(s.submit_sweep("req-2", off, "s.toml", plan_of(off), kT0).existing);
+  EXPECT_EQ(plans, 2);
+  EXPECT_EQ(s.list_sweeps(0, "").items.size(), 2u);
+}
+
+// start_from (issue 24) as the store sees it: a plan with a start, its jobs'
+// hashes already branched. Each job records start_from and gets its own
+// checkpoint from the linker (checkpoint_from the start's job); a link
+// that fails stores nothing.
+TEST_F(StoreTest, APlanWithAStartGivesEachJobItsOwnLinkOfTheCheckpoint) {
+  Store s = open();
+  const int64_t base = submit(s, sweep_toml("[0.1]"));
+  const int64_t base_job = all_jobs(s, base).at(0).id;
+  BranchStart start;
+  start.from_job_id = base_job;
+  start.checkpoint = {"checkpoints/start-from-x.h5.tmp", 100, "aa", 0.25, 0};
+  start.run_hash = all_jobs(s, base).at(0).scene_hash;
+  start.time_s = 0.25;
+  const std::string toml = "start_from = \"sweeps/1/jobs/0\"\n" + sweep_toml("[0.1, 0.2]");
+  const StartResolver resolve = [&](const SweepSpec& spec, const std::vector<SweepJob>& jobs) {
+    EXPECT_EQ(spec.start_from, "sweeps/1/jobs/0");
+    EXPECT_EQ(jobs.size(), 2u);
+    return start;
+  };
+  const NewSweep plan = plan_sweep(toml, "b.toml", 100, INT64_MAX, resolve);
+  ASSERT_TRUE(plan.start.has_value());
+  ASSERT_EQ(plan.jobs.size(), 2u);
+  for (const NewJob& j : plan.jobs) {
+    EXPECT_EQ(j.scene_hash, branched_scene_hash(j.scene_toml, BranchPoint{start.run_hash, start.time_s}));
+    EXPECT_NE(j.scene_hash, start.run_hash);
+  }
+  std::vector<std::pair<int64_t, std::string>> calls;
+  const CheckpointLinker link = [&](const JobRecord& job, const CheckpointRecord& from) -> std::optional<std::string> {
+    calls.emplace_back(job.index, from.path);
+    return "checkpoints/" + std::to_string(job.sweep_id) + "/" + std::to_string(job.index) + "-own.h5";
+  };
+  const CheckpointLinker broken = [&](const JobRecord&, const CheckpointRecord&) -> std::optional<std::string> {
+    return std::nullopt;
+  };
+  EXPECT_THROW(s.submit_sweep("", toml, "b.toml", [&] { return plan; }, kT0 + 1, false, broken), StoreError);
+  EXPECT_EQ(s.list_sweeps(0, "").items.size(), 1u);
+
+  const int64_t branch = s.submit_sweep("", toml, "b.toml", [&] { return plan; }, kT0 + 2, false, link).sweep_id;
+  ASSERT_EQ(calls.size(), 2u);
+  const auto jobs = all_jobs(s, branch);
+  ASSERT_EQ(jobs.size(), 2u);
+  for (const JobRecord& j : jobs) {
+    EXPECT_EQ(calls.at(j.index).second, "checkpoints/start-from-x.h5.tmp");
+    EXPECT_EQ(j.scene_hash, plan.jobs.at(j.index).scene_hash);
+    ASSERT_TRUE(j.start_from.has_value());
+    EXPECT_EQ(*j.start_from, (JobRef{base_job, base, 0}));
+    ASSERT_TRUE(j.checkpoint.has_value());
+    EXPECT_EQ(j.checkpoint->path, "checkpoints/" + std::to_string(branch) + "/" + std::to_string(j.index) + "-own.h5");
+    EXPECT_EQ(j.checkpoint->sha256, "aa");
+    EXPECT_DOUBLE_EQ(j.checkpoint->sim_time, 0.25);
+    ASSERT_TRUE(j.checkpoint_from.has_value());
+    EXPECT_EQ(j.checkpoint_from->job_id, base_job);
+  }
+  // The base job's own record is untouched; without a resolver a start_from is refused.
+  EXPECT_FALSE(all_jobs(s, base).at(0).checkpoint.has_value());
+  EXPECT_FALSE(all_jobs(s, base).at(0).start_from.has_value());
+  EXPECT_THROW(plan_sweep(toml, "b.toml", 100), SweepError);
+  // The job limit is checked before the start_from is resolved.
+  bool resolved = false;
+  EXPECT_THROW(plan_sweep(toml, "b.toml", 1, INT64_MAX,
+                          [&](const SweepSpec&, const std::vector<SweepJob>&) {
+                            resolved = true;
+                            return start;
+                          }),
+               SweepTooLarge);
+  EXPECT_FALSE(resolved);
 }
 
 // Results stored before schema version 4 get the hash their summary declares
