@@ -40,6 +40,8 @@ wetbed_test(test_bench_accuracy)
 add_dependencies(test_bench_accuracy wetbed-bench)
 wetbed_test(test_gas)
 wetbed_test(test_coupling)
+# Branching a run: a restart with new numerical settings (docs/model.md, "Branching a run").
+wetbed_test(test_branch)
 wetbed_test(test_analysis)
 wetbed_test(test_agglomerates)
 wetbed_test(test_steady_state)
@@ -66,7 +68,7 @@ set_tests_properties(hard.TimeStep.StiffContactRunsWithTheSmallerStep
 wetbed_test(test_store)
 # The test also opens the database file directly (schema version, WAL, a second writer).
 find_package(SQLite3 REQUIRED)
-target_link_libraries(test_store PRIVATE wetbed_store SQLite::SQLite3)
+target_link_libraries(test_store PRIVATE wetbed_submission SQLite::SQLite3)
 wetbed_test(test_proto)
 target_link_libraries(test_proto PRIVATE wetbed_proto)
 # The real wetbed-server over loopback (started per test on a free port), plus
@@ -88,6 +90,9 @@ set_tests_properties(e2e.client PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "O
 # and jobs above a worker's --max-memory (tests/e2e/resilience.sh).
 add_test(NAME e2e.resilience COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/resilience.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.resilience PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
+# A sweep's start_from: a stored job's checkpoint branched by a worker (tests/e2e/branch.sh).
+add_test(NAME e2e.branch COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/branch.sh $<TARGET_FILE_DIR:wetbed-server>)
+set_tests_properties(e2e.branch PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
 # Workers under Slurm on a private one-node cluster (tests/e2e/slurm.sh; needs
 # root and Debian's Slurm and munge, else it reports itself skipped). It runs
 # alone: it gives the cluster every core, and its walltime case must not be
@@ -108,6 +113,10 @@ if(TARGET wetbed_python)
   set_tests_properties(e2e.python PROPERTIES LABELS "e2e;python" TIMEOUT 300
                        ENVIRONMENT "OMP_NUM_THREADS=1;PYTHONDONTWRITEBYTECODE=1")
 endif()
+# The command lines of wetbed, wetbed-server and wetbed-worker without a server:
+# usage errors exit 2 naming the word, --help exits 0 (tests/e2e/client_cli.sh).
+add_test(NAME client.cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/client_cli.sh $<TARGET_FILE_DIR:wetbed>)
+set_tests_properties(client.cli PROPERTIES LABELS e2e TIMEOUT 60)
 # `wetbed workers slurm --dry-run`: the batch script and the option checks, without Slurm.
 add_test(NAME client.workers_slurm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/workers_slurm_cli.sh $<TARGET_FILE_DIR:wetbed>)
 set_tests_properties(client.workers_slurm PROPERTIES LABELS e2e TIMEOUT 60)

@@ -55,6 +55,7 @@
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
 #include "wetbed/sha256.hpp"
+#include "wetbed/cli.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"
 
 namespace wetbed::worker {
@@ -486,6 +487,17 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   opt.stop_requested = [&] { return g_stop.load() || hb.cancelled() || hb.lost(); };
   const std::string pid = std::to_string(::getpid());
   std::string resume_path;
+  // A job of a sweep with start_from branches from that job's checkpoint
+  // (issue 24): it must not start from t = 0 instead, which would give an
+  // unbranched result under the branch's scene_hash; it fails (retryably:
+  // another worker may fetch or read the file) when it cannot branch.
+  const std::string& start_from = lease.start_from();
+  opt.restart_label = start_from;
+  const auto cannot_branch = [&](const std::string& why) {
+    fail(stub, o, lease, "cannot start from the checkpoint of " + start_from + " (start_from): " + why, true);
+    return !g_stop;
+  };
+  if (!start_from.empty() && !lease.has_checkpoint()) return cannot_branch("the lease carries no checkpoint");
   if (lease.has_checkpoint()) {
     resume_path = o.work_dir + "/resume-" + pid + ".h5";
     const std::string why = download_checkpoint(stub, o, lease, resume_path);
@@ -493,6 +505,10 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
       opt.restart_path = resume_path;
       std::cerr << "wetbed-worker: resuming " << lease.job() << " from its checkpoint at t = "
                 << lease.checkpoint().simulated_time_s() << " s\n";
+    } else if (!start_from.empty()) {
+      std::error_code ec;
+      std::filesystem::remove(resume_path, ec);
+      return cannot_branch(why);
     } else {
       std::cerr << "wetbed-worker: the checkpoint of " << lease.job() << " cannot be used (" << why
                 << "); starting from t = 0\n";
@@ -545,12 +561,19 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
       // (/summary/resumed_from_build).
       opt.restart_any_build = true;
       try {
-        const Checkpoint cp = read_restart_checkpoint(opt.restart_path, scene.to_toml(), /*any_build=*/true);
+        BranchPlan plan;
+        const Checkpoint cp =
+            read_restart_checkpoint(opt.restart_path, scene.to_toml(), /*any_build=*/true, &plan);
         if (cp.solver_build != solver_build())
           std::cerr << "wetbed-worker: resuming " << lease.job() << " from a checkpoint of build '"
                     << (cp.solver_build.empty() ? "unrecorded" : cp.solver_build) << "' with build '" << solver_build()
                     << "': the result will not be bitwise equal to an uninterrupted run\n";
+        if (plan.branches())
+          std::cerr << "wetbed-worker: " << lease.job() << " branches from "
+                    << (start_from.empty() ? "its checkpoint" : start_from + "'s checkpoint") << ": " << plan.text()
+                    << "\n";
       } catch (const std::exception& e) {
+        if (!start_from.empty()) return cannot_branch(e.what());
         std::cerr << "wetbed-worker: the checkpoint of " << lease.job() << " cannot be used (" << e.what()
                   << "); starting from t = 0\n";
         opt.restart_path.clear();
@@ -559,6 +582,7 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
     try {
       result = run_scene(scene, opt);
     } catch (const UnusableCheckpoint& e) {
+      if (!start_from.empty()) return cannot_branch(e.what());
       // Another build's checkpoint whose state this build cannot load:
       // nothing has run, so the job starts again from t = 0 (it must not fail).
       std::cerr << "wetbed-worker: " << e.what() << "; starting " << lease.job() << " from t = 0\n";
@@ -781,35 +805,36 @@ int cmd_serve(const std::vector<std::string>& args) {
   o.server = env_or("WETBED_SERVER", "127.0.0.1:50051");
   o.token = env_or("WETBED_WORKER_TOKEN", env_or("WETBED_TOKEN", ""));
   o.tls_ca = env_or("WETBED_TLS_CA", "");
+  CLI::App app("wetbed-worker serve", "wetbed-worker serve");
+  wetbed::cli::setup(app);
+  std::string token, token_file, threads, idle_exit, max_memory;
+  app.add_option("--server", o.server);
+  app.add_option("--token", token);
+  app.add_option("--token-file", token_file);
+  app.add_option("--threads", threads);
+  app.add_option("--work-dir", o.work_dir);
+  app.add_option("--worker-id", o.worker_id);
+  app.add_option("--tls-ca", o.tls_ca);
+  app.add_flag("--once");
+  app.add_option("--idle-exit", idle_exit);
+  app.add_option("--max-memory", max_memory);
   try {
-    for (size_t i = 0; i < args.size(); ++i) {
-      const std::string& a = args[i];
-      const auto next = [&]() -> std::string {
-        if (i + 1 >= args.size()) throw std::invalid_argument(a + " needs a value");
-        return args[++i];
-      };
-      if (a == "--server") o.server = next();
-      else if (a == "--token") o.token = next();
-      else if (a == "--token-file") o.token = read_token_file(next());
-      else if (a == "--threads") o.threads = std::stoi(next());
-      else if (a == "--work-dir") o.work_dir = next();
-      else if (a == "--worker-id") o.worker_id = next();
-      else if (a == "--tls-ca") o.tls_ca = next();
-      else if (a == "--once") o.once = true;
-      else if (a == "--idle-exit") o.idle_exit = std::stod(next());
-      else if (a == "--max-memory") {
-        const std::string text = next();
-        const auto v = parse_byte_size(text);
-        if (!v || *v < 1)
-          throw std::invalid_argument("--max-memory = '" + text +
-                                      "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 16G)");
-        o.max_memory = *v;
-      }
-      else if (a == "--help" || a == "-h") {
-        std::cout << kServeUsage;
-        return 0;
-      } else throw std::invalid_argument("unknown option '" + a + "'");
+    wetbed::cli::parse(app, args);
+    if (app.count("--token")) o.token = token;
+    if (app.count("--token-file")) o.token = read_token_file(token_file);
+    if (app.count("--threads")) o.threads = std::stoi(threads);
+    o.once = app.count("--once") > 0;
+    if (app.count("--idle-exit")) o.idle_exit = std::stod(idle_exit);
+    if (app.count("--max-memory")) {
+      const auto v = parse_byte_size(max_memory);
+      if (!v || *v < 1)
+        throw std::invalid_argument("--max-memory = '" + max_memory +
+                                    "' is not a size: give bytes >= 1, optionally with K, M, G or T (e.g. 16G)");
+      o.max_memory = *v;
     }
+  } catch (const CLI::CallForHelp&) {
+    std::cout << kServeUsage;
+    return 0;
   } catch (const std::exception& e) {
     std::cerr << "wetbed-worker serve: " << e.what() << "\n\n" << kServeUsage;
     return 2;
