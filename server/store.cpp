@@ -1034,10 +1034,18 @@ std::optional<Lease> Store::lease_job(const WorkerInfo& worker, int64_t now_ms, 
     for (;;) {
       // A worker that says how much memory it has gets only the jobs that fit
       // (a job without an estimate goes to any worker, which checks it itself).
+      // A job of a reuse sweep waits (is passed over) while a same-hash job of
+      // a reuse sweep runs: LEASED, its lease valid (now < expiry, whether or
+      // not expire_leases has run) and not asked to cancel. Its success
+      // satisfies the waiting job (satisfy_queued_twins); its failure, release,
+      // cancellation or expiry makes it leasable again.
       Stmt pick(db,
-                "SELECT id FROM jobs WHERE state = 'QUEUED' AND (? IS NULL OR estimate_bytes IS NULL OR "
-                "estimate_bytes <= ?) ORDER BY priority DESC, sweep_id, job_index LIMIT 1");
-      pick.bind(worker.max_memory_bytes, worker.max_memory_bytes);
+                "SELECT j.id FROM jobs j JOIN sweeps s ON s.id = j.sweep_id WHERE j.state = 'QUEUED' AND "
+                "(? IS NULL OR j.estimate_bytes IS NULL OR j.estimate_bytes <= ?) AND NOT (s.reuse = 1 AND EXISTS ("
+                "SELECT 1 FROM jobs r JOIN sweeps rs ON rs.id = r.sweep_id WHERE r.scene_hash = j.scene_hash AND "
+                "r.state = 'LEASED' AND r.lease_expires_at > ? AND r.cancel_requested = 0 AND rs.reuse = 1)) "
+                "ORDER BY j.priority DESC, j.sweep_id, j.job_index LIMIT 1");
+      pick.bind(worker.max_memory_bytes, worker.max_memory_bytes, now_ms);
       if (!pick.step()) return std::nullopt;
       job_id = pick.next_i64();
       const JobRecord candidate = job_by_id(db, job_id);

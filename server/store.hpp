@@ -56,6 +56,18 @@
 // A sweep submitted without reuse neither takes results nor checkpoints,
 // but its results and checkpoints serve later sweeps.
 //
+// Twins are not run side by side: lease_job passes over a QUEUED job of a
+// reuse sweep while another job with its scene_hash, also of a reuse sweep,
+// is running (LEASED with a lease still valid at `now`, and no cancel
+// requested), and leases the next job instead (or none). The passed-over job
+// stays QUEUED: when the running one completes it takes that result
+// (complete_job, above); when it fails, is released, is cancelled or its
+// lease expires (even before expire_leases() has run: an expired lease no
+// longer counts), it is leasable again and may take that job's checkpoint.
+// So no job waits longer than one lease of its twin, and jobs of other
+// hashes are not held up. Jobs of sweeps without reuse neither wait nor
+// make others wait.
+//
 // `JobRecord::attempts` counts the attempts that count against max_attempts;
 // `AttemptRecord::number` numbers every lease of a job (1, 2, ...), released
 // ones included.
@@ -381,11 +393,13 @@ class Store {
   // The queued job of the highest priority, oldest first (ties: sweep id, then
   // job index), leased to the worker until now + lease_ms; with
   // worker.max_memory_bytes, the first whose estimate fits it. nullopt when no
-  // such job is queued. A job of a reuse sweep is first satisfied from a
-  // succeeded same-hash job if there is one (and the next one picked); one
-  // without a checkpoint gets a same-hash job's latest through `link` (none
-  // without it). `freed_checkpoints`, when given, receives the checkpoint
-  // files of jobs satisfied here, which the caller deletes after the call.
+  // such job is queued. A job of a reuse sweep is passed over while a
+  // same-hash job of a reuse sweep runs ("Twins are not run side by side"
+  // above), and is first satisfied from a succeeded same-hash job if there
+  // is one (and the next one picked); one without a checkpoint gets a
+  // same-hash job's latest through `link` (none without it).
+  // `freed_checkpoints`, when given, receives the checkpoint files of jobs
+  // satisfied here, which the caller deletes after the call.
   std::optional<Lease> lease_job(const WorkerInfo& worker, int64_t now_ms, int64_t lease_ms,
                                  const CheckpointLinker& link = {},
                                  std::vector<std::string>* freed_checkpoints = nullptr);

@@ -165,10 +165,11 @@ TEST_F(StoreTest, AnInvalidSweepStoresNothing) {
 
 TEST_F(StoreTest, LeasesGoByPriorityThenSweepThenIndex) {
   Store s = open();
-  const int64_t low1 = submit(s, sweep_toml("[0.1, 0.2]", 0));
+  // Other scenes in each sweep: a twin of a running job would wait (see the reuse tests).
+  const int64_t low1 = submit(s, sweep_toml("[0.11, 0.12]", 0));
   const int64_t high = submit(s, sweep_toml("[0.1, 0.2, 0.3]", 5));
-  const int64_t low2 = submit(s, sweep_toml("[0.1]", 0));
-  const int64_t negative = submit(s, sweep_toml("[0.1]", -3));
+  const int64_t low2 = submit(s, sweep_toml("[0.13]", 0));
+  const int64_t negative = submit(s, sweep_toml("[0.14]", -3));
   std::vector<std::pair<int64_t, int64_t>> order;  // (sweep, index)
   for (int i = 0; i < 7; ++i) {
     const auto l = s.lease_job(kWorkerA, kT0 + i, kLeaseMs);
@@ -655,7 +656,9 @@ TEST_F(StoreTest, RetryRequeuesFailedAndCancelledJobsWithAFreshBudget) {
 TEST_F(StoreTest, PagesCoverEveryItemExactlyOnce) {
   Store s = open();
   std::vector<int64_t> sweeps;
-  for (int i = 0; i < 7; ++i) sweeps.push_back(submit(s, sweep_toml("[0.1]")));
+  // Without reuse, so that all eight identical jobs can be leased at once below.
+  const std::string one = "reuse = false\n" + sweep_toml("[0.1]");
+  for (int i = 0; i < 7; ++i) sweeps.push_back(submit(s, one));
 
   std::vector<int64_t> seen;
   std::string token;
@@ -669,7 +672,7 @@ TEST_F(StoreTest, PagesCoverEveryItemExactlyOnce) {
     }
     token = page.next_page_token;
     // A sweep added while paging comes after the ones already listed.
-    if (pages == 0) sweeps.push_back(submit(s, sweep_toml("[0.1]")));
+    if (pages == 0) sweeps.push_back(submit(s, one));
     ++pages;
   } while (!token.empty() && pages < 10);
   EXPECT_EQ(seen, sweeps);
@@ -978,6 +981,158 @@ TEST_F(StoreTest, AFirstLeaseResumesFromTheCheckpointOfAnUnfinishedJobWithTheSam
             "checkpoints/" + std::to_string(fresh) + "/0-linked.h5");
   for (const int64_t other : {failed, cancelled}) EXPECT_TRUE(all_jobs(s, other).at(0).checkpoint.has_value());
   EXPECT_EQ(all_jobs(s, cancelled).at(0).checkpoint->path, "checkpoints/2/0-b.h5");
+}
+
+// ---- twins are not run side by side ------------------------------------------------
+
+namespace {
+
+// Completes the lease as a worker of this solver would.
+void complete_as_worker(Store& s, const fs::path& data_dir, const Lease& l, int64_t now,
+                        std::vector<std::string>* freed = nullptr) {
+  const auto [rel, size] = write_result(data_dir, l.job);
+  s.complete_job(l.lease_id, rel, size, std::string(64, 'c'), summary_declaring(l.job.scene_hash), now, freed);
+}
+
+}  // namespace
+
+// While a job runs, a queued job with its hash is passed over; when the
+// running one succeeds, the waiting one takes its result without an attempt.
+TEST_F(StoreTest, AQueuedTwinOfARunningJobWaitsAndTakesItsResult) {
+  Store s = open();
+  const int64_t first = submit(s, sweep_toml("[0.1]"));
+  const int64_t second = submit(s, sweep_toml("[0.1]"), kT0 + 1);
+  const auto running = s.lease_job(kWorkerA, kT0 + 2, kLeaseMs);
+  ASSERT_TRUE(running.has_value());
+  EXPECT_EQ(running->job.sweep_id, first);
+  const auto twin = s.lease_job(kWorkerB, kT0 + 2, kLeaseMs);
+  EXPECT_FALSE(twin.has_value()) << "the twin of a running job was leased: sweep " << twin->job.sweep_id;
+  const JobRecord waiting = all_jobs(s, second).at(0);
+  EXPECT_EQ(waiting.state, JobState::Queued);
+  EXPECT_EQ(waiting.attempts, 0);
+
+  complete_as_worker(s, dir_, *running, kT0 + 3);
+  const JobRecord w = all_jobs(s, second).at(0);
+  EXPECT_EQ(w.state, JobState::Succeeded);
+  ASSERT_TRUE(w.reused_from.has_value());
+  EXPECT_EQ(*w.reused_from, (JobRef{running->job.id, first, 0}));
+  EXPECT_EQ(w.result_path, s.get_job(running->job.id).result_path);
+  EXPECT_EQ(w.attempts, 0);
+  EXPECT_TRUE(s.list_attempts(w.id).empty());
+  EXPECT_FALSE(s.lease_job(kWorkerB, kT0 + 4, kLeaseMs).has_value());
+}
+
+// Jobs of other hashes are leased while a twin waits, in the usual order.
+TEST_F(StoreTest, AJobOfAnotherHashIsLeasedWhileATwinWaits) {
+  Store s = open();
+  const int64_t first = submit(s, sweep_toml("[0.1]"));
+  const int64_t second = submit(s, sweep_toml("[0.1, 0.2, 0.3]"), kT0 + 1);
+  const auto running = s.lease_job(kWorkerA, kT0 + 2, kLeaseMs);
+  ASSERT_EQ(running->job.sweep_id, first);
+  std::vector<std::pair<int64_t, int64_t>> order;  // (sweep, index)
+  while (const auto l = s.lease_job(kWorkerB, kT0 + 3, kLeaseMs)) order.emplace_back(l->job.sweep_id, l->job.index);
+  EXPECT_EQ(order, (std::vector<std::pair<int64_t, int64_t>>{{second, 1}, {second, 2}}));
+  EXPECT_EQ(all_jobs(s, second).at(0).state, JobState::Queued);
+  complete_as_worker(s, dir_, *running, kT0 + 4);
+  EXPECT_EQ(all_jobs(s, second).at(0).state, JobState::Succeeded);
+}
+
+// A failure of the running job, retryable or final, or a cancellation, lets
+// the waiting twin run, from the failed job's checkpoint.
+TEST_F(StoreTest, ATwinWaitsUntilTheRunningJobFailsOrIsCancelled) {
+  Store s = open();
+  const int64_t first = submit(s, sweep_toml("[0.1, 0.2, 0.3]"));
+  std::vector<Lease> running;
+  for (int k = 0; k < 3; ++k) running.push_back(*s.lease_job(kWorkerA, kT0, kLeaseMs));
+  const int64_t second = submit(s, sweep_toml("[0.1, 0.2, 0.3]", 5), kT0 + 1);  // leased first, once free
+  EXPECT_FALSE(s.lease_job(kWorkerB, kT0 + 2, kLeaseMs).has_value()) << "a twin of a running job was leased";
+  s.record_checkpoint(running[0].lease_id, {"checkpoints/1/0-a.h5", 100, "aa", 0.25, 0}, kT0 + 2);
+  const CheckpointLinker link = [](const JobRecord& job, const CheckpointRecord&) -> std::optional<std::string> {
+    return "checkpoints/" + std::to_string(job.sweep_id) + "/" + std::to_string(job.index) + "-linked.h5";
+  };
+
+  // Retryable: the first job is queued again, and now waits for its twin.
+  EXPECT_EQ(s.fail_job(running[0].lease_id, "worker lost", true, kT0 + 3).state, JobState::Queued);
+  auto l = s.lease_job(kWorkerB, kT0 + 4, kLeaseMs, link);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.sweep_id, second);
+  EXPECT_EQ(l->job.index, 0);
+  ASSERT_TRUE(l->job.checkpoint.has_value());  // the failed job's, as a file of its own
+  EXPECT_DOUBLE_EQ(l->job.checkpoint->sim_time, 0.25);
+  EXPECT_EQ(l->job.checkpoint_from->sweep_id, first);
+  EXPECT_FALSE(s.lease_job(kWorkerA, kT0 + 4, kLeaseMs).has_value()) << "the requeued job ran beside its twin";
+
+  // Final: the twin is leasable at once.
+  EXPECT_EQ(s.fail_job(running[1].lease_id, "bad scene", false, kT0 + 5).state, JobState::Failed);
+  l = s.lease_job(kWorkerB, kT0 + 6, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.sweep_id, second);
+  EXPECT_EQ(l->job.index, 1);
+
+  // Cancelled: a cancel requested is enough, the twin need not wait for the worker.
+  s.cancel_job(running[2].job.id, kT0 + 7);
+  l = s.lease_job(kWorkerB, kT0 + 8, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.sweep_id, second);
+  EXPECT_EQ(l->job.index, 2);
+  s.release_job(running[2].lease_id, kT0 + 9);
+  EXPECT_EQ(s.get_job(running[2].job.id).state, JobState::Cancelled);
+}
+
+// A twin never waits beyond the running job's lease: once it has expired the
+// twin is leased, before and after expire_leases() has requeued the job. A
+// heartbeat that extends the lease keeps it waiting.
+TEST_F(StoreTest, ATwinIsLeasedOnceTheRunningJobsLeaseExpires) {
+  Store s = open();
+  const int64_t first = submit(s, sweep_toml("[0.1, 0.2]"));
+  const auto a = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  const auto b = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(a && b);
+  const int64_t second = submit(s, sweep_toml("[0.1, 0.2]", 5), kT0 + 1);
+  EXPECT_FALSE(s.lease_job(kWorkerB, kT0 + kLeaseMs - 1, kLeaseMs).has_value());
+  s.heartbeat(b->lease_id, Progress{}, kT0 + kLeaseMs - 1, kLeaseMs);  // b's lease runs on
+
+  // a's lease has expired, the reaper has not run yet.
+  auto l = s.lease_job(kWorkerB, kT0 + kLeaseMs, kLeaseMs);
+  ASSERT_TRUE(l.has_value()) << "a twin waited for an expired lease";
+  EXPECT_EQ(l->job.sweep_id, second);
+  EXPECT_EQ(l->job.index, 0);
+  EXPECT_FALSE(s.lease_job(kWorkerB, kT0 + kLeaseMs, kLeaseMs).has_value()) << "b's twin was leased";
+
+  // b's lease expires too and the reaper requeues a and b: b's twin is
+  // leased; a, requeued, now waits for its own twin (leased above).
+  const int64_t later = kT0 + 2 * kLeaseMs - 1;
+  EXPECT_EQ(s.expire_leases(later), 2);
+  EXPECT_EQ(s.get_job(b->job.id).state, JobState::Queued);
+  l = s.lease_job(kWorkerB, later, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.sweep_id, second);
+  EXPECT_EQ(l->job.index, 1);
+  EXPECT_FALSE(s.lease_job(kWorkerB, later, kLeaseMs).has_value()) << "a requeued job ran beside its twin";
+  EXPECT_EQ(all_jobs(s, first).at(0).state, JobState::Queued);
+}
+
+// Jobs of a sweep without reuse run beside their twins, and do not hold
+// back jobs of reuse sweeps; a job of a reuse sweep waits only for a job of
+// a reuse sweep.
+TEST_F(StoreTest, TwinsWithoutReuseRunSideBySide) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1]"));
+  const auto running = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(running.has_value());
+  const int64_t waiting = submit(s, sweep_toml("[0.1]"), kT0 + 1);
+  const int64_t flagged = submit_sweep_file(s, "", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 1, INT64_MAX, true).sweep_id;
+  const int64_t off = submit(s, "reuse = false\n" + sweep_toml("[0.1]"), kT0 + 1);
+  std::vector<int64_t> order;
+  while (const auto l = s.lease_job(kWorkerB, kT0 + 2, kLeaseMs)) order.push_back(l->job.sweep_id);
+  EXPECT_EQ(order, (std::vector<int64_t>{flagged, off})) << "sweep " << waiting << " waits, the others run";
+  EXPECT_EQ(all_jobs(s, waiting).at(0).state, JobState::Queued);
+
+  // With only jobs without reuse running, a reuse twin is leased.
+  s.fail_job(running->lease_id, "x", false, kT0 + 3);
+  const auto l = s.lease_job(kWorkerB, kT0 + 4, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  EXPECT_EQ(l->job.sweep_id, waiting);
 }
 
 TEST_F(StoreTest, ARequestIdSeenWithTheOtherReuseSettingIsRefused) {
