@@ -1346,6 +1346,60 @@ TEST(Server, ASecondIdenticalSubmissionIsSatisfiedFromTheStoredResultsWithoutALe
                 {"request_id 'req-x'", "no_reuse"});
 }
 
+// Two identical sweeps submitted at once and workers asking at once: each
+// scene runs once. The twins of running jobs are not leased, and take the
+// results when those jobs complete.
+TEST(Server, IdenticalSweepsSubmittedAndLeasedAtOnceRunEachSceneOnce) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  {
+    std::vector<std::thread> submitters;
+    for (int k = 0; k < 2; ++k) submitters.emplace_back([&] { c.submit_ok(kTiny); });
+    for (auto& t : submitters) t.join();
+  }
+  ASSERT_EQ(c.sweep_count(), 2);
+  constexpr int kWorkers = 4;
+  std::vector<pb::LeaseJobResponse> got(kWorkers);
+  std::vector<grpc::Status> st(kWorkers);
+  {
+    std::vector<std::thread> workers;
+    for (int k = 0; k < kWorkers; ++k)
+      workers.emplace_back([&, k] { st[k] = c.lease(&got[k], 0, "worker-" + std::to_string(k)); });
+    for (auto& t : workers) t.join();
+  }
+  std::vector<pb::LeaseJobResponse> leased;
+  for (int k = 0; k < kWorkers; ++k) {
+    ASSERT_TRUE(st[k].ok()) << st[k].error_message();
+    if (got[k].has_lease()) leased.push_back(got[k]);
+  }
+  ASSERT_EQ(leased.size(), 2u) << "a scene was leased twice";
+  EXPECT_NE(leased[0].job().scene_hash(), leased[1].job().scene_hash());
+  for (const auto& l : leased) EXPECT_EQ(l.lease().job().rfind("sweeps/1/jobs/", 0), 0u) << l.lease().job();
+  for (const auto& j : c.jobs_of("sweeps/2")) EXPECT_EQ(j.state(), pb::Job::QUEUED) << j.name();
+
+  for (const auto& l : leased) {
+    const std::string bytes = fake_result('t');
+    pb::UploadResultResponse up;
+    ASSERT_TRUE(c.upload(l.lease().lease_id(), l.lease().job(), bytes, &up).ok());
+    pb::Job done;
+    ASSERT_TRUE(c.complete(l.lease().lease_id(), l.lease().job(), bytes, &done, l.job().scene_hash()).ok());
+  }
+  const auto twins = c.jobs_of("sweeps/2");
+  ASSERT_EQ(twins.size(), 2u);
+  for (int k = 0; k < 2; ++k) {
+    const pb::Job& j = twins[static_cast<size_t>(k)];
+    EXPECT_EQ(j.state(), pb::Job::SUCCEEDED) << j.name();
+    EXPECT_EQ(j.reused_from(), "sweeps/1/jobs/" + std::to_string(k));
+    EXPECT_EQ(j.attempt_count(), 0);
+    EXPECT_EQ(j.attempts_size(), 0);
+  }
+  pb::LeaseJobResponse none;
+  ASSERT_TRUE(c.lease(&none).ok());
+  EXPECT_FALSE(none.has_lease()) << none.lease().job();
+}
+
 // A job whose hash matches an unfinished job's checkpoint starts from it:
 // the first lease carries it, the server keeps a file of the job's own (a
 // hard link), and either job's checkpoint can go without the other's.
