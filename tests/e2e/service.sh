@@ -409,8 +409,9 @@ wait_exit "$W5" 30 || fail "the worker did not exit after SIGTERM"
 
 # --- a DEM-only job: SIGTERM checkpoints it, the next worker resumes it, and
 # the result equals an uninterrupted local run bit for bit; the same scene in a
-# new sweep (issue 25; first in the queue) resumes from that job's checkpoint
-# on a second worker, to the same bits
+# new sweep (issue 25; first in the queue) resumes from that job's checkpoint,
+# to the same bits, while the first job waits for it (twins never run side by
+# side) and then takes its result
 cat > "$WORK/hc-scene.toml" <<'TOML'
 preset = "homogeneous-cooling"
 Lx = 0.003
@@ -435,14 +436,12 @@ grep -q "checkpoint at t = " "$WORK/hc1.log" || fail "DEM job has no checkpoint:
 { printf 'name = "hc-again"\npriority = 1\ncheckpoint_every = 0\n[scene]\n'; cat "$WORK/hc-scene.toml"; } > "$WORK/hc-again.toml"
 HC2=$("$CLIENT" submit "$WORK/hc-again.toml" | awk '{print $1}')
 start_worker WH2 worker-hc2.log --once
-start_worker WH3 worker-hc3.log --once
 OMP_NUM_THREADS=1 "$BIN/wetbed-worker" run "$WORK/hc-scene.toml" --out "$WORK/hc-reference.h5" --threads 1 --quiet ||
   fail "local DEM reference run"
 wait_exit "$WH2" 120 || fail "a resuming DEM worker did not finish"
-wait_exit "$WH3" 120 || fail "a resuming DEM worker did not finish"
 "$CLIENT" status "$HC/jobs/0" > "$WORK/hc2.log"
 grep -q "succeeded" "$WORK/hc2.log" || fail "resumed DEM job: $(cat "$WORK/hc2.log")"
-grep -q "resumed 1 time from a checkpoint" "$WORK/hc2.log" || fail "DEM job not shown as resumed: $(cat "$WORK/hc2.log")"
+grep -q "reused from $HC2/jobs/0" "$WORK/hc2.log" || fail "DEM job not reused from its twin: $(cat "$WORK/hc2.log")"
 "$CLIENT" status "$HC2/jobs/0" > "$WORK/hc3.log"
 grep -q "succeeded" "$WORK/hc3.log" && grep -q "resumed 1 time from a checkpoint" "$WORK/hc3.log" &&
   grep -q "checkpoint from $HC/jobs/0" "$WORK/hc3.log" ||
