@@ -711,6 +711,8 @@ class DemSystem final : public DemEngine {
       if (p > 0 && lanes + (e1 - e0) > cap) break;
       const int32_t id_i = id[i];
       for (int64_t e = e0; e < e1; ++e) {
+        // The canonical pair as particle_force forms it, written out: a
+        // shared helper returning it measured 1.5-2 % slower on the wet bed.
         const int64_t j = partner[e];
         const bool i_is_a = id_i < id[j];
         const int64_t a = i_is_a ? i : j;
