@@ -62,8 +62,8 @@ add_custom_target(wetbed_build_id
   VERBATIM)
 
 enable_testing()
-add_subdirectory(solver)
 add_subdirectory(common)
+add_subdirectory(solver)
 add_subdirectory(worker)
 add_subdirectory(bench)
 add_subdirectory(proto)

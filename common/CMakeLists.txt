@@ -1,6 +1,12 @@
-# Small pieces that the client and the server both link, without the solver:
-# random tokens (getrandom) and SHA-256 of buffers and files. The hash itself
-# is wetbed_sha256 (OpenSSL EVP, solver/CMakeLists.txt), re-exported here.
+# Small pieces that the solver, the client and the server link, each without
+# the others. SHA-256 (OpenSSL EVP) on its own: the solver's scene_hash and
+# checksums need it and nothing else from here.
+add_library(wetbed_sha256 STATIC sha256.cpp)
+target_include_directories(wetbed_sha256 PUBLIC include)
+target_link_libraries(wetbed_sha256 PRIVATE OpenSSL::Crypto)
+
+# Random tokens (getrandom) and SHA-256 of buffers and files, for the client
+# and the server.
 add_library(wetbed_common STATIC random.cpp hash.cpp)
 target_include_directories(wetbed_common PUBLIC include)
 target_link_libraries(wetbed_common PUBLIC wetbed_sha256)

@@ -1,8 +1,5 @@
-# SHA-256 on its own, so that the client can link it without the solver.
-add_library(wetbed_sha256 STATIC src/sha256.cpp)
-target_include_directories(wetbed_sha256 PUBLIC include)
-target_link_libraries(wetbed_sha256 PRIVATE OpenSSL::Crypto)
-
+# SHA-256 (scene_hash, checkpoint and result checksums) is wetbed_sha256,
+# in common/CMakeLists.txt.
 add_library(wetbed_solver STATIC
   src/balanced_split.cpp
   src/branch.cpp
