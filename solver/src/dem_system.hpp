@@ -642,6 +642,7 @@ class DemSystem final : public DemEngine {
   // bridges form and rupture with per-pair liquid bookkeeping and stay with
   // the scalar pair_force.
   static constexpr bool kLanes = !kLT;
+  static_assert(PairLanes::kContact == kContact && PairLanes::kBridge == kBridge, "lanes keep the history's flags");
   // A run: at most kRunParticles particles with at most kRunLanes active
   // entries between them (more when one particle alone has more): about
   // 120 KB of lanes per thread, in the level-2 cache. Measured on the

@@ -189,22 +189,6 @@ void contact_lanes(PairLanes& L, int64_t n, const PairConstants& c, double ruptu
   }
 }
 
-// Each lane's force turned onto the particle that owns the lane: f on a, or
-// -f on b (x - f and x + (-f) round alike, so the sums keep their bits).
-inline void owner_force_lanes(PairLanes& L, int64_t n) {
-  double* __restrict fx = L.fx.data();
-  double* __restrict fy = L.fy.data();
-  double* __restrict fz = L.fz.data();
-  const uint8_t* __restrict i_is_a = L.i_is_a.data();
-#pragma omp simd
-  for (int64_t k = 0; k < n; ++k) {
-    const bool own = i_is_a[k] != 0;
-    fx[k] = own ? fx[k] : -fx[k];
-    fy[k] = own ? fy[k] : -fy[k];
-    fz[k] = own ? fz[k] : -fz[k];
-  }
-}
-
 // The bridge force of the pulling lanes: |f_b| from the law (one lane at a
 // time, the law's own scalar code with its exp), then added along n.
 template <class Law>
