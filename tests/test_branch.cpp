@@ -22,6 +22,7 @@
 #include "wetbed/result_file.hpp"
 #include "wetbed/run.hpp"
 #include "wetbed/scene.hpp"
+#include "small_scenes.hpp"
 
 using namespace wetbed;
 
@@ -29,23 +30,8 @@ namespace {
 
 constexpr double kDp = 1.45e-4;
 
-// A small wet bed (the pair history and bridges go through the branch).
-std::map<std::string, SceneValue> small_bed(double t_end) {
-  return {{"cell_size", 3.07 * kDp},
-          {"Nx", int64_t{6}},
-          {"Ny", int64_t{24}},
-          {"Nz", int64_t{6}},
-          {"phi", 0.05},
-          {"Bo", 25.0},
-          {"Lambda", 0.0015},
-          {"t_end", t_end},
-          {"output_every", int64_t{100}},
-          {"filter_every", 0.001},
-          {"agglomerate_every", 0.001}};
-}
-
 Scene bed(double t_end, const std::map<std::string, SceneValue>& changes = {}) {
-  auto values = small_bed(t_end);
+  auto values = test::small_wet_bed(t_end);
   for (const auto& [k, v] : changes) values[k] = v;
   return make_scene(Preset::Fluidized, values);
 }

@@ -9,6 +9,7 @@
 #include <functional>
 #include <numbers>
 
+#include "small_scenes.hpp"
 #include "wetbed/cfd_dem.hpp"
 #include "wetbed/checkpoint.hpp"
 #include "wetbed/drag.hpp"
@@ -408,18 +409,9 @@ TEST(GasCoupling, PairLanesChangeNoResult) {
 namespace {
 
 Scene small_fluidized_scene(double t_end) {
-  return make_scene(Preset::Fluidized, {{"cell_size", 3.07 * kDp},
-                                        {"Nx", int64_t{6}},
-                                        {"Ny", int64_t{24}},
-                                        {"Nz", int64_t{6}},
-                                        {"phi", 0.05},
-                                        {"Bo", 25.0},
-                                        {"Lambda", 0.0015},
-                                        {"t_end", t_end},
-                                        {"output_every", int64_t{100}},
-                                        {"filter_every", 0.001},
-                                        {"agglomerate_every", 0.001},
-                                        {"snapshot_every", 0.002}});
+  auto values = test::small_wet_bed(t_end);
+  values["snapshot_every"] = 0.002;
+  return make_scene(Preset::Fluidized, values);
 }
 
 }  // namespace
