@@ -75,13 +75,13 @@
 #include <vector>
 
 #include "bench_common.hpp"
-#include "wetbed/dem_engine.hpp"
-#include "wetbed/errors.hpp"
-#include "wetbed/material.hpp"
-#include "wetbed/presets.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
-#include "wetbed/steady_state.hpp"
+#include "wetbed/dem/dem_engine.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/dem/material.hpp"
+#include "wetbed/scene/presets.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
+#include "wetbed/analysis/steady_state.hpp"
 
 namespace wetbed_bench {
 namespace {

@@ -11,8 +11,8 @@
 #include <string>
 #include <vector>
 
-#include "wetbed/dem_engine.hpp"
-#include "wetbed/errors.hpp"
+#include "wetbed/dem/dem_engine.hpp"
+#include "wetbed/core/errors.hpp"
 
 namespace wetbed_bench {
 

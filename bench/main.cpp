@@ -15,11 +15,11 @@
 #include <nlohmann/json.hpp>
 
 #include "bench_common.hpp"
-#include "wetbed/cfd_dem.hpp"
-#include "wetbed/checkpoint.hpp"
-#include "wetbed/errors.hpp"
-#include "wetbed/presets.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/coupling/cfd_dem.hpp"
+#include "wetbed/io/checkpoint.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/scene/presets.hpp"
+#include "wetbed/scene/scene.hpp"
 
 namespace {
 
@@ -95,7 +95,7 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
 
 fft-wisdom  Plans the pressure preconditioner's FFTs with FFTW_PATIENT on this
       machine and prints them as FFTW wisdom in the form of
-      solver/src/pressure_fft_wisdom.inc, which the solver ships: grids in it
+      solver/src/gas/pressure_fft_wisdom.inc, which the solver ships: grids in it
       get the measured plans (without timing anything at run time, so results
       stay deterministic), other grids FFTW_ESTIMATE's. Default grids: 6x24x6,
       9x36x9, 12x48x12, 18x72x18, 24x96x24, 36x144x36. Run on an idle machine.
@@ -329,7 +329,7 @@ int bench_fluidized(const std::vector<std::string>& args) {
 }
 
 // Measures FFTW_PATIENT plans for the pressure preconditioner and prints them
-// as solver/src/pressure_fft_wisdom.inc (the planning is timed, so run it on
+// as solver/src/gas/pressure_fft_wisdom.inc (the planning is timed, so run it on
 // an idle machine of the kind the solver runs on).
 int fft_wisdom(const std::vector<std::string>& args) {
   std::vector<std::array<int, 3>> grids;

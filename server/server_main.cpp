@@ -32,7 +32,7 @@
 #include <thread>
 
 #include "services.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/scene/scene.hpp"
 #include "store.hpp"
 #include "tokens.hpp"
 #include "wetbed/cli.hpp"

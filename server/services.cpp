@@ -19,9 +19,9 @@
 #include "submission.hpp"
 #include "sweep.hpp"
 #include "tokens.hpp"
-#include "wetbed/branch.hpp"
-#include "wetbed/checkpoint.hpp"
-#include "wetbed/errors.hpp"
+#include "wetbed/run/branch.hpp"
+#include "wetbed/io/checkpoint.hpp"
+#include "wetbed/core/errors.hpp"
 #include "wetbed/hash.hpp"
 
 namespace fs = std::filesystem;

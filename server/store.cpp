@@ -19,9 +19,9 @@
 #include <nlohmann/json.hpp>
 
 #include "wetbed/random.hpp"
-#include "wetbed/scene.hpp"
-#include "wetbed/errors.hpp"
-#include "wetbed/message_text.hpp"
+#include "wetbed/scene/scene.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/core/message_text.hpp"
 
 namespace wetbed {
 

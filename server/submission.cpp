@@ -2,7 +2,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "wetbed/branch.hpp"
+#include "wetbed/run/branch.hpp"
 
 namespace wetbed {
 

@@ -13,10 +13,10 @@
 #include <tuple>
 #include <toml++/toml.h>
 
-#include "wetbed/errors.hpp"
-#include "wetbed/message_text.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/toml_limits.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/core/message_text.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/toml_limits.hpp"
 
 namespace wetbed {
 namespace {

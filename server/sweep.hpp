@@ -31,7 +31,7 @@
 #include <string>
 #include <vector>
 
-#include "wetbed/scene.hpp"
+#include "wetbed/scene/scene.hpp"
 
 namespace wetbed {
 

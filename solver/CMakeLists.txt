@@ -1,29 +1,29 @@
 # SHA-256 (scene_hash, checkpoint and result checksums) is wetbed_sha256,
 # in common/CMakeLists.txt.
 add_library(wetbed_solver STATIC
-  src/balanced_split.cpp
-  src/branch.cpp
-  src/dem_engine.cpp
-  src/gas_solver.cpp
-  src/cfd_dem.cpp
-  src/checkpoint.cpp
-  src/run_coupled.cpp
-  src/filtered_drag.cpp
-  src/steady_state.cpp
-  src/agglomerates.cpp
-  src/presets.cpp
-  src/result_file.cpp
-  src/run.cpp
-  src/scene.cpp
-  src/toml_limits.cpp
-  src/message_text.cpp
+  src/analysis/agglomerates.cpp
+  src/analysis/filtered_drag.cpp
+  src/analysis/steady_state.cpp
+  src/core/balanced_split.cpp
+  src/core/message_text.cpp
+  src/coupling/cfd_dem.cpp
+  src/dem/dem_engine.cpp
+  src/gas/gas_solver.cpp
+  src/io/checkpoint.cpp
+  src/io/result_file.cpp
+  src/run/branch.cpp
+  src/run/run.cpp
+  src/run/run_coupled.cpp
+  src/scene/presets.cpp
+  src/scene/scene.cpp
+  src/scene/toml_limits.cpp
 )
 target_include_directories(wetbed_solver PUBLIC include PRIVATE src ${CMAKE_BINARY_DIR}/generated)
 add_dependencies(wetbed_solver wetbed_build_id)
 target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX wetbed_sha256 PRIVATE tomlplusplus::tomlplusplus PkgConfig::HDF5 PkgConfig::FFTW Eigen3::Eigen)
 # GCC 12 reports false 'maybe-uninitialized' warnings inside its own AVX-512
 # intrinsics when Eigen is inlined with -march=native.
-set_source_files_properties(src/gas_solver.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
+set_source_files_properties(src/gas/gas_solver.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
 # The DEM kernels without FMA contraction: with contraction on, which a * b + c
 # become one fused operation depends on GCC's inlining, and that depends on
 # everything else in the translation unit. Adding the quiet-flight functions
@@ -31,8 +31,8 @@ set_source_files_properties(src/gas_solver.cpp PROPERTIES COMPILE_OPTIONS "-Wno-
 # although its source did not change. Without contraction every operation
 # rounds as written, so a refactor keeps every bit (docs/performance.md,
 # fourteenth pass).
-set_source_files_properties(src/dem_engine.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+set_source_files_properties(src/dem/dem_engine.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 # The drag-law pass of the coupling (cfd_dem.cpp) vectorizes only when the
 # compiler may evaluate both sides of the law's Re -> 0 select: FP traps are
 # never enabled here, so this changes no value (issue 3, docs/performance.md).
-set_source_files_properties(src/cfd_dem.cpp PROPERTIES COMPILE_OPTIONS -fno-trapping-math)
+set_source_files_properties(src/coupling/cfd_dem.cpp PROPERTIES COMPILE_OPTIONS -fno-trapping-math)

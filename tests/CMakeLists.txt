@@ -29,7 +29,7 @@ set_source_files_properties(test_fast_math.cpp PROPERTIES COMPILE_OPTIONS -fno-t
 wetbed_test(test_scene)
 # Checkpoint and result files: round trips and I/O errors.
 wetbed_test(test_result_files)
-# A unit test of a solver-internal piece (solver/src/balanced_split.hpp).
+# A unit test of a solver-internal piece (solver/src/core/balanced_split.hpp).
 wetbed_test(test_load_balance)
 target_include_directories(test_load_balance PRIVATE ${PROJECT_SOURCE_DIR}/solver/src)
 wetbed_test(test_worker_cli)

@@ -6,7 +6,7 @@
 #include <map>
 #include <string>
 
-#include "wetbed/scene.hpp"
+#include "wetbed/scene/scene.hpp"
 
 namespace wetbed::test {
 

@@ -11,7 +11,7 @@
 #include <stdexcept>
 #include <vector>
 
-#include "wetbed/agglomerates.hpp"
+#include "wetbed/analysis/agglomerates.hpp"
 
 using namespace wetbed;
 

@@ -7,12 +7,12 @@
 #include <map>
 #include <numbers>
 
-#include "wetbed/cfd_dem.hpp"
-#include "wetbed/filtered_drag.hpp"
-#include "wetbed/presets.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
-#include "wetbed/steady_state.hpp"
+#include "wetbed/coupling/cfd_dem.hpp"
+#include "wetbed/analysis/filtered_drag.hpp"
+#include "wetbed/scene/presets.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
+#include "wetbed/analysis/steady_state.hpp"
 #include "wetbed/sha256.hpp"
 
 using namespace wetbed;

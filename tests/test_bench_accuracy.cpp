@@ -313,7 +313,7 @@ TEST(BenchAccuracy, RefusesBadJobs) {
   EXPECT_EQ(slurp(log).find("[accuracy 1/"), std::string::npos) << "ran before refusing";
 }
 
-// wetbed-bench fft-wisdom prints solver/src/pressure_fft_wisdom.inc: a C++
+// wetbed-bench fft-wisdom prints solver/src/gas/pressure_fft_wisdom.inc: a C++
 // file that defines kPressureFftWisdom as FFTW wisdom text. The printed file
 // must compile and hold wisdom; bad grids are refused naming the value.
 TEST(BenchFftWisdom, PrintsACompilableWisdomFileAndRefusesBadGrids) {

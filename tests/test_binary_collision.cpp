@@ -6,12 +6,12 @@
 #include <cstring>
 #include <numbers>
 
-#include "wetbed/bridge_mikami.hpp"
-#include "wetbed/dem_engine.hpp"
-#include "wetbed/errors.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
-#include "wetbed/state_blobs.hpp"
+#include "wetbed/dem/bridge_mikami.hpp"
+#include "wetbed/dem/dem_engine.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
+#include "wetbed/io/state_blobs.hpp"
 
 using namespace wetbed;
 

@@ -14,14 +14,14 @@
 #include <numbers>
 #include <string>
 
-#include "wetbed/branch.hpp"
-#include "wetbed/cfd_dem.hpp"
-#include "wetbed/checkpoint.hpp"
-#include "wetbed/errors.hpp"
-#include "wetbed/presets.hpp"
-#include "wetbed/result_file.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/run/branch.hpp"
+#include "wetbed/coupling/cfd_dem.hpp"
+#include "wetbed/io/checkpoint.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/scene/presets.hpp"
+#include "wetbed/io/result_file.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
 #include "small_scenes.hpp"
 
 using namespace wetbed;

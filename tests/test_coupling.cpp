@@ -10,14 +10,14 @@
 #include <numbers>
 
 #include "small_scenes.hpp"
-#include "wetbed/cfd_dem.hpp"
-#include "wetbed/checkpoint.hpp"
-#include "wetbed/drag.hpp"
-#include "wetbed/load_balance.hpp"
-#include "wetbed/presets.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
-#include "wetbed/state_blobs.hpp"
+#include "wetbed/coupling/cfd_dem.hpp"
+#include "wetbed/io/checkpoint.hpp"
+#include "wetbed/coupling/drag.hpp"
+#include "wetbed/core/load_balance.hpp"
+#include "wetbed/scene/presets.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
+#include "wetbed/io/state_blobs.hpp"
 
 #include <unistd.h>
 #include <cstdio>
@@ -313,7 +313,7 @@ TEST(GasCoupling, ResultsDoNotDependOnTheThreadCount) {
 }
 
 // The gas step runs on the whole team or on one thread, whichever the run
-// measured faster (solver/src/team_size_tuner.hpp), and the choice is made
+// measured faster (solver/src/core/team_size_tuner.hpp), and the choice is made
 // again as the bed develops: a two-thread run whose gas step is held on one
 // thread, and one whose tuner switches as it measures, end with the bits of
 // a one-thread run.

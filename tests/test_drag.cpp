@@ -7,7 +7,7 @@
 #include <cmath>
 #include <numbers>
 
-#include "wetbed/drag.hpp"
+#include "wetbed/coupling/drag.hpp"
 
 using namespace wetbed;
 

@@ -9,8 +9,8 @@
 #include <random>
 #include <vector>
 
-#include "wetbed/drag.hpp"
-#include "wetbed/fast_math.hpp"
+#include "wetbed/coupling/drag.hpp"
+#include "wetbed/core/fast_math.hpp"
 
 using namespace wetbed;
 

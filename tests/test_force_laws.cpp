@@ -7,10 +7,10 @@
 #include <cmath>
 #include <numbers>
 
-#include "wetbed/bridge_mikami.hpp"
-#include "wetbed/bridge_willett.hpp"
-#include "wetbed/contact_tangential_coulomb.hpp"
-#include "wetbed/material.hpp"
+#include "wetbed/dem/bridge_mikami.hpp"
+#include "wetbed/dem/bridge_willett.hpp"
+#include "wetbed/dem/contact_tangential_coulomb.hpp"
+#include "wetbed/dem/material.hpp"
 
 using namespace wetbed;
 

@@ -13,10 +13,10 @@
 
 #include <omp.h>
 
-#include "wetbed/drag.hpp"
-#include "wetbed/errors.hpp"
-#include "wetbed/gas.hpp"
-#include "wetbed/load_balance.hpp"
+#include "wetbed/coupling/drag.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/gas/gas.hpp"
+#include "wetbed/core/load_balance.hpp"
 
 using namespace wetbed;
 
@@ -497,7 +497,7 @@ std::vector<double> pressure_after_steps(const GasSettings& s, int steps) {
 
 TEST(PressureFft, TheDefaultGridIsPlannedFromTheShippedWisdomAndAnOddGridIsNot) {
   EXPECT_TRUE(pressure_fft_from_shipped_wisdom(default_grid_settings().grid))
-      << "solver/src/pressure_fft_wisdom.inc does not apply on this machine (FFTW build or CPU differ): "
+      << "solver/src/gas/pressure_fft_wisdom.inc does not apply on this machine (FFTW build or CPU differ): "
          "regenerate it with wetbed-bench fft-wisdom";
   GasGrid odd;
   odd.n[0] = 7;

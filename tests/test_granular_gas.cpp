@@ -11,12 +11,12 @@
 #include <utility>
 #include <vector>
 
-#include "wetbed/errors.hpp"
-#include "wetbed/load_balance.hpp"
-#include "wetbed/presets.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
-#include "wetbed/state_blobs.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/core/load_balance.hpp"
+#include "wetbed/scene/presets.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
+#include "wetbed/io/state_blobs.hpp"
 
 using namespace wetbed;
 
@@ -291,7 +291,7 @@ TEST(QuietFlight, ChangesNoBitOfTheState) {
   omp_set_num_threads(2);
 }
 
-// Pair lanes (solver/src/pair_lanes.hpp) evaluate the pair law over lanes
+// Pair lanes (solver/src/dem/pair_lanes.hpp) evaluate the pair law over lanes
 // of pairs with selects for its branches; every bit must be that of one pair
 // at a time, in the pair pass and in the forces output reads. A dense, fast
 // gas makes every branch happen: touching and apart, sticking and sliding,

@@ -10,10 +10,10 @@
 #include <cmath>
 #include <cstdio>
 
-#include "wetbed/cfd_dem.hpp"
-#include "wetbed/errors.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/coupling/cfd_dem.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
 
 using namespace wetbed;
 
@@ -168,7 +168,7 @@ TEST(CoupledNaN, PoisonedVelocityStopsNamingParticleAndStep) {
   }
 }
 
-#include "wetbed/presets.hpp"
+#include "wetbed/scene/presets.hpp"
 
 TEST(LatticeStart, DenseStartsDoNotOverlap) {
   const double dp = 1.45e-4;

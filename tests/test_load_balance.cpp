@@ -1,4 +1,4 @@
-// BalancedSplit (solver/src/balanced_split.hpp): per-thread ranges of the
+// BalancedSplit (solver/src/core/balanced_split.hpp): per-thread ranges of the
 // solver's independent loops, cut by measured thread speeds.
 #include <gtest/gtest.h>
 
@@ -9,9 +9,9 @@
 
 #include <vector>
 
-#include "balanced_split.hpp"
-#include "team_size_tuner.hpp"
-#include "wetbed/load_balance.hpp"
+#include "core/balanced_split.hpp"
+#include "core/team_size_tuner.hpp"
+#include "wetbed/core/load_balance.hpp"
 
 using wetbed::detail::BalancedSplit;
 
@@ -129,7 +129,7 @@ TEST(BalancedSplit, FixedSharesOverrideTheMeasuredOnes) {
   EXPECT_DOUBLE_EQ(split.shares()[0], 0.5) << "a refused call leaves the measured shares";
 }
 
-// TeamSizeTuner (solver/src/team_size_tuner.hpp): the gas step's team size
+// TeamSizeTuner (solver/src/core/team_size_tuner.hpp): the gas step's team size
 // by measurement. Fed made-up timings, it must interleave its samples, keep
 // the faster size, hold it for a run, then measure again; a team of one and
 // a size fixed by a test skip the measuring.

@@ -10,7 +10,7 @@
 #include <string>
 #include <type_traits>
 
-#include "wetbed/scene.hpp"
+#include "wetbed/scene/scene.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"
 
 namespace v1 = wetbed::v1;

@@ -7,11 +7,11 @@
 #include <filesystem>
 #include <string>
 
-#include "wetbed/checkpoint.hpp"
-#include "wetbed/errors.hpp"
-#include "wetbed/result_file.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/io/checkpoint.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/io/result_file.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
 
 namespace fs = std::filesystem;
 using namespace wetbed;

@@ -8,11 +8,11 @@
 #include <fstream>
 #include <numbers>
 
-#include "wetbed/errors.hpp"
-#include "wetbed/message_text.hpp"
-#include "wetbed/presets.hpp"
-#include "wetbed/scene.hpp"
-#include "wetbed/toml_limits.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/core/message_text.hpp"
+#include "wetbed/scene/presets.hpp"
+#include "wetbed/scene/scene.hpp"
+#include "wetbed/scene/toml_limits.hpp"
 
 using namespace wetbed;
 

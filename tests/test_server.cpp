@@ -35,9 +35,9 @@
 #include "submission.hpp"
 #include "spec_toml.hpp"
 #include "tokens.hpp"
-#include "wetbed/branch.hpp"
-#include "wetbed/checkpoint.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/run/branch.hpp"
+#include "wetbed/io/checkpoint.hpp"
+#include "wetbed/scene/scene.hpp"
 #include "wetbed/sha256.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"
 

@@ -15,7 +15,7 @@
 #include <string>
 #include <vector>
 
-#include "wetbed/steady_state.hpp"
+#include "wetbed/analysis/steady_state.hpp"
 
 using namespace wetbed;
 

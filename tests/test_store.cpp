@@ -19,9 +19,9 @@
 #include "store.hpp"
 #include "submission.hpp"
 #include "sweep.hpp"
-#include "wetbed/branch.hpp"
-#include "wetbed/presets.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/run/branch.hpp"
+#include "wetbed/scene/presets.hpp"
+#include "wetbed/scene/scene.hpp"
 
 using namespace wetbed;
 namespace fs = std::filesystem;

@@ -10,9 +10,9 @@
 #include <set>
 
 #include "sweep.hpp"
-#include "wetbed/run.hpp"
+#include "wetbed/run/run.hpp"
 #include "wetbed/sha256.hpp"
-#include "wetbed/toml_limits.hpp"
+#include "wetbed/scene/toml_limits.hpp"
 
 using namespace wetbed;
 

@@ -10,10 +10,10 @@
 #include <string>
 #include <vector>
 
-#include "wetbed/errors.hpp"
-#include "wetbed/result_file.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/io/result_file.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
 #include "serve.hpp"
 #include "wetbed/cli.hpp"
 

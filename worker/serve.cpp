@@ -50,10 +50,10 @@
 #include <new>
 #include <thread>
 
-#include "wetbed/errors.hpp"
-#include "wetbed/result_file.hpp"
-#include "wetbed/run.hpp"
-#include "wetbed/scene.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/io/result_file.hpp"
+#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
 #include "wetbed/sha256.hpp"
 #include "wetbed/cli.hpp"
 #include "wetbed/v1/wetbed.grpc.pb.h"

@@ -1,0 +1,1020 @@
+// The gas solver: see gas.hpp for the discretisation and docs/gas-model.md
+// for the reasoning behind each choice.
+#include <Eigen/IterativeLinearSolvers>
+#include <Eigen/SparseCore>
+#include <Eigen/SparseCholesky>
+#include <algorithm>
+#include <array>
+#include <cstdlib>
+#include <limits>
+#include <memory>
+#include <string>
+#include <complex>
+#include <fftw3.h>
+#include <numbers>
+#include <cmath>
+#include <mutex>
+#include <sstream>
+#include <type_traits>
+
+#include "core/balanced_split.hpp"
+#include "core/parallel.hpp"
+#include "core/lap_timer.hpp"
+#include "wetbed/core/errors.hpp"
+#include "wetbed/gas/gas.hpp"
+
+namespace wetbed {
+
+using detail::deterministic_sum;
+
+void GasExchange::resize(int64_t cells) {
+  phi.assign(static_cast<size_t>(cells), 0.0);
+  beta.assign(static_cast<size_t>(cells), 0.0);
+  force.assign(static_cast<size_t>(cells), Vec3{});
+}
+
+namespace {
+
+// FFTW's planner is not thread-safe (only fftw_execute is): plans are made
+// and destroyed under this lock, so that several solvers may be built at
+// once in one process (wetbed-bench accuracy --jobs).
+std::mutex& fftw_planner_lock() {
+  static std::mutex m;
+  return m;
+}
+
+// FFTW_PATIENT wisdom for the preconditioner's transforms on common grids
+// (made by `wetbed-bench fft-wisdom`, see docs/performance.md).
+#include "gas/pressure_fft_wisdom.inc"
+
+struct FftwFree {
+  void operator()(void* p) const { fftwf_free(p); }
+};
+
+// The preconditioner's transform z = F^-1 (s F r) for an nx x ny x nz grid,
+// on arrays from fftwf_malloc (their alignment, which the plans depend on,
+// is then always the same), split so that the threads of a parallel region
+// share it out in pieces that do not depend on the thread count:
+//   1. a 2D real-to-complex transform of every z-plane (y, x),
+//   2. per block of z-columns (kx, ky): the forward transform along z, the
+//      multiplication by s, the backward transform along z, while the block
+//      is in cache,
+//   3. a 2D complex-to-real transform of every z-plane.
+// Each piece is one plan executed on its own part of the arrays (FFTW's
+// new-array execute), so a column or a plane gets the same arithmetic
+// whichever thread runs it. A grid whose planes or column blocks would not
+// start at the plan's 16-byte alignment class (nx * ny not a multiple of 4,
+// or (nx/2 + 1) * ny odd) uses one 3D plan pair on one thread instead.
+//
+// Planning starts from the shipped wisdom alone, forgetting whatever earlier
+// plans in the process left: a grid the wisdom covers gets the measured
+// plans, any other grid FFTW_ESTIMATE's, and neither depends on timing or on
+// what the process planned before, so results stay deterministic. Call
+// under fftw_planner_lock().
+struct PressureTransforms {
+  enum class Planning { FromShippedWisdom, Measure };  // Measure: FFTW_PATIENT, for fft-wisdom only
+  std::unique_ptr<float[], FftwFree> real;
+  std::unique_ptr<std::complex<float>[], FftwFree> spec;
+  size_t real_size = 0, spec_size = 0;
+  bool split = false, from_wisdom = false;
+  // split: plane[0] forward, plane[1] backward; column[tail][direction].
+  fftwf_plan plane[2] = {nullptr, nullptr}, column[2][2] = {{nullptr, nullptr}, {nullptr, nullptr}};
+  fftwf_plan whole[2] = {nullptr, nullptr};  // not split: the 3D pair
+  int n[3] = {1, 1, 1};
+  int64_t plane_real = 0, plane_spec = 0, columns = 0, block = 0, blocks = 0;
+  int64_t last_block = 0;  // columns in the last block: block, or fewer (its own plans, column[1])
+
+  PressureTransforms(const int dims[3], Planning planning) {
+    for (int d = 0; d < 3; ++d) n[d] = dims[d];
+    const int nxh = n[0] / 2 + 1;
+    plane_real = int64_t{n[0]} * n[1];
+    plane_spec = int64_t{nxh} * n[1];
+    real_size = static_cast<size_t>(plane_real * n[2]);
+    spec_size = static_cast<size_t>(plane_spec * n[2]);
+    // Columns in about 10 blocks of an even count (16-byte offsets). Smaller
+    // blocks ran slower on one thread (18 x 72 x 18, one thread: 720 columns
+    // in 10 blocks 0.98-1.04x the 3D plan's time, in 30 blocks 1.08x).
+    columns = plane_spec;
+    block = std::max<int64_t>(2, ((columns + 9) / 10 + 1) / 2 * 2);
+    blocks = (columns + block - 1) / block;
+    last_block = columns - (blocks - 1) * block;
+    split = n[2] > 1 && plane_real % 4 == 0 && plane_spec % 2 == 0;
+    real.reset(fftwf_alloc_real(real_size));
+    spec.reset(reinterpret_cast<std::complex<float>*>(fftwf_alloc_complex(spec_size)));
+    if (planning == Planning::Measure) {
+      plan(FFTW_PATIENT);
+    } else {
+      fftwf_forget_wisdom();
+      fftwf_import_wisdom_from_string(kPressureFftWisdom);
+      plan(FFTW_ESTIMATE | FFTW_WISDOM_ONLY);
+      from_wisdom = complete();
+      destroy();
+      plan(FFTW_ESTIMATE);
+      fftwf_forget_wisdom();
+    }
+    if (!complete()) throw SolverError("FFTW could not plan the pressure preconditioner's transforms");
+  }
+  PressureTransforms(const PressureTransforms&) = delete;
+  PressureTransforms& operator=(const PressureTransforms&) = delete;
+  ~PressureTransforms() { destroy(); }
+
+  // real <- F^-1 (scale F real), by every thread of the enclosing parallel
+  // region (or serially outside one).
+  void apply_in_team(const float* scale, detail::BalancedSplit& cuts) {
+    float* const r = real.get();
+    auto* const sp = reinterpret_cast<fftwf_complex*>(spec.get());
+    std::complex<float>* const sc = spec.get();
+    if (!split) {
+#pragma omp single
+      {
+        fftwf_execute(whole[0]);
+        for (size_t q = 0; q < spec_size; ++q) sc[q] *= scale[q];
+        fftwf_execute(whole[1]);
+      }
+      return;
+    }
+    detail::for_range_in_team(cuts, n[2], 1, [&](int64_t z) {
+      fftwf_execute_dft_r2c(plane[0], r + z * plane_real, sp + z * plane_spec);
+    });
+    detail::for_range_in_team(cuts, blocks, 1, [&](int64_t k) {
+      const int64_t first = k * block;
+      const int tail = k == blocks - 1 && last_block != block;
+      fftwf_execute_dft(column[tail][0], sp + first, sp + first);
+      const int64_t count = tail ? last_block : block;
+      for (int z = 0; z < n[2]; ++z)
+        for (int64_t q = z * plane_spec + first; q < z * plane_spec + first + count; ++q) sc[q] *= scale[q];
+      fftwf_execute_dft(column[tail][1], sp + first, sp + first);
+    });
+    detail::for_range_in_team(cuts, n[2], 1, [&](int64_t z) {
+      fftwf_execute_dft_c2r(plane[1], sp + z * plane_spec, r + z * plane_real);
+    });
+  }
+
+ private:
+  void plan(unsigned flags) {
+    float* const r = real.get();
+    auto* const sp = reinterpret_cast<fftwf_complex*>(spec.get());
+    if (!split) {
+      // Row-major dims (z, y, x): x is the fastest index, as in GasGrid::index.
+      whole[0] = fftwf_plan_dft_r2c_3d(n[2], n[1], n[0], r, sp, flags);
+      whole[1] = fftwf_plan_dft_c2r_3d(n[2], n[1], n[0], sp, r, flags);
+      return;
+    }
+    const int dims2[2] = {n[1], n[0]};
+    plane[0] = fftwf_plan_many_dft_r2c(2, dims2, 1, r, nullptr, 1, 0, sp, nullptr, 1, 0, flags);
+    plane[1] = fftwf_plan_many_dft_c2r(2, dims2, 1, sp, nullptr, 1, 0, r, nullptr, 1, 0, flags);
+    const int stride = static_cast<int>(plane_spec);
+    for (int tail = 0; tail < 2; ++tail) {
+      const int count = static_cast<int>(tail ? last_block : block);
+      if (tail && last_block == block) break;
+      for (int dir = 0; dir < 2; ++dir)
+        column[tail][dir] = fftwf_plan_many_dft(1, &n[2], count, sp, nullptr, stride, 1, sp, nullptr, stride, 1,
+                                                dir == 0 ? FFTW_FORWARD : FFTW_BACKWARD, flags);
+    }
+  }
+  bool complete() const {
+    if (!split) return whole[0] && whole[1];
+    return plane[0] && plane[1] && column[0][0] && column[0][1] &&
+           (last_block == block || (column[1][0] && column[1][1]));
+  }
+  void destroy() {
+    for (fftwf_plan* p : {&plane[0], &plane[1], &column[0][0], &column[0][1], &column[1][0], &column[1][1], &whole[0],
+                          &whole[1]}) {
+      if (*p) fftwf_destroy_plan(*p);
+      *p = nullptr;
+    }
+  }
+};
+
+// Preconditioner for the pressure equation: the exact inverse of the
+// constant-coefficient periodic operator (the coefficient a_f averaged per
+// axis), applied with FFTs (PressureTransforms). The true coefficient
+// eps_f^2 / A_f varies only as much as eps and the drag do, so CG needs few
+// iterations whatever the grid size. SpectralCg's preconditioner.
+class SpectralPreconditioner {
+ public:
+  SpectralPreconditioner() = default;
+  SpectralPreconditioner(const SpectralPreconditioner&) = delete;
+  SpectralPreconditioner& operator=(const SpectralPreconditioner&) = delete;
+  ~SpectralPreconditioner() {
+    const std::lock_guard<std::mutex> lock(fftw_planner_lock());
+    fft_.reset();
+  }
+
+  void setup(const int n[3]) {
+    for (int d = 0; d < 3; ++d) n_[d] = n[d];
+    const int nxh = n[0] / 2 + 1;
+    {
+      const std::lock_guard<std::mutex> lock(fftw_planner_lock());
+      fft_ = std::make_unique<PressureTransforms>(n, PressureTransforms::Planning::FromShippedWisdom);
+    }
+    // The 1D eigenvalue factors 2 - 2 cos(2 pi m / n) per axis, once: the
+    // mean coefficients change every step, the factors never.
+    const double two_pi = 2.0 * std::numbers::pi;
+    for (int d = 0; d < 3; ++d) {
+      const int modes = d == 0 ? nxh : n[d];
+      factor_[d].resize(static_cast<size_t>(modes));
+      for (int m = 0; m < modes; ++m) factor_[d][m] = 2.0 - 2.0 * std::cos(two_pi * m / n[d]);
+    }
+    inv_lambda_.resize(fft_->spec_size);
+  }
+
+  // Mean coefficient per axis (a / h^2, as in the matrix).
+  void set_coefficients(const double a[3]) {
+    const int nxh = n_[0] / 2 + 1;
+    // The smallest non-zero eigenvalue is that of a mode along one axis
+    // (a_d f_d[m]): any other mode adds non-negative terms to one of those,
+    // and a floating-point sum of non-negative terms is at least each term.
+    // The constant mode (all f = 0), the operator's null space, is sent to
+    // zero, like any mode below half the smallest (only round-off could put
+    // one there).
+    const double tiny = 1e-300 * (a[0] + a[1] + a[2]);
+    double lambda_min = INFINITY;
+    for (int d = 0; d < 3; ++d)
+      for (size_t m = 1; m < factor_[d].size(); ++m)
+        if (a[d] * factor_[d][m] > tiny) lambda_min = std::min(lambda_min, a[d] * factor_[d][m]);
+    const double floor = 0.5 * lambda_min;
+    const double scale = 1.0 / static_cast<double>(fft_->real_size);
+    const double* const fx = factor_[0].data();
+    float* const inv = inv_lambda_.data();
+    detail::run_in_team([&] {
+#pragma omp for schedule(static) collapse(2)
+      for (int k = 0; k < n_[2]; ++k)
+        for (int j = 0; j < n_[1]; ++j) {
+          const double lyz = a[1] * factor_[1][j] + a[2] * factor_[2][k];
+          float* const row = inv + (static_cast<size_t>(k) * n_[1] + j) * nxh;
+#pragma omp simd
+          for (int i = 0; i < nxh; ++i) {
+            const double l = a[0] * fx[i] + lyz;
+            row[i] = l > floor ? static_cast<float>(scale / l) : 0.0f;
+          }
+        }
+    });
+  }
+
+  // z = M^-1 r in single precision: r written to input(), transform_in_team()
+  // by every thread of the parallel region, z read from output() (the same
+  // array: the inverse FFT is written back over the input).
+  float* input() { return fft_->real.get(); }
+  const float* output() const { return fft_->real.get(); }
+  int64_t size() const { return static_cast<int64_t>(fft_->real_size); }
+  void transform_in_team(detail::BalancedSplit& split) { fft_->apply_in_team(inv_lambda_.data(), split); }
+
+ private:
+  int n_[3] = {1, 1, 1};
+  std::unique_ptr<PressureTransforms> fft_;
+  std::vector<float> inv_lambda_;
+  std::vector<double> factor_[3];
+};
+
+}  // namespace
+
+namespace {
+
+// Neighbour tables: plus[d][c] and minus[d][c] are the periodic neighbours of
+// cell c along d, so that the stencil loops do no index arithmetic.
+struct Neighbours {
+  std::vector<int32_t> plus[3], minus[3];
+};
+
+Neighbours build_neighbours(const GasGrid& g) {
+  Neighbours nbs;
+  const int64_t n = g.cells();
+  for (int d = 0; d < 3; ++d) {
+    nbs.plus[d].resize(static_cast<size_t>(n));
+    nbs.minus[d].resize(static_cast<size_t>(n));
+  }
+  for (int k = 0; k < g.n[2]; ++k)
+    for (int j = 0; j < g.n[1]; ++j)
+      for (int i = 0; i < g.n[0]; ++i) {
+        const int64_t c = g.index(i, j, k);
+        const int q[3] = {i, j, k};
+        for (int d = 0; d < 3; ++d) {
+          int up[3] = {q[0], q[1], q[2]}, dn[3] = {q[0], q[1], q[2]};
+          up[d] = (q[d] + 1) % g.n[d];
+          dn[d] = (q[d] - 1 + g.n[d]) % g.n[d];
+          nbs.plus[d][c] = static_cast<int32_t>(g.index(up[0], up[1], up[2]));
+          nbs.minus[d][c] = static_cast<int32_t>(g.index(dn[0], dn[1], dn[2]));
+        }
+      }
+  return nbs;
+}
+
+// Offsets from a cell to its periodic neighbours: c + lo[d] is the cell
+// below c along axis d and c + hi[d] the one above (0 on a one-cell axis),
+// the same cells as the tables plus_/minus_.
+struct CellNeighbours {
+  int64_t lo[3], hi[3];
+};
+
+// Calls f(std::integral_constant<int, d>) for d = 0, 1, 2: an axis loop whose
+// index is a compile-time constant in the body, so that stencil bodies have
+// no inner loops left and the SIMD row loop of for_each_cell vectorizes.
+template <class F>
+__attribute__((always_inline)) inline void for_each_axis(F&& f) {
+  f(std::integral_constant<int, 0>{});
+  f(std::integral_constant<int, 1>{});
+  f(std::integral_constant<int, 2>{});
+}
+
+// Calls body(c, nb) for every cell, with the neighbour offsets computed per
+// row instead of loaded from the tables: the stencil loops then read only
+// the fields. Rows (y, z) are split over the threads; every cell is written
+// by its own call only, so the result does not depend on the split. The
+// interior of a row has the constant offsets -1, +1 along x and is a SIMD
+// loop (each call writes only its own cell, which is what makes that legal);
+// for it to vectorize, a body is declared always_inline and its loops over
+// the axes are fully unrolled (#pragma GCC unroll 3). Whether a cell takes
+// the vector or the scalar path depends only on its place in its row, so
+// the results still do not depend on the thread count.
+//
+// for_each_cell_in_team shares the rows out among the threads of the
+// enclosing parallel region (the pressure solve runs in one); for_each_cell
+// opens its own.
+// Row r = z * ny + y of the grid, cell by cell.
+template <class Body>
+[[gnu::always_inline]] inline void for_each_cell_of_row(const GasGrid& g, int64_t r, Body& body) {
+  const int nx = g.n[0], ny = g.n[1], nz = g.n[2];
+  const int64_t sy = nx, sz = int64_t{nx} * ny;
+  const int z = static_cast<int>(r / ny), y = static_cast<int>(r % ny);
+  CellNeighbours nb;
+  nb.lo[1] = y == 0 ? (ny - 1) * sy : -sy;
+  nb.hi[1] = y == ny - 1 ? -(ny - 1) * sy : sy;
+  nb.lo[2] = z == 0 ? (nz - 1) * sz : -sz;
+  nb.hi[2] = z == nz - 1 ? -(nz - 1) * sz : sz;
+  const int64_t row = r * nx;
+  if (nx < 3) {
+    for (int x = 0; x < nx; ++x) {
+      nb.lo[0] = x == 0 ? nx - 1 : -1;
+      nb.hi[0] = x == nx - 1 ? -(nx - 1) : 1;
+      body(row + x, nb);
+    }
+    return;
+  }
+  nb.lo[0] = nx - 1;
+  nb.hi[0] = 1;
+  body(row, nb);
+  nb.lo[0] = -1;
+#pragma omp simd
+  for (int x = 1; x < nx - 1; ++x) body(row + x, nb);
+  nb.hi[0] = -(nx - 1);
+  body(row + nx - 1, nb);
+}
+
+// The rows cut by a split's measured thread speeds (balanced_split.hpp; no
+// cell depends on another's result in the same loop, so the cuts change no
+// value): in the enclosing region, then a barrier.
+template <class Body>
+void for_each_cell_in_team(const GasGrid& g, detail::BalancedSplit& split, Body&& body) {
+  detail::for_range_in_team(split, int64_t{g.n[1]} * g.n[2], 1,
+                            [&](int64_t r) __attribute__((always_inline)) { for_each_cell_of_row(g, r, body); });
+}
+
+// The same in a team of its own (detail::for_each_range).
+template <class Body>
+void for_each_cell(const GasGrid& g, detail::BalancedSplit& split, Body&& body) {
+  detail::for_each_range(split, int64_t{g.n[1]} * g.n[2], 1, [&](int64_t first, int64_t end) {
+    for (int64_t r = first; r < end; ++r) for_each_cell_of_row(g, r, body);
+  });
+}
+
+// Cell c's face fluxes of eps_f u: on its low faces (flux_lo[d], the face
+// mass flux per rho), their imbalance sum_d (flux(c + d) - flux(c)) / h, and
+// the velocity divergence sum_d (u(c + d) - u(c)) (times 1/h by the caller).
+// One definition for the pressure right-hand side, the continuity residual
+// and the explicit terms' mass fluxes, so they stay the same expressions.
+struct CellFluxes {
+  double flux_lo[3];
+  double imbalance = 0.0;
+  double velocity_difference = 0.0;
+};
+[[gnu::always_inline]] inline CellFluxes cell_fluxes(int64_t c, const CellNeighbours& nb, const double* eps,
+                                                     const double* const u[3], double inv_h) {
+  CellFluxes f;
+#pragma GCC unroll 3
+  for (int d = 0; d < 3; ++d) {
+    const int64_t cp = c + nb.hi[d];
+    const double flux_hi = 0.5 * (eps[cp] + eps[c]) * u[d][cp];
+    f.flux_lo[d] = 0.5 * (eps[c] + eps[c + nb.lo[d]]) * u[d][c];
+    f.imbalance += (flux_hi - f.flux_lo[d]) * inv_h;
+    f.velocity_difference += u[d][cp] - u[d][c];
+  }
+  return f;
+}
+
+[[noreturn]] void report_cell(const GasGrid& g, int64_t c, const char* what, double value, int64_t step) {
+  std::ostringstream msg;
+  msg << "non-finite gas " << what << " in cell (" << c % g.n[0] << ", " << (c / g.n[0]) % g.n[1] << ", "
+      << c / (int64_t{g.n[0]} * g.n[1]) << ") at gas step " << step << " (value " << value << ")";
+  throw SolverError(msg.str());
+}
+
+// -div(a_f grad .) applied cell by cell from the face coefficients, matrix
+// free (the default spectral preconditioner needs no assembled matrix):
+//   y_c = sum_d [a_lo (x_c - x_{c-d}) + a_hi (x_c - x_{c+d})] / h^2,
+// a_lo = a_f on the low d-face of c, a_hi on the high one (the next cell's
+// low face), so the operator is symmetric. It is the singular operator
+// itself, constants in its null space (no pinned cell, unlike the assembled
+// matrix): CG solves the compatible system on the mean-free fields, the
+// spectral preconditioner sending the constant mode to zero. Rows are split
+// over the threads like every stencil loop; each y_c is one cell's own sum,
+// so the result does not depend on the thread count.
+class StencilOperator {
+ public:
+  void set(const GasGrid& g, const std::vector<double> (&coef)[3]) {
+    g_ = g;
+    inv_h2_ = 1.0 / (g.h * g.h);
+    for (int d = 0; d < 3; ++d) coef_[d] = g.n[d] == 1 ? nullptr : coef[d].data();
+  }
+
+  int64_t rows() const { return int64_t{g_.n[1]} * g_.n[2]; }
+
+  // y = A x, by the threads of the enclosing parallel region.
+  void apply_in_team(const double* x, double* y, detail::BalancedSplit& split) const {
+    if (coef_[0] && coef_[1] && coef_[2]) apply_rows<true>(x, y, split);
+    else apply_rows<false>(x, y, split);
+  }
+
+ private:
+  // AllAxes: no one-cell axis, so the loop body has no test and vectorizes.
+  template <bool AllAxes>
+  void apply_rows(const double* x, double* y, detail::BalancedSplit& split) const {
+    const double scale = inv_h2_;
+    for_each_cell_in_team(g_, split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+      double s = 0.0;
+#pragma GCC unroll 3
+      for (int d = 0; d < 3; ++d) {
+        if (!AllAxes && !coef_[d]) continue;
+        const double a_lo = coef_[d][c], a_hi = coef_[d][c + nb.hi[d]];
+        s += a_lo * (x[c] - x[c + nb.lo[d]]) + a_hi * (x[c] - x[c + nb.hi[d]]);
+      }
+      y[c] = scale * s;
+    });
+  }
+  GasGrid g_;
+  double inv_h2_ = 1.0;
+  const double* coef_[3] = {nullptr, nullptr, nullptr};
+};
+
+struct CgOutcome {
+  int iterations = 0;
+  double relative_residual = 0.0;  // |b - A x| / |b|, from the recursively updated residual
+};
+
+// Preconditioned conjugate gradients for A x = b with the spectral
+// preconditioner, x holding the initial guess. The algorithm, its stopping
+// test (|r|^2 < tol^2 |b|^2) and its iteration count (the completed
+// direction updates, the last step that converges not counted) are those
+// of Eigen's ConjugateGradient, which the solve used before; per iteration
+// the product A p, then the vector operations fused into four passes (p.Ap;
+// x, r, |r|^2 and the preconditioner's single-precision input; r.z; p), run in
+// one parallel region, where Eigen ran them one by one on one thread, and
+// the dot products are team_sum's fixed-chunk sums, so the iterates do not
+// depend on the thread count. The FFTs are shared out the same way
+// (PressureTransforms).
+struct SpectralCg {
+  std::vector<double> r, p, q, partial[2];
+  detail::BalancedSplit split;  // every loop of the solve is cut by it
+
+  CgOutcome solve(const StencilOperator& A, SpectralPreconditioner& M, const double* b, double b_norm2, double* x,
+                  double tol, int max_iterations) {
+    const int64_t n = M.size();
+    for (auto* v : {&r, &p, &q}) v->resize(static_cast<size_t>(n));
+    for (auto& v : partial) v.resize(static_cast<size_t>(detail::sum_chunks(n)));
+    double* const rv = r.data();
+    double* const pp = p.data();
+    double* const qq = q.data();
+    float* const m_in = M.input();
+    const float* const m_out = M.output();
+    const double threshold = std::max(tol * tol * b_norm2, std::numeric_limits<double>::min());
+    CgOutcome out;
+    double residual2 = 0.0;
+    // Its loops have rows, cells, sum chunks, planes or column blocks as
+    // items; the shares are measured over all of them, the rows decide.
+    split.begin(omp_get_max_threads(), int64_t{A.rows()});
+    detail::run_in_team([&] {
+      A.apply_in_team(x, qq, split);
+      double r2 = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) {
+        const double rc = b[c] - qq[c];
+        rv[c] = rc;
+        m_in[c] = static_cast<float>(rc);
+        return rc * rc;
+      }, split);
+      int it = 0;
+      if (r2 >= threshold) {
+        M.transform_in_team(split);
+        double rz = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
+          const double z = m_out[c];
+          pp[c] = z;
+          return rv[c] * z;
+        }, split);
+        while (it < max_iterations) {
+          A.apply_in_team(pp, qq, split);
+          const double pq = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return pp[c] * qq[c]; }, split);
+          const double alpha = rz / pq;
+          r2 = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
+            x[c] += alpha * pp[c];
+            const double rc = rv[c] - alpha * qq[c];
+            rv[c] = rc;
+            m_in[c] = static_cast<float>(rc);
+            return rc * rc;
+          }, split);
+          if (r2 < threshold) break;  // the same decision in every thread: the same r2
+          M.transform_in_team(split);
+          const double rz_old = rz;
+          rz = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return rv[c] * double{m_out[c]}; }, split);
+          const double beta = rz / rz_old;
+          detail::for_range_in_team(split, n, 16, [&](int64_t c) { pp[c] = double{m_out[c]} + beta * pp[c]; });
+          ++it;
+        }
+      }
+      if (omp_get_thread_num() == 0) {
+        out.iterations = it;
+        residual2 = r2;
+      }
+    });
+    split.rebalance();
+    out.relative_residual = std::sqrt(residual2 / b_norm2);
+    return out;
+  }
+};
+
+}  // namespace
+
+// The pressure equation's operator and solvers. The default (spectral
+// preconditioner) works matrix-free on StencilOperator. The incomplete
+// Cholesky and diagonal preconditioners, kept for comparison in the
+// benchmarks, need the assembled matrix: -div(a_f grad .) on the fixed
+// 7-point pattern, its values rewritten every step through precomputed
+// slots, so the pattern and the symbolic analysis are built once.
+
+struct GasSolver::RowSplit {
+  detail::BalancedSplit split;
+};
+
+struct GasSolver::Pressure {
+  using Matrix = Eigen::SparseMatrix<double, Eigen::RowMajor, int>;
+  StencilOperator op;
+  Matrix A;
+  std::vector<double*> slot;  // 7 per row: diagonal, then -x, +x, -y, +y, -z, +z (null when unused)
+  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::IncompleteCholesky<double>> cg_ic;
+  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::DiagonalPreconditioner<double>> cg_diag;
+  SpectralPreconditioner spectral;
+  SpectralCg cg_spectral;
+  bool analysed = false;
+  Eigen::VectorXd rhs, sol;
+};
+
+GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi0, const Vec3& initial_velocity)
+    : s_(settings), pressure_(std::make_unique<Pressure>()), row_split_(std::make_unique<RowSplit>()) {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  if (static_cast<int64_t>(phi0.size()) != n) throw SolverError("initial phi field has the wrong size");
+  eps_.resize(static_cast<size_t>(n));
+  for (int64_t c = 0; c < n; ++c) eps_[c] = 1.0 - std::min(phi0[c], s_.phi_max);
+  for (int d = 0; d < 3; ++d) {
+    u_[d].assign(static_cast<size_t>(n), initial_velocity[d]);
+    explicit_prev_[d].assign(static_cast<size_t>(n), 0.0);
+  }
+  p_.assign(static_cast<size_t>(n), 0.0);
+  cells_.resize(static_cast<size_t>(n));
+
+  const Neighbours nbs = build_neighbours(g);
+  Pressure& P = *pressure_;
+  if (s_.preconditioner != PressurePreconditioner::Spectral) {
+    // Matrix pattern with duplicate neighbours merged (grids of 1 or 2 cells
+    // along an axis), then one value slot per (row, stencil position).
+    std::vector<Eigen::Triplet<double, int>> trip;
+    trip.reserve(static_cast<size_t>(7 * n));
+    for (int64_t c = 0; c < n; ++c) {
+      trip.emplace_back(static_cast<int>(c), static_cast<int>(c), 1.0);
+      for (int d = 0; d < 3; ++d) {
+        if (g.n[d] == 1) continue;
+        trip.emplace_back(static_cast<int>(c), nbs.minus[d][c], 1.0);
+        trip.emplace_back(static_cast<int>(c), nbs.plus[d][c], 1.0);
+      }
+    }
+    P.A.resize(static_cast<int>(n), static_cast<int>(n));
+    P.A.setFromTriplets(trip.begin(), trip.end());
+    P.A.makeCompressed();
+    P.slot.assign(static_cast<size_t>(7 * n), nullptr);
+    for (int64_t c = 0; c < n; ++c) {
+      P.slot[7 * c] = &P.A.coeffRef(static_cast<int>(c), static_cast<int>(c));
+      for (int d = 0; d < 3; ++d) {
+        if (g.n[d] == 1) continue;
+        P.slot[7 * c + 1 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.minus[d][c]);
+        P.slot[7 * c + 2 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.plus[d][c]);
+      }
+    }
+  }
+  P.spectral.setup(g.n);
+  P.sol = Eigen::VectorXd::Zero(static_cast<int>(n));
+  P.rhs = Eigen::VectorXd::Zero(static_cast<int>(n));
+  for (int d = 0; d < 3; ++d) {
+    plus_[d] = nbs.plus[d];
+    minus_[d] = nbs.minus[d];
+  }
+  refresh_cell_state(/*keep_change=*/true);  // velocity_change stays zero
+}
+
+GasSolver::~GasSolver() = default;
+
+void GasSolver::set_face_velocity(int d, const std::vector<double>& u) {
+  if (u.size() != u_[d].size()) throw SolverError("face velocity field has the wrong size");
+  u_[d] = u;
+  fluxes_current_ = false;
+  refresh_cell_state(/*keep_change=*/true);
+}
+
+// rho_g times the explicit momentum terms at every face, N/m^3:
+// -rho_g div(eps u u_d) + div(eps tau)_d, with eps at time n.
+void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
+  const GasGrid& g = s_.grid;
+  const double inv_h = 1.0 / g.h;
+  const double rho = s_.rho_g, mu = s_.mu_g;
+  const double* const eps = eps_.data();
+  const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
+  // Face mass flux per rho, M_e = eps_f u_e, and the cell divergence of u:
+  // left by the last step's closing pass, else made here.
+  if (!fluxes_current_) face_fluxes<false>(eps_);
+  fluxes_current_ = false;  // out[] and the step's projection change u next
+  const double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
+  const double* const div = div_.data();
+  double* const o[3] = {out[0].data(), out[1].data(), out[2].data()};
+  // The axes are compile-time constants (for_each_axis), so the body has no
+  // inner loops or tests left and the row interior vectorizes; with runtime
+  // axis loops GCC gave up on this loop ("two or more consecutive inner
+  // loops") and ran it scalar.
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    for_each_axis([&](auto D) __attribute__((always_inline)) {
+      constexpr int d = D;
+      const double* const ud = u[d];
+      const double* const md = mass[d];
+      // e == d: fluxes at the cell centres c and c - d.
+      const int64_t cm = c + nb.lo[d], cp = c + nb.hi[d];
+      const auto centre_adv = [&](int64_t q, int64_t qp) __attribute__((always_inline)) {
+        return 0.5 * (md[q] + md[qp]) * 0.5 * (ud[q] + ud[qp]);
+      };
+      const auto centre_visc = [&](int64_t q, int64_t qp) __attribute__((always_inline)) {
+        return eps[q] * mu * (2.0 * (ud[qp] - ud[q]) * inv_h - (2.0 / 3.0) * div[q]);
+      };
+      double adv = (centre_adv(c, cp) - centre_adv(cm, c)) * inv_h;
+      double visc = (centre_visc(c, cp) - centre_visc(cm, c)) * inv_h;
+      for_each_axis([&](auto E) __attribute__((always_inline)) {
+        constexpr int e = E;
+        if constexpr (e != d) {
+          const double* const ue = u[e];
+          const double* const me = mass[e];
+          // Edge at the low e side of face (d, q): between faces q and q - e;
+          // qd = q - d, qe = q - e, qde = q - d - e.
+          const auto edge_adv = [&](int64_t q, int64_t qd, int64_t qe) __attribute__((always_inline)) {
+            return 0.5 * (me[q] + me[qd]) * 0.5 * (ud[q] + ud[qe]);
+          };
+          const auto edge_visc = [&](int64_t q, int64_t qd, int64_t qe, int64_t qde) __attribute__((always_inline)) {
+            const double eps_edge = 0.25 * (eps[q] + eps[qd] + eps[qe] + eps[qde]);
+            return eps_edge * mu * ((ud[q] - ud[qe]) + (ue[q] - ue[qd])) * inv_h;
+          };
+          const int64_t ce = c + nb.hi[e], ced = ce + nb.lo[d];  // c + e, c + e - d
+          const int64_t cle = c + nb.lo[e], cld = c + nb.lo[d], clde = cld + nb.lo[e];
+          adv += (edge_adv(ce, ced, c) - edge_adv(c, cld, cle)) * inv_h;
+          visc += (edge_visc(ce, ced, c, cld) - edge_visc(c, cld, cle, clde)) * inv_h;
+        }
+      });
+      o[d][c] = -rho * adv + visc;
+    });
+  });
+}
+
+GasStepReport GasSolver::step(const GasExchange& ex) {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  const double dt = s_.dt, h = g.h, inv_h = 1.0 / h, rho = s_.rho_g;
+  GasStepReport report;
+  detail::LapTimer phase;
+  if (static_cast<int64_t>(ex.phi.size()) != n || static_cast<int64_t>(ex.beta.size()) != n ||
+      static_cast<int64_t>(ex.force.size()) != n)
+    throw SolverError("gas exchange fields have the wrong size");
+
+  // New void fraction, clamped.
+  eps_new_.resize(static_cast<size_t>(n));
+  int64_t clamped = 0;
+#pragma omp parallel for schedule(static) reduction(+ : clamped)
+  for (int64_t c = 0; c < n; ++c) {
+    double phi = ex.phi[c];
+    if (phi > s_.phi_max) {
+      phi = s_.phi_max;
+      ++clamped;
+    }
+    eps_new_[c] = 1.0 - phi;
+  }
+  report.phi_clamped_cells = clamped;
+
+  for (int d = 0; d < 3; ++d) explicit_now_[d].resize(static_cast<size_t>(n));
+  explicit_terms(explicit_now_);
+  phase_seconds_.explicit_terms += phase.lap();
+  const double ab_now = have_prev_ ? 1.5 : 1.0, ab_prev = have_prev_ ? -0.5 : 0.0;
+
+  // Predicted velocity u* and the pressure coefficient a_f = eps_f^2 / A_f.
+  const Vec3 body = s_.gravity * rho - s_.mean_pressure_gradient;  // per unit eps, N/m^3
+  for (int d = 0; d < 3; ++d) {
+    ustar_[d].resize(static_cast<size_t>(n));
+    coef_[d].resize(static_cast<size_t>(n));
+  }
+  const double rho_over_dt = rho / dt;
+  {
+    // Raw pointers and compile-time axes (for_each_axis): the loop then
+    // vectorizes, which it did not through the vectors and Vec3::operator[].
+    const double* const eps_old_c = eps_.data();
+    const double* const eps_new_c = eps_new_.data();
+    const double* const beta = ex.beta.data();
+    static_assert(sizeof(Vec3) == 3 * sizeof(double));
+    const double* const force = &ex.force[0].x;  // Vec3 is three packed doubles
+    const double beta_on = s_.implicit_drag ? 1.0 : 0.0;
+    const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
+    const double* const e_now[3] = {explicit_now_[0].data(), explicit_now_[1].data(), explicit_now_[2].data()};
+    const double* const e_prev[3] = {explicit_prev_[0].data(), explicit_prev_[1].data(), explicit_prev_[2].data()};
+    double* const ustar[3] = {ustar_[0].data(), ustar_[1].data(), ustar_[2].data()};
+    double* const coef[3] = {coef_[0].data(), coef_[1].data(), coef_[2].data()};
+    const double body_d[3] = {body.x, body.y, body.z};
+    for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+      for_each_axis([&](auto D) __attribute__((always_inline)) {
+        constexpr int d = D;
+        const int64_t cm = c + nb.lo[d];
+        const double eps_old = 0.5 * (eps_old_c[c] + eps_old_c[cm]);
+        const double eps_f = 0.5 * (eps_new_c[c] + eps_new_c[cm]);
+        const double beta_f = beta_on * (0.5 * (beta[c] + beta[cm]));
+        const double force_f = 0.5 * (force[3 * c + d] + force[3 * cm + d]);
+        // One division per face: the rest multiplies by rho / dt and 1 / A.
+        const double inv_A = 1.0 / (rho_over_dt * eps_f + beta_f);
+        const double rhs = rho_over_dt * eps_old * u[d][c] + ab_now * e_now[d][c] + ab_prev * e_prev[d][c] +
+                           eps_f * body_d[d] - force_f + beta_f * u[d][c];
+        ustar[d][c] = rhs * inv_A;
+        coef[d][c] = eps_f * eps_f * inv_A;
+      });
+    });
+  }
+
+  phase_seconds_.predictor += phase.lap();
+
+  // Right-hand side b = div(eps_f u*) + d(eps)/dt, made compatible (zero mean).
+  Pressure& Pr = *pressure_;
+  double* b = Pr.rhs.data();
+  mass_imbalance(ustar_, b);
+  const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
+  detail::for_each_index(n, [&](int64_t c) { b[c] = -(b[c] - b_mean); });  // solve (-L) p = -b
+  const double b_norm2 = deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; });
+  const double b_norm = std::sqrt(b_norm2);
+
+  // Matrix values (the incomplete Cholesky and diagonal preconditioners): row
+  // c of -L is sum_f a_f p_c - a_f p_nb over its faces. Cell 0 is pinned by
+  // doubling its diagonal: the system becomes positive definite and, the
+  // right-hand side being compatible, the solution is the singular system's
+  // with p'_0 = 0. The default matrix-free solve is not pinned: with the pin,
+  // the spectral preconditioner's constant mode (the pinned matrix's lowest
+  // eigenvalue, about a/N) did not match, CG spent about 3 more iterations
+  // per step on it (5 against 8.4 in a developed bed, 2.1 against 5 from
+  // rest), and what it left showed as a continuity residual at cell 0 up to
+  // 7 times the solver's own (StencilOperator).
+  const double inv_h2 = inv_h * inv_h;
+  const bool assembled = s_.preconditioner != PressurePreconditioner::Spectral;
+  if (assembled) std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
+  // Each row writes only its own entries (merged neighbours share a slot of the same row).
+  if (assembled) for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) {
+    double diag = 0.0;
+    for (int d = 0; d < 3; ++d) {
+      if (g.n[d] == 1) continue;
+      const double a_lo = coef_[d][c] * inv_h2, a_hi = coef_[d][c + nb.hi[d]] * inv_h2;
+      *Pr.slot[7 * c + 1 + 2 * d] -= a_lo;
+      *Pr.slot[7 * c + 2 + 2 * d] -= a_hi;
+      diag += a_lo + a_hi;
+    }
+    *Pr.slot[7 * c] += diag;
+  });
+  if (assembled) *Pr.slot[0] *= 2.0;
+  else Pr.op.set(g, coef_);
+
+  // Warm start from the previous p'. A right-hand side at round-off level
+  // (1e-10 1/s per cell: flux divergences of order u/h ~ 1e3 1/s carry
+  // round-off near 1e-13) is not iterated on.
+  const double b_floor = 1e-10 * std::sqrt(static_cast<double>(n));
+  if (b_norm > b_floor) {
+    const double tol = std::max(s_.pressure_tol, b_floor / b_norm);
+    const double p0 = p_[0];
+    detail::for_each_index(n, [&](int64_t c) { Pr.sol[c] = p_[c] - p0; });
+    const auto run = [&](auto& cg, const auto& A) {
+      cg.setTolerance(tol);
+      cg.setMaxIterations(s_.pressure_max_iterations);
+      if (!Pr.analysed) cg.analyzePattern(A);
+      Pr.analysed = true;
+      cg.factorize(A);
+      Pr.sol = cg.solveWithGuess(Pr.rhs, Pr.sol);
+      report.pressure_iterations = static_cast<int>(cg.iterations());
+      report.pressure_residual = cg.error();
+    };
+    switch (s_.preconditioner) {
+      case PressurePreconditioner::Spectral: {
+        // The three sums in one pass: each component is summed in the same
+        // chunks and lanes as a sum of its own.
+        const Vec3 sums = deterministic_sum<Vec3>(n, [&](int64_t c) { return Vec3{coef_[0][c], coef_[1][c], coef_[2][c]}; });
+        double mean[3];
+        for (int d = 0; d < 3; ++d) mean[d] = g.n[d] == 1 ? 0.0 : sums[d] / static_cast<double>(n) * inv_h2;
+        Pr.spectral.set_coefficients(mean);
+        const CgOutcome o = Pr.cg_spectral.solve(Pr.op, Pr.spectral, Pr.rhs.data(), b_norm2, Pr.sol.data(), tol,
+                                                 s_.pressure_max_iterations);
+        report.pressure_iterations = o.iterations;
+        report.pressure_residual = o.relative_residual;
+        break;
+      }
+      case PressurePreconditioner::IncompleteCholesky: run(Pr.cg_ic, Pr.A); break;
+      case PressurePreconditioner::Diagonal: run(Pr.cg_diag, Pr.A); break;
+    }
+    // p'_0 = 0 whichever the solve: the unpinned solution is known up to a constant.
+    const double sol0 = Pr.sol[0];
+    detail::for_each_index(n, [&](int64_t c) { p_[c] = Pr.sol[c] - sol0; });
+  } else {
+    for (int64_t c = 0; c < n; ++c) p_[c] = 0.0;
+  }
+
+  phase_seconds_.pressure += phase.lap();
+
+  // Projection, then the continuity check on the new field.
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+#pragma GCC unroll 3
+    for (int d = 0; d < 3; ++d) {
+      const int64_t cm = c + nb.lo[d];
+      const double grad = (p_[c] - p_[cm]) * inv_h;
+      const double eps_f = 0.5 * (eps_new_[c] + eps_new_[cm]);
+      u_[d][c] = ustar_[d][c] - coef_[d][c] / eps_f * grad;
+    }
+  });
+  // The same imbalance of the projected field, then its squares summed.
+  face_fluxes<true>(eps_new_);
+  const double* const res = residual_.data();
+  const double r2 = deterministic_sum<double>(n, [&](int64_t c) {
+    const double r = res[c] - b_mean;
+    return r * r;
+  });
+  report.continuity_residual = b_norm > b_floor ? std::sqrt(r2) / b_norm : 0.0;
+
+  eps_.swap(eps_new_);
+  for (int d = 0; d < 3; ++d) explicit_prev_[d].swap(explicit_now_[d]);
+  have_prev_ = true;
+  ++steps_;
+  // A velocity that is not finite makes its cell's residual not finite (it
+  // enters with a factor eps_f >= 1 - phi_max), and so does a pressure, through
+  // the projection; the sum then is not finite either, so the cells are only
+  // scanned when it is not (an overflow of the squares alone finds none).
+  if (!std::isfinite(r2)) {
+    for (int64_t c = 0; c < n; ++c) {
+      for (int d = 0; d < 3; ++d)
+        if (!std::isfinite(u_[d][c]))
+          report_cell(g, c, d == 0 ? "velocity x" : d == 1 ? "velocity y" : "velocity z", u_[d][c], steps_);
+      if (!std::isfinite(p_[c])) report_cell(g, c, "pressure", p_[c], steps_);
+    }
+  }
+  refresh_cell_state(/*keep_change=*/false);
+  phase_seconds_.projection += phase.lap();
+  return report;
+}
+
+// out_c = div(eps_f velocity)_c + (eps^{n+1}_c - eps^n_c) / dt, 1/s: the
+// pressure equation's right-hand side for u* and the continuity residual for
+// the projected u. A stencil loop (vectorized, no neighbour tables).
+void GasSolver::mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const {
+  const GasGrid& g = s_.grid;
+  const double inv_h = 1.0 / g.h, dt = s_.dt;
+  const double* const eps_new = eps_new_.data();
+  const double* const eps_old = eps_.data();
+  const double* const v[3] = {velocity[0].data(), velocity[1].data(), velocity[2].data()};
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    out[c] = cell_fluxes(c, nb, eps_new, v, inv_h).imbalance + (eps_new[c] - eps_old[c]) / dt;
+  });
+}
+
+// mass_ and div_ for the void fraction eps and the face velocity u_: the
+// explicit terms' first pass. With Residual (the closing pass of a step, eps
+// = eps_new_ before it becomes eps_), the same loop also gives the continuity
+// residual, mass_imbalance of u_, into residual_: one pass over the projected
+// field for both.
+template <bool Residual>
+void GasSolver::face_fluxes(const std::vector<double>& eps_now) {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  const double inv_h = 1.0 / g.h, dt = s_.dt;
+  for (auto& m : mass_) m.resize(static_cast<size_t>(n));
+  div_.resize(static_cast<size_t>(n));
+  if constexpr (Residual) residual_.resize(static_cast<size_t>(n));
+  double* const res = residual_.data();
+  const double* const eps = eps_now.data();
+  const double* const eps_old = eps_.data();
+  const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
+  double* const mass[3] = {mass_[0].data(), mass_[1].data(), mass_[2].data()};
+  double* const div = div_.data();
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    const CellFluxes f = cell_fluxes(c, nb, eps, u, inv_h);
+#pragma GCC unroll 3
+    for (int d = 0; d < 3; ++d) mass[d][c] = f.flux_lo[d];
+    div[c] = f.velocity_difference * inv_h;
+    if constexpr (Residual) res[c] = f.imbalance + (eps[c] - eps_old[c]) / dt;
+  });
+  fluxes_current_ = Residual;
+}
+
+// keep_change: leave velocity_change as it is (a field set from outside is
+// not a step); otherwise it becomes new minus previous cell velocity.
+void GasSolver::refresh_cell_state(bool keep_change) {
+  const GasGrid& g = s_.grid;
+  const double inv_2h = 0.5 / g.h;
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    GasCellState& cs = cells_[c];
+    const Vec3 old = cs.velocity;
+#pragma GCC unroll 3
+    for (int d = 0; d < 3; ++d) {
+      // The centre value is the mean of the two faces and the centre pressure
+      // gradient the mean of the two face gradients: with phi deposited by the
+      // same kernel, the particles then receive exactly what the faces lose.
+      cs.velocity[d] = 0.5 * (u_[d][c] + u_[d][c + nb.hi[d]]);
+      cs.pressure_gradient[d] = (p_[c + nb.hi[d]] - p_[c + nb.lo[d]]) * inv_2h;
+    }
+    if (!keep_change) cs.velocity_change = cs.velocity - old;
+    cs.phi = 1.0 - eps_[c];
+  });
+}
+
+Vec3 GasSolver::momentum() const {
+  const int64_t n = s_.grid.cells();
+  const auto& M = minus_;
+  const double scale = s_.rho_g * s_.grid.cell_volume();
+  return deterministic_sum<Vec3>(n, [&](int64_t c) {
+           Vec3 m;
+           for (int d = 0; d < 3; ++d) m[d] = 0.5 * (eps_[c] + eps_[M[d][c]]) * u_[d][c];
+           return m;
+         }) *
+         scale;
+}
+
+Vec3 GasSolver::favre_velocity() const {
+  const int64_t n = s_.grid.cells();
+  const double total_eps = deterministic_sum<double>(n, [&](int64_t c) { return eps_[c]; });
+  return momentum() * (1.0 / (s_.rho_g * s_.grid.cell_volume() * total_eps));
+}
+
+double GasSolver::kinetic_energy() const {
+  const int64_t n = s_.grid.cells();
+  const auto& M = minus_;
+  return 0.5 * s_.rho_g * s_.grid.cell_volume() * deterministic_sum<double>(n, [&](int64_t c) {
+           double e = 0.0;
+           for (int d = 0; d < 3; ++d) e += 0.5 * (eps_[c] + eps_[M[d][c]]) * u_[d][c] * u_[d][c];
+           return e;
+         });
+}
+
+StateBlobs GasSolver::save_state() const {
+  StateBlobs b;
+  b.put("eps", eps_);
+  for (int d = 0; d < 3; ++d) {
+    b.put("u" + std::to_string(d), u_[d]);
+    b.put("explicit_prev" + std::to_string(d), explicit_prev_[d]);
+  }
+  b.put("p", p_);
+  b.put("cells", cells_);
+  b.put_value("have_prev", static_cast<int>(have_prev_));
+  b.put_value("steps", steps_);
+  return b;
+}
+
+void GasSolver::load_state(const StateBlobs& b) {
+  const size_t n = static_cast<size_t>(s_.grid.cells());
+  b.get("eps", eps_);
+  if (eps_.size() != n) throw SolverError("checkpoint gas grid does not match the scene's grid");
+  for (int d = 0; d < 3; ++d) {
+    b.get("u" + std::to_string(d), u_[d]);
+    b.get("explicit_prev" + std::to_string(d), explicit_prev_[d]);
+  }
+  b.get("p", p_);
+  b.get("cells", cells_);
+  fluxes_current_ = false;
+  have_prev_ = b.get_value<int>("have_prev") != 0;
+  steps_ = b.get_value<int64_t>("steps");
+}
+
+std::string measure_pressure_fft_wisdom(const std::vector<std::array<int, 3>>& grids) {
+  const std::lock_guard<std::mutex> lock(fftw_planner_lock());
+  fftwf_forget_wisdom();
+  for (const auto& n : grids) {
+    const int dims[3] = {n[0], n[1], n[2]};
+    const PressureTransforms measured(dims, PressureTransforms::Planning::Measure);
+  }
+  char* text = fftwf_export_wisdom_to_string();
+  std::string wisdom = text ? text : "";
+  std::free(text);
+  fftwf_forget_wisdom();
+  return wisdom;
+}
+
+bool pressure_fft_from_shipped_wisdom(const GasGrid& grid) {
+  const std::lock_guard<std::mutex> lock(fftw_planner_lock());
+  return PressureTransforms(grid.n, PressureTransforms::Planning::FromShippedWisdom).from_wisdom;
+}
+
+}  // namespace wetbed
