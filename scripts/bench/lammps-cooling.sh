@@ -38,6 +38,8 @@
 # radius. Energies: compute ke (sum of m v^2 / 2, no degrees-of-freedom
 # correction) and compute erotate/sphere, printed at the first and last step.
 set -euo pipefail
+# shellcheck source=scripts/bench/peer-decks.sh
+source "$(dirname "$0")/peer-decks.sh"
 
 here=$(cd "$(dirname "$0")" && pwd)
 worker=${WETBED_WORKER:-$here/../../build/bin/wetbed-worker}
@@ -172,18 +174,8 @@ lammps_input() {  # $1 = friction coefficient, $2 = steps, $3 = lammps|lammps-gr
 pair_coeff      * *"
   [[ $3 == lammps-granular ]] && pair="pair_style      granular
 pair_coeff      * * hooke $kn $gamma tangential linear_history $kt 1.0 $1 damping velocity"
+  lammps_deck atoms.data "$skin" "$dt" "$pair"
   cat <<IN
-units           si
-atom_style      sphere
-boundary        p p p
-newton          on
-comm_modify     vel yes
-read_data       atoms.data
-$pair
-neighbor        $skin bin
-neigh_modify    delay 0 every 1 check yes
-fix             integrate all nve/sphere
-timestep        $dt
 compute         ke all ke
 compute         rot all erotate/sphere
 thermo_style    custom step c_ke c_rot
@@ -194,25 +186,9 @@ IN
 }
 
 liggghts_input() {  # $1 = friction coefficient, $2 = steps
+  liggghts_deck atoms.data "$skin" "$dt" "$kn" "$kt" "$gamma" "$gamma" "$1" \
+    "hooke/stiffness tangential history absolute_damping on tangential_damping on limitForce off"
   cat <<IN
-atom_style      granular
-atom_modify     map array
-boundary        p p p
-newton          off
-communicate     single vel yes
-units           si
-read_data       atoms.data
-neighbor        $skin bin
-neigh_modify    delay 0 every 1 check yes
-fix m1 all property/global kn peratomtypepair 1 $kn
-fix m2 all property/global kt peratomtypepair 1 $kt
-fix m3 all property/global gamman_abs peratomtypepair 1 $gamma
-fix m4 all property/global gammat_abs peratomtypepair 1 $gamma
-fix m5 all property/global coefficientFriction peratomtypepair 1 $1
-pair_style      gran model hooke/stiffness tangential history absolute_damping on tangential_damping on limitForce off
-pair_coeff      * *
-fix             integrate all nve/sphere
-timestep        $dt
 compute         ke all ke
 compute         rot all erotate/sphere
 thermo_style    custom step c_ke c_rot

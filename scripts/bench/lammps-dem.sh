@@ -24,6 +24,8 @@
 # Velocities: `velocity create` takes a temperature. With gaussian components
 # of rms sigma, k_B*T = m*sigma^2, so T = m*sigma^2/k_B (~1.85e12 K here).
 set -euo pipefail
+# shellcheck source=scripts/bench/peer-decks.sh
+source "$(dirname "$0")/peer-decks.sh"
 
 steps=2000 warmup=100 phi=0.05 ranks="1" repeat=1 seed=12345
 
@@ -95,26 +97,16 @@ awk -v n="$natoms" -v seed="$seed" 'BEGIN {
     printf "%d 1 1.45e-4 1600 %.12g %.12g %.12g\n", i, p[0], p[1], p[2]
   } }' > "$work/atoms.data"
 
-cat > "$work/in.dem" <<IN
-# LAMMPS version of the wetbed-bench dem scene (mass $mass kg)
-units           si
-atom_style      sphere
-dimension       3
-boundary        p p p
-newton          on
-comm_modify     vel yes
-read_data       atoms.data
-velocity        all create $temp $seed dist gaussian mom yes rot no
-pair_style      gran/hooke/history 2.05 0.586 $gamma $gamma 0.5 1
-pair_coeff      * *
-neighbor        3.625e-5 bin
-neigh_modify    delay 0 every 1 check yes
-fix             integrate all nve/sphere
-timestep        1e-6
+{
+  echo "# LAMMPS version of the wetbed-bench dem scene (mass $mass kg)"
+  lammps_deck atoms.data 3.625e-5 1e-6 "pair_style      gran/hooke/history 2.05 0.586 $gamma $gamma 0.5 1
+pair_coeff      * *" "velocity        all create $temp $seed dist gaussian mom yes rot no"
+  cat <<IN
 thermo          0
 run             $warmup
 run             $steps
 IN
+} > "$work/in.dem"
 
 ENGINE=lammps
 # shellcheck source=scripts/bench/engine-runs.sh

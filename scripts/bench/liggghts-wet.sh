@@ -74,6 +74,8 @@
 #   (its doc says 0.5 * (t_i + t_j)); only theta = 0 maps without doubt.
 # shellcheck disable=SC2154  # the scene values are assigned by the sourced params.sh
 set -euo pipefail
+# shellcheck source=scripts/bench/peer-decks.sh
+source "$(dirname "$0")/peer-decks.sh"
 
 result="" steps=2000 warmup=500 ranks="2" repeat=1 check=0
 
@@ -205,35 +207,16 @@ PY
 source "$work/params.sh"
 
 write_input() {  # $1 = 1 to add the contact/bridge count dump
-  cat <<IN
-# LIGGGHTS version of a wetbed wet bed: $natoms particles from $result
-atom_style      granular
-atom_modify     map array
-boundary        p p p
-newton          off
-communicate     single vel yes
-units           si
-read_data       atoms.data
-neighbor        $skin bin
-neigh_modify    delay 0 every 1 check yes
-fix m1  all property/global kn peratomtypepair 1 $kn
-fix m2  all property/global kt peratomtypepair 1 $kt
-fix m3  all property/global gamman_abs peratomtypepair 1 $gamma_n
-fix m4  all property/global gammat_abs peratomtypepair 1 $gamma_t
-fix m5  all property/global coefficientFriction peratomtypepair 1 $mu
-fix m6  all property/global surfaceTension scalar $sigma
+  echo "# LIGGGHTS version of a wetbed wet bed: $natoms particles from $result"
+  liggghts_deck atoms.data "$skin" "$dt" "$kn" "$kt" "$gamma_n" "$gamma_t" "$mu" \
+    "hooke/stiffness tangential history cohesion easo/capillary/viscous absolute_damping on tangential_damping on limitForce off" \
+    "fix m6  all property/global surfaceTension scalar $sigma
 fix m7  all property/global contactAngle peratomtype 0
 fix m8  all property/global fluidViscosity scalar 0
 fix m9  all property/global minSeparationDistanceRatio scalar 0.01
 fix m10 all property/global maxSeparationDistanceRatio scalar $maxsep
-fix m11 all property/global surfaceLiquidContentInitial scalar $content
-pair_style      gran model hooke/stiffness tangential history cohesion easo/capillary/viscous &
-                absolute_damping on tangential_damping on limitForce off
-pair_coeff      * *
-fix             integrate all nve/sphere
-timestep        $dt
-thermo          0
-IN
+fix m11 all property/global surfaceLiquidContentInitial scalar $content"
+  echo "thermo          0"
   # pair/gran/local lists the pairs that got a force this step: overlapping
   # contacts (each also bridged here) and bridges at a positive gap. LIGGGHTS
   # wants it defined before the first run.

@@ -12,6 +12,8 @@
 # 1e-6 s (the contact lasts about 80); printed: the z spin of particle 1
 # (rad/s) and its velocity after the impact.
 set -euo pipefail
+# shellcheck source=scripts/bench/peer-decks.sh
+source "$(dirname "$0")/peer-decks.sh"
 
 here=$(cd "$(dirname "$0")" && pwd)
 worker=${WETBED_WORKER:-$here/../../build/bin/wetbed-worker}
@@ -66,54 +68,32 @@ print(w[2], v[0], v[1])' "$work/pair.h5")
     print "oblique pair\n\n2 atoms\n1 atom types\n0 0.003 xlo xhi\n0 0.003 ylo yhi\n0 0.003 zlo zhi\n\nAtoms\n"
     printf "1 1 1.45e-4 1600 %.17g 0.0015 0.0015\n2 1 1.45e-4 1600 %.17g 0.0015 0.0015\n", 0.0015 - 0.505 * dp, 0.0015 + 0.505 * dp
     printf "\nVelocities\n\n1 %.17g %.17g 0 0 0 0\n2 %.17g %.17g 0 0 0 0\n", vn / 2, vt / 2, -vn / 2, -vt / 2 }' > "$work/pair.data"
-  cat > "$work/in.lammps" <<IN
-units si
-atom_style sphere
-boundary p p p
-newton on
-comm_modify vel yes
-read_data pair.data
-pair_style gran/hooke/history 2.05 0.586 $gamma_rate $gamma_rate 0.5 1
-pair_coeff * *
-neighbor 3.625e-5 bin
-neigh_modify delay 0 every 1 check yes
-fix integrate all nve/sphere
-timestep 1e-6
+  {
+    lammps_deck pair.data 3.625e-5 1e-6 "pair_style gran/hooke/history 2.05 0.586 $gamma_rate $gamma_rate 0.5 1
+pair_coeff * *"
+    cat <<IN
 thermo 0
 run 400
 write_dump all custom lammps.dump id vx vy omegaz modify format float %.17g
 IN
+  } > "$work/in.lammps"
   (cd "$work" && "$LMP" -nocite -log none -in in.lammps > out.lammps 2>&1) ||
     { echo "oblique-spin: lmp failed:" >&2; tail -n 20 "$work/out.lammps" >&2; exit 1; }
   read -r _ vx vy w < <(grep '^1 ' "$work/lammps.dump")
   line lammps "$vt" "$w" "$vx" "$vy"
 
   if command -v "$LIGGGHTS" >/dev/null 2>&1; then
-    cat > "$work/in.liggghts" <<IN
-atom_style granular
-atom_modify map array
-boundary p p p
-newton off
-communicate single vel yes
-units si
-read_data pair.data
-neighbor 3.625e-5 bin
-neigh_modify delay 0 every 1 check yes
-fix m1 all property/global kn peratomtypepair 1 2.05
-fix m2 all property/global kt peratomtypepair 1 0.586
-fix m3 all property/global gamman_abs peratomtypepair 1 3.43e-6
-fix m4 all property/global gammat_abs peratomtypepair 1 3.43e-6
-fix m5 all property/global coefficientFriction peratomtypepair 1 0.5
-pair_style gran model hooke/stiffness tangential history absolute_damping on tangential_damping on limitForce off
-pair_coeff * *
-fix integrate all nve/sphere
-timestep 1e-6
+    {
+      liggghts_deck pair.data 3.625e-5 1e-6 2.05 0.586 3.43e-6 3.43e-6 0.5 \
+        "hooke/stiffness tangential history absolute_damping on tangential_damping on limitForce off"
+      cat <<IN
 thermo 0
 run 400
 dump d all custom 1 liggghts.dump id vx vy omegaz
 dump_modify d format "%d %.17g %.17g %.17g"
 run 0
 IN
+    } > "$work/in.liggghts"
     (cd "$work" && "$LIGGGHTS" -log none -in in.liggghts > out.liggghts 2>&1) ||
       { echo "oblique-spin: liggghts failed:" >&2; tail -n 20 "$work/out.liggghts" >&2; exit 1; }
     read -r _ vx vy w < <(grep '^1 ' "$work/liggghts.dump" | tail -n 1)
