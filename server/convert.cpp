@@ -340,7 +340,19 @@ pb::Job to_job(const JobRecord& j, pb::JobView view, const std::vector<AttemptRe
   if (j.state == JobState::Cancelled)
     out.set_failure_reason(j.failure_reason.empty() ? "cancelled by the user" : j.failure_reason);
   if (view == pb::JOB_VIEW_FULL) {
-    for (const AttemptRecord& a : attempts) {
+    // Log tails (when the caller read them) of the newest attempts, up to
+    // kMaxJobLogBytes in all, so that a job retried many times still fits
+    // in one message; older ones keep only their size.
+    std::vector<bool> with_log(attempts.size(), false);
+    size_t budget = kMaxJobLogBytes;
+    for (size_t k = attempts.size(); k-- > 0;) {
+      const size_t n = attempts[k].log_tail.size();
+      if (n == 0 || n > budget) continue;
+      with_log[k] = true;
+      budget -= n;
+    }
+    for (size_t k = 0; k < attempts.size(); ++k) {
+      const AttemptRecord& a = attempts[k];
       pb::Attempt* o = out.add_attempts();
       o->set_number(a.number);
       o->set_worker_id(a.worker.worker);
@@ -354,9 +366,14 @@ pb::Job to_job(const JobRecord& j, pb::JobView view, const std::vector<AttemptRe
       o->set_end_simulated_time_s(a.sim_time_covered);
       o->set_resumed_from_checkpoint(a.resumed);
       o->set_message(a.message);
+      o->set_log_tail_bytes(a.log_tail_bytes);
+      if (with_log[k]) o->set_log_tail(a.log_tail);
     }
   }
-  if (j.checkpoint) out.set_checkpoint_simulated_time_s(j.checkpoint->sim_time);
+  if (j.checkpoint) {
+    out.set_checkpoint_simulated_time_s(j.checkpoint->sim_time);
+    out.set_checkpoint_size_bytes(j.checkpoint->size);
+  }
   out.set_resumed_attempts(j.resumed_attempts);
   if (j.reused_from) out.set_reused_from(job_name(j.reused_from->sweep_id, j.reused_from->index));
   if (j.checkpoint_from) out.set_checkpoint_from(job_name(j.checkpoint_from->sweep_id, j.checkpoint_from->index));

@@ -67,7 +67,12 @@ void fill_spec(const SweepSpec& spec, pb::SweepSpec* out);
 pb::Sweep to_sweep(const SweepRecord& s, int64_t running);
 pb::Sweep::State sweep_state(const SweepRecord& s);
 
-// view FULL adds scene_toml and the attempts.
+// The most bytes of attempts' log tails one Job message carries.
+inline constexpr size_t kMaxJobLogBytes = size_t(1) << 20;
+
+// view FULL adds scene_toml and the attempts, with the log tails that
+// `attempts` hold (read with them: Store::list_attempts with_logs), newest
+// first up to kMaxJobLogBytes.
 pb::Job to_job(const JobRecord& j, pb::JobView view, const std::vector<AttemptRecord>& attempts = {});
 pb::Job::State job_state(const JobRecord& j);
 

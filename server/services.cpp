@@ -284,8 +284,10 @@ pb::Sweep sweep_message(Store& store, int64_t sweep_id) {
   return to_sweep(s, s.counts.leased > 0 ? count_running(store, sweep_id) : 0);
 }
 
-pb::Job job_message(Store& store, const JobRecord& j, pb::JobView view) {
-  return to_job(j, view, view == pb::JOB_VIEW_FULL ? store.list_attempts(j.id) : std::vector<AttemptRecord>{});
+// With `with_logs` (GetJob only) the FULL view carries the attempts' log tails.
+pb::Job job_message(Store& store, const JobRecord& j, pb::JobView view, bool with_logs = false) {
+  return to_job(j, view,
+                view == pb::JOB_VIEW_FULL ? store.list_attempts(j.id, with_logs) : std::vector<AttemptRecord>{});
 }
 
 void require_lease_id(const std::string& lease_id, const std::string& field) {
@@ -349,18 +351,17 @@ std::string sweep_excerpt(const std::string& toml, const std::string& source, co
   return out;
 }
 
-// Streams `size` bytes of the file at `path` from `offset` in chunks, in
-// order; the first message carries the file's size and SHA-256, and whatever
-// `fill_first` adds. A file that is
-// missing or shorter than recorded is DATA_LOSS, naming `what`.
+// Streams `size` bytes of the open file `fd` (at `path`) from `offset` in
+// chunks, in order; the first message carries the file's size and SHA-256,
+// and whatever `fill_first` adds. A file shorter than recorded is
+// DATA_LOSS, naming `what`.
 template <class Msg, class FillFirst>
-void stream_file(grpc::ServerContext* ctx, grpc::ServerWriter<Msg>* writer, const fs::path& path, int64_t size,
-                 const std::string& sha256, int64_t offset, const std::string& what, FillFirst fill_first) {
+void stream_open_file(grpc::ServerContext* ctx, grpc::ServerWriter<Msg>* writer, Fd& fd, const fs::path& path,
+                      int64_t size, const std::string& sha256, int64_t offset, const std::string& what,
+                      FillFirst fill_first) {
   if (offset < 0 || offset > size)
     invalid_argument("offset = " + std::to_string(offset) + " is out of range: 0 <= offset <= " +
                      std::to_string(size) + " (the size of " + what + ")");
-  Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
-  if (fd.get() < 0) fail(grpc::StatusCode::DATA_LOSS, what + " is missing: " + sys_error("open", path));
   struct stat st {};
   if (::fstat(fd.get(), &st) != 0 || st.st_size != size)
     fail(grpc::StatusCode::DATA_LOSS, what + " (" + path.string() + ") is " + std::to_string(st.st_size) +
@@ -390,6 +391,15 @@ void stream_file(grpc::ServerContext* ctx, grpc::ServerWriter<Msg>* writer, cons
     if (!writer->Write(msg)) return;  // the client went away
     offset += static_cast<int64_t>(got);
   }
+}
+
+// The same for the file at `path`; one that is missing is DATA_LOSS.
+template <class Msg, class FillFirst>
+void stream_file(grpc::ServerContext* ctx, grpc::ServerWriter<Msg>* writer, const fs::path& path, int64_t size,
+                 const std::string& sha256, int64_t offset, const std::string& what, FillFirst fill_first) {
+  Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
+  if (fd.get() < 0) fail(grpc::StatusCode::DATA_LOSS, what + " is missing: " + sys_error("open", path));
+  stream_open_file(ctx, writer, fd, path, size, sha256, offset, what, fill_first);
 }
 
 struct Received {
@@ -880,7 +890,7 @@ grpc::Status SweepServiceImpl::GetJob(grpc::ServerContext* ctx, const pb::GetJob
     const JobName n = parse_job_name(req->name(), "name");
     check_enum(pb::JobView_descriptor(), req->view(), "view");
     const pb::JobView view = req->view() == pb::JOB_VIEW_UNSPECIFIED ? pb::JOB_VIEW_FULL : req->view();
-    *resp = job_message(core_.store(), find_job(core_.store(), n), view);
+    *resp = job_message(core_.store(), find_job(core_.store(), n), view, /*with_logs=*/true);
   });
 }
 
@@ -933,6 +943,39 @@ grpc::Status SweepServiceImpl::DownloadResult(grpc::ServerContext* ctx, const pb
                           ": it has no result file (only SUCCEEDED jobs have one)");
     stream_file(ctx, writer, core_.config().data_dir / j.result_path, j.result_size, j.result_sha256, req->offset(),
                 "the result file of " + name, [](pb::DownloadResultResponse&) {});
+  });
+}
+
+// A running job replaces its checkpoint (and deletes the old file) at any
+// time: a file that is gone when opened is looked up again. A checkpoint's
+// name is never reused and its file never rewritten, so the file that
+// opens is the one its record describes, and stays readable once open
+// whatever happens to its name.
+grpc::Status SweepServiceImpl::DownloadJobCheckpoint(grpc::ServerContext* ctx,
+                                                     const pb::DownloadJobCheckpointRequest* req,
+                                                     grpc::ServerWriter<pb::DownloadCheckpointResponse>* writer) {
+  return handle(core_, ctx, Role::Client, "DownloadJobCheckpoint", [&] {
+    const JobName n = parse_job_name(req->name(), "name");
+    const std::string name = job_name(n.sweep_id, n.index);
+    const fs::path& data = core_.config().data_dir;
+    for (int attempt = 1;; ++attempt) {
+      const JobRecord j = find_job(core_.store(), n);
+      if (!j.checkpoint)
+        fail(grpc::StatusCode::NOT_FOUND, name + " has no checkpoint (it is " + job_state_name(j.state) + ")");
+      const CheckpointRecord c = *j.checkpoint;
+      const fs::path path = data / c.path;
+      Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
+      if (fd.get() < 0) {
+        const int err = errno;
+        const JobRecord again = find_job(core_.store(), n);
+        if (attempt < 5 && again.checkpoint && again.checkpoint->path != c.path) continue;  // replaced meanwhile
+        errno = err;
+        fail(grpc::StatusCode::DATA_LOSS, "the checkpoint of " + name + " is missing: " + sys_error("open", path));
+      }
+      stream_open_file(ctx, writer, fd, path, c.size, c.sha256, req->offset(), "the checkpoint of " + name,
+                       [&](pb::DownloadCheckpointResponse& first) { first.set_simulated_time_s(c.sim_time); });
+      return;
+    }
   });
 }
 
@@ -1230,7 +1273,7 @@ grpc::Status WorkerServiceImpl::FailJob(grpc::ServerContext* ctx, const pb::Fail
       const int64_t now = now_ms();
       check_lease(find_job(store, n), req->lease_id(), now);
       if (progress) store.heartbeat(req->lease_id(), *progress, now, cfg.lease_ms);
-      j = store.fail_job(req->lease_id(), reason, req->retryable(), now);
+      j = store.fail_job(req->lease_id(), reason, req->retryable(), now, req->log_tail());
     }
     remove_staged(cfg.data_dir, n, req->lease_id());
     core_.forget_upload(req->lease_id());
@@ -1253,7 +1296,7 @@ grpc::Status WorkerServiceImpl::ReleaseJob(grpc::ServerContext* ctx, const pb::R
       const int64_t now = now_ms();
       check_lease(find_job(store, n), req->lease_id(), now);
       if (progress) store.heartbeat(req->lease_id(), *progress, now, cfg.lease_ms);
-      j = store.release_job(req->lease_id(), now, limited(req->reason(), kMaxReasonBytes));
+      j = store.release_job(req->lease_id(), now, limited(req->reason(), kMaxReasonBytes), req->log_tail());
     }
     remove_staged(cfg.data_dir, n, req->lease_id());
     core_.forget_upload(req->lease_id());

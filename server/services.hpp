@@ -134,6 +134,8 @@ class SweepServiceImpl final : public pb::SweepService::Service {
   grpc::Status RetryJob(grpc::ServerContext*, const pb::RetryJobRequest*, pb::Job*) override;
   grpc::Status DownloadResult(grpc::ServerContext*, const pb::DownloadResultRequest*,
                               grpc::ServerWriter<pb::DownloadResultResponse>*) override;
+  grpc::Status DownloadJobCheckpoint(grpc::ServerContext*, const pb::DownloadJobCheckpointRequest*,
+                                     grpc::ServerWriter<pb::DownloadCheckpointResponse>*) override;
 
  private:
   Core& core_;

@@ -64,6 +64,20 @@ int64_t StateCounts::of(JobState s) const {
 
 std::string new_lease_id() { return random_hex(16); }
 
+std::string cut_log_tail(const std::string& log) {
+  if (log.size() <= kMaxLogTailBytes) return log;
+  // The note is at most ~120 bytes; the rest is the log's end, from the
+  // start of a line when one begins within the first 1000 bytes kept.
+  constexpr size_t kNoteRoom = 160;
+  size_t from = log.size() - (kMaxLogTailBytes - kNoteRoom);
+  const size_t line = log.find('\n', from);
+  if (line != std::string::npos && line + 1 < log.size() && line + 1 - from <= 1000) from = line + 1;
+  const std::string note = "[the first " + std::to_string(from) + " of " + std::to_string(log.size()) +
+                           " bytes of this log were cut: an attempt keeps at most " +
+                           std::to_string(kMaxLogTailBytes) + "]\n";
+  return note + log.substr(from);
+}
+
 namespace {
 
 // ---- SQLite wrappers -------------------------------------------------------
@@ -82,6 +96,11 @@ void exec(sqlite3* db, const char* sql) {
     throw StoreError(std::string("database error: ") + sql + ": " + msg, rc);
   }
 }
+
+// Bytes bound as a BLOB (NULL when empty), not as text.
+struct Blob {
+  const std::string& bytes;
+};
 
 // One prepared statement. Parameters are bound in order with bind(...);
 // columns are read in order with the next_* calls after a step() that
@@ -134,6 +153,13 @@ class Stmt {
     }
     return next_i64();
   }
+  // A BLOB (or TEXT) column's bytes; "" for NULL.
+  std::string next_blob() {
+    const auto* p = static_cast<const char*>(sqlite3_column_blob(s_, col_));
+    const int n = sqlite3_column_bytes(s_, col_);
+    ++col_;
+    return p ? std::string(p, static_cast<size_t>(n)) : std::string();
+  }
   std::optional<double> next_opt_real() {
     if (next_is_null()) {
       ++col_;
@@ -155,6 +181,10 @@ class Stmt {
     check(sqlite3_bind_text64(s_, ++param_, v.data(), v.size(), SQLITE_TRANSIENT, SQLITE_UTF8));
   }
   void bind_one(const char* v) { bind_one(std::string(v)); }
+  void bind_one(const Blob& v) {
+    if (v.bytes.empty()) check(sqlite3_bind_null(s_, ++param_));
+    else check(sqlite3_bind_blob64(s_, ++param_, v.bytes.data(), v.bytes.size(), SQLITE_TRANSIENT));
+  }
   template <class T>
   void bind_one(const std::optional<T>& v) {
     if (v) bind_one(*v);
@@ -306,6 +336,11 @@ UPDATE jobs SET result_scene_hash = json_extract(summary_json, '$.texts.scene_ha
     // jobs branch from.
     {5, R"sql(
 ALTER TABLE jobs ADD COLUMN start_from INTEGER;  -- jobs.id of the job whose checkpoint it branches from
+)sql"},
+    // The end of the worker's log of an attempt that failed or was given
+    // back (FailJob / ReleaseJob log_tail), at most kMaxLogTailBytes.
+    {6, R"sql(
+ALTER TABLE attempts ADD COLUMN log_tail BLOB;  -- NULL: none sent
 )sql"},
 };
 
@@ -515,9 +550,14 @@ JobRecord read_job(Stmt& q) {
   return j;
 }
 
-const char* const kAttemptColumns =
-    "SELECT id, job_id, number, worker, host, slurm_job_id, slurm_array_task_id, lease_id, started_at, "
-    "ended_at, outcome, message, sim_time_covered, start_sim_time, resumed, checkpoints FROM attempts ";
+// The attempts' columns, their log tails only `with_logs` (their sizes always).
+std::string attempt_columns(bool with_logs) {
+  return std::string(
+             "SELECT id, job_id, number, worker, host, slurm_job_id, slurm_array_task_id, lease_id, started_at, "
+             "ended_at, outcome, message, sim_time_covered, start_sim_time, resumed, checkpoints, "
+             "COALESCE(length(log_tail), 0), ") +
+         (with_logs ? "log_tail" : "NULL") + " FROM attempts ";
+}
 
 AttemptRecord read_attempt(Stmt& q) {
   AttemptRecord a;
@@ -537,6 +577,8 @@ AttemptRecord read_attempt(Stmt& q) {
   a.start_sim_time = q.next_real();
   a.resumed = q.next_bool();
   a.checkpoints = q.next_i64();
+  a.log_tail_bytes = q.next_i64();
+  a.log_tail = q.next_blob();
   return a;
 }
 
@@ -630,9 +672,10 @@ LeaseRow current_lease(sqlite3* db, const std::string& lease_id, int64_t now_ms)
 }
 
 void end_attempt(sqlite3* db, int64_t attempt_id, const std::string& outcome, const std::string& message,
-                 int64_t now_ms) {
-  Stmt(db, "UPDATE attempts SET ended_at = ?, outcome = ?, message = ? WHERE id = ?")
-      .bind(now_ms, outcome, nonempty(message), attempt_id)
+                 int64_t now_ms, const std::string& log_tail = "") {
+  const std::string log = cut_log_tail(log_tail);
+  Stmt(db, "UPDATE attempts SET ended_at = ?, outcome = ?, message = ?, log_tail = ? WHERE id = ?")
+      .bind(now_ms, outcome, nonempty(message), Blob{log}, attempt_id)
       .run();
 }
 
@@ -1013,11 +1056,11 @@ JobRecord Store::get_job_at(int64_t sweep_id, int64_t index) {
   });
 }
 
-std::vector<AttemptRecord> Store::list_attempts(int64_t job_id) {
+std::vector<AttemptRecord> Store::list_attempts(int64_t job_id, bool with_logs) {
   return impl_->read([&](sqlite3* db) {
     job_by_id(db, job_id);  // NotFound
     std::vector<AttemptRecord> out;
-    Stmt q(db, (std::string(kAttemptColumns) + "WHERE job_id = ? ORDER BY number").c_str());
+    Stmt q(db, (attempt_columns(with_logs) + "WHERE job_id = ? ORDER BY number").c_str());
     q.bind(job_id);
     while (q.step()) out.push_back(read_attempt(q));
     return out;
@@ -1134,17 +1177,18 @@ JobRecord Store::complete_job(const std::string& lease_id, const std::string& re
   return done;
 }
 
-JobRecord Store::fail_job(const std::string& lease_id, const std::string& reason, bool retryable, int64_t now_ms) {
+JobRecord Store::fail_job(const std::string& lease_id, const std::string& reason, bool retryable, int64_t now_ms,
+                          const std::string& log_tail) {
   return impl_->write([&](sqlite3* db) {
     const LeaseRow l = current_lease(db, lease_id, now_ms);
     if (l.cancel_requested) {
-      end_attempt(db, l.attempt_id, "cancelled", reason, now_ms);
+      end_attempt(db, l.attempt_id, "cancelled", reason, now_ms, log_tail);
       to_final(db, l.job_id, JobState::Cancelled, "", now_ms);
     } else if (retryable && l.attempts < l.max_attempts) {
-      end_attempt(db, l.attempt_id, "failed", reason, now_ms);
+      end_attempt(db, l.attempt_id, "failed", reason, now_ms, log_tail);
       to_queued(db, l.job_id, reason, 0, now_ms);
     } else {
-      end_attempt(db, l.attempt_id, "failed", reason, now_ms);
+      end_attempt(db, l.attempt_id, "failed", reason, now_ms, log_tail);
       const std::string final_reason =
           retryable ? reason + " (attempt " + std::to_string(l.attempts) + " of max_attempts " +
                           std::to_string(l.max_attempts) + ")"
@@ -1155,14 +1199,15 @@ JobRecord Store::fail_job(const std::string& lease_id, const std::string& reason
   });
 }
 
-JobRecord Store::release_job(const std::string& lease_id, int64_t now_ms, const std::string& reason) {
+JobRecord Store::release_job(const std::string& lease_id, int64_t now_ms, const std::string& reason,
+                             const std::string& log_tail) {
   return impl_->write([&](sqlite3* db) {
     const LeaseRow l = current_lease(db, lease_id, now_ms);
     if (l.cancel_requested) {
-      end_attempt(db, l.attempt_id, "cancelled", reason, now_ms);
+      end_attempt(db, l.attempt_id, "cancelled", reason, now_ms, log_tail);
       to_final(db, l.job_id, JobState::Cancelled, "", now_ms);
     } else {
-      end_attempt(db, l.attempt_id, "released", reason, now_ms);
+      end_attempt(db, l.attempt_id, "released", reason, now_ms, log_tail);
       to_queued(db, l.job_id, std::nullopt, -1, now_ms);
     }
     return job_by_id(db, l.job_id);

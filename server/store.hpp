@@ -68,6 +68,10 @@
 // hashes are not held up. Jobs of sweeps without reuse neither wait nor
 // make others wait.
 //
+// Logs: fail_job and release_job store, with the attempt, the end of the
+// worker's log that it sent (cut_log_tail: at most kMaxLogTailBytes, the
+// beginning dropped and said so). list_attempts reads them only when asked.
+//
 // `JobRecord::attempts` counts the attempts that count against max_attempts;
 // `AttemptRecord::number` numbers every lease of a job (1, 2, ...), released
 // ones included.
@@ -253,6 +257,8 @@ struct AttemptRecord {
   double start_sim_time = 0.0;    // where it started: 0, or its checkpoint's time when resumed, s
   bool resumed = false;           // started from a checkpoint of an earlier attempt
   int64_t checkpoints = 0;        // checkpoints it uploaded
+  int64_t log_tail_bytes = 0;     // the size of the stored log tail (0: none)
+  std::string log_tail;           // the end of the worker's log (list_attempts with_logs only)
 };
 
 // A sweep's start_from (issue 24): the job named, its checkpoint (the file
@@ -335,7 +341,15 @@ struct Page {
 
 // ---- the store -----------------------------------------------------------
 
-inline constexpr int64_t kSchemaVersion = 5;
+inline constexpr int64_t kSchemaVersion = 6;
+// The most of a worker's log an attempt keeps (its end).
+inline constexpr size_t kMaxLogTailBytes = 64 * 1024;
+
+// `log` as an attempt keeps it: unchanged when it has at most
+// kMaxLogTailBytes; else its end, from the start of a line when one begins
+// near the cut, after a first line that says how many bytes were cut and
+// the limit, all of it at most kMaxLogTailBytes.
+std::string cut_log_tail(const std::string& log);
 inline constexpr int64_t kDefaultPageSize = 50;
 inline constexpr int64_t kMaxPageSize = 1000;  // larger sizes are reduced to this
 inline constexpr int kBusyTimeoutMs = 5000;
@@ -388,7 +402,9 @@ class Store {
   // The job at `index` of the sweep's expansion (the API's "sweeps/{sweep}/jobs/{index}").
   // NotFound names the sweep or the index and the sweep's job count.
   JobRecord get_job_at(int64_t sweep_id, int64_t index);
-  std::vector<AttemptRecord> list_attempts(int64_t job_id);
+  // Every attempt of the job, oldest first; their log tails only `with_logs`
+  // (log_tail_bytes always).
+  std::vector<AttemptRecord> list_attempts(int64_t job_id, bool with_logs = false);
 
   // The queued job of the highest priority, oldest first (ties: sweep id, then
   // job index), leased to the worker until now + lease_ms; with
@@ -422,12 +438,16 @@ class Store {
   // The worker could not run the job: retryable and attempts < max_attempts
   // -> QUEUED (reason kept as the last failure), otherwise FAILED with the
   // reason. A cancel-requested job becomes CANCELLED. StaleLease as above.
-  JobRecord fail_job(const std::string& lease_id, const std::string& reason, bool retryable, int64_t now_ms);
+  // `log_tail` (the end of the worker's log, cut_log_tail) is kept with the attempt.
+  JobRecord fail_job(const std::string& lease_id, const std::string& reason, bool retryable, int64_t now_ms,
+                     const std::string& log_tail = "");
 
   // The worker gives the job back unfinished (e.g. SIGTERM): QUEUED, the
   // attempt "released", and it does not count against max_attempts. A
-  // cancel-requested job becomes CANCELLED. StaleLease as above.
-  JobRecord release_job(const std::string& lease_id, int64_t now_ms, const std::string& reason = "");
+  // cancel-requested job becomes CANCELLED. StaleLease as above. `log_tail`
+  // as for fail_job.
+  JobRecord release_job(const std::string& lease_id, int64_t now_ms, const std::string& reason = "",
+                        const std::string& log_tail = "");
 
   // Stores a checkpoint uploaded under the current lease as the job's latest
   // (the attempt's checkpoint count and covered time go up). Returns the path

@@ -309,6 +309,23 @@ struct Client {
     return reader->Finish();
   }
 
+  // A job's latest checkpoint as a client gets it (DownloadJobCheckpoint),
+  // from `offset`, with the token given (the client's by default).
+  grpc::Status download_job_checkpoint(const std::string& job, std::string* bytes, int64_t* total, std::string* sha,
+                                       double* t, int64_t offset = 0, std::optional<std::string> token = {}) {
+    pb::DownloadJobCheckpointRequest req;
+    req.set_name(job);
+    req.set_offset(offset);
+    auto c = ctx(token.value_or(client_token));
+    auto reader = sweeps->DownloadJobCheckpoint(c.get(), req);
+    read_chunks<pb::DownloadCheckpointResponse>(*reader, offset, bytes, [&](const pb::DownloadCheckpointResponse& m) {
+      *total = m.total_size_bytes();
+      *sha = m.sha256();
+      *t = m.simulated_time_s();
+    });
+    return reader->Finish();
+  }
+
   // Streams a checkpoint (one chunk per `chunk` bytes) at simulated time `t`.
   grpc::Status upload_checkpoint(const std::string& lease_id, const std::string& job, const std::string& bytes,
                                  double t, std::optional<std::string> sha = {}, size_t chunk = 1500) {
@@ -1261,6 +1278,91 @@ TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsDroppedOnS
   EXPECT_EQ(got.attempts(1).outcome(), pb::ATTEMPT_OUTCOME_SUCCEEDED);
 }
 
+// `wetbed bundle`'s two parts: a client gets a job's latest checkpoint
+// (client token only, checked by size and SHA-256, resumable at an offset),
+// and the end of the worker's log of a failed or given-back attempt comes
+// back with GetJob (cut to 64 KiB), not with ListJobs.
+TEST(Server, AClientGetsAJobsLatestCheckpointAndTheLogsOfItsFailedAttempts) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  c.submit_ok("name = \"ck\"\nmax_attempts = 3\n[scene]\npreset = \"binary-collision\"\n");
+  const std::string job = "sweeps/1/jobs/0";
+  std::string bytes, sha;
+  int64_t total = 0;
+  double t = 0;
+  expect_status(c.download_job_checkpoint(job, &bytes, &total, &sha, &t), grpc::StatusCode::NOT_FOUND,
+                {"sweeps/1/jobs/0 has no checkpoint", "QUEUED"});
+  expect_status(c.download_job_checkpoint("sweeps/1/jobs/5", &bytes, &total, &sha, &t), grpc::StatusCode::NOT_FOUND);
+  pb::LeaseJobResponse a;
+  ASSERT_TRUE(c.lease(&a, 0, "worker-a").ok());
+  ASSERT_EQ(a.lease().job(), job);
+  const std::string ck1 = fake_result('1', 3000000), ck2 = fake_result('2', 2500000);  // more than one chunk
+  ASSERT_TRUE(c.upload_checkpoint(a.lease().lease_id(), job, ck1, 0.1, {}, 1 << 20).ok());
+  ASSERT_TRUE(c.download_job_checkpoint(job, &bytes, &total, &sha, &t).ok());
+  EXPECT_EQ(bytes, ck1);
+  EXPECT_EQ(total, static_cast<int64_t>(ck1.size()));
+  EXPECT_EQ(sha, wetbed::sha256_hex(ck1));
+  EXPECT_DOUBLE_EQ(t, 0.1);
+  // The latest replaces it, for clients as for workers; a broken download resumes.
+  ASSERT_TRUE(c.upload_checkpoint(a.lease().lease_id(), job, ck2, 0.2, {}, 1 << 20).ok());
+  ASSERT_TRUE(c.download_job_checkpoint(job, &bytes, &total, &sha, &t, 1500000).ok());
+  EXPECT_EQ(bytes, ck2.substr(1500000));
+  EXPECT_EQ(total, static_cast<int64_t>(ck2.size()));
+  EXPECT_EQ(sha, wetbed::sha256_hex(ck2));
+  EXPECT_DOUBLE_EQ(t, 0.2);
+  expect_status(c.download_job_checkpoint(job, &bytes, &total, &sha, &t, static_cast<int64_t>(ck2.size()) + 1),
+                grpc::StatusCode::INVALID_ARGUMENT, {"offset"});
+  expect_status(c.download_job_checkpoint(job, &bytes, &total, &sha, &t, 0, c.worker_token),
+                grpc::StatusCode::PERMISSION_DENIED);
+  pb::Job leased = c.get_job(job);
+  EXPECT_DOUBLE_EQ(leased.checkpoint_simulated_time_s(), 0.2);
+  EXPECT_EQ(leased.checkpoint_size_bytes(), static_cast<int64_t>(ck2.size()));
+
+  // Attempt 1 fails with 150 KB of log: its end is kept, 64 KiB at most.
+  std::string log;
+  for (int i = 0; log.size() < 150000; ++i) log += "wetbed-worker: step " + std::to_string(i) + "\n";
+  pb::FailJobRequest f;
+  f.set_lease_id(a.lease().lease_id());
+  f.set_job(job);
+  f.set_reason("i/o error: disk full");
+  f.set_retryable(true);
+  f.set_log_tail(log);
+  pb::Job failed;
+  ASSERT_TRUE(c.workers->FailJob(c.as_worker().get(), f, &failed).ok());
+  EXPECT_EQ(failed.state(), pb::Job::QUEUED);
+  EXPECT_TRUE(failed.attempts(0).log_tail().empty()) << "a worker's answer carries no logs";
+  // Attempt 2 is given back with a short log.
+  pb::LeaseJobResponse b;
+  ASSERT_TRUE(c.lease(&b, 0, "worker-b").ok());
+  pb::ReleaseJobRequest r;
+  r.set_lease_id(b.lease().lease_id());
+  r.set_job(job);
+  r.set_reason("SIGTERM");
+  r.set_log_tail("wetbed-worker: giving back\n");
+  pb::Job released;
+  ASSERT_TRUE(c.workers->ReleaseJob(c.as_worker().get(), r, &released).ok());
+
+  const pb::Job got = c.get_job(job);
+  ASSERT_EQ(got.attempts_size(), 2);
+  const std::string& kept = got.attempts(0).log_tail();
+  EXPECT_LE(kept.size(), 65536u);
+  EXPECT_GT(kept.size(), 60000u);
+  EXPECT_EQ(kept.rfind("[the first ", 0), 0u) << kept.substr(0, 200);
+  EXPECT_NE(kept.find("an attempt keeps at most 65536]\n"), std::string::npos);
+  EXPECT_EQ(log.substr(log.size() - (kept.size() - kept.find('\n') - 1)), kept.substr(kept.find('\n') + 1));
+  EXPECT_EQ(got.attempts(0).log_tail_bytes(), static_cast<int64_t>(kept.size()));
+  EXPECT_EQ(got.attempts(0).message(), "i/o error: disk full");
+  EXPECT_EQ(got.attempts(1).log_tail(), "wetbed-worker: giving back\n");
+  EXPECT_EQ(got.attempts(1).outcome(), pb::ATTEMPT_OUTCOME_RELEASED);
+  const std::vector<pb::Job> listed = c.jobs_of("sweeps/1");
+  ASSERT_EQ(listed.size(), 1u);
+  ASSERT_EQ(listed[0].attempts_size(), 2);
+  EXPECT_TRUE(listed[0].attempts(0).log_tail().empty()) << "ListJobs carries no logs";
+  EXPECT_EQ(listed[0].attempts(0).log_tail_bytes(), static_cast<int64_t>(kept.size()));
+}
+
 // Issue 25: a job whose scene_hash matches a succeeded job's (whose result
 // declares that hash) takes that job's result without running.
 TEST(Server, ASecondIdenticalSubmissionIsSatisfiedFromTheStoredResultsWithoutALease) {
@@ -1859,6 +1961,33 @@ TEST(ServerParts, ALeaseWhoseAnswerFailsGoesBackWithoutCountingAnAttempt) {
   ASSERT_TRUE(again);
   core.answer_lease_or_release(again->lease_id, [] {});
   EXPECT_EQ(core.store().get_job_at(again->job.sweep_id, again->job.index).state, JobState::Leased);
+}
+
+// A job retried many times still fits one message: it carries the log
+// tails of its newest attempts up to kMaxJobLogBytes, and the sizes of all.
+TEST(ServerParts, AJobMessageCarriesTheNewestLogsUpToItsBudget) {
+  wetbed::JobRecord j;
+  j.sweep_id = 1;
+  std::vector<wetbed::AttemptRecord> attempts(20);
+  for (size_t k = 0; k < attempts.size(); ++k) {
+    attempts[k].number = static_cast<int64_t>(k + 1);
+    attempts[k].log_tail = std::string(k == 5 ? 0 : 65536, static_cast<char>('a' + k));
+    attempts[k].log_tail_bytes = static_cast<int64_t>(attempts[k].log_tail.size());
+  }
+  const pb::Job full = wetbed::server::to_job(j, pb::JOB_VIEW_FULL, attempts);
+  ASSERT_EQ(full.attempts_size(), 20);
+  size_t carried = 0;
+  for (int k = 0; k < 20; ++k) {
+    const pb::Attempt& at = full.attempts(k);
+    EXPECT_EQ(at.log_tail_bytes(), k == 5 ? 0 : 65536) << k;
+    // 16 x 64 KiB = 1 MiB: the newest 16 logs, attempts 4 to 20 (the 6th has
+    // none), not those of attempts 1 to 3.
+    EXPECT_EQ(at.log_tail().empty(), k < 3 || k == 5) << k;
+    if (!at.log_tail().empty()) EXPECT_EQ(at.log_tail(), attempts[static_cast<size_t>(k)].log_tail) << k;
+    carried += at.log_tail().size();
+  }
+  EXPECT_EQ(carried, wetbed::server::kMaxJobLogBytes);
+  EXPECT_EQ(wetbed::server::to_job(j, pb::JOB_VIEW_BASIC, attempts).attempts_size(), 0);
 }
 
 // At start the server deletes staged uploads whose lease is not the job's

@@ -513,6 +513,115 @@ TEST_F(StoreTest, ARetriedJobKeepsItsCheckpointAndTheSweepItsInterval) {
   EXPECT_DOUBLE_EQ(s.get_sweep(plain).checkpoint_every_s, kCheckpointEveryDefaultMin * 60.0);
 }
 
+// ---- workers' logs ----------------------------------------------------------------
+
+// A failure and a give-back keep the end of the worker's log with their
+// attempt, bytes as sent (a NUL, invalid UTF-8); a completion and an
+// expiry keep none. The logs are read only when asked for.
+TEST_F(StoreTest, AFailureOrAGiveBackKeepsTheWorkersLogWithItsAttempt) {
+  Store s = open();
+  submit(s, sweep_toml("[0.1]"));
+  const std::string log1 = std::string("wetbed-worker: running sweeps/1/jobs/0\n\0\xff i/o error\n", 48);
+  const std::string log2 = "wetbed-worker: giving back sweeps/1/jobs/0\n";
+  const auto a = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(a.has_value());
+  s.fail_job(a->lease_id, "i/o error: disk full", true, kT0 + 1, log1);
+  const auto b = s.lease_job(kWorkerB, kT0 + 2, kLeaseMs);
+  ASSERT_TRUE(b.has_value());
+  s.release_job(b->lease_id, kT0 + 3, "SIGTERM", log2);
+  const auto c = s.lease_job(kWorkerA, kT0 + 4, 100);
+  ASSERT_TRUE(c.has_value());
+  EXPECT_EQ(s.expire_leases(kT0 + 200), 1);
+  const auto d = s.lease_job(kWorkerB, kT0 + 300, kLeaseMs);
+  ASSERT_TRUE(d.has_value());
+  s.complete_job(d->lease_id, "results/1/0.h5", 10, std::string(64, 'f'), "{}", kT0 + 301);
+
+  const auto with = s.list_attempts(a->job.id, /*with_logs=*/true);
+  ASSERT_EQ(with.size(), 4u);
+  EXPECT_EQ(with[0].outcome, "failed");
+  EXPECT_EQ(with[0].log_tail, log1);
+  EXPECT_EQ(with[0].log_tail_bytes, static_cast<int64_t>(log1.size()));
+  EXPECT_EQ(with[1].outcome, "released");
+  EXPECT_EQ(with[1].log_tail, log2);
+  EXPECT_EQ(with[2].outcome, "lease expired");
+  EXPECT_EQ(with[2].log_tail, "");
+  EXPECT_EQ(with[2].log_tail_bytes, 0);
+  EXPECT_EQ(with[3].outcome, "succeeded");
+  EXPECT_EQ(with[3].log_tail_bytes, 0);
+  const auto without = s.list_attempts(a->job.id);
+  ASSERT_EQ(without.size(), 4u);
+  EXPECT_EQ(without[0].log_tail, "");
+  EXPECT_EQ(without[0].log_tail_bytes, static_cast<int64_t>(log1.size()));
+  EXPECT_EQ(without[1].log_tail_bytes, static_cast<int64_t>(log2.size()));
+}
+
+// A log above kMaxLogTailBytes keeps its end, from the start of a line,
+// after a line that says how much was cut and the limit; a cancelled job's
+// failure keeps its log too.
+TEST_F(StoreTest, ALogAboveTheLimitKeepsItsEndAndSaysWhatWasCut) {
+  std::string log;
+  for (int i = 0; log.size() < 3 * kMaxLogTailBytes; ++i) log += "line " + std::to_string(i) + " of the worker\n";
+  EXPECT_EQ(cut_log_tail("short\n"), "short\n");
+  const std::string exact(kMaxLogTailBytes, 'x');
+  EXPECT_EQ(cut_log_tail(exact), exact);
+  const std::string cut = cut_log_tail(log);
+  EXPECT_LE(cut.size(), kMaxLogTailBytes);
+  EXPECT_GT(cut.size(), kMaxLogTailBytes - 1200);
+  const size_t first_line = cut.find('\n');
+  ASSERT_NE(first_line, std::string::npos);
+  const std::string note = cut.substr(0, first_line);
+  const std::string rest = cut.substr(first_line + 1);
+  EXPECT_EQ(note, "[the first " + std::to_string(log.size() - rest.size()) + " of " + std::to_string(log.size()) +
+                      " bytes of this log were cut: an attempt keeps at most 65536]");
+  EXPECT_EQ(log.substr(log.size() - rest.size()), rest);  // the end, as it was
+  EXPECT_EQ(rest.rfind("line ", 0), 0u);                  // from the start of a line
+  EXPECT_EQ(log[log.size() - rest.size() - 1], '\n');
+
+  Store s = open();
+  const int64_t sweep = submit(s, sweep_toml("[0.1]"));
+  const auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  s.cancel_sweep(sweep, kT0 + 1);
+  EXPECT_EQ(s.fail_job(l->lease_id, "stopped", true, kT0 + 2, log).state, JobState::Cancelled);
+  const auto attempts = s.list_attempts(l->job.id, true);
+  ASSERT_EQ(attempts.size(), 1u);
+  EXPECT_EQ(attempts[0].outcome, "cancelled");
+  EXPECT_EQ(attempts[0].log_tail, cut);
+  EXPECT_EQ(attempts[0].log_tail_bytes, static_cast<int64_t>(cut.size()));
+}
+
+// A version-5 database (before logs) is migrated in place: its attempts
+// stay, without logs, and new ones keep theirs.
+TEST_F(StoreTest, AVersionFiveDatabaseGetsLogsKeepingItsAttempts) {
+  int64_t job_id = 0;
+  {
+    Store s = open();
+    submit(s, sweep_toml("[0.1]"));
+    const auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+    ASSERT_TRUE(l.has_value());
+    job_id = l->job.id;
+    s.fail_job(l->lease_id, "disk full", true, kT0 + 1);
+  }
+  const std::string path = (dir_ / "wetbed.sqlite").string();
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  for (const char* sql : {"ALTER TABLE attempts DROP COLUMN log_tail", "PRAGMA user_version = 5"})
+    ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sql << ": " << sqlite3_errmsg(db);
+  sqlite3_close(db);
+  Store s = open();
+  EXPECT_EQ(s.schema_version(), 6);
+  auto attempts = s.list_attempts(job_id, true);
+  ASSERT_EQ(attempts.size(), 1u);
+  EXPECT_EQ(attempts[0].message, "disk full");
+  EXPECT_EQ(attempts[0].log_tail_bytes, 0);
+  const auto l = s.lease_job(kWorkerB, kT0 + 2, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  s.release_job(l->lease_id, kT0 + 3, "SIGTERM", "log of attempt 2\n");
+  attempts = s.list_attempts(job_id, true);
+  ASSERT_EQ(attempts.size(), 2u);
+  EXPECT_EQ(attempts[1].log_tail, "log of attempt 2\n");
+}
+
 // ---- cancel and retry -------------------------------------------------------------
 
 TEST_F(StoreTest, CancellingAQueuedJobIsImmediateALeasedOneReachesItsWorker) {
@@ -1261,7 +1370,7 @@ TEST_F(StoreTest, ResultsOfAVersionThreeDatabaseAreReusedAfterTheMigration) {
   for (const char* sql : {"DROP INDEX jobs_scene_hash", "ALTER TABLE sweeps DROP COLUMN reuse",
                           "ALTER TABLE jobs DROP COLUMN result_scene_hash", "ALTER TABLE jobs DROP COLUMN reused_from",
                           "ALTER TABLE jobs DROP COLUMN checkpoint_from", "ALTER TABLE jobs DROP COLUMN start_from",
-                          "PRAGMA user_version = 3"})
+                          "ALTER TABLE attempts DROP COLUMN log_tail", "PRAGMA user_version = 3"})
     ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sql << ": " << sqlite3_errmsg(db);
   sqlite3_close(db);
   Store s = open();
@@ -1394,7 +1503,7 @@ TEST_F(StoreTest, AVersionOneDatabaseIsMigratedKeepingItsJobs) {
     ASSERT_TRUE(l.has_value());
     job_id = l->job.id;
   }
-  // Take the file back to version 1: drop what migrations 2 to 5 added.
+  // Take the file back to version 1: drop what migrations 2 to 6 added.
   const std::string path = (dir_ / "wetbed.sqlite").string();
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
@@ -1407,7 +1516,7 @@ TEST_F(StoreTest, AVersionOneDatabaseIsMigratedKeepingItsJobs) {
         "DROP INDEX jobs_scene_hash", "ALTER TABLE sweeps DROP COLUMN reuse",
         "ALTER TABLE jobs DROP COLUMN result_scene_hash", "ALTER TABLE jobs DROP COLUMN reused_from",
         "ALTER TABLE jobs DROP COLUMN checkpoint_from", "ALTER TABLE jobs DROP COLUMN start_from",
-        "PRAGMA user_version = 1"})
+        "ALTER TABLE attempts DROP COLUMN log_tail", "PRAGMA user_version = 1"})
     ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sql << ": " << sqlite3_errmsg(db);
   sqlite3_close(db);
   Store s = open();
