@@ -33,6 +33,9 @@ wetbed_test(test_result_files)
 wetbed_test(test_load_balance)
 target_include_directories(test_load_balance PRIVATE ${PROJECT_SOURCE_DIR}/solver/src)
 wetbed_test(test_worker_cli)
+# The worker's log of an attempt (worker/attempt_log.hpp), sent with FailJob / ReleaseJob.
+wetbed_test(test_attempt_log)
+target_link_libraries(test_attempt_log PRIVATE wetbed_worker_log)
 add_dependencies(test_worker_cli wetbed-worker wetbed-bench)
 target_link_libraries(test_worker_cli PRIVATE nlohmann_json::nlohmann_json)
 # wetbed-bench accuracy --quick into a temporary directory (the report's files and CSV contract).

@@ -19,6 +19,10 @@
 // starts from t = 0. A checkpoint is written on a stop even when the sweep
 // asks for none at intervals.
 //
+// Logs: the worker's stderr is teed (attempt_log.hpp); FailJob and
+// ReleaseJob carry its last 64 KiB since the lease (log_tail), which the
+// server keeps with the attempt for `wetbed bundle`.
+//
 // A finished result stays on disk until the server has it: the upload and
 // the completion are tried again on transient errors (about four minutes,
 // the heartbeats keeping the lease), and a result that still cannot be
@@ -27,6 +31,8 @@
 // same folder offers a result left by a killed worker to the server
 // (offer_kept_results).
 #include "serve.hpp"
+
+#include "attempt_log.hpp"
 
 #include <grpcpp/grpcpp.h>
 #include <omp.h>
@@ -86,6 +92,8 @@ Usage:
 
 Checkpoints: a job is checkpointed every checkpoint_every minutes (a sweep setting) and each
 checkpoint is uploaded to the server; a job leased with a checkpoint resumes from it.
+Logs: what the worker writes to stderr while it runs a job goes with the job's failure or
+give-back to the server (its last 64 KiB), where `wetbed bundle JOB` finds it.
 Signals: SIGTERM, SIGINT and SIGUSR1 (Slurm's walltime warning, sbatch --signal=B:USR1@120)
 checkpoint the running job (whatever checkpoint_every says), upload the checkpoint, give
 the job back and exit 0.
@@ -117,6 +125,11 @@ using Clock = std::chrono::steady_clock;
 constexpr int kReconnectMs = 250;
 constexpr int kMaxReconnectMs = 1000;
 constexpr int kHeartbeatRetryMs = 500;
+
+// The worker's stderr, teed for the attempt that runs (cmd_serve): its end
+// goes with FailJob and ReleaseJob.
+AttemptLog* g_log = nullptr;
+std::string log_tail() { return g_log ? g_log->tail() : std::string(); }
 
 std::atomic<bool> g_stop{false};
 std::atomic<int> g_stop_signal{0};
@@ -389,6 +402,7 @@ void release(pb::WorkerService::Stub& stub, const Options& o, const pb::Lease& l
   req.set_lease_id(lease.lease_id());
   req.set_job(lease.job());
   req.set_reason(reason);
+  req.set_log_tail(log_tail());
   pb::Job resp;
   grpc::ClientContext ctx;
   authorize(ctx, o, 10);
@@ -403,6 +417,7 @@ void fail(pb::WorkerService::Stub& stub, const Options& o, const pb::Lease& leas
   req.set_job(lease.job());
   req.set_reason(reason);
   req.set_retryable(retryable);
+  req.set_log_tail(log_tail());
   pb::Job resp;
   grpc::ClientContext ctx;
   authorize(ctx, o, 10);
@@ -477,6 +492,7 @@ void write_delivery(const std::string& path, const pb::CompleteJobRequest& req) 
 // Runs one leased job to its end; returns false when the worker should stop.
 bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJobResponse& leased) {
   const pb::Lease& lease = leased.lease();
+  if (g_log) g_log->begin();
   std::cerr << "wetbed-worker: running " << lease.job() << " (attempt " << lease.attempt_number() << ")\n";
   SharedProgress progress;
   Heartbeats hb(stub, o, lease, progress);
@@ -856,6 +872,11 @@ int cmd_serve(const std::vector<std::string>& args) {
   std::signal(SIGINT, on_serve_signal);
   std::signal(SIGTERM, on_serve_signal);
   std::signal(SIGUSR1, on_serve_signal);
+  AttemptLog attempt_log(std::cerr);
+  g_log = &attempt_log;
+  struct Unset {
+    ~Unset() { g_log = nullptr; }
+  } unset;
 
   std::cerr << "wetbed-worker serve: worker " << o.worker_id << " (pid " << ::getpid() << ") for " << o.server
             << ", " << (o.threads > 0 ? o.threads : omp_get_max_threads()) << " threads, jobs up to "
