@@ -112,24 +112,28 @@ Exit codes: 0 ok, 2 usage (a malformed AXIS, a key the sweep does not vary, a va
 finite number), 4 no finished job has the axis and the quantity, 5 cannot reach the server or
 the token was refused, 7 gnuplot failed or the script could not be written.
 )HELP"},
-      {"bundle", R"HELP(usage: wetbed bundle JOB -o DIR [--overwrite] [--no-result]
+      {"bundle", R"HELP(usage: wetbed bundle JOB -o DIR [--overwrite] [--no-result] [--no-checkpoint]
 
 Everything needed to reproduce or report one job, in DIR (made when missing; an existing DIR
 that is not empty is refused unless --overwrite):
   README.md     the job, its state and reason, the attempts with their workers, hosts, Slurm
-                jobs, outcomes and messages, the solver build, what the bundle lacks and why
+                jobs, outcomes, messages and logs, the solver build, what the bundle lacks and why
   scene.toml    the scene as run (every default filled in)
   job.json      the job as `wetbed --json status JOB` gives it
   sweep.toml    the sweep file it came from (when the server has its text)
-  replay.sh     the one `wetbed-worker run` command that replays the job here
+  replay.sh     the one `wetbed-worker run` command that replays the job here, resumed from
+                checkpoint.h5 when the bundle has one and the job has not succeeded
                 ($WETBED_WORKER names another wetbed-worker binary)
   result.h5     the result file of a succeeded job, checked against its SHA-256
                 (left out with --no-result)
-Checkpoints and workers' logs stay where they are (the server's data folder, the worker's
-stderr): the API gives a client neither; README.md says where to find them.
+  checkpoint.h5 the job's latest checkpoint, when the server holds one, checked against its
+                SHA-256 (streamed to disk; left out with --no-checkpoint)
+  attempt-N.log the end of the worker's log of attempt N (at most 64 KiB), for each attempt
+                whose worker sent it: a failed or given-back one
 
 Exit codes: 0 ok, 2 usage, 4 no such job, 5 cannot reach the server or the token was refused,
-6 the result file did not match its checksum, 7 DIR could not be written or is not empty.
+6 the result or checkpoint did not match its checksum (no bundle is written), 7 DIR could not be
+written or is not empty.
 )HELP"},
   };
   return h;

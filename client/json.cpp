@@ -109,6 +109,7 @@ Json attempt_json(const pb::Attempt& at) {
       .num("start_simulated_time_s", at.start_simulated_time_s())
       .num("end_simulated_time_s", at.end_simulated_time_s())
       .boolean("resumed_from_checkpoint", at.resumed_from_checkpoint())
+      .integer("log_tail_bytes", at.log_tail_bytes())
       .json();
 }
 
@@ -133,6 +134,7 @@ Json job_json(const pb::Job& j, bool full) {
                            : Json())
       .raw("checkpoint_simulated_time_s",
            optional_json(j.has_checkpoint_simulated_time_s(), j.checkpoint_simulated_time_s()))
+      .raw("checkpoint_size_bytes", j.has_checkpoint_size_bytes() ? Json(j.checkpoint_size_bytes()) : Json())
       .str("failure_reason", j.failure_reason())
       .raw("progress", progress_json(j))
       .raw("result", result_json(j))

@@ -48,9 +48,10 @@ Commands (wetbed COMMAND --help: one command in full):
   cancel SWEEP|JOB                      cancel queued and running jobs
   retry JOB                             queue a failed or cancelled job again
   retry SWEEP --failed                  queue every failed job of the sweep again
-  bundle JOB -o DIR [--overwrite] [--no-result]
-                                        one job to reproduce or report: scene as run, attempts,
-                                        result, README and replay.sh (its wetbed-worker run)
+  bundle JOB -o DIR [--overwrite] [--no-result] [--no-checkpoint]
+                                        one job to reproduce or report: scene as run, attempts
+                                        with the workers' logs they sent, result, latest
+                                        checkpoint, README and replay.sh (its wetbed-worker run)
   workers slurm --server ADDR --count N [--cpus-per-worker C] [--time HH:MM:SS] [--partition P]
                 [--dry-run]           start N workers as one Slurm job array (--help for more)
   plot SWEEP --x AXIS --y QUANTITY -o FILE.png [--script FILE.gp]
@@ -65,7 +66,7 @@ command (submit: sweep, jobs, duplicate_request; status: {"sweeps": [...]}, a sw
 "jobs", or a job with its "attempts"; cancel, retry: the sweep or job (retry --failed: {"sweep",
 "jobs": [...]} with the jobs queued again); results: as --format json;
 download: {"files": [...]} with job, path, status written|unchanged|skipped|error, bytes, sha256;
-plot: file and points; bundle: dir, job, state, files), except watch: one JSON object per line
+plot: file and points; bundle: dir, job, state, files, checkpoint), except watch: one JSON object per line
 per update (newline-delimited). Times are RFC 3339 strings (UTC), absent ones null; NaN and
 infinity are null. Not for workers.
 

@@ -10,7 +10,9 @@
 # combined (mean, standard error, count) checked against the per-job rows;
 # download of a sweep without results (exit 4); plot with margins around the
 # points and their error bars and the key outside the frame; bundle of a
-# finished job replayed locally to the same result, and of a failed one.
+# finished job replayed locally to the same result, of a failed one with the
+# worker's log, and of a stopped one with its checkpoint, replayed from it to
+# the result the job then gets.
 set -euo pipefail
 # shellcheck source=tests/e2e/lib.sh
 source "$(dirname "$0")/lib.sh" "$1" wetbed-e2e-client
@@ -302,4 +304,51 @@ WETBED_WORKER="$BIN/wetbed-worker" "$WORK/bundle-failed/replay.sh" > "$WORK/repl
 set -e
 [ "$RC" = 3 ] && grep -q "scene error: box length" "$WORK/replay-failed.log" ||
   fail "the failed job's replay: exit $RC (expected 3, the scene error): $(cat "$WORK/replay-failed.log")"
+# The worker sent the end of its log with the failure: the bundle has it.
+grep -q "^wetbed-worker: running $TINY/jobs/0 (attempt 1)" "$WORK/bundle-failed/attempt-1.log" &&
+  grep -q "| 1 | failed | .* | scene error: box length.* | \`attempt-1.log\` |" "$WORK/bundle-failed/README.md" ||
+  fail "the failed job's bundle lacks the worker's log: $(ls "$WORK/bundle-failed"; cat "$WORK/bundle-failed/README.md")"
+
+# --- bundle of a stopped job: its checkpoint, the worker's log, a replay that
+# resumes from the checkpoint and ends where the job ends once a worker
+# finishes it (the run takes seconds; SIGTERM comes as it starts).
+printf 'name = "stopped"\ncheckpoint_every = 0\n[scene]\npreset = "fluidized"\ncell_size = 4.4515e-4\nNx = 4\nNy = 16\nNz = 4\nt_end = 0.3\n' \
+  > "$WORK/stopped.toml"
+STOPPED=$("$CLIENT" submit "$WORK/stopped.toml" | awk '{print $1}')/jobs/0
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker-stop.log" 2>&1 &
+WORKER=$!
+PIDS+=("$WORKER")
+for _ in $(seq 1 300); do grep -q "running $STOPPED" "$WORK/worker-stop.log" && break; sleep 0.1; done
+kill -TERM "$WORKER"
+wait_exit "$WORKER" 60 || fail "the worker did not stop on SIGTERM"
+grep -q "checkpoint of $STOPPED at t = .* uploaded" "$WORK/worker-stop.log" ||
+  fail "the stopped job uploaded no checkpoint: $(cat "$WORK/worker-stop.log")"
+"$CLIENT" --json status "$STOPPED" > "$WORK/stopped.json"
+"$CLIENT" bundle "$STOPPED" -o "$WORK/bundle-stopped" > /dev/null || fail "bundle of a stopped job"
+py '
+import glob, hashlib, json, os, sys
+b, job, data, name = sys.argv[1], json.load(open(sys.argv[2])), sys.argv[3], sys.argv[4]
+assert job["state"] == "QUEUED" and job["checkpoint_simulated_time_s"] > 0, job
+assert sorted(os.listdir(b)) == ["README.md", "attempt-1.log", "checkpoint.h5", "job.json", "replay.sh", "scene.toml", "sweep.toml"], os.listdir(b)
+digest = lambda p: hashlib.sha256(open(p, "rb").read()).hexdigest()
+[held] = glob.glob(data + "/checkpoints/*/*.h5")  # the one the server holds
+assert digest(b + "/checkpoint.h5") == digest(held) and os.path.getsize(held) == job["checkpoint_size_bytes"]
+log = open(b + "/attempt-1.log").read()
+assert log.startswith("wetbed-worker: running " + name + " (attempt 1)"), log
+assert "checkpoint of " + name + " at t = " in log, log
+assert json.load(open(b + "/job.json"))["attempts"][0]["log_tail_bytes"] == len(log.encode())
+readme = open(b + "/README.md").read()
+assert "| 1 | released | " in readme and "`attempt-1.log` |" in readme, readme
+assert "`checkpoint.h5`: the job\x27s latest checkpoint, at t = " in readme and "`replay.sh` resumes from it" in readme, readme
+[run] = [l for l in open(b + "/replay.sh") if not l.startswith("#")]
+assert "run scene.toml --out replay.h5 --restart checkpoint.h5" in run, run' \
+  "$WORK/bundle-stopped" "$WORK/stopped.json" "$DATA" "$STOPPED" ||
+  fail "bundle of a stopped job: $(ls -la "$WORK/bundle-stopped"; cat "$WORK/bundle-stopped/README.md")"
+(cd / && WETBED_WORKER="$BIN/wetbed-worker" "$WORK/bundle-stopped/replay.sh" --threads 1 --quiet) ||
+  fail "the stopped job's replay failed"
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once > "$WORK/worker-finish.log" 2>&1 ||
+  fail "the worker that finishes the stopped job: $(cat "$WORK/worker-finish.log")"
+"$CLIENT" download "$STOPPED" -o "$WORK/dl-stopped" > /dev/null || fail "download of the finished job"
+/usr/bin/python3 "$SRC/tests/e2e/same_result.py" "$WORK/dl-stopped/$(echo "$STOPPED" | tr / -).h5" \
+  "$WORK/bundle-stopped/replay.h5" || fail "the replay from the checkpoint differs from the job's result"
 echo "e2e client: all cases passed"

@@ -127,6 +127,7 @@ def attempt_dict(a):
         "start_simulated_time_s": a.start_simulated_time_s,
         "end_simulated_time_s": a.end_simulated_time_s,
         "resumed_from_checkpoint": a.resumed_from_checkpoint,
+        "log_tail_bytes": a.log_tail_bytes,
     }
 
 
@@ -144,6 +145,7 @@ def job_dict(j, full=False):
         "resumed_attempts": j.resumed_attempts,
         "estimate": estimate_dict(j),
         "checkpoint_simulated_time_s": optional(j, "checkpoint_simulated_time_s"),
+        "checkpoint_size_bytes": optional(j, "checkpoint_size_bytes"),
         "failure_reason": j.failure_reason,
         "progress": progress_dict(j),
         "result": result_dict(j),
