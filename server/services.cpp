@@ -538,18 +538,27 @@ BranchStart resolve_start_from(Store& store, const fs::path& data_dir, const Swe
   } catch (const NotFound& e) {
     invalid_argument(what + e.what());
   }
-  if (!from.checkpoint)
+  // A job that took another's result (reuse) ran nothing itself: the run
+  // that made its result is the one to branch from.
+  std::optional<CheckpointRecord> checkpoint = from.checkpoint;
+  if (!checkpoint && from.reused_from) checkpoint = store.get_job(from.reused_from->job_id).checkpoint;
+  if (!checkpoint)
     failed_precondition(what + "that job has no checkpoint to branch from (it is " + job_state_name(from.state) +
-                        "; a job's checkpoint is dropped when it succeeds: branch from a job that runs, or was "
-                        "stopped or failed with a checkpoint)");
+                        (from.reused_from ? ", with the result of " +
+                                                job_name(from.reused_from->sweep_id, from.reused_from->index) +
+                                                ", which has none either"
+                                          : "") +
+                        "; a job keeps its latest checkpoint, also once it succeeds, but a job uploads one only every "
+                        "checkpoint_every minutes of its sweep and when it is stopped: a run shorter than that has "
+                        "none)");
   const fs::path rel = fs::path("checkpoints") / ("start-from-" + new_lease_id() + ".h5.tmp");
   ensure_dir(data_dir, "checkpoints");
   const fs::path staged = data_dir / rel;
-  if (::link((data_dir / from.checkpoint->path).c_str(), staged.c_str()) != 0)
+  if (::link((data_dir / checkpoint->path).c_str(), staged.c_str()) != 0)
     fail(grpc::StatusCode::UNAVAILABLE,
          what + sys_error("link its checkpoint as", staged) + " (the job may have replaced it just now: submit again)");
   made.push_back(staged);
-  if (sha256_file_hex(staged.string()) != from.checkpoint->sha256)
+  if (sha256_file_hex(staged.string()) != checkpoint->sha256)
     fail(grpc::StatusCode::UNAVAILABLE, what + "its checkpoint changed while it was read (submit again)");
   Checkpoint cp;
   try {
@@ -576,7 +585,7 @@ BranchStart resolve_start_from(Store& store, const fs::path& data_dir, const Swe
   const BranchPoint at = branch_point(cp);
   BranchStart start;
   start.from_job_id = from.id;
-  start.checkpoint = *from.checkpoint;
+  start.checkpoint = *checkpoint;
   start.checkpoint.path = rel.string();
   start.checkpoint.sim_time = at.time_s;
   start.run_hash = at.run_hash;
@@ -1222,15 +1231,12 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
     const std::string summary_json = summary_to_json(summary);
 
     JobRecord done;
-    std::string checkpoint_rel;  // no longer needed once the result is in
     std::vector<std::string> freed;  // those of queued same-hash jobs that took the result
     {
       std::lock_guard lock(core_.lease_mutex());
       const int64_t now = now_ms();
       try {
-        const JobRecord current = find_job(store, n);
-        check_lease(current, lease_id, now);
-        if (current.checkpoint) checkpoint_rel = current.checkpoint->path;
+        check_lease(find_job(store, n), lease_id, now);
       } catch (const RpcError&) {
         remove_staged(cfg.data_dir, n, lease_id);
         core_.forget_upload(lease_id);
@@ -1251,7 +1257,6 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
       }
     }
     remove_staged(cfg.data_dir, n);  // uploads of earlier, stale leases
-    remove_relative(cfg.data_dir, checkpoint_rel);
     remove_all_relative(cfg.data_dir, freed);
     core_.forget_uploads(n.sweep_id, n.index);
     *resp = job_message(store, done, pb::JOB_VIEW_FULL);

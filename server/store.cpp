@@ -1163,8 +1163,7 @@ JobRecord Store::complete_job(const std::string& lease_id, const std::string& re
          "UPDATE jobs SET state = 'SUCCEEDED', lease_id = NULL, lease_expires_at = NULL, failure_reason = NULL, "
          "result_path = ?, result_size = ?, result_sha256 = ?, summary_json = ?, "
          "result_scene_hash = CASE WHEN json_valid(?) THEN json_extract(?, '$.texts.scene_hash') END, "
-         "checkpoint_path = NULL, checkpoint_sha256 = NULL, checkpoint_size = NULL, checkpoint_sim_time = NULL, "
-         "checkpoint_at = NULL, updated_at = ?, finished_at = ? WHERE id = ?")
+         "updated_at = ?, finished_at = ? WHERE id = ?")
         .bind(result_path, result_size, result_sha256, summary_json, summary_json, summary_json, now_ms, now_ms,
               l.job_id)
         .run();

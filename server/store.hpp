@@ -37,7 +37,10 @@
 // the current lease, so a lost worker cannot overwrite its successor's). A
 // lease of a job with a checkpoint starts a resumed attempt at the
 // checkpoint's simulated time. The checkpoint survives requeues, releases,
-// failures and retries, and is dropped when the job succeeds.
+// failures and retries, and success (issue 24: a succeeded job can be
+// branched from, and a same-hash job whose result is gone resumes from it;
+// each succeeded job that checkpointed keeps one file on disk). Only a job
+// that takes another job's result (reuse) drops its own.
 //
 // Reuse (issue 25): in a sweep with reuse on (the default), a job whose
 // scene_hash (canonical scene plus solver version) matches a SUCCEEDED job's
@@ -220,7 +223,7 @@ struct JobRecord {
   int64_t result_size = 0;
   std::string result_sha256;
   std::string summary_json;
-  std::optional<CheckpointRecord> checkpoint;  // the latest; cleared when the job succeeds
+  std::optional<CheckpointRecord> checkpoint;  // the latest; kept when the job succeeds
   double checkpoint_every_s = 600.0;           // the sweep's
   int64_t resumed_attempts = 0;                // attempts that started from a checkpoint
   std::optional<JobEstimate> estimate;         // none for a scene the solver no longer accepts

@@ -1197,7 +1197,7 @@ TEST(Server, ACompletionWithAStaleLeaseIsRefusedAndExactlyOneResultIsKept) {
 // Issue 7: the server keeps the latest checkpoint per job, hands it to the
 // next lease, refuses it from a lease that is not current, and drops it when
 // the job succeeds.
-TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsDroppedOnSuccess) {
+TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsKeptOnSuccess) {
   TempDir dir;
   const fs::path data = dir.path() / "data";
   START_SERVER(server, data);
@@ -1264,9 +1264,12 @@ TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsDroppedOnS
   ASSERT_TRUE(c.upload(lease_b, job, result, &up).ok());
   pb::Job done;
   ASSERT_TRUE(c.complete(lease_b, job, result, &done).ok()) << server.log();
-  EXPECT_TRUE(files().empty()) << "a succeeded job keeps no checkpoint";
+  ASSERT_EQ(files().size(), 1u) << "a succeeded job keeps its latest checkpoint";
+  EXPECT_EQ(slurp(data / "checkpoints" / "1" / files()[0]), ck2);
   const pb::Job got = c.get_job(job);
-  EXPECT_FALSE(got.has_checkpoint_simulated_time_s());
+  EXPECT_DOUBLE_EQ(got.checkpoint_simulated_time_s(), 0.2);
+  ASSERT_TRUE(c.download_job_checkpoint(job, &bytes, &total, &sha, &t).ok());
+  EXPECT_EQ(bytes, ck2);
   EXPECT_EQ(got.resumed_attempts(), 1);
   ASSERT_EQ(got.attempts_size(), 2);
   EXPECT_EQ(got.attempts(0).outcome(), pb::ATTEMPT_OUTCOME_RELEASED);
@@ -1580,7 +1583,8 @@ TEST(Server, AJobWithTheHashOfAFailedJobResumesFromItsCheckpoint) {
   ASSERT_TRUE(c.upload(b.lease().lease_id(), b.lease().job(), result, &up).ok());
   pb::Job done;
   ASSERT_TRUE(c.complete(b.lease().lease_id(), b.lease().job(), result, &done, b.job().scene_hash()).ok());
-  EXPECT_TRUE(files_in("3").empty());
+  ASSERT_EQ(files_in("3").size(), 1u) << "a succeeded job keeps its latest checkpoint";
+  EXPECT_EQ(slurp(files_in("3")[0]), ck2);
   EXPECT_EQ(c.get_job("sweeps/3/jobs/0").checkpoint_from(), "sweeps/1/jobs/0");
   // The failed job, retried, now takes the result instead of running.
   pb::RetryJobRequest rj;
@@ -1666,6 +1670,78 @@ TEST(Server, AStartFromSweepBranchesFromTheNamedJobsCheckpoint) {
   std::string own;
   ASSERT_TRUE(c.download_checkpoint(a.lease().lease_id(), a.lease().job(), &own, &total, &sha, &t).ok());
   EXPECT_EQ(own, ck);
+}
+
+// Issue 24: a succeeded job keeps its latest checkpoint, so a sweep can
+// branch from a finished reference run, or from a job that took its result
+// (the branch point is the same); one that never checkpointed is refused,
+// saying why.
+TEST(Server, ASweepBranchesFromASucceededJobOrFromAJobThatTookItsResult) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  const std::string scene =
+      "preset = \"fluidized\"\ncell_size = 4.4515e-4\nNx = 6\nNy = 24\nNz = 6\nphi = 0.05\nt_end = 0.002\n"
+      "output_every = 100\n";
+  c.submit_ok("name = \"base\"\n[scene]\n" + scene);
+  pb::LeaseJobResponse a;
+  ASSERT_TRUE(c.lease(&a, 0, "worker-a").ok());
+  ASSERT_EQ(a.lease().job(), "sweeps/1/jobs/0");
+  std::ofstream(dir.path() / "job.toml") << a.job().scene_toml();
+  const fs::path ck_path = dir.path() / "ck.h5";
+  ASSERT_EQ(std::system((std::string(WETBED_WORKER) + " run " + (dir.path() / "job.toml").string() + " --out " +
+                         (dir.path() / "x.h5").string() + " --checkpoint " + ck_path.string() +
+                         " --stop-after-gas-steps 20 --quiet > /dev/null 2>&1")
+                            .c_str()) >> 8,
+            6);
+  const std::string ck = slurp(ck_path);
+  ASSERT_TRUE(c.upload_checkpoint(a.lease().lease_id(), a.lease().job(), ck, 0.0002).ok());
+  const std::string result = fake_result('r', 3000);
+  pb::UploadResultResponse up;
+  ASSERT_TRUE(c.upload(a.lease().lease_id(), a.lease().job(), result, &up).ok());
+  pb::Job done;
+  ASSERT_TRUE(c.complete(a.lease().lease_id(), a.lease().job(), result, &done, a.job().scene_hash()).ok());
+  ASSERT_EQ(done.state(), pb::Job::SUCCEEDED);
+  // The same sweep again takes the result: sweeps/2/jobs/0 ran nothing.
+  c.submit_ok("name = \"again\"\n[scene]\n" + scene);
+  ASSERT_EQ(c.get_job("sweeps/2/jobs/0").reused_from(), "sweeps/1/jobs/0");
+  EXPECT_FALSE(c.get_job("sweeps/2/jobs/0").has_checkpoint_simulated_time_s());
+
+  const auto branch = [&](const std::string& from, const std::string& name) {
+    return "name = \"" + name + "\"\nreuse = false\nstart_from = \"" + from + "\"\n[scene]\n" + scene +
+           "dt_p = 5e-7\n";
+  };
+  c.submit_ok(branch("sweeps/1/jobs/0", "from-done"));
+  c.submit_ok(branch("sweeps/2/jobs/0", "from-reused"));
+  const wetbed::BranchPoint at = wetbed::branch_point(wetbed::read_checkpoint(ck_path.string()));
+  for (const std::string sweep : {"3", "4"}) {
+    const pb::Job job = c.get_job("sweeps/" + sweep + "/jobs/0");
+    EXPECT_EQ(job.state(), pb::Job::QUEUED) << sweep;
+    EXPECT_EQ(job.start_from(), sweep == "3" ? "sweeps/1/jobs/0" : "sweeps/2/jobs/0");
+    EXPECT_EQ(job.scene_hash(), wetbed::branched_scene_hash(job.scene_toml(), at)) << sweep;
+    EXPECT_DOUBLE_EQ(job.checkpoint_simulated_time_s(), at.time_s);
+  }
+  pb::LeaseJobResponse b;
+  ASSERT_TRUE(c.lease(&b, 0, "worker-b").ok());
+  ASSERT_EQ(b.lease().job(), "sweeps/3/jobs/0");
+  EXPECT_EQ(b.lease().start_from(), "sweeps/1/jobs/0");
+  std::string got, sha;
+  int64_t total = 0;
+  double t = 0;
+  ASSERT_TRUE(c.download_checkpoint(b.lease().lease_id(), b.lease().job(), &got, &total, &sha, &t).ok());
+  EXPECT_EQ(got, ck);
+
+  // A succeeded job that uploaded no checkpoint: refused, saying why.
+  c.submit_ok("name = \"short\"\npriority = 10\n[scene]\n" + scene + "seed = 2\n");
+  pb::LeaseJobResponse s;
+  ASSERT_TRUE(c.lease(&s, 0, "worker-c").ok());
+  ASSERT_EQ(s.lease().job(), "sweeps/5/jobs/0");
+  ASSERT_TRUE(c.upload(s.lease().lease_id(), s.lease().job(), result, &up).ok());
+  ASSERT_TRUE(c.complete(s.lease().lease_id(), s.lease().job(), result, &done, s.job().scene_hash()).ok());
+  pb::SubmitSweepResponse resp;
+  expect_status(c.submit(branch("sweeps/5/jobs/0", "from-short"), &resp), grpc::StatusCode::FAILED_PRECONDITION,
+                {"start_from = \"sweeps/5/jobs/0\"", "has no checkpoint", "SUCCEEDED", "checkpoint_every"});
 }
 
 TEST(Server, LeaseJobWaitsForAJobAndReturnsEmptyWhenNoneComes) {

@@ -428,10 +428,13 @@ TEST_F(StoreTest, TheLatestCheckpointGoesWithTheNextLeaseAndItsAttemptResumes) {
   EXPECT_DOUBLE_EQ(attempts[1].start_sim_time, 0.5);
   EXPECT_DOUBLE_EQ(attempts[1].sim_time_covered, 0.5);
 
-  // Success drops the checkpoint (the result supersedes it).
+  // Success keeps the checkpoint (issue 24: a branch may start from it).
   const JobRecord done = s.complete_job(second->lease_id, "results/1/0.h5", 10, "ff", "{}", kT0 + 6);
   EXPECT_EQ(done.state, JobState::Succeeded);
-  EXPECT_FALSE(done.checkpoint.has_value());
+  ASSERT_TRUE(done.checkpoint.has_value());
+  EXPECT_EQ(done.checkpoint->path, "checkpoints/1/0-b.h5");
+  EXPECT_DOUBLE_EQ(done.checkpoint->sim_time, 0.5);
+  EXPECT_EQ(s.get_job(done.id).checkpoint->sha256, "bb");
   EXPECT_EQ(done.resumed_attempts, 1);
 }
 
@@ -1104,6 +1107,63 @@ void complete_as_worker(Store& s, const fs::path& data_dir, const Lease& l, int6
 }
 
 }  // namespace
+
+// A succeeded job keeps its latest checkpoint; reuse stays as it was: a
+// later twin takes the result (and no checkpoint of its own, its own one
+// freed), and only when the result's file is gone does a twin run,
+// resuming from the succeeded job's checkpoint. A sweep without reuse
+// takes neither.
+TEST_F(StoreTest, ASucceededJobKeepsItsCheckpointAndATwinResumesFromItOnlyWhenTheResultIsGone) {
+  Store s = open();
+  const int64_t first = submit(s, sweep_toml("[0.1]"));
+  const auto l = s.lease_job(kWorkerA, kT0, kLeaseMs);
+  ASSERT_TRUE(l.has_value());
+  s.record_checkpoint(l->lease_id, {"checkpoints/1/0-a.h5", 100, "aa", 0.25, 0}, kT0 + 1);
+  // A twin queued while the job runs takes its result when it completes.
+  const int64_t waiting = submit(s, sweep_toml("[0.1]"), kT0 + 2);
+  std::vector<std::string> freed;
+  complete_as_worker(s, dir_, *l, kT0 + 3, &freed);
+  const JobRecord done = all_jobs(s, first).at(0);
+  EXPECT_EQ(done.state, JobState::Succeeded);
+  ASSERT_TRUE(done.checkpoint.has_value());
+  EXPECT_EQ(done.checkpoint->path, "checkpoints/1/0-a.h5");
+  const JobRecord twin = all_jobs(s, waiting).at(0);
+  EXPECT_EQ(twin.state, JobState::Succeeded);
+  ASSERT_TRUE(twin.reused_from.has_value());
+  EXPECT_FALSE(twin.checkpoint.has_value());
+  EXPECT_TRUE(freed.empty()) << "the succeeded job's checkpoint must not be freed";
+  // Reused at submission too, without a checkpoint and without a lease.
+  const JobRecord later = all_jobs(s, submit(s, sweep_toml("[0.1]"), kT0 + 4)).at(0);
+  EXPECT_EQ(later.state, JobState::Succeeded);
+  EXPECT_FALSE(later.checkpoint.has_value());
+  EXPECT_FALSE(s.lease_job(kWorkerA, kT0 + 5, kLeaseMs).has_value());
+
+  // The result's file is gone: a new twin runs, from the kept checkpoint.
+  fs::remove(dir_ / done.result_path);
+  const int64_t plain = submit_sweep_file(s, "", sweep_toml("[0.1]"), "s.toml", 100, kT0 + 6, INT64_MAX, true).sweep_id;
+  const int64_t rerun = submit(s, sweep_toml("[0.1]"), kT0 + 6);
+  EXPECT_EQ(all_jobs(s, rerun).at(0).state, JobState::Queued);
+  const CheckpointLinker link = [&](const JobRecord& job, const CheckpointRecord& from) -> std::optional<std::string> {
+    EXPECT_EQ(from.path, "checkpoints/1/0-a.h5");
+    return "checkpoints/" + std::to_string(job.sweep_id) + "/0-linked.h5";
+  };
+  auto next = s.lease_job(kWorkerB, kT0 + 7, kLeaseMs, link);
+  ASSERT_TRUE(next.has_value());
+  EXPECT_EQ(next->job.sweep_id, plain);
+  EXPECT_FALSE(next->job.checkpoint.has_value()) << "a sweep without reuse took a checkpoint";
+  next = s.lease_job(kWorkerB, kT0 + 8, kLeaseMs, link);
+  ASSERT_TRUE(next.has_value());
+  EXPECT_EQ(next->job.sweep_id, rerun);
+  ASSERT_TRUE(next->job.checkpoint.has_value());
+  EXPECT_DOUBLE_EQ(next->job.checkpoint->sim_time, 0.25);
+  ASSERT_TRUE(next->job.checkpoint_from.has_value());
+  EXPECT_EQ(next->job.checkpoint_from->sweep_id, first);
+  EXPECT_TRUE(s.list_attempts(next->job.id).at(0).resumed);
+  // Its success keeps its own link; the first job's checkpoint is untouched.
+  complete_as_worker(s, dir_, *next, kT0 + 9);
+  EXPECT_EQ(all_jobs(s, rerun).at(0).checkpoint->path, "checkpoints/" + std::to_string(rerun) + "/0-linked.h5");
+  EXPECT_EQ(all_jobs(s, first).at(0).checkpoint->path, "checkpoints/1/0-a.h5");
+}
 
 // While a job runs, a queued job with its hash is passed over; when the
 // running one succeeds, the waiting one takes its result without an attempt.

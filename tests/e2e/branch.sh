@@ -7,7 +7,9 @@
 #      refused, naming the key; one with a new dt_g is accepted;
 #   3. a worker leases the branch, downloads the named job's checkpoint,
 #      branches from it and completes; the result's /summary records
-#      branched_from = that job, the changed key and the branched scene_hash.
+#      branched_from = that job, the changed key and the branched scene_hash;
+#   4. a worker finishes the base job, which keeps its latest checkpoint; a
+#      sweep branching from the succeeded job runs from that checkpoint.
 # Waits are bounded polls for events, not timing thresholds.
 set -euo pipefail
 # shellcheck source=tests/e2e/lib.sh
@@ -93,4 +95,33 @@ assert 0 < t0 < 0.05 and abs(float(s["t_end_s"]) - 0.05) < 2e-5, (t0, s["t_end_s
 time = f["timeseries/time"][:]
 assert (time[1:] > time[:-1]).all() and time[0] == 0, time
 PY
+
+# --- 4. a branch of the succeeded base job ---------------------------------------
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$WORK/wd3" \
+  > "$WORK/worker3.log" 2>&1 || fail "the worker failed: $(cat "$WORK/worker3.log")"
+grep -q "running $BASE" "$WORK/worker3.log" || fail "the worker ran another job: $(cat "$WORK/worker3.log")"
+"$CLIENT" --json status "$BASE" > "$WORK/base-done.json"
+# reuse = false: should the finished job have uploaded no checkpoint after
+# its resume, the branch point is that of sweep 2, whose result it would take.
+printf 'name = "from-done"\nreuse = false\nstart_from = "%s"\n[scene]\n%s\ndt_g = 2e-5\n' "$BASE" "$SCENE" \
+  > "$WORK/from-done.toml"
+"$CLIENT" submit "$WORK/from-done.toml" > "$WORK/from-done.log" 2>&1 ||
+  fail "a branch of the succeeded job was refused: $(cat "$WORK/from-done.log")"
+FROM_DONE=$(awk '{print $1}' "$WORK/from-done.log")/jobs/0
+"$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$WORK/wd4" \
+  > "$WORK/worker4.log" 2>&1 || fail "the worker failed: $(cat "$WORK/worker4.log")"
+grep -q "$FROM_DONE branches from $BASE's checkpoint: dt_g 1e-05 -> 2e-05" "$WORK/worker4.log" ||
+  fail "the worker did not branch from the succeeded job: $(cat "$WORK/worker4.log")"
+"$CLIENT" download "$FROM_DONE" -o "$WORK/dl-done" > /dev/null || fail "download of the branch of the succeeded job"
+/usr/bin/python3 - "$WORK/dl-done/$(echo "$FROM_DONE" | tr / -).h5" "$WORK/base-done.json" "$BASE" <<'PY' ||
+import json, sys, h5py
+s = h5py.File(sys.argv[1], "r")["summary"].attrs
+text = lambda k: s[k].decode() if isinstance(s[k], bytes) else str(s[k])
+base = json.load(open(sys.argv[2]))
+assert base["state"] == "SUCCEEDED" and base["checkpoint_simulated_time_s"] > 0, base
+assert text("branched_from") == sys.argv[3], text("branched_from")
+assert float(s["branched_from_time_s"]) == base["checkpoint_simulated_time_s"], (s["branched_from_time_s"], base)
+assert abs(float(s["t_end_s"]) - 0.05) < 2e-5, s["t_end_s"]
+PY
+  fail "the branch of the succeeded job: $(cat "$WORK/base-done.json")"
 echo "e2e branch: ok"
