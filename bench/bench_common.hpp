@@ -1,23 +1,30 @@
 #pragma once
 // What the benchmark modes share: the options every mode takes and their
-// parsing (bench/main.cpp dispatches; each mode may live in its own file).
+// parsing on CLI11 (bench_cli.cpp; bench/main.cpp dispatches; each mode may
+// live in its own file).
 #include <omp.h>
 
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "wetbed/cli.hpp"
 
 #include "wetbed/dem_engine.hpp"
 #include "wetbed/errors.hpp"
 
 namespace wetbed_bench {
 
-// The whole usage text (bench/main.cpp), printed by --help in any mode.
-const char* usage();
+// The usage text (bench/main.cpp): of one benchmark ("dem", "fluidized",
+// "fft-wisdom", "accuracy": its synopsis and description), or of all ("").
+std::string usage(const std::string& bench = "");
+// Only the synopsis lines of one benchmark, for a usage error.
+std::string synopsis(const std::string& bench);
 
 // A cost ratio in words: "1.46x cheaper" for a setting that costs 1/1.46 of
 // the reference, "1.39x dearer" for one that costs 1.39 times as much (a
@@ -61,9 +68,7 @@ inline int64_t arg_int(const std::string& flag, const std::string& v, int64_t lo
   return static_cast<int64_t>(d);
 }
 
-// Options every benchmark takes; `extra` handles a benchmark's own flags
-// (it gets the flag and a function returning its value) and returns false
-// for a flag it does not know. Returns false when --help was printed.
+// Options every benchmark takes (BenchArgs::add_common).
 struct CommonArgs {
   double phi = 0.05, Bo = 0.0, Lambda = 0.0;
   int64_t steps = 2000, warmup = 100, seed = 1;
@@ -73,37 +78,48 @@ struct CommonArgs {
   wetbed::DemEngine::PairMode pair_mode = wetbed::DemEngine::PairMode::Auto;
 };
 
-template <class Extra>
-bool parse_args(const std::vector<std::string>& args, CommonArgs& c, Extra&& extra) {
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    const auto next = [&]() -> std::string {
-      if (i + 1 >= args.size()) throw wetbed::SceneError(a + " needs a value");
-      return args[++i];
-    };
-    if (a == "--phi") c.phi = arg_double(a, next());
-    else if (a == "--Bo") c.Bo = arg_double(a, next());
-    else if (a == "--Lambda") c.Lambda = arg_double(a, next());
-    else if (a == "--steps") c.steps = arg_int(a, next(), 1, int64_t{1} << 40);
-    else if (a == "--warmup") c.warmup = arg_int(a, next(), 0, int64_t{1} << 40);
-    else if (a == "--threads") c.threads = static_cast<int>(arg_int(a, next(), 0, 1024));  // 0: all cores
-    else if (a == "--seed") c.seed = arg_int(a, next(), 0, int64_t{1} << 53);
-    else if (a == "--no-quiet-flight") c.quiet_flight = false;
-    else if (a == "--pair-mode") {
-      const std::string m = next();
-      if (m == "auto") c.pair_mode = wetbed::DemEngine::PairMode::Auto;
-      else if (m == "lanes") c.pair_mode = wetbed::DemEngine::PairMode::Lanes;
-      else if (m == "one") c.pair_mode = wetbed::DemEngine::PairMode::OnePairAtATime;
-      else throw wetbed::SceneError("--pair-mode is '" + m + "'; allowed: auto, lanes, one");
-    }
-    else if (a == "--help" || a == "-h") {
-      std::cout << usage();
-      return false;
-    } else if (!extra(a, next)) throw wetbed::SceneError("unknown option '" + a + "'");
-  }
-  if (c.threads > 0) omp_set_num_threads(c.threads);
-  return true;
-}
+// One benchmark's command line, on CLI11 by the rules every wetbed binary
+// keeps (common/include/wetbed/cli.hpp): a value after its option or its
+// '=', a flag without one, the last of a repeated option, a word nobody
+// takes refused by name. Values are kept as text and converted after the
+// parse (number, whole), so that a bad one is refused naming the flag, the
+// value and the range. Every refusal is a wetbed::cli::UsageError, which
+// main() reports with the benchmark's usage and exit code 2.
+class BenchArgs {
+ public:
+  explicit BenchArgs(const std::string& bench);
+  BenchArgs(const BenchArgs&) = delete;
+  BenchArgs& operator=(const BenchArgs&) = delete;
+
+  // --phi, --Bo, --Lambda, --steps, --warmup, --threads, --seed,
+  // --no-quiet-flight, --pair-mode, into `c` once parsed (defaults: c's).
+  void add_common(CommonArgs& c);
+  // An option with a value; its text (empty unless given) once parsed.
+  const std::string& value(const std::string& flag);
+  // An option that may be given several times; its values in order.
+  const std::vector<std::string>& values(const std::string& flag);
+  // A flag (no value).
+  void flag(const std::string& flag);
+  // The text of an option added with value(), once parsed.
+  const std::string& text(const std::string& flag) const { return text_.at(flag); }
+
+  // Parses the benchmark's words. False when --help / -h printed the
+  // benchmark's help (exit 0); throws UsageError otherwise. Sets the OpenMP
+  // threads of --threads.
+  bool parse(const std::vector<std::string>& words);
+  bool given(const std::string& flag) const;
+  // A given option's value as a number, or a whole number in [lo, hi]
+  // (UsageError naming the flag, the value and the range).
+  double number(const std::string& flag) const;
+  int64_t whole(const std::string& flag, int64_t lo, int64_t hi) const;
+
+ private:
+  std::string bench_;
+  CLI::App app_;
+  std::map<std::string, std::string> text_;  // node-based: value() references stay valid
+  std::map<std::string, std::vector<std::string>> lists_;
+  CommonArgs* common_ = nullptr;
+};
 
 // wetbed-bench accuracy (bench/accuracy.cpp).
 int bench_accuracy(const std::vector<std::string>& args);

@@ -23,16 +23,23 @@
 
 namespace {
 
+using wetbed_bench::BenchArgs;
 using wetbed_bench::CommonArgs;
-using wetbed_bench::parse_args;
 
-const char* kUsage = R"(wetbed-bench: speed benchmarks (one JSON line per run on stdout)
+// The usage text, one synopsis and one description per benchmark: `--help`
+// prints them all, `wetbed-bench BENCH --help` one benchmark's, a usage
+// error the benchmark's synopsis.
+const char* kHeader = R"(wetbed-bench: speed benchmarks (one JSON line per run on stdout)
 
 Usage:
-  wetbed-bench dem --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
+)";
+
+const char* kDemSynopsis = R"(  wetbed-bench dem --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
                    [--warmup N] [--seed S] [--skin SKIN_OVER_DP] [--frictionless]
                    [--no-quiet-flight] [--pair-mode auto|lanes|one]
+)";
 
+const char* kDemHelp = R"(
 dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       Table 1 particles and contacts), random non-overlapping positions, random
       velocities of rms 0.1 m/s per component, dt 1e-6 s. Timed: N steps after
@@ -51,14 +58,17 @@ dem   The homogeneous-cooling scene in the default box (0.008 x 0.032 x 0.008 m,
       the pair law over lanes of pairs where pairs are dense (auto, the
       default), always, or one pair at a time; the same results
       (docs/dem-model.md, "Pair lanes").
+)";
 
-  wetbed-bench fluidized --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
+const char* kFluidizedSynopsis = R"(  wetbed-bench fluidized --phi PHI [--Bo BO --Lambda L] [--steps N] [--threads T]
                    [--warmup N] [--seed S] [--preconditioner spectral|ic|diagonal]
                    [--no-dem-only] [--no-quiet-flight] [--pair-mode ...]
   wetbed-bench fluidized --from CHECKPOINT [--steps N] [--threads T] [--warmup N]
                    [--preconditioner ...] [--no-dem-only] [--no-quiet-flight]
                    [--pair-mode ...]
+)";
 
+const char* kFluidizedHelp = R"(
 fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       values, dry unless Bo > 0), started as a run starts: particles at rest,
       gas at the homogeneous slip. N particle steps are timed (default 2000,
@@ -90,20 +100,26 @@ fluidized  The default fluidized scene (18 x 72 x 18 cells of 3.07 dp, Table 1
       predictor, pressure, projection; they add up to fraction_gas x wall_s)
       and coupling_phases_s (deposit, deposit_sums, gather; they add up to
       fraction_coupling x wall_s). The DEM-alone runs are best of two.
+)";
 
-  wetbed-bench fft-wisdom [--grid NXxNYxNZ ...]
+const char* kFftWisdomSynopsis = R"(  wetbed-bench fft-wisdom [--grid NXxNYxNZ ...]
+)";
 
+const char* kFftWisdomHelp = R"(
 fft-wisdom  Plans the pressure preconditioner's FFTs with FFTW_PATIENT on this
       machine and prints them as FFTW wisdom in the form of
       solver/src/pressure_fft_wisdom.inc, which the solver ships: grids in it
       get the measured plans (without timing anything at run time, so results
       stay deterministic), other grids FFTW_ESTIMATE's. Default grids: 6x24x6,
       9x36x9, 12x48x12, 18x72x18, 24x96x24, 36x144x36. Run on an idle machine.
+)";
 
-  wetbed-bench accuracy [--scene FILE] [--quick] [--out DIR] [--threads T]
+const char* kAccuracySynopsis = R"(  wetbed-bench accuracy [--scene FILE] [--quick] [--out DIR] [--threads T]
                    [--box small|medium|study] [--t-end S] [--c-wet C] [--jobs J]
                    [--phi PHI] [--Bo BO --Lambda L] [--seed S] [--steps N]
+)";
 
+const char* kAccuracyHelp = R"(
 accuracy  Speed against error: the fluidized reference scene (phi 0.05, dry and
       wet Bo 10 / Lambda 0.0061; --scene FILE runs that scene instead) over a
       ladder of settings: fluid cells of about 2, 3.07, 4.6, 6.1, 9.2 dp;
@@ -123,6 +139,22 @@ accuracy  Speed against error: the fluidized reference scene (phi 0.05, dry and
       timed per physics variant (default 2000). Progress on stderr.
 )";
 
+const char* kExitCodes = R"(
+Exit codes: 0 ok (also --help), 2 usage error (an unknown benchmark or option, a missing or bad
+value: the message names it) or a benchmark that cannot run (a scene without particles, no
+gnuplot, an unreadable checkpoint).
+)";
+
+struct BenchText {
+  const char* name;
+  const char* synopsis;
+  const char* help;
+};
+const BenchText kBenches[] = {{"dem", kDemSynopsis, kDemHelp},
+                              {"fluidized", kFluidizedSynopsis, kFluidizedHelp},
+                              {"fft-wisdom", kFftWisdomSynopsis, kFftWisdomHelp},
+                              {"accuracy", kAccuracySynopsis, kAccuracyHelp}};
+
 // One benchmark as one JSON line on stdout (reals in shortest round-trip form).
 void print_line(const nlohmann::ordered_json& line) {
   std::printf("%s\n", line.dump(-1, ' ', false, nlohmann::ordered_json::error_handler_t::replace).c_str());
@@ -130,15 +162,13 @@ void print_line(const nlohmann::ordered_json& line) {
 }
 int bench_dem(const std::vector<std::string>& args) {
   CommonArgs c;
-  double skin = -1.0;
-  bool frictionless = false;
-  const bool run = parse_args(args, c, [&](const std::string& a, const auto& next) {
-    if (a == "--skin") skin = wetbed_bench::arg_double(a, next());
-    else if (a == "--frictionless") frictionless = true;
-    else return false;
-    return true;
-  });
-  if (!run) return 0;
+  BenchArgs cli("dem");
+  cli.add_common(c);
+  cli.value("--skin");
+  cli.flag("--frictionless");
+  if (!cli.parse(args)) return 0;
+  const double skin = cli.given("--skin") ? cli.number("--skin") : -1.0;
+  const bool frictionless = cli.given("--frictionless");
   const double phi = c.phi, Bo = c.Bo, Lambda = c.Lambda;
   const int64_t steps = c.steps, warmup = c.warmup, seed = c.seed;
   std::map<std::string, wetbed::SceneValue> v = {
@@ -188,19 +218,16 @@ int bench_dem(const std::vector<std::string>& args) {
 int bench_fluidized(const std::vector<std::string>& args) {
   CommonArgs c;
   c.warmup = 200;
-  bool dem_only = true;
-  std::string preconditioner = "spectral", from;
+  BenchArgs cli("fluidized");
+  cli.add_common(c);
+  const std::string& preconditioner_text = cli.value("--preconditioner");
+  const std::string& from = cli.value("--from");
+  cli.flag("--no-dem-only");
+  if (!cli.parse(args)) return 0;
+  const std::string preconditioner = cli.given("--preconditioner") ? preconditioner_text : "spectral";
+  const bool dem_only = !cli.given("--no-dem-only");
   bool scene_flags = false;
-  const bool run = parse_args(args, c, [&](const std::string& a, const auto& next) {
-    if (a == "--preconditioner") preconditioner = next();
-    else if (a == "--no-dem-only") dem_only = false;
-    else if (a == "--from") from = next();
-    else return false;
-    return true;
-  });
-  if (!run) return 0;
-  for (const std::string& a : args)
-    if (a == "--phi" || a == "--Bo" || a == "--Lambda" || a == "--seed") scene_flags = true;
+  for (const char* a : {"--phi", "--Bo", "--Lambda", "--seed"}) scene_flags = scene_flags || cli.given(a);
   if (!from.empty() && scene_flags)
     throw wetbed::SceneError("--from takes the scene from the checkpoint; drop --phi, --Bo, --Lambda and --seed");
   const int64_t steps = c.steps, warmup = c.warmup;
@@ -332,20 +359,17 @@ int bench_fluidized(const std::vector<std::string>& args) {
 // as solver/src/pressure_fft_wisdom.inc (the planning is timed, so run it on
 // an idle machine of the kind the solver runs on).
 int fft_wisdom(const std::vector<std::string>& args) {
+  BenchArgs cli("fft-wisdom");
+  const std::vector<std::string>& grid_texts = cli.values("--grid");
+  if (!cli.parse(args)) return 0;
   std::vector<std::array<int, 3>> grids;
-  for (size_t i = 0; i < args.size(); ++i) {
-    if (args[i] == "--help" || args[i] == "-h") {
-      std::cout << kUsage;
-      return 0;
-    }
-    if (args[i] != "--grid" || i + 1 == args.size())
-      throw std::invalid_argument("fft-wisdom: expected --grid NXxNYxNZ, got '" + args[i] + "'");
+  for (const std::string& text : grid_texts) {
     std::array<int, 3> n{};
     char x1 = 0, x2 = 0;
-    std::istringstream in(args[++i]);
+    std::istringstream in(text);
     if (!(in >> n[0] >> x1 >> n[1] >> x2 >> n[2]) || x1 != 'x' || x2 != 'x' || !in.eof() || n[0] < 1 || n[1] < 1 ||
         n[2] < 1 || n[0] > 4096 || n[1] > 4096 || n[2] > 4096)
-      throw std::invalid_argument("fft-wisdom: --grid '" + args[i] + "' is not NXxNYxNZ with each 1 to 4096");
+      throw wetbed::cli::UsageError("--grid '" + text + "' is not NXxNYxNZ with each 1 to 4096");
     grids.push_back(n);
   }
   if (grids.empty()) grids = {{6, 24, 6}, {9, 36, 9}, {12, 48, 12}, {18, 72, 18}, {24, 96, 24}, {36, 144, 36}};
@@ -359,12 +383,29 @@ int fft_wisdom(const std::vector<std::string>& args) {
 
 }  // namespace
 
-const char* wetbed_bench::usage() { return kUsage; }
+std::string wetbed_bench::usage(const std::string& bench) {
+  std::string out = kHeader;
+  for (const BenchText& b : kBenches) {
+    if (!bench.empty() && bench != b.name) continue;
+    if (bench.empty() && b.name != kBenches[0].name) out += "\n";
+    out += std::string(b.synopsis) + b.help;
+  }
+  return out + kExitCodes;
+}
 
+std::string wetbed_bench::synopsis(const std::string& bench) {
+  for (const BenchText& b : kBenches)
+    if (bench == b.name) return b.synopsis;
+  return "";
+}
+
+// Each benchmark parses its own words (BenchArgs, on CLI11). A usage error
+// names the benchmark and repeats its synopsis; a benchmark that cannot run
+// says why; both exit 2.
 int main(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
   if (args.empty() || args[0] == "--help" || args[0] == "-h") {
-    std::cout << kUsage;
+    std::cout << wetbed_bench::usage();
     return args.empty() ? 2 : 0;
   }
   const std::string cmd = args[0];
@@ -374,10 +415,15 @@ int main(int argc, char** argv) {
     if (cmd == "fluidized") return bench_fluidized(args);
     if (cmd == "accuracy") return wetbed_bench::bench_accuracy(args);
     if (cmd == "fft-wisdom") return fft_wisdom(args);
+  } catch (const wetbed::cli::UsageError& e) {
+    std::cerr << "wetbed-bench " << cmd << ": " << e.what() << "\n\nUsage:\n"
+              << wetbed_bench::synopsis(cmd) << "(wetbed-bench " << cmd << " --help: what each option does)\n";
+    return 2;
   } catch (const std::exception& e) {
     std::cerr << "wetbed-bench: " << e.what() << "\n";
     return 2;
   }
-  std::cerr << "wetbed-bench: unknown benchmark '" << cmd << "'\n" << kUsage;
+  std::cerr << "wetbed-bench: unknown benchmark '" << cmd << "' (dem, fluidized, fft-wisdom, accuracy)\n\n"
+            << wetbed_bench::usage();
   return 2;
 }

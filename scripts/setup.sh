@@ -18,7 +18,7 @@ packages=(
   libssl-dev                                # SHA-256 (OpenSSL EVP): scene hashes, result checksums
   libsqlite3-dev sqlite3                    # server store
   nlohmann-json3-dev                        # JSON: sweep points (server), benchmark lines, the client's --json
-  libcli11-dev                              # command lines of wetbed, wetbed-server, wetbed-worker (CLI11, header-only)
+  libcli11-dev                              # command lines of wetbed, wetbed-server, wetbed-worker, wetbed-bench (CLI11, header-only)
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc  # service
   gnuplot-nox                               # wetbed plot
   python3-grpcio python3-protobuf           # the Python package wetbed (build/python) and its tests

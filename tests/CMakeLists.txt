@@ -121,5 +121,9 @@ endif()
 add_test(NAME client.cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/client_cli.sh $<TARGET_FILE_DIR:wetbed>)
 set_tests_properties(client.cli PROPERTIES LABELS e2e TIMEOUT 60)
 # `wetbed workers slurm --dry-run`: the batch script and the option checks, without Slurm.
+# wetbed-bench's command line (CLI11): usage errors exit 2 naming the benchmark and the flag,
+# --help per benchmark, nothing timed (tests/e2e/bench_cli.sh).
+add_test(NAME bench.cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/bench_cli.sh $<TARGET_FILE_DIR:wetbed-bench>)
+set_tests_properties(bench.cli PROPERTIES LABELS e2e TIMEOUT 60 ENVIRONMENT "OMP_NUM_THREADS=1")
 add_test(NAME client.workers_slurm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/workers_slurm_cli.sh $<TARGET_FILE_DIR:wetbed>)
 set_tests_properties(client.workers_slurm PROPERTIES LABELS e2e TIMEOUT 60)

@@ -340,5 +340,5 @@ TEST(BenchFftWisdom, PrintsACompilableWisdomFileAndRefusesBadGrids) {
         << slurp(log);
   }
   EXPECT_EQ(run(std::string(WETBED_BENCH) + " fft-wisdom --grids 4x8x4", log), 2);
-  EXPECT_NE(slurp(log).find("expected --grid NXxNYxNZ, got '--grids'"), std::string::npos) << slurp(log);
+  EXPECT_NE(slurp(log).find("unknown option '--grids'"), std::string::npos) << slurp(log);
 }
