@@ -284,8 +284,10 @@ pb::Sweep sweep_message(Store& store, int64_t sweep_id) {
   return to_sweep(s, s.counts.leased > 0 ? count_running(store, sweep_id) : 0);
 }
 
-pb::Job job_message(Store& store, const JobRecord& j, pb::JobView view) {
-  return to_job(j, view, view == pb::JOB_VIEW_FULL ? store.list_attempts(j.id) : std::vector<AttemptRecord>{});
+// With `with_logs` (GetJob only) the FULL view carries the attempts' log tails.
+pb::Job job_message(Store& store, const JobRecord& j, pb::JobView view, bool with_logs = false) {
+  return to_job(j, view,
+                view == pb::JOB_VIEW_FULL ? store.list_attempts(j.id, with_logs) : std::vector<AttemptRecord>{});
 }
 
 void require_lease_id(const std::string& lease_id, const std::string& field) {
@@ -349,18 +351,17 @@ std::string sweep_excerpt(const std::string& toml, const std::string& source, co
   return out;
 }
 
-// Streams `size` bytes of the file at `path` from `offset` in chunks, in
-// order; the first message carries the file's size and SHA-256, and whatever
-// `fill_first` adds. A file that is
-// missing or shorter than recorded is DATA_LOSS, naming `what`.
+// Streams `size` bytes of the open file `fd` (at `path`) from `offset` in
+// chunks, in order; the first message carries the file's size and SHA-256,
+// and whatever `fill_first` adds. A file shorter than recorded is
+// DATA_LOSS, naming `what`.
 template <class Msg, class FillFirst>
-void stream_file(grpc::ServerContext* ctx, grpc::ServerWriter<Msg>* writer, const fs::path& path, int64_t size,
-                 const std::string& sha256, int64_t offset, const std::string& what, FillFirst fill_first) {
+void stream_open_file(grpc::ServerContext* ctx, grpc::ServerWriter<Msg>* writer, Fd& fd, const fs::path& path,
+                      int64_t size, const std::string& sha256, int64_t offset, const std::string& what,
+                      FillFirst fill_first) {
   if (offset < 0 || offset > size)
     invalid_argument("offset = " + std::to_string(offset) + " is out of range: 0 <= offset <= " +
                      std::to_string(size) + " (the size of " + what + ")");
-  Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
-  if (fd.get() < 0) fail(grpc::StatusCode::DATA_LOSS, what + " is missing: " + sys_error("open", path));
   struct stat st {};
   if (::fstat(fd.get(), &st) != 0 || st.st_size != size)
     fail(grpc::StatusCode::DATA_LOSS, what + " (" + path.string() + ") is " + std::to_string(st.st_size) +
@@ -390,6 +391,15 @@ void stream_file(grpc::ServerContext* ctx, grpc::ServerWriter<Msg>* writer, cons
     if (!writer->Write(msg)) return;  // the client went away
     offset += static_cast<int64_t>(got);
   }
+}
+
+// The same for the file at `path`; one that is missing is DATA_LOSS.
+template <class Msg, class FillFirst>
+void stream_file(grpc::ServerContext* ctx, grpc::ServerWriter<Msg>* writer, const fs::path& path, int64_t size,
+                 const std::string& sha256, int64_t offset, const std::string& what, FillFirst fill_first) {
+  Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
+  if (fd.get() < 0) fail(grpc::StatusCode::DATA_LOSS, what + " is missing: " + sys_error("open", path));
+  stream_open_file(ctx, writer, fd, path, size, sha256, offset, what, fill_first);
 }
 
 struct Received {
@@ -528,18 +538,27 @@ BranchStart resolve_start_from(Store& store, const fs::path& data_dir, const Swe
   } catch (const NotFound& e) {
     invalid_argument(what + e.what());
   }
-  if (!from.checkpoint)
+  // A job that took another's result (reuse) ran nothing itself: the run
+  // that made its result is the one to branch from.
+  std::optional<CheckpointRecord> checkpoint = from.checkpoint;
+  if (!checkpoint && from.reused_from) checkpoint = store.get_job(from.reused_from->job_id).checkpoint;
+  if (!checkpoint)
     failed_precondition(what + "that job has no checkpoint to branch from (it is " + job_state_name(from.state) +
-                        "; a job's checkpoint is dropped when it succeeds: branch from a job that runs, or was "
-                        "stopped or failed with a checkpoint)");
+                        (from.reused_from ? ", with the result of " +
+                                                job_name(from.reused_from->sweep_id, from.reused_from->index) +
+                                                ", which has none either"
+                                          : "") +
+                        "; a job keeps its latest checkpoint, also once it succeeds, but a job uploads one only every "
+                        "checkpoint_every minutes of its sweep and when it is stopped: a run shorter than that has "
+                        "none)");
   const fs::path rel = fs::path("checkpoints") / ("start-from-" + new_lease_id() + ".h5.tmp");
   ensure_dir(data_dir, "checkpoints");
   const fs::path staged = data_dir / rel;
-  if (::link((data_dir / from.checkpoint->path).c_str(), staged.c_str()) != 0)
+  if (::link((data_dir / checkpoint->path).c_str(), staged.c_str()) != 0)
     fail(grpc::StatusCode::UNAVAILABLE,
          what + sys_error("link its checkpoint as", staged) + " (the job may have replaced it just now: submit again)");
   made.push_back(staged);
-  if (sha256_file_hex(staged.string()) != from.checkpoint->sha256)
+  if (sha256_file_hex(staged.string()) != checkpoint->sha256)
     fail(grpc::StatusCode::UNAVAILABLE, what + "its checkpoint changed while it was read (submit again)");
   Checkpoint cp;
   try {
@@ -566,7 +585,7 @@ BranchStart resolve_start_from(Store& store, const fs::path& data_dir, const Swe
   const BranchPoint at = branch_point(cp);
   BranchStart start;
   start.from_job_id = from.id;
-  start.checkpoint = *from.checkpoint;
+  start.checkpoint = *checkpoint;
   start.checkpoint.path = rel.string();
   start.checkpoint.sim_time = at.time_s;
   start.run_hash = at.run_hash;
@@ -880,7 +899,7 @@ grpc::Status SweepServiceImpl::GetJob(grpc::ServerContext* ctx, const pb::GetJob
     const JobName n = parse_job_name(req->name(), "name");
     check_enum(pb::JobView_descriptor(), req->view(), "view");
     const pb::JobView view = req->view() == pb::JOB_VIEW_UNSPECIFIED ? pb::JOB_VIEW_FULL : req->view();
-    *resp = job_message(core_.store(), find_job(core_.store(), n), view);
+    *resp = job_message(core_.store(), find_job(core_.store(), n), view, /*with_logs=*/true);
   });
 }
 
@@ -933,6 +952,39 @@ grpc::Status SweepServiceImpl::DownloadResult(grpc::ServerContext* ctx, const pb
                           ": it has no result file (only SUCCEEDED jobs have one)");
     stream_file(ctx, writer, core_.config().data_dir / j.result_path, j.result_size, j.result_sha256, req->offset(),
                 "the result file of " + name, [](pb::DownloadResultResponse&) {});
+  });
+}
+
+// A running job replaces its checkpoint (and deletes the old file) at any
+// time: a file that is gone when opened is looked up again. A checkpoint's
+// name is never reused and its file never rewritten, so the file that
+// opens is the one its record describes, and stays readable once open
+// whatever happens to its name.
+grpc::Status SweepServiceImpl::DownloadJobCheckpoint(grpc::ServerContext* ctx,
+                                                     const pb::DownloadJobCheckpointRequest* req,
+                                                     grpc::ServerWriter<pb::DownloadCheckpointResponse>* writer) {
+  return handle(core_, ctx, Role::Client, "DownloadJobCheckpoint", [&] {
+    const JobName n = parse_job_name(req->name(), "name");
+    const std::string name = job_name(n.sweep_id, n.index);
+    const fs::path& data = core_.config().data_dir;
+    for (int attempt = 1;; ++attempt) {
+      const JobRecord j = find_job(core_.store(), n);
+      if (!j.checkpoint)
+        fail(grpc::StatusCode::NOT_FOUND, name + " has no checkpoint (it is " + job_state_name(j.state) + ")");
+      const CheckpointRecord c = *j.checkpoint;
+      const fs::path path = data / c.path;
+      Fd fd(::open(path.c_str(), O_RDONLY | O_CLOEXEC));
+      if (fd.get() < 0) {
+        const int err = errno;
+        const JobRecord again = find_job(core_.store(), n);
+        if (attempt < 5 && again.checkpoint && again.checkpoint->path != c.path) continue;  // replaced meanwhile
+        errno = err;
+        fail(grpc::StatusCode::DATA_LOSS, "the checkpoint of " + name + " is missing: " + sys_error("open", path));
+      }
+      stream_open_file(ctx, writer, fd, path, c.size, c.sha256, req->offset(), "the checkpoint of " + name,
+                       [&](pb::DownloadCheckpointResponse& first) { first.set_simulated_time_s(c.sim_time); });
+      return;
+    }
   });
 }
 
@@ -1179,15 +1231,12 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
     const std::string summary_json = summary_to_json(summary);
 
     JobRecord done;
-    std::string checkpoint_rel;  // no longer needed once the result is in
     std::vector<std::string> freed;  // those of queued same-hash jobs that took the result
     {
       std::lock_guard lock(core_.lease_mutex());
       const int64_t now = now_ms();
       try {
-        const JobRecord current = find_job(store, n);
-        check_lease(current, lease_id, now);
-        if (current.checkpoint) checkpoint_rel = current.checkpoint->path;
+        check_lease(find_job(store, n), lease_id, now);
       } catch (const RpcError&) {
         remove_staged(cfg.data_dir, n, lease_id);
         core_.forget_upload(lease_id);
@@ -1208,7 +1257,6 @@ grpc::Status WorkerServiceImpl::CompleteJob(grpc::ServerContext* ctx, const pb::
       }
     }
     remove_staged(cfg.data_dir, n);  // uploads of earlier, stale leases
-    remove_relative(cfg.data_dir, checkpoint_rel);
     remove_all_relative(cfg.data_dir, freed);
     core_.forget_uploads(n.sweep_id, n.index);
     *resp = job_message(store, done, pb::JOB_VIEW_FULL);
@@ -1230,7 +1278,7 @@ grpc::Status WorkerServiceImpl::FailJob(grpc::ServerContext* ctx, const pb::Fail
       const int64_t now = now_ms();
       check_lease(find_job(store, n), req->lease_id(), now);
       if (progress) store.heartbeat(req->lease_id(), *progress, now, cfg.lease_ms);
-      j = store.fail_job(req->lease_id(), reason, req->retryable(), now);
+      j = store.fail_job(req->lease_id(), reason, req->retryable(), now, req->log_tail());
     }
     remove_staged(cfg.data_dir, n, req->lease_id());
     core_.forget_upload(req->lease_id());
@@ -1253,7 +1301,7 @@ grpc::Status WorkerServiceImpl::ReleaseJob(grpc::ServerContext* ctx, const pb::R
       const int64_t now = now_ms();
       check_lease(find_job(store, n), req->lease_id(), now);
       if (progress) store.heartbeat(req->lease_id(), *progress, now, cfg.lease_ms);
-      j = store.release_job(req->lease_id(), now, limited(req->reason(), kMaxReasonBytes));
+      j = store.release_job(req->lease_id(), now, limited(req->reason(), kMaxReasonBytes), req->log_tail());
     }
     remove_staged(cfg.data_dir, n, req->lease_id());
     core_.forget_upload(req->lease_id());

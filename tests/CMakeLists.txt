@@ -33,6 +33,9 @@ wetbed_test(test_result_files)
 wetbed_test(test_load_balance)
 target_include_directories(test_load_balance PRIVATE ${PROJECT_SOURCE_DIR}/solver/src)
 wetbed_test(test_worker_cli)
+# The worker's log of an attempt (worker/attempt_log.hpp), sent with FailJob / ReleaseJob.
+wetbed_test(test_attempt_log)
+target_link_libraries(test_attempt_log PRIVATE wetbed_worker_log)
 add_dependencies(test_worker_cli wetbed-worker wetbed-bench)
 target_link_libraries(test_worker_cli PRIVATE nlohmann_json::nlohmann_json)
 # wetbed-bench accuracy --quick into a temporary directory (the report's files and CSV contract).
@@ -118,5 +121,9 @@ endif()
 add_test(NAME client.cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/client_cli.sh $<TARGET_FILE_DIR:wetbed>)
 set_tests_properties(client.cli PROPERTIES LABELS e2e TIMEOUT 60)
 # `wetbed workers slurm --dry-run`: the batch script and the option checks, without Slurm.
+# wetbed-bench's command line (CLI11): usage errors exit 2 naming the benchmark and the flag,
+# --help per benchmark, nothing timed (tests/e2e/bench_cli.sh).
+add_test(NAME bench.cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/bench_cli.sh $<TARGET_FILE_DIR:wetbed-bench>)
+set_tests_properties(bench.cli PROPERTIES LABELS e2e TIMEOUT 60 ENVIRONMENT "OMP_NUM_THREADS=1")
 add_test(NAME client.workers_slurm COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/workers_slurm_cli.sh $<TARGET_FILE_DIR:wetbed>)
 set_tests_properties(client.workers_slurm PROPERTIES LABELS e2e TIMEOUT 60)

@@ -309,6 +309,23 @@ struct Client {
     return reader->Finish();
   }
 
+  // A job's latest checkpoint as a client gets it (DownloadJobCheckpoint),
+  // from `offset`, with the token given (the client's by default).
+  grpc::Status download_job_checkpoint(const std::string& job, std::string* bytes, int64_t* total, std::string* sha,
+                                       double* t, int64_t offset = 0, std::optional<std::string> token = {}) {
+    pb::DownloadJobCheckpointRequest req;
+    req.set_name(job);
+    req.set_offset(offset);
+    auto c = ctx(token.value_or(client_token));
+    auto reader = sweeps->DownloadJobCheckpoint(c.get(), req);
+    read_chunks<pb::DownloadCheckpointResponse>(*reader, offset, bytes, [&](const pb::DownloadCheckpointResponse& m) {
+      *total = m.total_size_bytes();
+      *sha = m.sha256();
+      *t = m.simulated_time_s();
+    });
+    return reader->Finish();
+  }
+
   // Streams a checkpoint (one chunk per `chunk` bytes) at simulated time `t`.
   grpc::Status upload_checkpoint(const std::string& lease_id, const std::string& job, const std::string& bytes,
                                  double t, std::optional<std::string> sha = {}, size_t chunk = 1500) {
@@ -1180,7 +1197,7 @@ TEST(Server, ACompletionWithAStaleLeaseIsRefusedAndExactlyOneResultIsKept) {
 // Issue 7: the server keeps the latest checkpoint per job, hands it to the
 // next lease, refuses it from a lease that is not current, and drops it when
 // the job succeeds.
-TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsDroppedOnSuccess) {
+TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsKeptOnSuccess) {
   TempDir dir;
   const fs::path data = dir.path() / "data";
   START_SERVER(server, data);
@@ -1247,9 +1264,12 @@ TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsDroppedOnS
   ASSERT_TRUE(c.upload(lease_b, job, result, &up).ok());
   pb::Job done;
   ASSERT_TRUE(c.complete(lease_b, job, result, &done).ok()) << server.log();
-  EXPECT_TRUE(files().empty()) << "a succeeded job keeps no checkpoint";
+  ASSERT_EQ(files().size(), 1u) << "a succeeded job keeps its latest checkpoint";
+  EXPECT_EQ(slurp(data / "checkpoints" / "1" / files()[0]), ck2);
   const pb::Job got = c.get_job(job);
-  EXPECT_FALSE(got.has_checkpoint_simulated_time_s());
+  EXPECT_DOUBLE_EQ(got.checkpoint_simulated_time_s(), 0.2);
+  ASSERT_TRUE(c.download_job_checkpoint(job, &bytes, &total, &sha, &t).ok());
+  EXPECT_EQ(bytes, ck2);
   EXPECT_EQ(got.resumed_attempts(), 1);
   ASSERT_EQ(got.attempts_size(), 2);
   EXPECT_EQ(got.attempts(0).outcome(), pb::ATTEMPT_OUTCOME_RELEASED);
@@ -1259,6 +1279,91 @@ TEST(Server, ACheckpointGoesWithTheNextLeaseOnlyFromTheCurrentOneAndIsDroppedOnS
   EXPECT_TRUE(got.attempts(1).resumed_from_checkpoint());
   EXPECT_DOUBLE_EQ(got.attempts(1).start_simulated_time_s(), 0.2);
   EXPECT_EQ(got.attempts(1).outcome(), pb::ATTEMPT_OUTCOME_SUCCEEDED);
+}
+
+// `wetbed bundle`'s two parts: a client gets a job's latest checkpoint
+// (client token only, checked by size and SHA-256, resumable at an offset),
+// and the end of the worker's log of a failed or given-back attempt comes
+// back with GetJob (cut to 64 KiB), not with ListJobs.
+TEST(Server, AClientGetsAJobsLatestCheckpointAndTheLogsOfItsFailedAttempts) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  c.submit_ok("name = \"ck\"\nmax_attempts = 3\n[scene]\npreset = \"binary-collision\"\n");
+  const std::string job = "sweeps/1/jobs/0";
+  std::string bytes, sha;
+  int64_t total = 0;
+  double t = 0;
+  expect_status(c.download_job_checkpoint(job, &bytes, &total, &sha, &t), grpc::StatusCode::NOT_FOUND,
+                {"sweeps/1/jobs/0 has no checkpoint", "QUEUED"});
+  expect_status(c.download_job_checkpoint("sweeps/1/jobs/5", &bytes, &total, &sha, &t), grpc::StatusCode::NOT_FOUND);
+  pb::LeaseJobResponse a;
+  ASSERT_TRUE(c.lease(&a, 0, "worker-a").ok());
+  ASSERT_EQ(a.lease().job(), job);
+  const std::string ck1 = fake_result('1', 3000000), ck2 = fake_result('2', 2500000);  // more than one chunk
+  ASSERT_TRUE(c.upload_checkpoint(a.lease().lease_id(), job, ck1, 0.1, {}, 1 << 20).ok());
+  ASSERT_TRUE(c.download_job_checkpoint(job, &bytes, &total, &sha, &t).ok());
+  EXPECT_EQ(bytes, ck1);
+  EXPECT_EQ(total, static_cast<int64_t>(ck1.size()));
+  EXPECT_EQ(sha, wetbed::sha256_hex(ck1));
+  EXPECT_DOUBLE_EQ(t, 0.1);
+  // The latest replaces it, for clients as for workers; a broken download resumes.
+  ASSERT_TRUE(c.upload_checkpoint(a.lease().lease_id(), job, ck2, 0.2, {}, 1 << 20).ok());
+  ASSERT_TRUE(c.download_job_checkpoint(job, &bytes, &total, &sha, &t, 1500000).ok());
+  EXPECT_EQ(bytes, ck2.substr(1500000));
+  EXPECT_EQ(total, static_cast<int64_t>(ck2.size()));
+  EXPECT_EQ(sha, wetbed::sha256_hex(ck2));
+  EXPECT_DOUBLE_EQ(t, 0.2);
+  expect_status(c.download_job_checkpoint(job, &bytes, &total, &sha, &t, static_cast<int64_t>(ck2.size()) + 1),
+                grpc::StatusCode::INVALID_ARGUMENT, {"offset"});
+  expect_status(c.download_job_checkpoint(job, &bytes, &total, &sha, &t, 0, c.worker_token),
+                grpc::StatusCode::PERMISSION_DENIED);
+  pb::Job leased = c.get_job(job);
+  EXPECT_DOUBLE_EQ(leased.checkpoint_simulated_time_s(), 0.2);
+  EXPECT_EQ(leased.checkpoint_size_bytes(), static_cast<int64_t>(ck2.size()));
+
+  // Attempt 1 fails with 150 KB of log: its end is kept, 64 KiB at most.
+  std::string log;
+  for (int i = 0; log.size() < 150000; ++i) log += "wetbed-worker: step " + std::to_string(i) + "\n";
+  pb::FailJobRequest f;
+  f.set_lease_id(a.lease().lease_id());
+  f.set_job(job);
+  f.set_reason("i/o error: disk full");
+  f.set_retryable(true);
+  f.set_log_tail(log);
+  pb::Job failed;
+  ASSERT_TRUE(c.workers->FailJob(c.as_worker().get(), f, &failed).ok());
+  EXPECT_EQ(failed.state(), pb::Job::QUEUED);
+  EXPECT_TRUE(failed.attempts(0).log_tail().empty()) << "a worker's answer carries no logs";
+  // Attempt 2 is given back with a short log.
+  pb::LeaseJobResponse b;
+  ASSERT_TRUE(c.lease(&b, 0, "worker-b").ok());
+  pb::ReleaseJobRequest r;
+  r.set_lease_id(b.lease().lease_id());
+  r.set_job(job);
+  r.set_reason("SIGTERM");
+  r.set_log_tail("wetbed-worker: giving back\n");
+  pb::Job released;
+  ASSERT_TRUE(c.workers->ReleaseJob(c.as_worker().get(), r, &released).ok());
+
+  const pb::Job got = c.get_job(job);
+  ASSERT_EQ(got.attempts_size(), 2);
+  const std::string& kept = got.attempts(0).log_tail();
+  EXPECT_LE(kept.size(), 65536u);
+  EXPECT_GT(kept.size(), 60000u);
+  EXPECT_EQ(kept.rfind("[the first ", 0), 0u) << kept.substr(0, 200);
+  EXPECT_NE(kept.find("an attempt keeps at most 65536]\n"), std::string::npos);
+  EXPECT_EQ(log.substr(log.size() - (kept.size() - kept.find('\n') - 1)), kept.substr(kept.find('\n') + 1));
+  EXPECT_EQ(got.attempts(0).log_tail_bytes(), static_cast<int64_t>(kept.size()));
+  EXPECT_EQ(got.attempts(0).message(), "i/o error: disk full");
+  EXPECT_EQ(got.attempts(1).log_tail(), "wetbed-worker: giving back\n");
+  EXPECT_EQ(got.attempts(1).outcome(), pb::ATTEMPT_OUTCOME_RELEASED);
+  const std::vector<pb::Job> listed = c.jobs_of("sweeps/1");
+  ASSERT_EQ(listed.size(), 1u);
+  ASSERT_EQ(listed[0].attempts_size(), 2);
+  EXPECT_TRUE(listed[0].attempts(0).log_tail().empty()) << "ListJobs carries no logs";
+  EXPECT_EQ(listed[0].attempts(0).log_tail_bytes(), static_cast<int64_t>(kept.size()));
 }
 
 // Issue 25: a job whose scene_hash matches a succeeded job's (whose result
@@ -1478,7 +1583,8 @@ TEST(Server, AJobWithTheHashOfAFailedJobResumesFromItsCheckpoint) {
   ASSERT_TRUE(c.upload(b.lease().lease_id(), b.lease().job(), result, &up).ok());
   pb::Job done;
   ASSERT_TRUE(c.complete(b.lease().lease_id(), b.lease().job(), result, &done, b.job().scene_hash()).ok());
-  EXPECT_TRUE(files_in("3").empty());
+  ASSERT_EQ(files_in("3").size(), 1u) << "a succeeded job keeps its latest checkpoint";
+  EXPECT_EQ(slurp(files_in("3")[0]), ck2);
   EXPECT_EQ(c.get_job("sweeps/3/jobs/0").checkpoint_from(), "sweeps/1/jobs/0");
   // The failed job, retried, now takes the result instead of running.
   pb::RetryJobRequest rj;
@@ -1564,6 +1670,78 @@ TEST(Server, AStartFromSweepBranchesFromTheNamedJobsCheckpoint) {
   std::string own;
   ASSERT_TRUE(c.download_checkpoint(a.lease().lease_id(), a.lease().job(), &own, &total, &sha, &t).ok());
   EXPECT_EQ(own, ck);
+}
+
+// Issue 24: a succeeded job keeps its latest checkpoint, so a sweep can
+// branch from a finished reference run, or from a job that took its result
+// (the branch point is the same); one that never checkpointed is refused,
+// saying why.
+TEST(Server, ASweepBranchesFromASucceededJobOrFromAJobThatTookItsResult) {
+  TempDir dir;
+  const fs::path data = dir.path() / "data";
+  START_SERVER(server, data);
+  Client c(server, data);
+  const std::string scene =
+      "preset = \"fluidized\"\ncell_size = 4.4515e-4\nNx = 6\nNy = 24\nNz = 6\nphi = 0.05\nt_end = 0.002\n"
+      "output_every = 100\n";
+  c.submit_ok("name = \"base\"\n[scene]\n" + scene);
+  pb::LeaseJobResponse a;
+  ASSERT_TRUE(c.lease(&a, 0, "worker-a").ok());
+  ASSERT_EQ(a.lease().job(), "sweeps/1/jobs/0");
+  std::ofstream(dir.path() / "job.toml") << a.job().scene_toml();
+  const fs::path ck_path = dir.path() / "ck.h5";
+  ASSERT_EQ(std::system((std::string(WETBED_WORKER) + " run " + (dir.path() / "job.toml").string() + " --out " +
+                         (dir.path() / "x.h5").string() + " --checkpoint " + ck_path.string() +
+                         " --stop-after-gas-steps 20 --quiet > /dev/null 2>&1")
+                            .c_str()) >> 8,
+            6);
+  const std::string ck = slurp(ck_path);
+  ASSERT_TRUE(c.upload_checkpoint(a.lease().lease_id(), a.lease().job(), ck, 0.0002).ok());
+  const std::string result = fake_result('r', 3000);
+  pb::UploadResultResponse up;
+  ASSERT_TRUE(c.upload(a.lease().lease_id(), a.lease().job(), result, &up).ok());
+  pb::Job done;
+  ASSERT_TRUE(c.complete(a.lease().lease_id(), a.lease().job(), result, &done, a.job().scene_hash()).ok());
+  ASSERT_EQ(done.state(), pb::Job::SUCCEEDED);
+  // The same sweep again takes the result: sweeps/2/jobs/0 ran nothing.
+  c.submit_ok("name = \"again\"\n[scene]\n" + scene);
+  ASSERT_EQ(c.get_job("sweeps/2/jobs/0").reused_from(), "sweeps/1/jobs/0");
+  EXPECT_FALSE(c.get_job("sweeps/2/jobs/0").has_checkpoint_simulated_time_s());
+
+  const auto branch = [&](const std::string& from, const std::string& name) {
+    return "name = \"" + name + "\"\nreuse = false\nstart_from = \"" + from + "\"\n[scene]\n" + scene +
+           "dt_p = 5e-7\n";
+  };
+  c.submit_ok(branch("sweeps/1/jobs/0", "from-done"));
+  c.submit_ok(branch("sweeps/2/jobs/0", "from-reused"));
+  const wetbed::BranchPoint at = wetbed::branch_point(wetbed::read_checkpoint(ck_path.string()));
+  for (const std::string sweep : {"3", "4"}) {
+    const pb::Job job = c.get_job("sweeps/" + sweep + "/jobs/0");
+    EXPECT_EQ(job.state(), pb::Job::QUEUED) << sweep;
+    EXPECT_EQ(job.start_from(), sweep == "3" ? "sweeps/1/jobs/0" : "sweeps/2/jobs/0");
+    EXPECT_EQ(job.scene_hash(), wetbed::branched_scene_hash(job.scene_toml(), at)) << sweep;
+    EXPECT_DOUBLE_EQ(job.checkpoint_simulated_time_s(), at.time_s);
+  }
+  pb::LeaseJobResponse b;
+  ASSERT_TRUE(c.lease(&b, 0, "worker-b").ok());
+  ASSERT_EQ(b.lease().job(), "sweeps/3/jobs/0");
+  EXPECT_EQ(b.lease().start_from(), "sweeps/1/jobs/0");
+  std::string got, sha;
+  int64_t total = 0;
+  double t = 0;
+  ASSERT_TRUE(c.download_checkpoint(b.lease().lease_id(), b.lease().job(), &got, &total, &sha, &t).ok());
+  EXPECT_EQ(got, ck);
+
+  // A succeeded job that uploaded no checkpoint: refused, saying why.
+  c.submit_ok("name = \"short\"\npriority = 10\n[scene]\n" + scene + "seed = 2\n");
+  pb::LeaseJobResponse s;
+  ASSERT_TRUE(c.lease(&s, 0, "worker-c").ok());
+  ASSERT_EQ(s.lease().job(), "sweeps/5/jobs/0");
+  ASSERT_TRUE(c.upload(s.lease().lease_id(), s.lease().job(), result, &up).ok());
+  ASSERT_TRUE(c.complete(s.lease().lease_id(), s.lease().job(), result, &done, s.job().scene_hash()).ok());
+  pb::SubmitSweepResponse resp;
+  expect_status(c.submit(branch("sweeps/5/jobs/0", "from-short"), &resp), grpc::StatusCode::FAILED_PRECONDITION,
+                {"start_from = \"sweeps/5/jobs/0\"", "has no checkpoint", "SUCCEEDED", "checkpoint_every"});
 }
 
 TEST(Server, LeaseJobWaitsForAJobAndReturnsEmptyWhenNoneComes) {
@@ -1859,6 +2037,33 @@ TEST(ServerParts, ALeaseWhoseAnswerFailsGoesBackWithoutCountingAnAttempt) {
   ASSERT_TRUE(again);
   core.answer_lease_or_release(again->lease_id, [] {});
   EXPECT_EQ(core.store().get_job_at(again->job.sweep_id, again->job.index).state, JobState::Leased);
+}
+
+// A job retried many times still fits one message: it carries the log
+// tails of its newest attempts up to kMaxJobLogBytes, and the sizes of all.
+TEST(ServerParts, AJobMessageCarriesTheNewestLogsUpToItsBudget) {
+  wetbed::JobRecord j;
+  j.sweep_id = 1;
+  std::vector<wetbed::AttemptRecord> attempts(20);
+  for (size_t k = 0; k < attempts.size(); ++k) {
+    attempts[k].number = static_cast<int64_t>(k + 1);
+    attempts[k].log_tail = std::string(k == 5 ? 0 : 65536, static_cast<char>('a' + k));
+    attempts[k].log_tail_bytes = static_cast<int64_t>(attempts[k].log_tail.size());
+  }
+  const pb::Job full = wetbed::server::to_job(j, pb::JOB_VIEW_FULL, attempts);
+  ASSERT_EQ(full.attempts_size(), 20);
+  size_t carried = 0;
+  for (int k = 0; k < 20; ++k) {
+    const pb::Attempt& at = full.attempts(k);
+    EXPECT_EQ(at.log_tail_bytes(), k == 5 ? 0 : 65536) << k;
+    // 16 x 64 KiB = 1 MiB: the newest 16 logs, attempts 4 to 20 (the 6th has
+    // none), not those of attempts 1 to 3.
+    EXPECT_EQ(at.log_tail().empty(), k < 3 || k == 5) << k;
+    if (!at.log_tail().empty()) EXPECT_EQ(at.log_tail(), attempts[static_cast<size_t>(k)].log_tail) << k;
+    carried += at.log_tail().size();
+  }
+  EXPECT_EQ(carried, wetbed::server::kMaxJobLogBytes);
+  EXPECT_EQ(wetbed::server::to_job(j, pb::JOB_VIEW_BASIC, attempts).attempts_size(), 0);
 }
 
 // At start the server deletes staged uploads whose lease is not the job's
