@@ -156,10 +156,11 @@ class GasSolver {
   bool fluxes_current_ = false;  // mass_ and div_ are those of eps_ and u_ (face_fluxes)
 };
 
-// The pressure preconditioner's FFTs (gas_solver.cpp). Their plans come from
-// FFTW wisdom shipped with the solver (pressure_fft_wisdom.inc) for the grids
-// it covers, else from FFTW_ESTIMATE; either way no planning is timed, so
-// results are deterministic.
+// The pressure preconditioner's FFTs (gas/pressure_preconditioner_fft.cpp).
+// Their plans come from FFTW wisdom shipped with the solver
+// (pressure_fft_wisdom.inc) for the grids it covers, else from
+// FFTW_ESTIMATE; either way no planning is timed, so results are
+// deterministic.
 // Plans the transforms of these grids (nx, ny, nz) with FFTW_PATIENT on this
 // machine and returns the wisdom, in the form pressure_fft_wisdom.inc holds.
 std::string measure_pressure_fft_wisdom(const std::vector<std::array<int, 3>>& grids);
