@@ -16,6 +16,8 @@
 #include "core/parallel.hpp"
 #include "core/lap_timer.hpp"
 #include "gas/grid_loops.hpp"
+#include "gas/pressure_cg.hpp"
+#include "gas/pressure_operator.hpp"
 #include "gas/pressure_preconditioner_fft.hpp"
 #include "wetbed/core/errors.hpp"
 #include "wetbed/gas/gas.hpp"
@@ -24,12 +26,15 @@ namespace wetbed {
 
 using detail::build_neighbours;
 using detail::CellNeighbours;
+using detail::CgOutcome;
 using detail::deterministic_sum;
 using detail::for_each_axis;
 using detail::for_each_cell;
 using detail::for_each_cell_in_team;
 using detail::Neighbours;
+using detail::SpectralCg;
 using detail::SpectralPreconditioner;
+using detail::StencilOperator;
 
 void GasExchange::resize(int64_t cells) {
   phi.assign(static_cast<size_t>(cells), 0.0);
@@ -69,136 +74,6 @@ struct CellFluxes {
       << c / (int64_t{g.n[0]} * g.n[1]) << ") at gas step " << step << " (value " << value << ")";
   throw SolverError(msg.str());
 }
-
-// -div(a_f grad .) applied cell by cell from the face coefficients, matrix
-// free (the default spectral preconditioner needs no assembled matrix):
-//   y_c = sum_d [a_lo (x_c - x_{c-d}) + a_hi (x_c - x_{c+d})] / h^2,
-// a_lo = a_f on the low d-face of c, a_hi on the high one (the next cell's
-// low face), so the operator is symmetric. It is the singular operator
-// itself, constants in its null space (no pinned cell, unlike the assembled
-// matrix): CG solves the compatible system on the mean-free fields, the
-// spectral preconditioner sending the constant mode to zero. Rows are split
-// over the threads like every stencil loop; each y_c is one cell's own sum,
-// so the result does not depend on the thread count.
-class StencilOperator {
- public:
-  void set(const GasGrid& g, const std::vector<double> (&coef)[3]) {
-    g_ = g;
-    inv_h2_ = 1.0 / (g.h * g.h);
-    for (int d = 0; d < 3; ++d) coef_[d] = g.n[d] == 1 ? nullptr : coef[d].data();
-  }
-
-  int64_t rows() const { return int64_t{g_.n[1]} * g_.n[2]; }
-
-  // y = A x, by the threads of the enclosing parallel region.
-  void apply_in_team(const double* x, double* y, detail::BalancedSplit& split) const {
-    if (coef_[0] && coef_[1] && coef_[2]) apply_rows<true>(x, y, split);
-    else apply_rows<false>(x, y, split);
-  }
-
- private:
-  // AllAxes: no one-cell axis, so the loop body has no test and vectorizes.
-  template <bool AllAxes>
-  void apply_rows(const double* x, double* y, detail::BalancedSplit& split) const {
-    const double scale = inv_h2_;
-    for_each_cell_in_team(g_, split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-      double s = 0.0;
-#pragma GCC unroll 3
-      for (int d = 0; d < 3; ++d) {
-        if (!AllAxes && !coef_[d]) continue;
-        const double a_lo = coef_[d][c], a_hi = coef_[d][c + nb.hi[d]];
-        s += a_lo * (x[c] - x[c + nb.lo[d]]) + a_hi * (x[c] - x[c + nb.hi[d]]);
-      }
-      y[c] = scale * s;
-    });
-  }
-  GasGrid g_;
-  double inv_h2_ = 1.0;
-  const double* coef_[3] = {nullptr, nullptr, nullptr};
-};
-
-struct CgOutcome {
-  int iterations = 0;
-  double relative_residual = 0.0;  // |b - A x| / |b|, from the recursively updated residual
-};
-
-// Preconditioned conjugate gradients for A x = b with the spectral
-// preconditioner, x holding the initial guess. The algorithm, its stopping
-// test (|r|^2 < tol^2 |b|^2) and its iteration count (the completed
-// direction updates, the last step that converges not counted) are those
-// of Eigen's ConjugateGradient, which the solve used before; per iteration
-// the product A p, then the vector operations fused into four passes (p.Ap;
-// x, r, |r|^2 and the preconditioner's single-precision input; r.z; p), run in
-// one parallel region, where Eigen ran them one by one on one thread, and
-// the dot products are team_sum's fixed-chunk sums, so the iterates do not
-// depend on the thread count. The FFTs are shared out the same way
-// (PressureTransforms).
-struct SpectralCg {
-  std::vector<double> r, p, q, partial[2];
-  detail::BalancedSplit split;  // every loop of the solve is cut by it
-
-  CgOutcome solve(const StencilOperator& A, SpectralPreconditioner& M, const double* b, double b_norm2, double* x,
-                  double tol, int max_iterations) {
-    const int64_t n = M.size();
-    for (auto* v : {&r, &p, &q}) v->resize(static_cast<size_t>(n));
-    for (auto& v : partial) v.resize(static_cast<size_t>(detail::sum_chunks(n)));
-    double* const rv = r.data();
-    double* const pp = p.data();
-    double* const qq = q.data();
-    float* const m_in = M.input();
-    const float* const m_out = M.output();
-    const double threshold = std::max(tol * tol * b_norm2, std::numeric_limits<double>::min());
-    CgOutcome out;
-    double residual2 = 0.0;
-    // Its loops have rows, cells, sum chunks, planes or column blocks as
-    // items; the shares are measured over all of them, the rows decide.
-    split.begin(omp_get_max_threads(), int64_t{A.rows()});
-    detail::run_in_team([&] {
-      A.apply_in_team(x, qq, split);
-      double r2 = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) {
-        const double rc = b[c] - qq[c];
-        rv[c] = rc;
-        m_in[c] = static_cast<float>(rc);
-        return rc * rc;
-      }, split);
-      int it = 0;
-      if (r2 >= threshold) {
-        M.transform_in_team(split);
-        double rz = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
-          const double z = m_out[c];
-          pp[c] = z;
-          return rv[c] * z;
-        }, split);
-        while (it < max_iterations) {
-          A.apply_in_team(pp, qq, split);
-          const double pq = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return pp[c] * qq[c]; }, split);
-          const double alpha = rz / pq;
-          r2 = detail::team_sum<double>(n, partial[1].data(), [&](int64_t c) {
-            x[c] += alpha * pp[c];
-            const double rc = rv[c] - alpha * qq[c];
-            rv[c] = rc;
-            m_in[c] = static_cast<float>(rc);
-            return rc * rc;
-          }, split);
-          if (r2 < threshold) break;  // the same decision in every thread: the same r2
-          M.transform_in_team(split);
-          const double rz_old = rz;
-          rz = detail::team_sum<double>(n, partial[0].data(), [&](int64_t c) { return rv[c] * double{m_out[c]}; }, split);
-          const double beta = rz / rz_old;
-          detail::for_range_in_team(split, n, 16, [&](int64_t c) { pp[c] = double{m_out[c]} + beta * pp[c]; });
-          ++it;
-        }
-      }
-      if (omp_get_thread_num() == 0) {
-        out.iterations = it;
-        residual2 = r2;
-      }
-    });
-    split.rebalance();
-    out.relative_residual = std::sqrt(residual2 / b_norm2);
-    return out;
-  }
-};
 
 }  // namespace
 

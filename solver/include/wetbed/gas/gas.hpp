@@ -21,8 +21,9 @@
 //   coefficient equation div(eps_f^2 / A_f grad p') = div(eps_f u*) + d(eps)/dt,
 //   A_f = rho_g eps_f / dt + beta_f, solved by conjugate gradients
 //   warm-started from the previous p': by default our own, matrix-free, with
-//   an FFT preconditioner (SpectralCg in gas_solver.cpp); Eigen's with the
-//   incomplete Cholesky or diagonal preconditioner on request.
+//   an FFT preconditioner (SpectralCg in solver/src/gas/pressure_cg.cpp);
+//   Eigen's with the incomplete Cholesky or diagonal preconditioner on
+//   request.
 #include <array>
 #include <cstdint>
 #include <memory>
