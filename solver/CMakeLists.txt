@@ -11,6 +11,7 @@ add_library(wetbed_solver STATIC
   src/gas/gas_solver.cpp
   src/gas/pressure_cg.cpp
   src/gas/pressure_preconditioner_fft.cpp
+  src/gas/pressure_solver.cpp
   src/io/checkpoint.cpp
   src/io/result_file.cpp
   src/run/branch.cpp
@@ -25,8 +26,8 @@ add_dependencies(wetbed_solver wetbed_build_id)
 target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX wetbed_sha256 PRIVATE tomlplusplus::tomlplusplus PkgConfig::HDF5 PkgConfig::FFTW Eigen3::Eigen)
 # GCC 12 reports false 'maybe-uninitialized' warnings inside its own AVX-512
 # intrinsics when Eigen is inlined with -march=native.
-set_source_files_properties(src/gas/gas_solver.cpp src/gas/pressure_cg.cpp
-                            src/gas/pressure_preconditioner_fft.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
+set_source_files_properties(src/gas/gas_solver.cpp src/gas/pressure_cg.cpp src/gas/pressure_preconditioner_fft.cpp
+                            src/gas/pressure_solver.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
 # The DEM kernels without FMA contraction: with contraction on, which a * b + c
 # become one fused operation depends on GCC's inlining, and that depends on
 # everything else in the translation unit. Adding the quiet-flight functions

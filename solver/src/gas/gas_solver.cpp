@@ -1,24 +1,18 @@
 // The gas solver: see gas.hpp for the discretisation and docs/gas-model.md
 // for the reasoning behind each choice.
-#include <Eigen/IterativeLinearSolvers>
-#include <Eigen/SparseCore>
-#include <Eigen/SparseCholesky>
 #include <algorithm>
-#include <array>
-#include <limits>
-#include <memory>
-#include <string>
 #include <cmath>
+#include <cstdint>
+#include <memory>
 #include <sstream>
-#include <type_traits>
+#include <string>
+#include <vector>
 
 #include "core/balanced_split.hpp"
-#include "core/parallel.hpp"
 #include "core/lap_timer.hpp"
+#include "core/parallel.hpp"
 #include "gas/grid_loops.hpp"
-#include "gas/pressure_cg.hpp"
-#include "gas/pressure_operator.hpp"
-#include "gas/pressure_preconditioner_fft.hpp"
+#include "gas/pressure_solver.hpp"
 #include "wetbed/core/errors.hpp"
 #include "wetbed/gas/gas.hpp"
 
@@ -30,11 +24,7 @@ using detail::CgOutcome;
 using detail::deterministic_sum;
 using detail::for_each_axis;
 using detail::for_each_cell;
-using detail::for_each_cell_in_team;
 using detail::Neighbours;
-using detail::SpectralCg;
-using detail::SpectralPreconditioner;
-using detail::StencilOperator;
 
 void GasExchange::resize(int64_t cells) {
   phi.assign(static_cast<size_t>(cells), 0.0);
@@ -77,32 +67,12 @@ struct CellFluxes {
 
 }  // namespace
 
-// The pressure equation's operator and solvers. The default (spectral
-// preconditioner) works matrix-free on StencilOperator. The incomplete
-// Cholesky and diagonal preconditioners, kept for comparison in the
-// benchmarks, need the assembled matrix: -div(a_f grad .) on the fixed
-// 7-point pattern, its values rewritten every step through precomputed
-// slots, so the pattern and the symbolic analysis are built once.
-
 struct GasSolver::RowSplit {
   detail::BalancedSplit split;
 };
 
-struct GasSolver::Pressure {
-  using Matrix = Eigen::SparseMatrix<double, Eigen::RowMajor, int>;
-  StencilOperator op;
-  Matrix A;
-  std::vector<double*> slot;  // 7 per row: diagonal, then -x, +x, -y, +y, -z, +z (null when unused)
-  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::IncompleteCholesky<double>> cg_ic;
-  Eigen::ConjugateGradient<Matrix, Eigen::Lower | Eigen::Upper, Eigen::DiagonalPreconditioner<double>> cg_diag;
-  SpectralPreconditioner spectral;
-  SpectralCg cg_spectral;
-  bool analysed = false;
-  Eigen::VectorXd rhs, sol;
-};
-
 GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi0, const Vec3& initial_velocity)
-    : s_(settings), pressure_(std::make_unique<Pressure>()), row_split_(std::make_unique<RowSplit>()) {
+    : s_(settings), row_split_(std::make_unique<RowSplit>()) {
   const GasGrid& g = s_.grid;
   const int64_t n = g.cells();
   if (static_cast<int64_t>(phi0.size()) != n) throw SolverError("initial phi field has the wrong size");
@@ -116,36 +86,7 @@ GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi
   cells_.resize(static_cast<size_t>(n));
 
   const Neighbours nbs = build_neighbours(g);
-  Pressure& P = *pressure_;
-  if (s_.preconditioner != PressurePreconditioner::Spectral) {
-    // Matrix pattern with duplicate neighbours merged (grids of 1 or 2 cells
-    // along an axis), then one value slot per (row, stencil position).
-    std::vector<Eigen::Triplet<double, int>> trip;
-    trip.reserve(static_cast<size_t>(7 * n));
-    for (int64_t c = 0; c < n; ++c) {
-      trip.emplace_back(static_cast<int>(c), static_cast<int>(c), 1.0);
-      for (int d = 0; d < 3; ++d) {
-        if (g.n[d] == 1) continue;
-        trip.emplace_back(static_cast<int>(c), nbs.minus[d][c], 1.0);
-        trip.emplace_back(static_cast<int>(c), nbs.plus[d][c], 1.0);
-      }
-    }
-    P.A.resize(static_cast<int>(n), static_cast<int>(n));
-    P.A.setFromTriplets(trip.begin(), trip.end());
-    P.A.makeCompressed();
-    P.slot.assign(static_cast<size_t>(7 * n), nullptr);
-    for (int64_t c = 0; c < n; ++c) {
-      P.slot[7 * c] = &P.A.coeffRef(static_cast<int>(c), static_cast<int>(c));
-      for (int d = 0; d < 3; ++d) {
-        if (g.n[d] == 1) continue;
-        P.slot[7 * c + 1 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.minus[d][c]);
-        P.slot[7 * c + 2 + 2 * d] = &P.A.coeffRef(static_cast<int>(c), nbs.plus[d][c]);
-      }
-    }
-  }
-  P.spectral.setup(g.n);
-  P.sol = Eigen::VectorXd::Zero(static_cast<int>(n));
-  P.rhs = Eigen::VectorXd::Zero(static_cast<int>(n));
+  pressure_ = std::make_unique<detail::PressureSolver>(g, s_.preconditioner, nbs);
   for (int d = 0; d < 3; ++d) {
     plus_[d] = nbs.plus[d];
     minus_[d] = nbs.minus[d];
@@ -293,41 +234,13 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   phase_seconds_.predictor += phase.lap();
 
   // Right-hand side b = div(eps_f u*) + d(eps)/dt, made compatible (zero mean).
-  Pressure& Pr = *pressure_;
-  double* b = Pr.rhs.data();
+  double* b = pressure_->rhs();
   mass_imbalance(ustar_, b);
   const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
   detail::for_each_index(n, [&](int64_t c) { b[c] = -(b[c] - b_mean); });  // solve (-L) p = -b
   const double b_norm2 = deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; });
   const double b_norm = std::sqrt(b_norm2);
-
-  // Matrix values (the incomplete Cholesky and diagonal preconditioners): row
-  // c of -L is sum_f a_f p_c - a_f p_nb over its faces. Cell 0 is pinned by
-  // doubling its diagonal: the system becomes positive definite and, the
-  // right-hand side being compatible, the solution is the singular system's
-  // with p'_0 = 0. The default matrix-free solve is not pinned: with the pin,
-  // the spectral preconditioner's constant mode (the pinned matrix's lowest
-  // eigenvalue, about a/N) did not match, CG spent about 3 more iterations
-  // per step on it (5 against 8.4 in a developed bed, 2.1 against 5 from
-  // rest), and what it left showed as a continuity residual at cell 0 up to
-  // 7 times the solver's own (StencilOperator).
-  const double inv_h2 = inv_h * inv_h;
-  const bool assembled = s_.preconditioner != PressurePreconditioner::Spectral;
-  if (assembled) std::fill(Pr.A.valuePtr(), Pr.A.valuePtr() + Pr.A.nonZeros(), 0.0);
-  // Each row writes only its own entries (merged neighbours share a slot of the same row).
-  if (assembled) for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) {
-    double diag = 0.0;
-    for (int d = 0; d < 3; ++d) {
-      if (g.n[d] == 1) continue;
-      const double a_lo = coef_[d][c] * inv_h2, a_hi = coef_[d][c + nb.hi[d]] * inv_h2;
-      *Pr.slot[7 * c + 1 + 2 * d] -= a_lo;
-      *Pr.slot[7 * c + 2 + 2 * d] -= a_hi;
-      diag += a_lo + a_hi;
-    }
-    *Pr.slot[7 * c] += diag;
-  });
-  if (assembled) *Pr.slot[0] *= 2.0;
-  else Pr.op.set(g, coef_);
+  pressure_->set_coefficients(coef_, row_split_->split);
 
   // Warm start from the previous p'. A right-hand side at round-off level
   // (1e-10 1/s per cell: flux divergences of order u/h ~ 1e3 1/s carry
@@ -335,38 +248,9 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
   const double b_floor = 1e-10 * std::sqrt(static_cast<double>(n));
   if (b_norm > b_floor) {
     const double tol = std::max(s_.pressure_tol, b_floor / b_norm);
-    const double p0 = p_[0];
-    detail::for_each_index(n, [&](int64_t c) { Pr.sol[c] = p_[c] - p0; });
-    const auto run = [&](auto& cg, const auto& A) {
-      cg.setTolerance(tol);
-      cg.setMaxIterations(s_.pressure_max_iterations);
-      if (!Pr.analysed) cg.analyzePattern(A);
-      Pr.analysed = true;
-      cg.factorize(A);
-      Pr.sol = cg.solveWithGuess(Pr.rhs, Pr.sol);
-      report.pressure_iterations = static_cast<int>(cg.iterations());
-      report.pressure_residual = cg.error();
-    };
-    switch (s_.preconditioner) {
-      case PressurePreconditioner::Spectral: {
-        // The three sums in one pass: each component is summed in the same
-        // chunks and lanes as a sum of its own.
-        const Vec3 sums = deterministic_sum<Vec3>(n, [&](int64_t c) { return Vec3{coef_[0][c], coef_[1][c], coef_[2][c]}; });
-        double mean[3];
-        for (int d = 0; d < 3; ++d) mean[d] = g.n[d] == 1 ? 0.0 : sums[d] / static_cast<double>(n) * inv_h2;
-        Pr.spectral.set_coefficients(mean);
-        const CgOutcome o = Pr.cg_spectral.solve(Pr.op, Pr.spectral, Pr.rhs.data(), b_norm2, Pr.sol.data(), tol,
-                                                 s_.pressure_max_iterations);
-        report.pressure_iterations = o.iterations;
-        report.pressure_residual = o.relative_residual;
-        break;
-      }
-      case PressurePreconditioner::IncompleteCholesky: run(Pr.cg_ic, Pr.A); break;
-      case PressurePreconditioner::Diagonal: run(Pr.cg_diag, Pr.A); break;
-    }
-    // p'_0 = 0 whichever the solve: the unpinned solution is known up to a constant.
-    const double sol0 = Pr.sol[0];
-    detail::for_each_index(n, [&](int64_t c) { p_[c] = Pr.sol[c] - sol0; });
+    const CgOutcome o = pressure_->solve(p_, b_norm2, tol, s_.pressure_max_iterations);
+    report.pressure_iterations = o.iterations;
+    report.pressure_residual = o.relative_residual;
   } else {
     for (int64_t c = 0; c < n; ++c) p_[c] = 0.0;
   }

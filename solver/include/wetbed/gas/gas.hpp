@@ -35,6 +35,10 @@
 
 namespace wetbed {
 
+namespace detail {
+class PressureSolver;
+}
+
 struct GasGrid {
   int n[3] = {18, 72, 18};  // cells along x, y, z
   double h = 0.008 / 18;    // cubic cell edge, m
@@ -131,7 +135,6 @@ class GasSolver {
   void load_state(const StateBlobs& state);
 
  private:
-  struct Pressure;
   void refresh_cell_state(bool keep_change);
   void explicit_terms(std::vector<double> (&out)[3]);
   void mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const;
@@ -147,7 +150,7 @@ class GasSolver {
   int64_t steps_ = 0;
   std::vector<GasCellState> cells_;
   std::vector<int32_t> plus_[3], minus_[3];  // periodic neighbours along each axis
-  std::unique_ptr<Pressure> pressure_;
+  std::unique_ptr<detail::PressureSolver> pressure_;  // solver/src/gas/pressure_solver.hpp
   // Per-thread cell-row ranges of the step's stencil loops (solver/src/core/balanced_split.hpp).
   struct RowSplit;
   std::unique_ptr<RowSplit> row_split_;
