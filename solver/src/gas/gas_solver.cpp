@@ -1,5 +1,15 @@
-// The gas solver: see gas.hpp for the discretisation and docs/gas-model.md
-// for the reasoning behind each choice.
+// The gas solver's driver: GasSolver's state, step() as a sequence of named
+// phases, and the momentum and mass passes they share. gas.hpp documents
+// the discretisation, docs/gas-model.md the reasoning behind each choice.
+// The pressure equation has rooms of its own (solver/src/gas/):
+//   pressure_solver      the solves: matrix free by default, Eigen's for comparison
+//   pressure_cg          the Krylov loop, SpectralCg
+//   pressure_operator    the stencil -div(a_f grad .), header only
+//   pressure_preconditioner_fft  FFT plans, the shipped wisdom, the spectral preconditioner
+//   grid_loops           periodic neighbours and the row-split cell loops, header only
+// GCC contracts a * b + c into FMAs in these files (its default): the
+// loops' bodies are inlined where they are called, never split across
+// files, so that which operations fuse stays what it was.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -71,6 +81,14 @@ struct GasSolver::RowSplit {
   detail::BalancedSplit split;
 };
 
+// The pressure equation's right-hand side b (pressure_right_hand_side) in numbers.
+struct GasSolver::PressureRhs {
+  double mean = 0.0;   // of div(eps_f u*) + d(eps)/dt, taken out of b, 1/s
+  double norm2 = 0.0;  // |b|^2, 1/s^2
+  double norm = 0.0;   // |b|, 1/s
+  double floor = 0.0;  // below it, |b| is round-off and p' = 0, 1/s
+};
+
 GasSolver::GasSolver(const GasSettings& settings, const std::vector<double>& phi0, const Vec3& initial_velocity)
     : s_(settings), row_split_(std::make_unique<RowSplit>()) {
   const GasGrid& g = s_.grid;
@@ -107,6 +125,7 @@ void GasSolver::set_face_velocity(int d, const std::vector<double>& u) {
 // -rho_g div(eps u u_d) + div(eps tau)_d, with eps at time n.
 void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
   const GasGrid& g = s_.grid;
+  for (int d = 0; d < 3; ++d) out[d].resize(static_cast<size_t>(g.cells()));
   const double inv_h = 1.0 / g.h;
   const double rho = s_.rho_g, mu = s_.mu_g;
   const double* const eps = eps_.data();
@@ -162,102 +181,155 @@ void GasSolver::explicit_terms(std::vector<double> (&out)[3]) {
   });
 }
 
+// One gas step is a fractional step (docs/gas-model.md): explicit momentum
+// terms at time n, a predicted velocity u* with the drag implicit, the
+// pressure p' that makes eps_f u* conserve mass, and the projection of u*
+// with its grad p'. Each phase below is one or two passes over the grid; the
+// timer charges them to GasPhaseSeconds in that order.
 GasStepReport GasSolver::step(const GasExchange& ex) {
-  const GasGrid& g = s_.grid;
-  const int64_t n = g.cells();
-  const double dt = s_.dt, h = g.h, inv_h = 1.0 / h, rho = s_.rho_g;
+  const int64_t n = s_.grid.cells();
   GasStepReport report;
   detail::LapTimer phase;
   if (static_cast<int64_t>(ex.phi.size()) != n || static_cast<int64_t>(ex.beta.size()) != n ||
       static_cast<int64_t>(ex.force.size()) != n)
     throw SolverError("gas exchange fields have the wrong size");
 
-  // New void fraction, clamped.
+  report.phi_clamped_cells = clamp_void_fraction(ex.phi);  // eps_new_
+  explicit_terms(explicit_now_);
+  phase_seconds_.explicit_terms += phase.lap();
+
+  predict_velocity(ex);  // ustar_ and coef_
+  phase_seconds_.predictor += phase.lap();
+
+  const PressureRhs b = pressure_right_hand_side();
+  pressure_->set_coefficients(coef_, row_split_->split);
+  solve_pressure(b, report);  // p_
+  phase_seconds_.pressure += phase.lap();
+
+  project_velocity();  // u_
+  // The projected field's mass imbalance, measured against the one the
+  // pressure removed: how well the solve met continuity.
+  const double defect2 = continuity_defect2(b);
+  report.continuity_residual = b.norm > b.floor ? std::sqrt(defect2) / b.norm : 0.0;
+  advance_time_level();
+  // A velocity that is not finite makes its cell's defect not finite (it
+  // enters with a factor eps_f >= 1 - phi_max), and so does a pressure,
+  // through the projection; the sum then is not finite either, so the cells
+  // are only scanned when it is not (an overflow of the squares alone finds
+  // none).
+  if (!std::isfinite(defect2)) report_non_finite_cell();
+  refresh_cell_state(/*keep_change=*/false);
+  phase_seconds_.projection += phase.lap();
+  return report;
+}
+
+// eps_new_ = 1 - phi from the particles' deposit, phi clamped at phi_max
+// (random close packing); returns the cells clamped, which the result file
+// counts because the mixture momentum is exact only without clamping
+// (docs/gas-model.md, Kernel).
+int64_t GasSolver::clamp_void_fraction(const std::vector<double>& deposited_phi) {
+  const int64_t n = s_.grid.cells();
   eps_new_.resize(static_cast<size_t>(n));
   int64_t clamped = 0;
 #pragma omp parallel for schedule(static) reduction(+ : clamped)
   for (int64_t c = 0; c < n; ++c) {
-    double phi = ex.phi[c];
+    double phi = deposited_phi[c];
     if (phi > s_.phi_max) {
       phi = s_.phi_max;
       ++clamped;
     }
     eps_new_[c] = 1.0 - phi;
   }
-  report.phi_clamped_cells = clamped;
+  return clamped;
+}
 
-  for (int d = 0; d < 3; ++d) explicit_now_[d].resize(static_cast<size_t>(n));
-  explicit_terms(explicit_now_);
-  phase_seconds_.explicit_terms += phase.lap();
+// Predicted velocity u* (m/s) and the pressure coefficient a_f = eps_f^2 /
+// A_f (m^3 s/kg) on every face, A_f = rho_g eps_f / dt + beta_f: momentum
+// at n+1 without the pressure, Adams-Bashforth 2 on the explicit terms
+// (forward Euler on the first step), the drag implicit.
+void GasSolver::predict_velocity(const GasExchange& ex) {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  const double dt = s_.dt, rho = s_.rho_g;
   const double ab_now = have_prev_ ? 1.5 : 1.0, ab_prev = have_prev_ ? -0.5 : 0.0;
-
-  // Predicted velocity u* and the pressure coefficient a_f = eps_f^2 / A_f.
   const Vec3 body = s_.gravity * rho - s_.mean_pressure_gradient;  // per unit eps, N/m^3
   for (int d = 0; d < 3; ++d) {
     ustar_[d].resize(static_cast<size_t>(n));
     coef_[d].resize(static_cast<size_t>(n));
   }
   const double rho_over_dt = rho / dt;
-  {
-    // Raw pointers and compile-time axes (for_each_axis): the loop then
-    // vectorizes, which it did not through the vectors and Vec3::operator[].
-    const double* const eps_old_c = eps_.data();
-    const double* const eps_new_c = eps_new_.data();
-    const double* const beta = ex.beta.data();
-    static_assert(sizeof(Vec3) == 3 * sizeof(double));
-    const double* const force = &ex.force[0].x;  // Vec3 is three packed doubles
-    const double beta_on = s_.implicit_drag ? 1.0 : 0.0;
-    const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
-    const double* const e_now[3] = {explicit_now_[0].data(), explicit_now_[1].data(), explicit_now_[2].data()};
-    const double* const e_prev[3] = {explicit_prev_[0].data(), explicit_prev_[1].data(), explicit_prev_[2].data()};
-    double* const ustar[3] = {ustar_[0].data(), ustar_[1].data(), ustar_[2].data()};
-    double* const coef[3] = {coef_[0].data(), coef_[1].data(), coef_[2].data()};
-    const double body_d[3] = {body.x, body.y, body.z};
-    for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
-      for_each_axis([&](auto D) __attribute__((always_inline)) {
-        constexpr int d = D;
-        const int64_t cm = c + nb.lo[d];
-        const double eps_old = 0.5 * (eps_old_c[c] + eps_old_c[cm]);
-        const double eps_f = 0.5 * (eps_new_c[c] + eps_new_c[cm]);
-        const double beta_f = beta_on * (0.5 * (beta[c] + beta[cm]));
-        const double force_f = 0.5 * (force[3 * c + d] + force[3 * cm + d]);
-        // One division per face: the rest multiplies by rho / dt and 1 / A.
-        const double inv_A = 1.0 / (rho_over_dt * eps_f + beta_f);
-        const double rhs = rho_over_dt * eps_old * u[d][c] + ab_now * e_now[d][c] + ab_prev * e_prev[d][c] +
-                           eps_f * body_d[d] - force_f + beta_f * u[d][c];
-        ustar[d][c] = rhs * inv_A;
-        coef[d][c] = eps_f * eps_f * inv_A;
-      });
+  // Raw pointers and compile-time axes (for_each_axis): the loop then
+  // vectorizes, which it did not through the vectors and Vec3::operator[].
+  const double* const eps_old_c = eps_.data();
+  const double* const eps_new_c = eps_new_.data();
+  const double* const beta = ex.beta.data();
+  static_assert(sizeof(Vec3) == 3 * sizeof(double));
+  const double* const force = &ex.force[0].x;  // Vec3 is three packed doubles
+  const double beta_on = s_.implicit_drag ? 1.0 : 0.0;
+  const double* const u[3] = {u_[0].data(), u_[1].data(), u_[2].data()};
+  const double* const e_now[3] = {explicit_now_[0].data(), explicit_now_[1].data(), explicit_now_[2].data()};
+  const double* const e_prev[3] = {explicit_prev_[0].data(), explicit_prev_[1].data(), explicit_prev_[2].data()};
+  double* const ustar[3] = {ustar_[0].data(), ustar_[1].data(), ustar_[2].data()};
+  double* const coef[3] = {coef_[0].data(), coef_[1].data(), coef_[2].data()};
+  const double body_d[3] = {body.x, body.y, body.z};
+  for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
+    for_each_axis([&](auto D) __attribute__((always_inline)) {
+      constexpr int d = D;
+      const int64_t cm = c + nb.lo[d];
+      const double eps_old = 0.5 * (eps_old_c[c] + eps_old_c[cm]);
+      const double eps_f = 0.5 * (eps_new_c[c] + eps_new_c[cm]);
+      const double beta_f = beta_on * (0.5 * (beta[c] + beta[cm]));
+      const double force_f = 0.5 * (force[3 * c + d] + force[3 * cm + d]);
+      // One division per face: the rest multiplies by rho / dt and 1 / A.
+      const double inv_A = 1.0 / (rho_over_dt * eps_f + beta_f);
+      const double rhs = rho_over_dt * eps_old * u[d][c] + ab_now * e_now[d][c] + ab_prev * e_prev[d][c] +
+                         eps_f * body_d[d] - force_f + beta_f * u[d][c];
+      ustar[d][c] = rhs * inv_A;
+      coef[d][c] = eps_f * eps_f * inv_A;
     });
-  }
+  });
+}
 
-  phase_seconds_.predictor += phase.lap();
-
-  // Right-hand side b = div(eps_f u*) + d(eps)/dt, made compatible (zero mean).
-  double* b = pressure_->rhs();
+// b = div(eps_f u*) + d(eps)/dt (1/s) into the pressure solver's right-hand
+// side, made compatible: the periodic operator's range is the mean-free
+// fields, so the mean is taken out (and kept: the continuity defect is
+// measured against it), and the sign turned for the positive operator.
+GasSolver::PressureRhs GasSolver::pressure_right_hand_side() {
+  const int64_t n = s_.grid.cells();
+  PressureRhs r;
+  double* const b = pressure_->rhs();
   mass_imbalance(ustar_, b);
-  const double b_mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
+  r.mean = deterministic_sum<double>(n, [&](int64_t c) { return b[c]; }) / static_cast<double>(n);
+  const double b_mean = r.mean;
   detail::for_each_index(n, [&](int64_t c) { b[c] = -(b[c] - b_mean); });  // solve (-L) p = -b
-  const double b_norm2 = deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; });
-  const double b_norm = std::sqrt(b_norm2);
-  pressure_->set_coefficients(coef_, row_split_->split);
+  r.norm2 = deterministic_sum<double>(n, [&](int64_t c) { return b[c] * b[c]; });
+  r.norm = std::sqrt(r.norm2);
+  // A right-hand side at round-off level (1e-10 1/s per cell: flux
+  // divergences of order u/h ~ 1e3 1/s carry round-off near 1e-13) is not
+  // iterated on.
+  r.floor = 1e-10 * std::sqrt(static_cast<double>(n));
+  return r;
+}
 
-  // Warm start from the previous p'. A right-hand side at round-off level
-  // (1e-10 1/s per cell: flux divergences of order u/h ~ 1e3 1/s carry
-  // round-off near 1e-13) is not iterated on.
-  const double b_floor = 1e-10 * std::sqrt(static_cast<double>(n));
-  if (b_norm > b_floor) {
-    const double tol = std::max(s_.pressure_tol, b_floor / b_norm);
-    const CgOutcome o = pressure_->solve(p_, b_norm2, tol, s_.pressure_max_iterations);
+// p_ (Pa): warm-started from the previous p', to pressure_tol, or no closer
+// than the round-off floor of b allows; zero when b is round-off.
+void GasSolver::solve_pressure(const PressureRhs& b, GasStepReport& report) {
+  if (b.norm > b.floor) {
+    const double tol = std::max(s_.pressure_tol, b.floor / b.norm);
+    const CgOutcome o = pressure_->solve(p_, b.norm2, tol, s_.pressure_max_iterations);
     report.pressure_iterations = o.iterations;
     report.pressure_residual = o.relative_residual;
   } else {
+    const int64_t n = s_.grid.cells();
     for (int64_t c = 0; c < n; ++c) p_[c] = 0.0;
   }
+}
 
-  phase_seconds_.pressure += phase.lap();
-
-  // Projection, then the continuity check on the new field.
+// u = u* - a_f / eps_f grad p' on every face (m/s): the momentum equation's
+// pressure term, A_f u = A_f u* - eps_f grad p', divided by A_f.
+void GasSolver::project_velocity() {
+  const GasGrid& g = s_.grid;
+  const double inv_h = 1.0 / g.h;
   for_each_cell(g, row_split_->split, [&](int64_t c, const CellNeighbours& nb) __attribute__((always_inline)) {
 #pragma GCC unroll 3
     for (int d = 0; d < 3; ++d) {
@@ -267,34 +339,40 @@ GasStepReport GasSolver::step(const GasExchange& ex) {
       u_[d][c] = ustar_[d][c] - coef_[d][c] / eps_f * grad;
     }
   });
-  // The same imbalance of the projected field, then its squares summed.
+}
+
+// sum_c (r_c - b_mean)^2, 1/s^2, r the mass imbalance of the projected u:
+// the closing face_fluxes pass gives it (and the next step's fluxes).
+double GasSolver::continuity_defect2(const PressureRhs& b) {
+  const int64_t n = s_.grid.cells();
   face_fluxes<true>(eps_new_);
   const double* const res = residual_.data();
-  const double r2 = deterministic_sum<double>(n, [&](int64_t c) {
+  const double b_mean = b.mean;
+  return deterministic_sum<double>(n, [&](int64_t c) {
     const double r = res[c] - b_mean;
     return r * r;
   });
-  report.continuity_residual = b_norm > b_floor ? std::sqrt(r2) / b_norm : 0.0;
+}
 
+// eps^{n+1} and the explicit terms become the next step's old ones.
+void GasSolver::advance_time_level() {
   eps_.swap(eps_new_);
   for (int d = 0; d < 3; ++d) explicit_prev_[d].swap(explicit_now_[d]);
   have_prev_ = true;
   ++steps_;
-  // A velocity that is not finite makes its cell's residual not finite (it
-  // enters with a factor eps_f >= 1 - phi_max), and so does a pressure, through
-  // the projection; the sum then is not finite either, so the cells are only
-  // scanned when it is not (an overflow of the squares alone finds none).
-  if (!std::isfinite(r2)) {
-    for (int64_t c = 0; c < n; ++c) {
-      for (int d = 0; d < 3; ++d)
-        if (!std::isfinite(u_[d][c]))
-          report_cell(g, c, d == 0 ? "velocity x" : d == 1 ? "velocity y" : "velocity z", u_[d][c], steps_);
-      if (!std::isfinite(p_[c])) report_cell(g, c, "pressure", p_[c], steps_);
-    }
+}
+
+// Throws for the first cell (in index order) whose velocity or pressure is
+// not finite; returns if there is none.
+void GasSolver::report_non_finite_cell() const {
+  const GasGrid& g = s_.grid;
+  const int64_t n = g.cells();
+  for (int64_t c = 0; c < n; ++c) {
+    for (int d = 0; d < 3; ++d)
+      if (!std::isfinite(u_[d][c]))
+        report_cell(g, c, d == 0 ? "velocity x" : d == 1 ? "velocity y" : "velocity z", u_[d][c], steps_);
+    if (!std::isfinite(p_[c])) report_cell(g, c, "pressure", p_[c], steps_);
   }
-  refresh_cell_state(/*keep_change=*/false);
-  phase_seconds_.projection += phase.lap();
-  return report;
 }
 
 // out_c = div(eps_f velocity)_c + (eps^{n+1}_c - eps^n_c) / dt, 1/s: the

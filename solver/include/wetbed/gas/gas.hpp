@@ -135,8 +135,19 @@ class GasSolver {
   void load_state(const StateBlobs& state);
 
  private:
-  void refresh_cell_state(bool keep_change);
+  // The phases of step(), in order (gas_solver.cpp).
+  struct PressureRhs;
+  int64_t clamp_void_fraction(const std::vector<double>& deposited_phi);
   void explicit_terms(std::vector<double> (&out)[3]);
+  void predict_velocity(const GasExchange& exchange);
+  PressureRhs pressure_right_hand_side();
+  void solve_pressure(const PressureRhs& b, GasStepReport& report);
+  void project_velocity();
+  double continuity_defect2(const PressureRhs& b);
+  void advance_time_level();
+  void report_non_finite_cell() const;
+  void refresh_cell_state(bool keep_change);
+  // Passes the phases share.
   void mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const;
   template <bool Residual>
   void face_fluxes(const std::vector<double>& eps_now);
