@@ -25,7 +25,10 @@ target_include_directories(wetbed_solver PUBLIC include PRIVATE src ${CMAKE_BINA
 add_dependencies(wetbed_solver wetbed_build_id)
 target_link_libraries(wetbed_solver PUBLIC OpenMP::OpenMP_CXX wetbed_sha256 PRIVATE tomlplusplus::tomlplusplus PkgConfig::HDF5 PkgConfig::FFTW Eigen3::Eigen)
 # GCC 12 reports false 'maybe-uninitialized' warnings inside its own AVX-512
-# intrinsics when Eigen is inlined with -march=native.
+# intrinsics when Eigen is inlined with -march=native. Every gas source gets
+# the same options, so that they compile as gas_solver.cpp did before it was
+# split; FMA contraction stays GCC's default there (the gas results are
+# those with it), the hot loop bodies being headers inlined into their caller.
 set_source_files_properties(src/gas/gas_solver.cpp src/gas/pressure_cg.cpp src/gas/pressure_preconditioner_fft.cpp
                             src/gas/pressure_solver.cpp PROPERTIES COMPILE_OPTIONS "-Wno-maybe-uninitialized")
 # The DEM kernels without FMA contraction: with contraction on, which a * b + c
