@@ -21,8 +21,9 @@
 //   coefficient equation div(eps_f^2 / A_f grad p') = div(eps_f u*) + d(eps)/dt,
 //   A_f = rho_g eps_f / dt + beta_f, solved by conjugate gradients
 //   warm-started from the previous p': by default our own, matrix-free, with
-//   an FFT preconditioner (SpectralCg in gas_solver.cpp); Eigen's with the
-//   incomplete Cholesky or diagonal preconditioner on request.
+//   an FFT preconditioner (SpectralCg in solver/src/gas/pressure_cg.cpp);
+//   Eigen's with the incomplete Cholesky or diagonal preconditioner on
+//   request.
 #include <array>
 #include <cstdint>
 #include <memory>
@@ -33,6 +34,10 @@
 #include "wetbed/core/vec3.hpp"
 
 namespace wetbed {
+
+namespace detail {
+class PressureSolver;
+}
 
 struct GasGrid {
   int n[3] = {18, 72, 18};  // cells along x, y, z
@@ -130,9 +135,19 @@ class GasSolver {
   void load_state(const StateBlobs& state);
 
  private:
-  struct Pressure;
-  void refresh_cell_state(bool keep_change);
+  // The phases of step(), in order (gas_solver.cpp).
+  struct PressureRhs;
+  int64_t clamp_void_fraction(const std::vector<double>& deposited_phi);
   void explicit_terms(std::vector<double> (&out)[3]);
+  void predict_velocity(const GasExchange& exchange);
+  PressureRhs pressure_right_hand_side();
+  void solve_pressure(const PressureRhs& b, GasStepReport& report);
+  void project_velocity();
+  double continuity_defect2(const PressureRhs& b);
+  void advance_time_level();
+  void report_non_finite_cell() const;
+  void refresh_cell_state(bool keep_change);
+  // Passes the phases share.
   void mass_imbalance(const std::vector<double> (&velocity)[3], double* out) const;
   template <bool Residual>
   void face_fluxes(const std::vector<double>& eps_now);
@@ -146,7 +161,7 @@ class GasSolver {
   int64_t steps_ = 0;
   std::vector<GasCellState> cells_;
   std::vector<int32_t> plus_[3], minus_[3];  // periodic neighbours along each axis
-  std::unique_ptr<Pressure> pressure_;
+  std::unique_ptr<detail::PressureSolver> pressure_;  // solver/src/gas/pressure_solver.hpp
   // Per-thread cell-row ranges of the step's stencil loops (solver/src/core/balanced_split.hpp).
   struct RowSplit;
   std::unique_ptr<RowSplit> row_split_;
@@ -156,10 +171,11 @@ class GasSolver {
   bool fluxes_current_ = false;  // mass_ and div_ are those of eps_ and u_ (face_fluxes)
 };
 
-// The pressure preconditioner's FFTs (gas_solver.cpp). Their plans come from
-// FFTW wisdom shipped with the solver (pressure_fft_wisdom.inc) for the grids
-// it covers, else from FFTW_ESTIMATE; either way no planning is timed, so
-// results are deterministic.
+// The pressure preconditioner's FFTs (gas/pressure_preconditioner_fft.cpp).
+// Their plans come from FFTW wisdom shipped with the solver
+// (pressure_fft_wisdom.inc) for the grids it covers, else from
+// FFTW_ESTIMATE; either way no planning is timed, so results are
+// deterministic.
 // Plans the transforms of these grids (nx, ny, nz) with FFTW_PATIENT on this
 // machine and returns the wisdom, in the form pressure_fft_wisdom.inc holds.
 std::string measure_pressure_fft_wisdom(const std::vector<std::array<int, 3>>& grids);
