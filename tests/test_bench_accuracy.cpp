@@ -19,13 +19,14 @@
 #include <vector>
 
 #include "../bench/bench_common.hpp"
+#include "scratch_dir.hpp"
 
 namespace fs = std::filesystem;
 
 namespace {
 
 fs::path temp_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("wetbed-accuracy-" + std::to_string(::getpid())) / name;
+  fs::path d = wetbed_test::scratch_root("wetbed-accuracy") / name;
   fs::remove_all(d);
   fs::create_directories(d);
   return d;

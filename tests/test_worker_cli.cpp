@@ -11,12 +11,14 @@
 #include <fstream>
 #include <string>
 
+#include "scratch_dir.hpp"
+
 namespace fs = std::filesystem;
 
 namespace {
 
 fs::path temp_dir() {
-  fs::path d = fs::temp_directory_path() / ("wetbed-cli-" + std::to_string(::getpid()));
+  fs::path d = wetbed_test::scratch_root("wetbed-cli");
   fs::create_directories(d);
   return d;
 }
