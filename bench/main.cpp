@@ -220,10 +220,10 @@ int bench_fluidized(const std::vector<std::string>& args) {
   else if (preconditioner != "spectral")
     throw wetbed::SceneError("--preconditioner expects spectral, ic or diagonal, got '" + preconditioner + "'");
   const wetbed::GasProperties gp{scene.real("rho_g"), scene.real("mu_g")};
-  cs.initial_gas_velocity = {0.0,
-                             wetbed::homogeneous_slip<wetbed::BeetstraDrag>(phi, scene.real("dp"), scene.real("rho_p"),
-                                                                             scene.real("g"), gp),
-                             0.0};
+  const double slip = wetbed::with_drag_law(cs.drag, [&](auto law) {
+    return wetbed::homogeneous_slip<decltype(law)>(phi, scene.real("dp"), scene.real("rho_p"), scene.real("g"), gp);
+  });
+  cs.initial_gas_velocity = {0.0, slip, 0.0};
   wetbed::CfdDem sim(cs, wetbed::initial_state(scene));
   if (sim.dem().particle_count() == 0)
     throw wetbed::SceneError("the scene has no particle: nothing to time");

@@ -13,8 +13,7 @@ namespace wetbed {
 int FilteredDragSettings::bins() const { return std::max(1, static_cast<int>(std::ceil(phi_max / bin_width - 1e-9))); }
 
 double FilteredDragLaw::K(double phi, double slip_speed) const {
-  return law == DragLaw::Beetstra ? BeetstraDrag::coefficient(phi, slip_speed, dp, gas)
-                                  : WenYuDrag::coefficient(phi, slip_speed, dp, gas);
+  return with_drag_law(law, [&](auto drag) { return drag.coefficient(phi, slip_speed, dp, gas); });
 }
 
 std::vector<double> box_filter(const std::vector<double>& field, const GasGrid& g, int k) {

@@ -110,14 +110,6 @@ int CfdDem::gas_threads() const { return splits_->gas_team.chosen(); }
 
 double CfdDem::time() const { return static_cast<double>(gas_steps_) * s_.gas.dt; }
 
-double CfdDem::terminal_velocity() const {
-  const GasProperties gp{s_.gas.rho_g, s_.gas.mu_g};
-  const Material& m = s_.dem.material;
-  const double g = norm(s_.gravity);
-  return s_.drag == DragLaw::Beetstra ? wetbed::terminal_velocity<BeetstraDrag>(m.dp, m.rho_p, g, gp)
-                                      : wetbed::terminal_velocity<WenYuDrag>(m.dp, m.rho_p, g, gp);
-}
-
 void CfdDem::step(int64_t gas_steps) {
   for (int64_t k = 0; k < gas_steps; ++k) {
     detail::LapTimer phase;
@@ -257,14 +249,14 @@ void CfdDem::deposit(GasExchange& ex) {
 
 void CfdDem::kick_and_update_drag(bool kick) {
   detail::LapTimer phase;
+  // The law and the correction as template parameters: the drag pass then
+  // has neither branch nor call inside its loop, and vectorizes.
   const bool corrected = s_.drag_correction > 0.0;
-  if (s_.drag == DragLaw::Beetstra) {
-    if (corrected) update_drag_coefficients<BeetstraDrag, true>(kick);
-    else update_drag_coefficients<BeetstraDrag, false>(kick);
-  } else {
-    if (corrected) update_drag_coefficients<WenYuDrag, true>(kick);
-    else update_drag_coefficients<WenYuDrag, false>(kick);
-  }
+  with_drag_law(s_.drag, [&](auto law) {
+    using Law = decltype(law);
+    if (corrected) update_drag_coefficients<Law, true>(kick);
+    else update_drag_coefficients<Law, false>(kick);
+  });
   coupling_phases_.gather += phase.lap();
 }
 

@@ -34,8 +34,9 @@ Vec3 initial_gas_velocity(const Scene& sc, double drag_correction) {
   // is their buoyant weight.
   const double corrected = drag_correction * dry_filtered_drag_correction(phi);
   const double factor = corrected > 0.0 ? corrected : 1.0;
-  const double slip = sc.text("drag_law") == "beetstra" ? homogeneous_slip<BeetstraDrag>(phi, dp, rho_p, g, gp, factor)
-                                                        : homogeneous_slip<WenYuDrag>(phi, dp, rho_p, g, gp, factor);
+  const double slip = with_drag_law(sc.drag_law(), [&](auto law) {
+    return homogeneous_slip<decltype(law)>(phi, dp, rho_p, g, gp, factor);
+  });
   return {0.0, slip, 0.0};
 }
 

@@ -13,6 +13,7 @@
 
 #include "wetbed/core/errors.hpp"
 #include "wetbed/core/message_text.hpp"
+#include "wetbed/coupling/drag.hpp"
 #include "wetbed/scene/toml_limits.hpp"
 
 namespace wetbed {
@@ -73,6 +74,14 @@ SceneKeySpec text_key(std::string name, std::string desc, std::vector<std::strin
   s.presets = std::move(presets);
   return s;
 }
+
+// drag_law's choices: every law's name, the default first.
+std::vector<std::string> drag_law_names() {
+  std::vector<std::string> names;
+  for (const DragLaw law : kDragLaws) names.emplace_back(drag_law_name(law));
+  return names;
+}
+
 SceneKeySpec vec_key(std::string name, std::string units, std::string desc, double lo, double hi,
                      std::vector<Preset> presets = kAll) {
   SceneKeySpec s = real_key(std::move(name), std::move(units), std::move(desc), lo, hi, false, std::move(presets));
@@ -129,7 +138,7 @@ std::vector<SceneKeySpec> build_schema() {
   k.push_back(real_key("rho_g", "kg/m^3", "gas density", 0, 1e4, true, kGas));
   k.push_back(real_key("mu_g", "Pa s", "gas dynamic viscosity", 0, 10, true, kGas));
   k.push_back(real_key("dt_g", "s", "fluid time step (a whole multiple of dt_p)", 0, 1, true, kGas));
-  k.push_back(text_key("drag_law", "gas-particle drag law", {"beetstra", "wen-yu"}, kGas));
+  k.push_back(text_key("drag_law", "gas-particle drag law", drag_law_names(), kGas));
   k.push_back(text_key("coupling",
                        "two-way: the gas feels the particles; one-way: it does not (and G = rho_g g, so a particle "
                        "settles in quiescent gas)",
@@ -193,7 +202,7 @@ SceneValue default_value(const std::string& key, Preset p) {
   };
   static const std::map<std::string, SceneValue> gas = {
       {"Nx", int64_t{18}},   {"Ny", int64_t{72}},    {"Nz", int64_t{18}},  {"cell_size", 0.0},
-      {"rho_g", 2.28},       {"mu_g", 2.5e-5},       {"dt_g", 1e-5},       {"drag_law", std::string("beetstra")},
+      {"rho_g", 2.28},       {"mu_g", 2.5e-5},       {"dt_g", 1e-5},       {"drag_law", std::string(drag_law_name(kDragLaws[0]))},
       {"coupling", std::string("two-way")},          {"pressure_tol", 1e-8}, {"phi_max", 0.64},
       {"drag_correction", std::string("none")},      {"c_wet", 1.0},       {"bridges", true},
       {"sem_tol", 0.0},      {"sem_min_time", 0.0}, {"filter_cells", std::string("3 5 7 9")},     {"filter_phi_bin", 0.025},
@@ -662,18 +671,23 @@ CfdDemSettings Scene::cfd_dem_settings() const {
   g.dt = real("dt_g");
   g.pressure_tol = real("pressure_tol");
   g.phi_max = real("phi_max");
-  c.drag = text("drag_law") == "beetstra" ? DragLaw::Beetstra : DragLaw::WenYu;
+  c.drag = drag_law();
   c.coupling = text("coupling") == "two-way" ? CouplingMode::TwoWay : CouplingMode::OneWay;
   const std::string& corr = text("drag_correction");
   c.drag_correction = corr == "none" ? 0.0 : corr == "dry-filtered" ? 1.0 : real("c_wet");
   return c;
 }
 
+DragLaw Scene::drag_law() const {
+  // The schema allows only the laws' names (drag_law_names), so one is found.
+  return *drag_law_from_name(text("drag_law"));
+}
+
 double Scene::terminal_velocity() const {
   const GasProperties gp{real("rho_g"), real("mu_g")};
-  return text("drag_law") == "beetstra"
-             ? wetbed::terminal_velocity<BeetstraDrag>(real("dp"), real("rho_p"), real("g"), gp)
-             : wetbed::terminal_velocity<WenYuDrag>(real("dp"), real("rho_p"), real("g"), gp);
+  return with_drag_law(drag_law(), [&](auto law) {
+    return wetbed::terminal_velocity<decltype(law)>(real("dp"), real("rho_p"), real("g"), gp);
+  });
 }
 
 std::string Scene::to_toml() const {

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "wetbed/coupling/cfd_dem.hpp"
+#include "wetbed/coupling/drag.hpp"
 #include "wetbed/gas/gas.hpp"
 
 namespace wetbed {

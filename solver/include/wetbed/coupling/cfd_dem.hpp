@@ -29,8 +29,6 @@
 
 namespace wetbed {
 
-enum class DragLaw { Beetstra, WenYu };
-
 enum class CouplingMode {
   TwoWay,   // the gas feels the particles' volume and drag
   OneWay,   // the gas is not fed the particles (phi or drag); G = rho_g g
@@ -45,18 +43,10 @@ struct CfdDemSettings {
   CouplingMode coupling = CouplingMode::TwoWay;
   Vec3 initial_gas_velocity;  // m/s, uniform
   // Coarse-grid correction: 0 = none, otherwise the drag is multiplied by
-  // drag_correction * H_dry(phi) (1 for dry-filtered, c_wet for wet-filtered).
+  // drag_correction * H_dry(phi) (1 for dry-filtered, c_wet for wet-filtered;
+  // dry_filtered_drag_correction, drag.hpp).
   double drag_correction = 0.0;
 };
-
-// The study's dry filtered-drag correction for a 9.2 dp filter (docs/model.md
-// section 4), H_dry = 1 - 1.2 phi - 6.6 phi^2 + 17 phi^3, fitted for phi in
-// [0.05, 0.5]: below 0.05 the polynomial continues smoothly to H(0) = 1, above
-// 0.5 phi is held at 0.5.
-inline double dry_filtered_drag_correction(double phi) {
-  const double p = phi > 0.5 ? 0.5 : phi;
-  return 1.0 - 1.2 * p - 6.6 * p * p + 17.0 * p * p * p;
-}
 
 struct CoupledDiagnostics {
   DemDiagnostics dem;
@@ -94,8 +84,6 @@ class CfdDem {
   const GasStepReport& last_gas_report() const { return last_report_; }
   CoupledDiagnostics diagnostics() const;
   double mean_pressure_gradient_y() const { return gas_->settings().mean_pressure_gradient.y; }
-  // Single-particle terminal velocity of the scene's drag law, m/s.
-  double terminal_velocity() const;
   // Seconds spent in the DEM sub-steps, the gas solve and the coupling.
   double seconds_dem() const { return sec_dem_; }
   double seconds_gas() const { return sec_gas_; }

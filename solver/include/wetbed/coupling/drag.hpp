@@ -2,9 +2,14 @@
 // Gas-particle drag laws (docs/model.md section 3), as small types so that the
 // coupling loop can take the law as a template parameter. Each gives the
 // drag coefficient K (kg/s) in f_d = K (u_g - v_p), finite at zero slip.
+// A scene names its law (DragLaw); with_drag_law turns the name into the
+// type, the one place where the laws are told apart.
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <optional>
+#include <string_view>
+#include <utility>
 
 #include "wetbed/core/fast_math.hpp"
 
@@ -71,6 +76,45 @@ struct WenYuDrag {
     return vp * 0.75 * cd_times_slip * gas.rho_g * eps * fast::pow(eps, -2.65) / dp;
   }
 };
+
+enum class DragLaw { Beetstra, WenYu };
+
+// Every law, in the order a scene's drag_law lists them (the first is its default).
+inline constexpr DragLaw kDragLaws[] = {DragLaw::Beetstra, DragLaw::WenYu};
+
+// f(BeetstraDrag{}) or f(WenYuDrag{}): the law's type for a law chosen at
+// run time. The laws are stateless, so f takes the value only for its type
+// (`[&](auto law) { return law.coefficient(...); }` or `decltype(law)`).
+template <class F>
+decltype(auto) with_drag_law(DragLaw law, F&& f) {
+  switch (law) {
+    case DragLaw::WenYu: return std::forward<F>(f)(WenYuDrag{});
+    case DragLaw::Beetstra: break;
+  }
+  return std::forward<F>(f)(BeetstraDrag{});
+}
+
+// The law's name in scene files ("beetstra", "wen-yu").
+inline const char* drag_law_name(DragLaw law) {
+  return with_drag_law(law, [](auto drag) -> const char* { return decltype(drag)::name; });
+}
+
+// The law a scene file names; nullopt for a name that is none of them.
+inline std::optional<DragLaw> drag_law_from_name(std::string_view name) {
+  for (const DragLaw law : kDragLaws)
+    if (name == drag_law_name(law)) return law;
+  return std::nullopt;
+}
+
+// The study's dry filtered-drag correction for a 9.2 dp filter (docs/model.md
+// section 4), H_dry = 1 - 1.2 phi - 6.6 phi^2 + 17 phi^3, fitted for phi in
+// [0.05, 0.5]: below 0.05 the polynomial continues smoothly to H(0) = 1, above
+// 0.5 phi is held at 0.5. A coarse-grid correction multiplies the law's drag
+// by drag_correction * H_dry(phi) (CfdDemSettings).
+inline double dry_filtered_drag_correction(double phi) {
+  const double p = phi > 0.5 ? 0.5 : phi;
+  return 1.0 - 1.2 * p - 6.6 * p * p + 17.0 * p * p * p;
+}
 
 // Slip speed at which the drag on one particle equals `force` (N), by
 // bisection on the monotonic f_d(slip).

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "wetbed/coupling/cfd_dem.hpp"
+#include "wetbed/coupling/drag.hpp"
 #include "wetbed/dem/dem_engine.hpp"
 #include "wetbed/core/vec3.hpp"
 
@@ -69,8 +70,9 @@ struct Scene {
   DemSettings dem_settings() const;
   // Gas presets only: grid, gas, drag and coupling settings.
   CfdDemSettings cfd_dem_settings() const;
-  double terminal_velocity() const;
-  std::vector<int> filter_cells() const;  // parsed `filter_cells` (gas presets; empty: no filtering)  // single-particle v_t of the scene's drag law, m/s
+  DragLaw drag_law() const;           // gas presets: `drag_law`
+  double terminal_velocity() const;   // gas presets: single-particle v_t of the scene's drag law, m/s
+  std::vector<int> filter_cells() const;  // parsed `filter_cells` (gas presets; empty: no filtering)
 
   // Canonical TOML of the scene as run: every applicable key, sorted, numbers
   // printed with 17 significant digits.
