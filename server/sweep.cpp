@@ -15,7 +15,7 @@
 
 #include "wetbed/core/errors.hpp"
 #include "wetbed/core/message_text.hpp"
-#include "wetbed/run/run.hpp"
+#include "wetbed/scene/scene.hpp"
 #include "wetbed/scene/toml_limits.hpp"
 
 namespace wetbed {

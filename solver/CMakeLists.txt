@@ -9,6 +9,7 @@ add_library(wetbed_solver STATIC
   src/coupling/cfd_dem.cpp
   src/dem/dem_engine.cpp
   src/gas/gas_solver.cpp
+  src/io/build_info.cpp
   src/io/checkpoint.cpp
   src/io/result_file.cpp
   src/run/branch.cpp

@@ -6,7 +6,6 @@
 #include <vector>
 
 #include "io/h5.hpp"
-#include "wetbed/run/run.hpp"
 
 namespace wetbed {
 namespace {

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "io/h5.hpp"
+#include "wetbed/io/build_info.hpp"
 
 namespace wetbed {
 namespace {

@@ -6,7 +6,8 @@
 #include <cstdio>
 
 #include "wetbed/core/errors.hpp"
-#include "wetbed/run/run.hpp"
+#include "wetbed/io/build_info.hpp"
+#include "wetbed/scene/scene.hpp"
 #include "wetbed/sha256.hpp"
 
 namespace wetbed {

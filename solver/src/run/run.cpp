@@ -12,26 +12,9 @@
 
 #include "wetbed/core/errors.hpp"
 #include "run/run_common.hpp"
-#include "wetbed_build_id.hpp"  // generated: WETBED_BUILD_COMMIT, WETBED_BUILD_CONFIG_HASH
-#include "wetbed/sha256.hpp"
 #include "wetbed/scene/presets.hpp"
 
 namespace wetbed {
-
-std::string solver_version() { return WETBED_VERSION; }
-
-std::string solver_build() {
-  __builtin_cpu_init();
-  const char* isa = __builtin_cpu_supports("avx512f") ? "avx512"
-                    : __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") ? "avx2"
-                    : __builtin_cpu_supports("avx") ? "avx"
-                                                     : "sse2";
-  return std::string(WETBED_VERSION) + "+" + WETBED_BUILD_COMMIT + "." + WETBED_BUILD_CONFIG_HASH + " cpu " + isa;
-}
-
-std::string scene_hash(const std::string& scene_toml) {
-  return sha256_hex(scene_toml + "solver_version = \"" + solver_version() + "\"\n");
-}
 
 void TimeSeries::append(double t, const DemDiagnostics& d, double dp) {
   time.push_back(t);

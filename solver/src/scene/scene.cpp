@@ -14,7 +14,9 @@
 #include "wetbed/core/errors.hpp"
 #include "wetbed/core/message_text.hpp"
 #include "wetbed/coupling/drag.hpp"
+#include "wetbed/io/build_info.hpp"
 #include "wetbed/scene/toml_limits.hpp"
+#include "wetbed/sha256.hpp"
 
 namespace wetbed {
 namespace {
@@ -694,6 +696,10 @@ std::string Scene::to_toml() const {
   std::string out;
   for (const auto& [key, value] : values) out += key + " = " + format_value(value) + "\n";
   return out;
+}
+
+std::string scene_hash(const std::string& scene_toml) {
+  return sha256_hex(scene_toml + "solver_version = \"" + solver_version() + "\"\n");
 }
 
 Scene parse_scene(const std::string& text, const std::string& source) {

@@ -10,6 +10,9 @@
 #include <utility>
 #include <vector>
 
+// build_info: a branch needs a checkpoint of this solver_version, which
+// callers that branch without run.hpp (the server) check first.
+#include "wetbed/io/build_info.hpp"
 #include "wetbed/io/checkpoint.hpp"
 #include "wetbed/scene/scene.hpp"
 
@@ -69,10 +72,6 @@ struct BranchPoint {
 };
 // From a checkpoint read whole (read_checkpoint; the header alone has no state).
 BranchPoint branch_point(const Checkpoint& cp);
-
-// This solver's version (run.hpp), declared here too for callers that check
-// a checkpoint's before branching from it without run.hpp (the server).
-std::string solver_version();
 
 // The scene_hash of a run of `scene_toml` branched at `from`: the scene's
 // text, the branch point and the solver version, so that it differs from an

@@ -8,6 +8,7 @@
 
 #include "wetbed/run/branch.hpp"
 #include "wetbed/coupling/cfd_dem.hpp"
+#include "wetbed/io/build_info.hpp"  // the builds read_restart_checkpoint compares, for its callers too
 #include "wetbed/io/checkpoint.hpp"
 #include "wetbed/dem/dem_engine.hpp"
 #include "wetbed/analysis/filtered_drag.hpp"
@@ -150,13 +151,5 @@ Checkpoint read_restart_checkpoint(const std::string& path, const std::string& s
                                    BranchPlan* plan = nullptr);
 // The gas presets' loop (run_scene dispatches to it).
 RunResult run_coupled_scene(const Scene& scene, const RunOptions& options);
-
-std::string solver_version();
-// The build that made these bits: "VERSION+COMMIT.CONFIG cpu ISA", COMMIT the
-// source commit ("-dirty" with uncommitted changes), CONFIG a hash of the
-// compiler, its flags and (with -march=native) the building CPU, ISA the
-// vector level of the CPU running it (FFTW picks its kernels by it). A
-// resumed run is bitwise equal to an uninterrupted one only on one build.
-std::string solver_build();
 
 }  // namespace wetbed
