@@ -145,7 +145,6 @@ int bench_dem(const std::vector<std::string>& args) {
       {"phi", phi}, {"Bo", Bo}, {"Lambda", Lambda}, {"rms_velocity", 0.1}, {"seed", seed}, {"friction", !frictionless}};
   if (skin > 0) v["neighbor_skin_over_dp"] = skin;
   const wetbed::Scene scene = wetbed::make_scene(wetbed::Preset::HomogeneousCooling, v);
-  wetbed::check_time_step(scene);
   auto engine = wetbed::make_dem_engine(scene.dem_settings(), wetbed::initial_state(scene));
   engine->set_quiet_flight(c.quiet_flight);
   engine->set_pair_mode(c.pair_mode);
@@ -213,7 +212,6 @@ int bench_fluidized(const std::vector<std::string>& args) {
   if (scene.preset != wetbed::Preset::Fluidized)
     throw wetbed::SceneError("--from " + from + ": the checkpoint is not of a fluidized scene");
   const double phi = scene.real("phi"), Bo = scene.real("Bo"), Lambda = scene.real("Lambda");
-  wetbed::check_time_step(scene);
   wetbed::CfdDemSettings cs = scene.cfd_dem_settings();
   if (preconditioner == "ic") cs.gas.preconditioner = wetbed::PressurePreconditioner::IncompleteCholesky;
   else if (preconditioner == "diagonal") cs.gas.preconditioner = wetbed::PressurePreconditioner::Diagonal;

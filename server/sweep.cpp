@@ -515,9 +515,7 @@ Scene validated_scene(const SweepSpec& spec, int64_t p, const std::vector<std::p
   for (const auto& [key, value] : values) given[key] = value;
   if (seed) given["seed"] = *seed;
   try {
-    Scene scene = make_scene(spec.preset, given);
-    check_time_step(scene);
-    return scene;
+    return make_scene(spec.preset, given);
   } catch (const SceneError& e) {
     throw SweepError(blame(spec, p, e.what()) + describe_point(p, values) + ": " + e.what());
   }

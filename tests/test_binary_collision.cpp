@@ -369,19 +369,27 @@ TEST(PairHistory, SurvivesNeighbourRebuildsAndResorting) {
   EXPECT_EQ(few.timeseries.bridges.back(), many.timeseries.bridges.back());
 }
 
+// Making a scene checks its time step (scene.hpp): a scene in hand can be run.
 TEST(TimeStep, RefusedAboveATenthOfTheCollisionTimeWithTheLimit) {
-  const Scene stiff = make_scene(Preset::BinaryCollision, {{"kn", 205.0}});
+  const std::string expected =
+      "scene key 'dt_p' = 1e-06 s is above the stability limit: the collision time is 7.841e-06 s, so dt_p must "
+      "be <= t_c / 10 = 7.841e-07 s (set allow_large_dt = true to run anyway)";
   try {
-    check_time_step(stiff);
+    make_scene(Preset::BinaryCollision, {{"kn", 205.0}});
     FAIL() << "dt_p = 1e-6 s must be refused with kn x 100";
   } catch (const SceneError& e) {
-    const std::string msg = e.what();
-    EXPECT_NE(msg.find("dt_p"), std::string::npos) << msg;
-    EXPECT_NE(msg.find("7.841e-07"), std::string::npos) << msg;  // t_c / 10 with gamma_n unchanged
+    EXPECT_EQ(e.what(), expected);  // t_c / 10 with gamma_n unchanged
+  }
+  // The same message from a scene file: not prefixed by its name.
+  try {
+    parse_scene("preset = \"binary-collision\"\nkn = 205.0\n", "stiff.toml");
+    FAIL() << "dt_p = 1e-6 s must be refused with kn x 100";
+  } catch (const SceneError& e) {
+    EXPECT_EQ(e.what(), expected);
   }
   // Accepted with the time step chosen from the collision time, or overridden.
-  EXPECT_NO_THROW(check_time_step(make_scene(Preset::BinaryCollision, {{"kn", 205.0}, {"dt_p", 1e-7}})));
-  EXPECT_NO_THROW(check_time_step(make_scene(Preset::BinaryCollision, {{"kn", 205.0}, {"allow_large_dt", true}})));
+  EXPECT_NO_THROW(make_scene(Preset::BinaryCollision, {{"kn", 205.0}, {"dt_p", 1e-7}}));
+  EXPECT_NO_THROW(make_scene(Preset::BinaryCollision, {{"kn", 205.0}, {"allow_large_dt", true}}));
 }
 
 TEST(TimeStep, StiffContactRunsWithTheSmallerStep) {

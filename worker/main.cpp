@@ -178,7 +178,6 @@ int cmd_run(const std::vector<std::string>& args) {
   wetbed::Scene scene;
   try {
     scene = wetbed::load_scene_file(scene_path);
-    wetbed::check_time_step(scene);
   } catch (const wetbed::SceneError& e) {
     std::cerr << "wetbed-worker: scene error: " << e.what() << "\n";
     return kExitScene;

@@ -534,7 +534,6 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   RunResult result;
   try {
     const Scene scene = parse_scene(leased.job().scene_toml(), lease.job());
-    check_time_step(scene);
     // The server leases only jobs that fit our --max-memory; a job without a
     // stored estimate (or from a server that does not filter) is checked
     // here and given back, which costs no attempt.

@@ -378,7 +378,6 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
 namespace {
 RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt) {
   if (has_gas(scene.preset)) return run_coupled_scene(scene, opt);
-  check_time_step(scene);
   if (opt.threads > 0) omp_set_num_threads(opt.threads);
   RunResult res;
   res.scene = scene;

@@ -185,7 +185,6 @@ void load_branch(CfdDem& sim, const CfdDemSettings& cs, const RunOptions& opt, R
 }  // namespace
 
 RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
-  check_time_step(scene);
   if (opt.threads > 0) omp_set_num_threads(opt.threads);
   RunResult res;
   res.scene = scene;

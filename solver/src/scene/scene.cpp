@@ -556,6 +556,22 @@ Scene finish(Preset p, std::map<std::string, SceneValue> given) {
   return sc;
 }
 
+// The particle time step against the collision time: dt_p > t_c / 10 is
+// refused unless allow_large_dt is set. Checked once every key is valid
+// (t_c comes from kn, gamma_n, dp, rho_p), so its message names the limit.
+void check_time_step(const Scene& sc) {
+  const double tc = collision_time(sc.material());
+  const double dt = sc.real("dt_p");
+  const double limit = tc / 10.0;
+  if (dt > limit && !sc.flag("allow_large_dt")) {
+    std::ostringstream o;
+    o << "scene key 'dt_p' = " << dt << " s is above the stability limit: the collision time is " << tc
+      << " s, so dt_p must be <= t_c / 10 = " << limit
+      << " s (set allow_large_dt = true to run anyway)";
+    throw SceneError(o.str());
+  }
+}
+
 }  // namespace
 
 const char* preset_name(Preset p) {
@@ -749,11 +765,16 @@ Scene parse_scene(const std::string& text, const std::string& source) {
     }
     given[key] = check_value(*spec, raw, at);
   }
+  Scene sc;
   try {
-    return finish(p, std::move(given));
+    sc = finish(p, std::move(given));
   } catch (const SceneError& e) {
     throw SceneError(where(source, 0) + e.what());
   }
+  // Outside the source prefix: the message is the one the runs gave when
+  // they checked the step themselves.
+  check_time_step(sc);
+  return sc;
 }
 
 Scene load_scene_file(const std::string& path) {
@@ -773,7 +794,9 @@ Scene make_scene(Preset p, const std::map<std::string, SceneValue>& values) {
     if (!applies(*spec, p)) throw SceneError("scene key '" + key + "' does not apply to preset " + preset_name(p));
     given[key] = check_value(*spec, raw, "");
   }
-  return finish(p, std::move(given));
+  Scene sc = finish(p, std::move(given));
+  check_time_step(sc);
+  return sc;
 }
 
 ResourceEstimate estimate_resources(const Scene& sc) {
@@ -881,19 +904,6 @@ int64_t available_memory_bytes() {
     if (key == "MemAvailable:") return value * 1024;
   }
   return 0;
-}
-
-void check_time_step(const Scene& sc) {
-  const double tc = collision_time(sc.material());
-  const double dt = sc.real("dt_p");
-  const double limit = tc / 10.0;
-  if (dt > limit && !sc.flag("allow_large_dt")) {
-    std::ostringstream o;
-    o << "scene key 'dt_p' = " << dt << " s is above the stability limit: the collision time is " << tc
-      << " s, so dt_p must be <= t_c / 10 = " << limit
-      << " s (set allow_large_dt = true to run anyway)";
-    throw SceneError(o.str());
-  }
 }
 
 }  // namespace wetbed

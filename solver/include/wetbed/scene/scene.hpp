@@ -81,16 +81,17 @@ struct Scene {
 
 // Parses a scene from TOML text. `source` names the file in messages.
 // Throws SceneError naming line, key, value and the allowed range.
+//
+// Every way of making a scene (these three) also checks the particle time
+// step against the collision time: dt_p > t_c / 10 is refused (SceneError
+// with the computed limit, not prefixed by the source) unless allow_large_dt
+// is set. So a scene in hand can be run; no caller has to remember the check.
 Scene parse_scene(const std::string& toml_text, const std::string& source = "scene");
 Scene load_scene_file(const std::string& path);
 
 // Builds a scene from explicit values (for tests and the bench); the same
 // validation as the TOML path.
 Scene make_scene(Preset preset, const std::map<std::string, SceneValue>& values);
-
-// Checks the particle time step against the collision time: throws SceneError
-// with the computed limit when dt_p > t_c / 10 unless allow_large_dt is set.
-void check_time_step(const Scene& scene);
 
 // What a run of a scene needs, estimated from the scene alone (no
 // allocation): the particle and fluid-cell counts and the peak memory in
