@@ -2,6 +2,7 @@
 # in common/CMakeLists.txt.
 add_library(wetbed_solver STATIC
   src/analysis/agglomerates.cpp
+  src/analysis/averaging_window.cpp
   src/analysis/filtered_drag.cpp
   src/analysis/steady_state.cpp
   src/core/balanced_split.cpp
@@ -13,6 +14,7 @@ add_library(wetbed_solver STATIC
   src/io/checkpoint.cpp
   src/io/result_file.cpp
   src/run/branch.cpp
+  src/run/coupled_summary.cpp
   src/run/run.cpp
   src/run/run_coupled.cpp
   src/scene/presets.cpp

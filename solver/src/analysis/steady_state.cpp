@@ -59,13 +59,10 @@ struct Moments {
   double m2 = 0.0;  // sum of squared deviations from the mean
 };
 
-// Two passes, shifted by the first value: a constant series gives its value
-// exactly (the sum of the shifted values is 0), and a large offset such as a
-// pressure in Pa does not cancel the fluctuations.
-Moments moments(std::span<const double> x) {
+// Two passes over x - shift (see mean_and_std in the header for the shift).
+Moments moments_about(std::span<const double> x, double shift) {
   Moments r;
   if (x.empty()) return r;
-  const double shift = x[0];
   double s = 0.0;
   for (double v : x) s += v - shift;
   const double d = s / static_cast<double>(x.size());
@@ -73,6 +70,11 @@ Moments moments(std::span<const double> x) {
   r.mean = shift + d;
   return r;
 }
+
+// Shifted by the first value: a constant series gives its value exactly (the
+// sum of the shifted values is 0), and a large offset such as a pressure in
+// Pa does not cancel the fluctuations.
+Moments moments(std::span<const double> x) { return moments_about(x, x.empty() ? 0.0 : x[0]); }
 
 // Sample standard deviation (n-1); 0 for fewer than two values instead of 0/0.
 double sample_std(const Moments& m, size_t n) {
@@ -222,6 +224,13 @@ TrendFit fit_trend(std::span<const double> t, std::span<const double> y) {
   r.slope_sem = std::sqrt(rss / static_cast<double>(n - 2)) / std::sqrt(mt.m2);
   r.significant = std::abs(r.slope) > student_t_975(static_cast<int64_t>(n) - 2) * r.slope_sem;
   return r;
+}
+
+// ---------------------------------------------------------------- mean and std
+
+MeanStd mean_and_std(std::span<const double> x, double shift) {
+  const Moments m = moments_about(x, shift);
+  return {m.mean, sample_std(m, x.size())};
 }
 
 // ---------------------------------------------------------------- analysis

@@ -128,4 +128,15 @@ TrendFit fit_trend(std::span<const double> t, std::span<const double> y);
 // Two-sided 95 % quantile of Student's t with `dof` degrees of freedom (>= 1).
 double student_t_975(int64_t dof);
 
+// Mean and sample standard deviation (n-1; 0 for fewer than two values) of
+// x, in two passes over x - shift. analyse_steady_state shifts by the first
+// value: a constant series then gives its value exactly, and a large offset
+// (a pressure in Pa) does not cancel the fluctuations. Shift 0 is the plain
+// two-pass form. An empty x gives {0, 0}.
+struct MeanStd {
+  double mean = 0.0;
+  double std = 0.0;
+};
+MeanStd mean_and_std(std::span<const double> x, double shift);
+
 }  // namespace wetbed
