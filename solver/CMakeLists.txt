@@ -16,6 +16,7 @@ add_library(wetbed_solver STATIC
   src/run/branch.cpp
   src/run/coupled_summary.cpp
   src/run/run.cpp
+  src/run/run_common.cpp
   src/run/run_coupled.cpp
   src/scene/presets.cpp
   src/scene/scene.cpp

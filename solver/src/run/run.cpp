@@ -4,9 +4,8 @@
 #include <sys/resource.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
-#include <cstdio>
+#include <memory>
 #include <new>
 #include <stdexcept>
 
@@ -117,8 +116,6 @@ void TimeSeries::load(const StateBlobs& b) {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
 // Tracks a binary collision: contact start and end times (interpolated to
 // the zero crossing of the surface gap), the approach and separation normal
 // speeds, and whether the pair ended up held by its bridge.
@@ -165,60 +162,6 @@ struct CollisionTracker {
 
 }  // namespace
 
-void record_end_state(Summary& s, const TimeSeries& ts, double n) {
-  s.set("kinetic_energy_initial", ts.kinetic_energy.front(), "J", "translational kinetic energy at t = 0");
-  s.set("kinetic_energy_final", ts.kinetic_energy.back(), "J", "translational kinetic energy at the end");
-  s.set("contacts_final", ts.contacts.back(), "1", "pairs in contact at the end");
-  s.set("bridges_final", ts.bridges.back(), "1", "liquid bridges at the end");
-  s.set("Z_final", n > 0 ? 2.0 * static_cast<double>(ts.bridges.back()) / n : 0.0, "1",
-        "bridges per particle at the end, 2 N_bridges / N_p");
-}
-
-void record_common(Summary& s, const Scene& sc, const DemEngine& e, double wall, const std::string& stop) {
-  s.set("stop_reason", stop, "",
-        "why the run ended: t_end, sem_tol (steady, not drifting, and the standard error below sem_tol), separated (binary "
-        "collision) or interrupted (checkpoint written)");
-  s.set("t_end_s", e.time(), "s", "simulated time reached");
-  s.set("wall_seconds", wall, "s", "wall-clock time of the run");
-  s.set("particle_steps", e.particle_count() * e.steps_done(), "1", "particles times particle steps");
-  s.set("particles", e.particle_count(), "1", "number of particles");
-  s.set("steps", e.steps_done(), "1", "particle steps done");
-  s.set("neighbor_rebuilds", e.neighbor_rebuilds(), "1", "Verlet list rebuilds");
-  s.set("collision_time_s", collision_time(sc.material()), "s", "dry binary collision time t_c");
-  s.set("restitution_theory", restitution_coefficient(sc.material()), "1",
-        "normal restitution of the linear spring-dashpot, exp(-zeta t_c)");
-  s.set("physics_variant", e.variant(), "", "compiled DEM kernel");
-  s.set("threads", static_cast<int64_t>(omp_get_max_threads()), "1", "OpenMP threads");
-  s.set("solver_version", solver_version(), "", "wetbed solver version");
-  s.set("solver_build", solver_build(), "", "the build that ran it: version+commit.config-hash, and the CPU's vector level");
-  s.set("scene_toml", sc.to_toml(), "", "the full scene as run, defaults filled in");
-  s.set("scene_hash", scene_hash(sc.to_toml()), "", "SHA-256 of the canonical scene text plus the solver version");
-}
-
-void BuildProvenance::from_checkpoint(const Checkpoint& cp) {
-  resumed_from.clear();
-  if (cp.state.has("run/resumed_from_build")) {
-    std::vector<char> text;
-    cp.state.get("run/resumed_from_build", text);
-    resumed_from.assign(text.begin(), text.end());
-  }
-  if (cp.solver_build != solver_build()) {
-    const std::string other = cp.solver_build.empty() ? "unrecorded" : cp.solver_build;
-    resumed_from += (resumed_from.empty() ? "" : "; ") + other;
-  }
-}
-
-void BuildProvenance::save(StateBlobs& b) const {
-  b.put("run/resumed_from_build", std::vector<char>(resumed_from.begin(), resumed_from.end()));
-}
-
-void BuildProvenance::record(Summary& s) const {
-  if (!resumed_from.empty())
-    s.set("resumed_from_build", resumed_from, "",
-          "builds of checkpoints this run resumed from that were not its own: the result is not bitwise equal to "
-          "an uninterrupted run of either");
-}
-
 namespace {
 
 // Scenes match for a restart when they differ at most in t_end.
@@ -259,92 +202,6 @@ Checkpoint read_restart_checkpoint(const std::string& path, const std::string& s
 }
 
 namespace {
-
-std::string text_item(const StateBlobs& b, const std::string& name) {
-  if (!b.has(name)) return "";
-  std::vector<char> text;
-  b.get(name, text);
-  return std::string(text.begin(), text.end());
-}
-
-void put_text(StateBlobs& b, const std::string& name, const std::string& text) {
-  b.put(name, std::vector<char>(text.begin(), text.end()));
-}
-
-std::string describe_branch(const std::string& from, const BranchPoint& p, const std::string& keys) {
-  char t[40];
-  std::snprintf(t, sizeof t, "%.17g", p.time_s);
-  return from + " (scene_hash " + p.run_hash + ", t = " + t + " s: " + keys + ")";
-}
-
-}  // namespace
-
-std::string BranchRecord::run_hash(const std::string& scene_toml) const {
-  return branched() ? branched_scene_hash(scene_toml, point) : scene_hash(scene_toml);
-}
-
-void BranchRecord::load(const StateBlobs& b) {
-  *this = BranchRecord{};
-  if (b.has("run/time_origin")) time_origin = b.get_value<double>("run/time_origin");
-  from = text_item(b, "run/branched_from");
-  if (branched()) {
-    point.run_hash = text_item(b, "run/branched_from_scene_hash");
-    point.time_s = b.get_value<double>("run/branched_from_time_s");
-    keys = text_item(b, "run/branched_keys");
-  }
-  earlier = text_item(b, "run/branched_earlier");
-}
-
-void BranchRecord::branch(const Checkpoint& cp, const std::string& label, const BranchPlan& plan) {
-  BranchRecord before;
-  before.load(cp.state);
-  earlier = before.earlier;
-  if (before.branched())
-    earlier += (earlier.empty() ? "" : "; ") + describe_branch(before.from, before.point, before.keys);
-  from = label;
-  point = branch_point(cp);
-  keys = plan.text();
-}
-
-void BranchRecord::save(StateBlobs& b, const std::string& scene_toml, double time) const {
-  b.put_value("run/time", time);
-  b.put_value("run/time_origin", time_origin);
-  put_text(b, "run/scene_hash", run_hash(scene_toml));
-  if (branched()) {
-    put_text(b, "run/branched_from", from);
-    put_text(b, "run/branched_from_scene_hash", point.run_hash);
-    b.put_value("run/branched_from_time_s", point.time_s);
-    put_text(b, "run/branched_keys", keys);
-  }
-  if (!earlier.empty()) put_text(b, "run/branched_earlier", earlier);
-}
-
-void BranchRecord::record(Summary& s, const std::string& scene_toml) const {
-  if (!branched()) return;
-  for (SummaryItem& it : s.items)
-    if (it.name == "scene_hash") {
-      it.value = run_hash(scene_toml);
-      it.description =
-          "SHA-256 of the canonical scene text, the branch point (branched_from_scene_hash, branched_from_time_s) "
-          "and the solver version: a branched run's differs from an unbranched run's of the same scene";
-    }
-  s.set("branched_from", from, "",
-        "the checkpoint this run branched from: its path, or the stored job a sweep's start_from named");
-  s.set("branched_from_scene_hash", point.run_hash, "", "scene_hash of the run that wrote that checkpoint");
-  s.set("branched_from_time_s", point.time_s, "s", "simulated time of that checkpoint, where this run branched");
-  s.set("branched_keys", keys, "", "the scene keys the branch changed: key, the checkpoint's value -> this run's");
-  if (!earlier.empty())
-    s.set("branched_earlier", earlier, "",
-          "earlier branches of the run that checkpoint belongs to, oldest first: checkpoint (scene_hash, time: keys)");
-}
-
-RestartFrom read_restart(const RunOptions& opt, const std::string& scene_toml) {
-  RestartFrom r;
-  r.cp = read_restart_checkpoint(opt.restart_path, scene_toml, opt.restart_any_build, &r.plan);
-  return r;
-}
-
-namespace {
 RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt);
 }
 
@@ -376,130 +233,120 @@ RunResult run_scene(const Scene& scene, const RunOptions& opt) {
 }
 
 namespace {
+
+void record_collision(Summary& s, const CollisionTracker& tracker) {
+  const bool captured = !tracker.separated;
+  const double contact_time =
+      tracker.contact_start >= 0.0 && tracker.contact_end >= 0.0 ? tracker.contact_end - tracker.contact_start : 0.0;
+  const double e = captured || tracker.approach_speed <= 0.0 ? 0.0 : tracker.separation_speed / tracker.approach_speed;
+  s.set("restitution", e, "1", "normal restitution: separation over approach normal speed (0 when captured)");
+  s.set("contact_time_s", contact_time, "s",
+        "duration of the first contact (surface gap < 0), interpolated to the gap's zero crossings");
+  s.set("captured", int64_t{captured ? 1 : 0}, "1",
+        "1 when the pair had not separated (contact or bridge held it) at the end");
+  s.set("approach_speed", tracker.approach_speed, "m/s", "initial relative normal speed");
+  s.set("separation_speed", tracker.separation_speed, "m/s", "relative normal speed after separation");
+}
+
+// The DEM-only presets' steps, the Work of RunSkeleton::run: chunks of steps
+// up to the next time-series sample, or single steps for a binary collision,
+// which watches its pair after every one and ends when the pair separates.
+// A checkpoint holds the engine's whole state (particles, neighbour lists,
+// pair history) and the time series so far.
+class DemRun {
+ public:
+  DemRun(const Scene& scene, RunSkeleton& skeleton, TimeSeries& ts)
+      : settings_(scene.dem_settings()),
+        engine_(make_dem_engine(settings_, initial_state(scene))),
+        skeleton_(skeleton),
+        ts_(ts),
+        dp_(settings_.material.dp),
+        t_end_(scene.real("t_end")),
+        total_steps_(std::llround(t_end_ / settings_.dt)),
+        every_(scene.integer("output_every")),
+        binary_(scene.preset == Preset::BinaryCollision),
+        tracker_{dp_, settings_.box} {
+    if (binary_) tracker_.start(*engine_);
+  }
+
+  // A restart's state. A branch (dt_p, the run keys) takes the step count of
+  // the new dt_p at the checkpoint's time; nothing else in the state depends
+  // on dt_p.
+  void load(RestartFrom& from) {
+    StateBlobs& state = from.cp.state;
+    if (from.plan.branches()) {
+      const int64_t steps = skeleton_.branch_steps(settings_.dt);
+      state.set_value<int64_t>("steps", steps);
+      state.set_value<double>("time", static_cast<double>(steps) * settings_.dt);
+      total_steps_ = steps_to(t_end_, skeleton_.time_origin(), settings_.dt);
+    }
+    engine_->load_state(state);
+    ts_.load(state);
+  }
+  void first_sample() { ts_.append(engine_->time(), engine_->diagnostics(), dp_); }
+
+  bool finished() const { return engine_->steps_done() >= total_steps_; }
+  // The run's simulated time (the engine counts steps from the time origin).
+  double time() const { return skeleton_.time_origin() + engine_->time(); }
+
+  StepDone step() {
+    const int64_t done = engine_->steps_done();
+    const int64_t chunk = binary_ ? 1 : std::min(every_ - done % every_, total_steps_ - done);
+    engine_->step(chunk);
+    const bool sample = engine_->steps_done() % every_ == 0 || engine_->steps_done() == total_steps_;
+    if (!binary_) {
+      if (sample) ts_.append(time(), engine_->diagnostics(), dp_);
+      return {chunk};
+    }
+    const DemDiagnostics d = engine_->diagnostics();
+    if (sample) ts_.append(engine_->time(), d, dp_);
+    if (!tracker_.observe(*engine_, d.bridges)) return {chunk};
+    if (!sample) ts_.append(engine_->time(), d, dp_);  // the separation is the last sample
+    return {chunk, "separated"};
+  }
+
+  Progress progress(double wall_seconds) const {
+    return {time(), t_end_, engine_->steps_done(), wall_seconds, engine_->particle_count()};
+  }
+
+  StateBlobs checkpoint_state() const {
+    StateBlobs b = engine_->save_state();
+    ts_.save(b);
+    return b;
+  }
+
+  const DemEngine& engine() const { return *engine_; }
+  bool binary() const { return binary_; }
+  const CollisionTracker& tracker() const { return tracker_; }
+
+ private:
+  const DemSettings settings_;
+  std::unique_ptr<DemEngine> engine_;
+  RunSkeleton& skeleton_;
+  TimeSeries& ts_;
+  const double dp_, t_end_;
+  int64_t total_steps_;
+  const int64_t every_;
+  const bool binary_;
+  CollisionTracker tracker_;
+};
+
 RunResult run_scene_unguarded(const Scene& scene, const RunOptions& opt) {
   if (has_gas(scene.preset)) return run_coupled_scene(scene, opt);
   if (opt.threads > 0) omp_set_num_threads(opt.threads);
   RunResult res;
   res.scene = scene;
-  const DemSettings settings = scene.dem_settings();
-  const auto t0 = Clock::now();
-  auto engine = make_dem_engine(settings, initial_state(scene));
-  const double dp = settings.material.dp;
-  const double t_end = scene.real("t_end");
-  int64_t total_steps = std::llround(t_end / settings.dt);
-  const int64_t every = scene.integer("output_every");
-  const bool binary = scene.preset == Preset::BinaryCollision;
-
-  CollisionTracker tracker{dp, settings.box};
-  if (binary) tracker.start(*engine);
-  // Checkpoints (not for binary-collision, which lasts a fraction of a
-  // second): the engine's whole state (particles, neighbour lists, pair
-  // history) and the time series so far, as in the coupled loop.
-  const bool checkpoints = has_checkpoints(scene.preset);
-  const std::string scene_toml = scene.to_toml();
-  BuildProvenance provenance;
-  BranchRecord branch;
-  // The run's simulated time (the engine counts steps from the time origin).
-  const auto now = [&] { return branch.time_origin + engine->time(); };
-  if (!opt.restart_path.empty()) {
-    if (!checkpoints)
-      throw SceneError(opt.restart_path + ": " + preset_name(scene.preset) + " scenes have no checkpoints to restart from");
-    RestartFrom from = read_restart(opt, scene_toml);
-    Checkpoint& cp = from.cp;
-    try {
-      if (from.plan.branches()) {
-        // A branch (dt_p, the run keys): the step count of the new dt_p at
-        // the checkpoint's time; nothing else in the state depends on dt_p.
-        branch.branch(cp, opt.restart_label.empty() ? opt.restart_path : opt.restart_label, from.plan);
-        const auto [steps, origin] = steps_at(branch.point.time_s, settings.dt);
-        branch.time_origin = origin;
-        cp.state.set_value<int64_t>("steps", steps);
-        cp.state.set_value<double>("time", static_cast<double>(steps) * settings.dt);
-        total_steps = steps_to(t_end, origin, settings.dt);
-      } else {
-        branch.load(cp.state);
-      }
-      engine->load_state(cp.state);
-      res.timeseries.load(cp.state);
-    } catch (const std::exception& e) {
-      throw UnusableCheckpoint(opt.restart_path + ": its state does not fit this solver (" + e.what() + ")");
-    }
-    provenance.from_checkpoint(cp);
-  } else {
-    res.timeseries.append(engine->time(), engine->diagnostics(), dp);
-  }
-  const auto checkpoint = [&] {
-    if (!checkpoints || opt.checkpoint_path.empty()) return;
-    StateBlobs b = engine->save_state();
-    res.timeseries.save(b);
-    provenance.save(b);
-    branch.save(b, scene_toml, now());
-    write_checkpoint(opt.checkpoint_path, scene_toml, b);
-    if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, now());
-  };
-  auto last_report = Clock::now(), last_checkpoint = Clock::now();
-  std::string stop = "t_end";
-  int64_t steps_here = 0;
-  while (engine->steps_done() < total_steps) {
-    const int64_t chunk = binary ? 1 : std::min(every - engine->steps_done() % every, total_steps - engine->steps_done());
-    engine->step(chunk);
-    steps_here += chunk;
-    const bool sample = engine->steps_done() % every == 0 || engine->steps_done() == total_steps;
-    if (binary) {
-      const DemDiagnostics d = engine->diagnostics();
-      if (sample) res.timeseries.append(engine->time(), d, dp);
-      if (tracker.observe(*engine, d.bridges)) {
-        if (!sample) res.timeseries.append(engine->time(), d, dp);
-        stop = "separated";
-        break;
-      }
-    } else if (sample) {
-      res.timeseries.append(now(), engine->diagnostics(), dp);
-    }
-    if (opt.progress && std::chrono::duration<double>(Clock::now() - last_report).count() >= opt.progress_interval_s) {
-      last_report = Clock::now();
-      opt.progress({now(), t_end, engine->steps_done(),
-                    std::chrono::duration<double>(Clock::now() - t0).count(), engine->particle_count()});
-    }
-    // A stop request (cancel, SIGTERM in a worker) writes a checkpoint
-    // first, as does the timer or a request (SIGUSR1); binary-collision
-    // scenes just end early.
-    const bool stop_now = (opt.stop_requested && opt.stop_requested()) ||
-                          (opt.stop_after_steps >= 0 && steps_here >= opt.stop_after_steps);
-    checkpoint_if_due(opt, stop_now, last_checkpoint, checkpoint);
-    if (stop_now && engine->steps_done() < total_steps) {
-      stop = "interrupted";
-      res.interrupted = true;
-      break;
-    }
-  }
-  const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
-  if (opt.progress) opt.progress({now(), t_end, engine->steps_done(), wall, engine->particle_count()});
-
-  res.final_state = engine->snapshot();
-  record_common(res.summary, scene, *engine, wall, stop);
-  res.summary.set("t_end_s", now(), "s", "simulated time reached");
-  provenance.record(res.summary);
-  branch.record(res.summary, scene_toml);
-  const TimeSeries& ts = res.timeseries;
-  const double n = static_cast<double>(engine->particle_count());
-  record_end_state(res.summary, ts, n);
-  if (binary) {
-    const bool captured = !tracker.separated;
-    const double contact_time =
-        tracker.contact_start >= 0.0 && tracker.contact_end >= 0.0 ? tracker.contact_end - tracker.contact_start : 0.0;
-    const double e = captured || tracker.approach_speed <= 0.0 ? 0.0 : tracker.separation_speed / tracker.approach_speed;
-    res.summary.set("restitution", e, "1",
-                    "normal restitution: separation over approach normal speed (0 when captured)");
-    res.summary.set("contact_time_s", contact_time, "s",
-                    "duration of the first contact (surface gap < 0), interpolated to the gap's zero crossings");
-    res.summary.set("captured", int64_t{captured ? 1 : 0}, "1",
-                    "1 when the pair had not separated (contact or bridge held it) at the end");
-    res.summary.set("approach_speed", tracker.approach_speed, "m/s", "initial relative normal speed");
-    res.summary.set("separation_speed", tracker.separation_speed, "m/s", "relative normal speed after separation");
-  }
+  RunSkeleton skeleton(opt, scene);
+  DemRun run(scene, skeleton, res.timeseries);
+  if (!skeleton.restart([&](RestartFrom& from) { run.load(from); })) run.first_sample();
+  const RunEnd end = skeleton.run(run, opt.stop_after_steps);
+  res.interrupted = end.interrupted;
+  res.final_state = run.engine().snapshot();
+  skeleton.record(res.summary, scene, run.engine(), end, res.timeseries, run.time());
+  if (run.binary()) record_collision(res.summary, run.tracker());
   return res;
 }
+
 }  // namespace
 
 }  // namespace wetbed

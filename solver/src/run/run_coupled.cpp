@@ -1,9 +1,9 @@
-// The loop of the gas presets (sedimentation, fluidized): coupled steps,
-// time-series samples, progress, checkpoints and restart.
+// The loop of the gas presets (sedimentation, fluidized): coupled steps and
+// their samples, as the Work of the run skeleton (run_common.hpp), which
+// adds progress, checkpoints and restarts.
 #include <omp.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <type_traits>
 
@@ -11,17 +11,15 @@
 #include "run/run_common.hpp"
 #include "wetbed/analysis/agglomerates.hpp"
 #include "wetbed/analysis/averaging_window.hpp"
-#include "wetbed/io/checkpoint.hpp"
-#include "wetbed/sha256.hpp"
+#include "wetbed/analysis/filtered_drag.hpp"
 #include "wetbed/analysis/steady_state.hpp"
-#include "wetbed/core/errors.hpp"
-#include "wetbed/scene/presets.hpp"
+#include "wetbed/coupling/drag.hpp"
+#include "wetbed/io/checkpoint.hpp"
 #include "wetbed/run/run.hpp"
+#include "wetbed/scene/presets.hpp"
 
 namespace wetbed {
 namespace {
-
-using Clock = std::chrono::steady_clock;
 
 Vec3 initial_gas_velocity(const Scene& sc, double drag_correction) {
   if (sc.preset != Preset::Fluidized) return Vec3{};
@@ -40,13 +38,6 @@ Vec3 initial_gas_velocity(const Scene& sc, double drag_correction) {
     return homogeneous_slip<decltype(law)>(phi, dp, rho_p, g, gp, factor);
   });
   return {0.0, slip, 0.0};
-}
-
-// A sample at the run's simulated time t.
-void sample(TimeSeries& ts, const CfdDem& sim, double t, double dp, double v_t) {
-  const CoupledDiagnostics d = sim.diagnostics();
-  ts.append(t, d.dem, dp);
-  ts.append_gas(d, sim.last_gas_report(), v_t);
 }
 
 // Gas steps between events every `seconds` of simulated time (0: never).
@@ -146,31 +137,191 @@ Vec3 checkpoint_gas_velocity(const Checkpoint& cp, const std::string& path) {
   return gas.favre_velocity();
 }
 
-// A branch (docs/model.md, "Branching a run"): the checkpoint's state, its
-// step counts those of the new dt_g and dt_p at its time, loaded into sim;
-// with a new grid the gas starts afresh from the particles.
-void load_branch(CfdDem& sim, const CfdDemSettings& cs, const RunOptions& opt, RestartFrom& from,
-                 BranchRecord& branch) {
-  Checkpoint& cp = from.cp;
-  branch.branch(cp, opt.restart_label.empty() ? opt.restart_path : opt.restart_label, from.plan);
-  const auto [gas_steps, origin] = steps_at(branch.point.time_s, cs.gas.dt);
-  branch.time_origin = origin;
-  StateBlobs& st = cp.state;
-  const int64_t dem_steps = gas_steps * sim.substeps();
-  st.set_value<int64_t>("gas_steps", gas_steps);
-  st.set_value<int64_t>("gas/steps", gas_steps);
-  st.set_value<int64_t>("dem/steps", dem_steps);
-  st.set_value<double>("dem/time", static_cast<double>(dem_steps) * cs.dem.dt);
-  // Adams-Bashforth's previous explicit terms belong to the old dt_g: the
-  // first step after the branch is a forward Euler step, as a run's first.
-  if (from.plan.changed("dt_g")) st.set_value<int>("gas/have_prev", 0);
-  if (from.plan.grid_changed()) {
-    sim.load_particle_state(st, checkpoint_gas_velocity(cp, opt.restart_path));
-  } else {
-    sim.load_state(st);
-    sim.refresh_coupling();  // the drag and start offsets with the new dt_p and drag_correction
-  }
+// The coupled run's settings: the scene's, with the gas started at the
+// homogeneous slip for a fluidized bed.
+CfdDemSettings coupled_settings(const Scene& scene) {
+  CfdDemSettings cs = scene.cfd_dem_settings();
+  cs.initial_gas_velocity = initial_gas_velocity(scene, cs.drag_correction);
+  return cs;
 }
+
+// The filtered-drag settings of a scene.
+FilteredDragSettings filtered_drag_settings(const Scene& scene) {
+  FilteredDragSettings fd;
+  fd.filter_cells = scene.filter_cells();
+  fd.bin_width = scene.real("filter_phi_bin");
+  // The bins reach the scene's clamp (filtered phi cannot exceed it), so
+  // that no phi above 0.65 is counted in the 0.65 bin.
+  fd.phi_max = std::max(fd.phi_max, scene.real("phi_max"));
+  return fd;
+}
+
+// The gas presets' steps, the Work of RunSkeleton::run: one gas step (its
+// particle sub-steps included) at a time, with the time-series samples and
+// the analysis samples (filtered drag, agglomerates, snapshots) on their
+// periods. A checkpoint holds the coupled state, the time series and the
+// analysis samples so far.
+class CoupledRun {
+ public:
+  CoupledRun(const Scene& scene, RunSkeleton& skeleton, TimeSeries& ts)
+      : cs_(coupled_settings(scene)),
+        sim_(cs_, initial_state(scene)),
+        skeleton_(skeleton),
+        ts_(ts),
+        dp_(cs_.dem.material.dp),
+        v_t_(scene.terminal_velocity()),
+        t_end_(scene.real("t_end")),
+        total_(std::llround(t_end_ / cs_.gas.dt)),
+        every_(scene.integer("output_every") / sim_.substeps()),
+        sem_tol_(scene.real("sem_tol")),
+        sem_min_time_(scene.real("sem_min_time")),
+        fd_settings_(filtered_drag_settings(scene)),
+        fd_law_{cs_.drag, GasProperties{cs_.gas.rho_g, cs_.gas.mu_g}, dp_},
+        filtering_(!fd_settings_.filter_cells.empty() && sim_.dem().particle_count() > 0 &&
+                   cs_.coupling == CouplingMode::TwoWay),
+        filter_period_(filtering_ ? period_in_gas_steps(scene.real("filter_every"), cs_.gas.dt) : 0),
+        // Agglomerates by default once per particle relaxation time v_t / g.
+        agglomerate_period_(period_in_gas_steps(
+            scene.real("agglomerate_every") > 0.0 ? scene.real("agglomerate_every") : v_t_ / scene.real("g"),
+            cs_.gas.dt)),
+        snapshot_period_(period_in_gas_steps(scene.real("snapshot_every"), cs_.gas.dt)) {}
+
+  // A restart's state; a branch's (docs/model.md, "Branching a run") at the
+  // step counts of the new dt_g and dt_p at its time. Filtered-drag samples
+  // of another grid or filter set do not add up with this run's: the
+  // analysis starts again at the branch.
+  void load(RestartFrom& from) {
+    if (from.plan.branches()) {
+      load_branch(from);
+      total_ = steps_to(t_end_, skeleton_.time_origin(), cs_.gas.dt);
+    } else {
+      sim_.load_state(from.cp.state);
+    }
+    ts_.load(from.cp.state);
+    load_samples(from.cp.state, fd_samples_, agglomerate_samples_, snapshots_);
+    if (from.plan.filters_changed()) fd_samples_.clear();
+  }
+  void first_sample() { sample(); }
+
+  bool finished() const { return sim_.gas_steps() >= total_; }
+  // The run's simulated time (the step counts start at the time origin).
+  double time() const { return skeleton_.time_origin() + sim_.time(); }
+
+  StepDone step() {
+    sim_.step(1);
+    const int64_t gs = sim_.gas_steps();
+    bool steady = false;
+    if (gs % every_ == 0 || gs == total_) {
+      sample();
+      steady = steady_enough();
+    }
+    if (filter_period_ > 0 && gs % filter_period_ == 0)
+      fd_samples_.push_back(sample_filtered_drag(filtered_drag_particles(sim_), cs_.gas.grid, sim_.gas().cell_state(),
+                                                 fd_law_, fd_settings_, time()));
+    if (agglomerate_period_ > 0 && gs % agglomerate_period_ == 0) sample_agglomerates();
+    if (snapshot_period_ > 0 && gs % snapshot_period_ == 0) snapshots_.push_back(take_snapshot(sim_, time()));
+    return {1, steady ? "sem_tol" : nullptr};
+  }
+
+  Progress progress(double wall_seconds) const {
+    Progress p{time(), t_end_, sim_.dem().steps_done(), wall_seconds, sim_.dem().particle_count()};
+    if (!ts_.slip_over_vt.empty()) {
+      p.has_slip = true;
+      p.slip_over_vt = ts_.slip_over_vt.back();
+      const SteadyStats st = analyse_steady_state(ts_.time, ts_.slip_over_vt);
+      p.steady = st.steady;
+      if (st.steady) p.slip_over_vt_sem = st.sem;
+    }
+    return p;
+  }
+
+  StateBlobs checkpoint_state() const {
+    StateBlobs b = sim_.save_state();
+    ts_.save(b);
+    save_samples(b, fd_samples_, agglomerate_samples_, snapshots_);
+    return b;
+  }
+
+  const CfdDem& sim() const { return sim_; }
+
+  // The coupled entries of the summary, after the skeleton's, and the
+  // analysis results over the averaging window.
+  void report(RunResult& res) {
+    Summary& s = res.summary;
+    record_gas_run(s, sim_, cs_, ts_, v_t_);
+    record_phase_seconds(s, sim_);
+    const AveragingWindow window =
+        averaging_window(ts_.time, ts_.slip_over_vt, ts_.bridges, static_cast<double>(sim_.dem().particle_count()));
+    record_averaging_window(s, window);
+    record_agglomerates(s, average_agglomerates(agglomerate_samples_, window.start_time));
+    if (filtering_) {
+      res.has_filtered_drag = true;
+      res.filtered_drag = reduce_filtered_drag(fd_samples_, window.start_time, fd_settings_, cs_.gas.grid, dp_);
+      s.set("filtered_drag_snapshots", res.filtered_drag.snapshots, "1", "filtered-drag samples in the window");
+    }
+    res.snapshots = std::move(snapshots_);
+    record_gas_solver(s, ts_);
+  }
+
+ private:
+  void sample() {
+    const CoupledDiagnostics d = sim_.diagnostics();
+    ts_.append(time(), d.dem, dp_);
+    ts_.append_gas(d, sim_.last_gas_report(), v_t_);
+  }
+
+  // sem_tol's test, after a sample: a mean that still moves is not steady
+  // enough however small its SEM.
+  bool steady_enough() const {
+    if (!(sem_tol_ > 0.0 && time() >= sem_min_time_)) return false;
+    const SteadyStats st = analyse_steady_state(ts_.time, ts_.slip_over_vt);
+    return st.steady && !st.drifting && st.sem < sem_tol_;
+  }
+
+  void sample_agglomerates() {
+    const ParticleSnapshot p = sim_.dem().snapshot();
+    agglomerate_samples_.push_back(
+        {time(), analyse_agglomerates(sim_.dem().particle_count(), sim_.dem().bridge_list(), p.position, cs_.gas.grid.box())});
+  }
+
+  // The checkpoint's state with its step counts those of the new dt_g and
+  // dt_p at its time, loaded into the simulation; with a new grid the gas
+  // starts afresh from the particles.
+  void load_branch(RestartFrom& from) {
+    const int64_t gas_steps = skeleton_.branch_steps(cs_.gas.dt);
+    StateBlobs& st = from.cp.state;
+    const int64_t dem_steps = gas_steps * sim_.substeps();
+    st.set_value<int64_t>("gas_steps", gas_steps);
+    st.set_value<int64_t>("gas/steps", gas_steps);
+    st.set_value<int64_t>("dem/steps", dem_steps);
+    st.set_value<double>("dem/time", static_cast<double>(dem_steps) * cs_.dem.dt);
+    // Adams-Bashforth's previous explicit terms belong to the old dt_g: the
+    // first step after the branch is a forward Euler step, as a run's first.
+    if (from.plan.changed("dt_g")) st.set_value<int>("gas/have_prev", 0);
+    if (from.plan.grid_changed()) {
+      sim_.load_particle_state(st, checkpoint_gas_velocity(from.cp, from.path));
+    } else {
+      sim_.load_state(st);
+      sim_.refresh_coupling();  // the drag and start offsets with the new dt_p and drag_correction
+    }
+  }
+
+  const CfdDemSettings cs_;
+  CfdDem sim_;
+  RunSkeleton& skeleton_;
+  TimeSeries& ts_;
+  const double dp_, v_t_, t_end_;
+  int64_t total_;
+  const int64_t every_;
+  const double sem_tol_, sem_min_time_;
+  const FilteredDragSettings fd_settings_;
+  const FilteredDragLaw fd_law_;
+  const bool filtering_;
+  const int64_t filter_period_, agglomerate_period_, snapshot_period_;
+  std::vector<FilteredDragSample> fd_samples_;
+  std::vector<AgglomerateSample> agglomerate_samples_;
+  std::vector<Snapshot> snapshots_;
+};
 
 }  // namespace
 
@@ -178,155 +329,14 @@ RunResult run_coupled_scene(const Scene& scene, const RunOptions& opt) {
   if (opt.threads > 0) omp_set_num_threads(opt.threads);
   RunResult res;
   res.scene = scene;
-  const auto t0 = Clock::now();
-  CfdDemSettings cs = scene.cfd_dem_settings();
-  cs.initial_gas_velocity = initial_gas_velocity(scene, cs.drag_correction);
-  CfdDem sim(cs, initial_state(scene));
-  const double dp = cs.dem.material.dp;
-  const double v_t = scene.terminal_velocity();
-  const double t_end = scene.real("t_end");
-  int64_t total = std::llround(t_end / cs.gas.dt);
-  const int64_t every = scene.integer("output_every") / sim.substeps();
-  const std::string scene_toml = scene.to_toml();
-  const double sem_tol = scene.real("sem_tol");
-  const double sem_min_time = scene.real("sem_min_time");
-  FilteredDragSettings fd_settings;
-  fd_settings.filter_cells = scene.filter_cells();
-  fd_settings.bin_width = scene.real("filter_phi_bin");
-  // The bins reach the scene's clamp (filtered phi cannot exceed it), so
-  // that no phi above 0.65 is counted in the 0.65 bin.
-  fd_settings.phi_max = std::max(fd_settings.phi_max, scene.real("phi_max"));
-  FilteredDragLaw fd_law{cs.drag, GasProperties{cs.gas.rho_g, cs.gas.mu_g}, dp};
-  const bool filtering = !fd_settings.filter_cells.empty() && sim.dem().particle_count() > 0 &&
-                         cs.coupling == CouplingMode::TwoWay;
-  const int64_t filter_period = filtering ? period_in_gas_steps(scene.real("filter_every"), cs.gas.dt) : 0;
-  const double relaxation_time = v_t / scene.real("g");
-  const int64_t agglomerate_period = period_in_gas_steps(
-      scene.real("agglomerate_every") > 0.0 ? scene.real("agglomerate_every") : relaxation_time, cs.gas.dt);
-  const int64_t snapshot_period = period_in_gas_steps(scene.real("snapshot_every"), cs.gas.dt);
-  std::vector<FilteredDragSample> fd_samples;
-  std::vector<AgglomerateSample> agglomerate_samples;
-  std::vector<Snapshot> snapshots;
-  const Vec3 box_m = cs.gas.grid.box();
-  BranchRecord branch;
-  // The run's simulated time (the step counts start at the time origin).
-  const auto now = [&] { return branch.time_origin + sim.time(); };
-  const auto sample_agglomerates = [&] {
-    const ParticleSnapshot p = sim.dem().snapshot();
-    agglomerate_samples.push_back(
-        {now(), analyse_agglomerates(sim.dem().particle_count(), sim.dem().bridge_list(), p.position, box_m)});
-  };
-
-  BuildProvenance provenance;
-  if (!opt.restart_path.empty()) {
-    RestartFrom from = read_restart(opt, scene_toml);
-    const Checkpoint& cp = from.cp;
-    provenance.from_checkpoint(cp);
-    try {
-      if (from.plan.branches()) {
-        load_branch(sim, cs, opt, from, branch);
-        total = steps_to(t_end, branch.time_origin, cs.gas.dt);
-      } else {
-        branch.load(cp.state);
-        sim.load_state(cp.state);
-      }
-      res.timeseries.load(cp.state);
-      load_samples(cp.state, fd_samples, agglomerate_samples, snapshots);
-      // Filtered-drag samples of another grid or filter set do not add up
-      // with this run's: the analysis starts again at the branch.
-      if (from.plan.filters_changed()) fd_samples.clear();
-    } catch (const std::exception& e) {
-      throw UnusableCheckpoint(opt.restart_path + ": its state does not fit this solver (" + e.what() + ")");
-    }
-  } else {
-    sample(res.timeseries, sim, now(), dp, v_t);
-  }
-
-  const auto checkpoint = [&] {
-    if (opt.checkpoint_path.empty()) return;
-    StateBlobs b = sim.save_state();
-    res.timeseries.save(b);
-    provenance.save(b);
-    branch.save(b, scene_toml, now());
-    save_samples(b, fd_samples, agglomerate_samples, snapshots);
-    write_checkpoint(opt.checkpoint_path, scene_toml, b);
-    if (opt.checkpoint_written) opt.checkpoint_written(opt.checkpoint_path, now());
-  };
-  auto last_report = Clock::now(), last_checkpoint = Clock::now();
-  std::string stop = "t_end";
-  int64_t steps_here = 0;
-  const auto progress = [&](double wall) {
-    Progress p{now(), t_end, sim.dem().steps_done(), wall, sim.dem().particle_count()};
-    const TimeSeries& ts = res.timeseries;
-    if (!ts.slip_over_vt.empty()) {
-      p.has_slip = true;
-      p.slip_over_vt = ts.slip_over_vt.back();
-      const SteadyStats st = analyse_steady_state(ts.time, ts.slip_over_vt);
-      p.steady = st.steady;
-      if (st.steady) p.slip_over_vt_sem = st.sem;
-    }
-    opt.progress(p);
-  };
-  while (sim.gas_steps() < total) {
-    sim.step(1);
-    ++steps_here;
-    const int64_t gs = sim.gas_steps();
-    bool steady_enough = false;
-    if (gs % every == 0 || gs == total) {
-      sample(res.timeseries, sim, now(), dp, v_t);
-      if (sem_tol > 0.0 && now() >= sem_min_time) {
-        const SteadyStats st = analyse_steady_state(res.timeseries.time, res.timeseries.slip_over_vt);
-        // A mean that still moves is not steady enough however small its SEM.
-        steady_enough = st.steady && !st.drifting && st.sem < sem_tol;
-      }
-    }
-    if (filter_period > 0 && gs % filter_period == 0)
-      fd_samples.push_back(sample_filtered_drag(filtered_drag_particles(sim), cs.gas.grid, sim.gas().cell_state(),
-                                                fd_law, fd_settings, now()));
-    if (agglomerate_period > 0 && gs % agglomerate_period == 0) sample_agglomerates();
-    if (snapshot_period > 0 && gs % snapshot_period == 0) snapshots.push_back(take_snapshot(sim, now()));
-    if (steady_enough) {
-      stop = "sem_tol";
-      break;
-    }
-    const auto now = Clock::now();
-    if (opt.progress && std::chrono::duration<double>(now - last_report).count() >= opt.progress_interval_s) {
-      last_report = now;
-      progress(std::chrono::duration<double>(now - t0).count());
-    }
-    const bool stop_now = (opt.stop_requested && opt.stop_requested()) ||
-                          (opt.stop_after_gas_steps >= 0 && steps_here >= opt.stop_after_gas_steps);
-    checkpoint_if_due(opt, stop_now, last_checkpoint, checkpoint);
-    if (stop_now && sim.gas_steps() < total) {
-      stop = "interrupted";
-      res.interrupted = true;
-      break;
-    }
-  }
-  const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
-  if (opt.progress) progress(wall);
-
-  res.final_state = sim.dem().snapshot();
-  Summary& s = res.summary;
-  record_common(s, scene, sim.dem(), wall, stop);
-  provenance.record(s);
-  branch.record(s, scene_toml);
-  const TimeSeries& ts = res.timeseries;
-  const double n = static_cast<double>(sim.dem().particle_count());
-  record_end_state(s, ts, n);
-  s.set("t_end_s", now(), "s", "simulated time reached");
-  record_gas_run(s, sim, cs, ts, v_t);
-  record_phase_seconds(s, sim);
-  const AveragingWindow window = averaging_window(ts.time, ts.slip_over_vt, ts.bridges, n);
-  record_averaging_window(s, window);
-  record_agglomerates(s, average_agglomerates(agglomerate_samples, window.start_time));
-  if (filtering) {
-    res.has_filtered_drag = true;
-    res.filtered_drag = reduce_filtered_drag(fd_samples, window.start_time, fd_settings, cs.gas.grid, dp);
-    s.set("filtered_drag_snapshots", res.filtered_drag.snapshots, "1", "filtered-drag samples in the window");
-  }
-  res.snapshots = std::move(snapshots);
-  record_gas_solver(s, ts);
+  RunSkeleton skeleton(opt, scene);
+  CoupledRun run(scene, skeleton, res.timeseries);
+  if (!skeleton.restart([&](RestartFrom& from) { run.load(from); })) run.first_sample();
+  const RunEnd end = skeleton.run(run, opt.stop_after_gas_steps);
+  res.interrupted = end.interrupted;
+  res.final_state = run.sim().dem().snapshot();
+  skeleton.record(res.summary, scene, run.sim().dem(), end, res.timeseries, run.time());
+  run.report(res);
   return res;
 }
 
