@@ -2,6 +2,7 @@
 # in common/CMakeLists.txt.
 add_library(wetbed_solver STATIC
   src/analysis/agglomerates.cpp
+  src/analysis/averaging_window.cpp
   src/analysis/filtered_drag.cpp
   src/analysis/steady_state.cpp
   src/core/balanced_split.cpp
@@ -12,10 +13,13 @@ add_library(wetbed_solver STATIC
   src/gas/pressure_cg.cpp
   src/gas/pressure_preconditioner_fft.cpp
   src/gas/pressure_solver.cpp
+  src/io/build_info.cpp
   src/io/checkpoint.cpp
   src/io/result_file.cpp
   src/run/branch.cpp
+  src/run/coupled_summary.cpp
   src/run/run.cpp
+  src/run/run_common.cpp
   src/run/run_coupled.cpp
   src/scene/presets.cpp
   src/scene/scene.cpp
