@@ -12,6 +12,7 @@
 #include <numeric>
 #include <map>
 #include <numbers>
+#include <random>
 #include <string>
 
 #include "wetbed/run/branch.hpp"
@@ -97,6 +98,7 @@ TEST(Branch, KeysHaveTheirRoles) {
   for (const char* k : {"Bo", "Lambda", "mu_pp", "kn", "dp", "rho_p", "rho_g", "mu_g", "phi", "Lx", "drag_law",
                         "coupling", "friction", "seed", "neighbor_skin_over_dp", "phi_max", "preset"})
     EXPECT_EQ(branch_role(k), BranchRole::Physical) << k;
+  for (const char* k : {"branch_seed", "branch_kick"}) EXPECT_EQ(branch_role(k), BranchRole::Replicate) << k;
 }
 
 TEST(Branch, StepsAtSplitsATimeIntoWholeStepsAndAnOrigin) {
@@ -409,4 +411,158 @@ TEST(Branch, TheMixtureMomentumIsConservedAfterABranch) {
   EXPECT_LT(norm(p_after - p_before), 1e-13 * norm(p_before));
   const auto [drift2, scale2] = mixture_drift(coarse, 30);
   EXPECT_LT(drift2, 1e-13 * scale2) << "drift " << drift2 << " scale " << scale2;
+}
+
+// ---- Replicates of a branch (docs/model.md, "Replicates of a branch") ----
+
+namespace {
+
+Vec3 total(const std::vector<Vec3>& v) {
+  Vec3 s{};
+  for (const Vec3& x : v) s += x;
+  return s;
+}
+
+}  // namespace
+
+// The kick on the developed small bed's own particles (2,386 of them):
+// momentum unchanged to round-off, rms within 3 % of the one asked for, the
+// same kick per particle id whatever the storage order.
+TEST(BranchKick, KeepsTheMomentumAndHasTheRmsAskedFor) {
+  const std::string ckpt = checkpoint_after(330, "kick-unit");
+  const Checkpoint cp = read_checkpoint(ckpt);
+  std::vector<Vec3> v0;
+  std::vector<int32_t> id;
+  cp.state.get("dem/v", v0);
+  cp.state.get("dem/id", id);
+  ASSERT_GT(v0.size(), 2000u);
+  const double v_t = bed(0.005).terminal_velocity();
+  const double rms = 1e-3 * v_t;
+  std::vector<Vec3> v = v0;
+  const double given = apply_branch_kick(v, id, 12345, rms);
+  const Vec3 before = total(v0), after = total(v);
+  double scale = 0.0, square = 0.0;
+  for (size_t i = 0; i < v.size(); ++i) {
+    scale += norm(v0[i]);
+    const Vec3 dv = v[i] - v0[i];
+    square += dot(dv, dv);
+  }
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(after[k], before[k], 1e-13 * scale) << k;
+  const double measured = std::sqrt(square / (3.0 * static_cast<double>(v.size())));
+  EXPECT_NEAR(measured, rms, 0.03 * rms);
+  EXPECT_NEAR(given, measured, 1e-6 * measured);
+  // Another storage order of the same particles: the same kick by id.
+  std::vector<size_t> order(v0.size());
+  std::iota(order.begin(), order.end(), size_t{0});
+  std::shuffle(order.begin(), order.end(), std::mt19937(7));
+  std::vector<Vec3> w(v0.size());
+  std::vector<int32_t> wid(v0.size());
+  for (size_t k = 0; k < order.size(); ++k) {
+    w[k] = v0[order[k]];
+    wid[k] = id[order[k]];
+  }
+  apply_branch_kick(w, wid, 12345, rms);
+  for (size_t k = 0; k < order.size(); ++k) ASSERT_EQ(w[k], v[order[k]]) << k;
+  // Another seed, another kick.
+  std::vector<Vec3> u = v0;
+  apply_branch_kick(u, id, 12346, rms);
+  EXPECT_NE(u, v);
+  std::remove(ckpt.c_str());
+}
+
+// branch_seed 0 changes nothing: a branch that sets only branch_kick (and
+// branch_seed 0) ends bitwise like the uninterrupted run, and records no kick.
+TEST(BranchKick, BranchSeedZeroIsBitwiseAPlainBranch) {
+  const RunResult reference = run_scene(bed(0.004));
+  const std::string ckpt = checkpoint_after(330, "kick-zero", bed(0.004));
+  const RunResult r = restart(bed(0.004, {{"branch_seed", int64_t{0}}, {"branch_kick", 1e-3}}), ckpt);
+  EXPECT_EQ(text(r, "branched_keys"), "branch_kick 1e-06 -> 0.001");
+  EXPECT_EQ(r.summary.find("branch_seed"), nullptr);
+  EXPECT_EQ(r.final_state.position, reference.final_state.position);
+  EXPECT_EQ(r.final_state.velocity, reference.final_state.velocity);
+  EXPECT_EQ(r.timeseries.slip, reference.timeseries.slip);
+  std::remove(ckpt.c_str());
+}
+
+// Replicates: the same branch_seed twice is bitwise the same run, another
+// differs (and only after the branch point); the summary records the kick.
+TEST(BranchKick, BranchSeedsGiveReplicates) {
+  const std::string ckpt = checkpoint_after(330, "kick-seeds", bed(0.004));
+  const RunResult plain = restart(bed(0.004, {{"sem_min_time", 0.001}}), ckpt);
+  const RunResult a = restart(bed(0.004, {{"branch_seed", int64_t{1}}}), ckpt, "sweeps/3/jobs/0");
+  const RunResult a2 = restart(bed(0.004, {{"branch_seed", int64_t{1}}}), ckpt);
+  const RunResult b = restart(bed(0.004, {{"branch_seed", int64_t{2}}}), ckpt);
+  EXPECT_EQ(a.final_state.position, a2.final_state.position);
+  EXPECT_EQ(a.final_state.velocity, a2.final_state.velocity);
+  EXPECT_EQ(a.timeseries.slip, a2.timeseries.slip);
+  EXPECT_NE(a.final_state.position, b.final_state.position);
+  EXPECT_NE(a.final_state.position, plain.final_state.position);
+  EXPECT_NE(a.timeseries.slip.back(), b.timeseries.slip.back());
+  // The samples up to the branch point are the checkpoint's.
+  const size_t at = static_cast<size_t>(std::upper_bound(a.timeseries.time.begin(), a.timeseries.time.end(), 0.0033) -
+                                        a.timeseries.time.begin());
+  ASSERT_GT(at, 3u);
+  for (size_t k = 0; k < at; ++k) ASSERT_EQ(a.timeseries.slip[k], b.timeseries.slip[k]) << k;
+  EXPECT_EQ(a.summary.number("branch_seed"), 1.0);
+  EXPECT_EQ(a.summary.number("branch_kick"), 1e-6);
+  EXPECT_DOUBLE_EQ(a.summary.number("branch_kick_time_s"), 0.0033);
+  const double v_t = bed(0.004).terminal_velocity();
+  EXPECT_NEAR(a.summary.number("branch_kick_rms"), 1e-6 * v_t, 0.03e-6 * v_t);
+  EXPECT_EQ(text(a, "branched_keys"), "branch_seed 0 -> 1");
+  EXPECT_NE(text(a, "scene_hash"), text(b, "scene_hash"));
+  std::remove(ckpt.c_str());
+}
+
+// A kicked branch that is interrupted and resumed from its own checkpoint
+// (a worker lost, the job requeued) is not kicked again: it ends bitwise like
+// the uninterrupted branch and keeps the record. So does a branch of it that
+// changes a numerical key but not the kick.
+TEST(BranchKick, AResumedBranchIsNotKickedAgain) {
+  const std::string ckpt = checkpoint_after(330, "kick-resume", bed(0.004));
+  const Scene replica = bed(0.004, {{"branch_seed", int64_t{5}}, {"branch_kick", 1e-4}});
+  const RunResult whole = restart(replica, ckpt, "sweeps/3/jobs/0");
+  const std::string ckpt2 = temp_path("kick-resume2");
+  RunOptions o;
+  o.restart_path = ckpt;
+  o.restart_label = "sweeps/3/jobs/0";
+  o.checkpoint_path = ckpt2;
+  o.stop_after_gas_steps = 30;
+  ASSERT_TRUE(run_scene(replica, o).interrupted);
+  const RunResult resumed = restart(replica, ckpt2);
+  EXPECT_EQ(resumed.final_state.position, whole.final_state.position);
+  EXPECT_EQ(resumed.final_state.velocity, whole.final_state.velocity);
+  EXPECT_EQ(resumed.timeseries.slip, whole.timeseries.slip);
+  EXPECT_EQ(text(resumed, "scene_hash"), text(whole, "scene_hash"));
+  EXPECT_EQ(resumed.summary.number("branch_seed"), 5.0);
+  EXPECT_EQ(resumed.summary.number("branch_kick_rms"), whole.summary.number("branch_kick_rms"));
+  EXPECT_DOUBLE_EQ(resumed.summary.number("branch_kick_time_s"), 0.0033);
+  // A branch of the kicked branch that keeps branch_seed and branch_kick:
+  // the record goes on, no second kick (its kick time stays 3.3 ms).
+  const RunResult later = restart(bed(0.004, {{"branch_seed", int64_t{5}}, {"branch_kick", 1e-4}, {"sem_min_time", 0.001}}), ckpt2);
+  EXPECT_EQ(text(later, "branched_keys"), "sem_min_time 0 -> 0.001");
+  EXPECT_EQ(later.final_state.position, whole.final_state.position);
+  EXPECT_DOUBLE_EQ(later.summary.number("branch_kick_time_s"), 0.0033);
+  std::remove(ckpt.c_str());
+  std::remove(ckpt2.c_str());
+}
+
+// branch_seed without a checkpoint is refused, naming the key and value.
+TEST(BranchKick, BranchSeedWithoutACheckpointIsRefused) {
+  try {
+    run_scene(bed(0.004, {{"branch_seed", int64_t{5}}}));
+    FAIL() << "accepted";
+  } catch (const SceneError& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find("scene key 'branch_seed' = 5 needs a checkpoint to branch from"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("--restart"), std::string::npos) << msg;
+  }
+  // Out of its range, named with the range.
+  try {
+    bed(0.004, {{"branch_kick", 0.02}});
+    FAIL() << "accepted";
+  } catch (const SceneError& e) {
+    EXPECT_NE(std::string(e.what()).find("'branch_kick' = 0.02 is out of range: allowed 0 < branch_kick <= 0.01"),
+              std::string::npos)
+        << e.what();
+  }
 }

@@ -7,6 +7,7 @@
 
 #include "wetbed/core/errors.hpp"
 #include "wetbed/io/build_info.hpp"
+#include "wetbed/scene/presets.hpp"
 #include "wetbed/scene/scene.hpp"
 #include "wetbed/sha256.hpp"
 
@@ -17,6 +18,7 @@ const char* const kNumerical[] = {"dt_p", "dt_g", "drag_correction", "c_wet", "p
                                   "Nx",   "Ny",   "Nz",              "cell_size"};
 const char* const kRun[] = {"t_end",        "output_every",   "sem_tol",     "sem_min_time",      "filter_cells",
                             "filter_phi_bin", "filter_every", "agglomerate_every", "snapshot_every"};
+const char* const kReplicate[] = {"branch_seed", "branch_kick"};
 const char* const kGrid[] = {"Nx", "Ny", "Nz", "cell_size"};
 const char* const kFilters[] = {"filter_cells", "filter_phi_bin", "filter_every"};
 
@@ -57,6 +59,7 @@ std::string why_fixed(const std::string& key) {
 BranchRole branch_role(const std::string& key) {
   if (listed(kNumerical, key)) return BranchRole::Numerical;
   if (listed(kRun, key)) return BranchRole::Run;
+  if (listed(kReplicate, key)) return BranchRole::Replicate;
   return BranchRole::Physical;
 }
 
@@ -115,9 +118,47 @@ BranchPlan plan_branch(const Scene& from, const Scene& to, const std::string& wh
       list += (k == 0 ? "" : k + 1 == refused.size() ? " and " : ", ") + refused[k];
     throw SceneError(where + "the checkpoint belongs to another scene: scene key" + (refused.size() > 1 ? "s " : " ") +
                      list + "; physical keys must match the checkpoint (a branch may change only " +
-                     branch_keys(BranchRole::Numerical) + ", and " + branch_keys(BranchRole::Run) + ")");
+                     branch_keys(BranchRole::Numerical) + ", " + branch_keys(BranchRole::Run) + ", and " +
+                     branch_keys(BranchRole::Replicate) + ")");
   }
   return plan;
+}
+
+double apply_branch_kick(std::vector<Vec3>& v, const std::vector<int32_t>& id, uint64_t seed, double rms) {
+  const size_t n = v.size();
+  if (id.size() != n) throw SolverError("branch kick: " + std::to_string(id.size()) + " ids for " + std::to_string(n) + " particles");
+  if (n == 0) return 0.0;
+  std::vector<size_t> index_of_id(n, n);
+  for (size_t i = 0; i < n; ++i) {
+    const auto k = static_cast<size_t>(id[i]);
+    if (id[i] < 0 || k >= n || index_of_id[k] != n) throw SolverError("branch kick: the particle ids are not 0 .. N-1");
+    index_of_id[k] = i;
+  }
+  // Drawn and summed serially in id order: the same kicks for any storage
+  // order and thread count.
+  Random rng(seed);
+  std::vector<Vec3> kick(n);
+  Vec3 sum{};
+  for (size_t k = 0; k < n; ++k) {
+    const double x = rng.normal(), y = rng.normal(), z = rng.normal();
+    kick[k] = Vec3{rms * x, rms * y, rms * z};
+    sum += kick[k];
+  }
+  const Vec3 mean = sum * (1.0 / static_cast<double>(n));
+  double square = 0.0;
+  for (size_t k = 0; k < n; ++k) {
+    const Vec3 dv = kick[k] - mean;
+    square += dot(dv, dv);
+    v[index_of_id[k]] += dv;
+  }
+  return std::sqrt(square / (3.0 * static_cast<double>(n)));
+}
+
+std::string branch_seed_without_checkpoint(int64_t branch_seed) {
+  return "scene key 'branch_seed' = " + std::to_string(branch_seed) +
+         " needs a checkpoint to branch from (wetbed-worker run --restart CKPT, or a sweep's start_from): it seeds "
+         "the velocity kick at the branch point, and a run from the initial state has none; give branch_seed = 0 "
+         "(the default) or a checkpoint";
 }
 
 std::pair<int64_t, double> steps_at(double t, double dt) {

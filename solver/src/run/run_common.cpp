@@ -103,6 +103,12 @@ void BranchRecord::load(const StateBlobs& b) {
     keys = text_item(b, "run/branched_keys");
   }
   earlier = text_item(b, "run/branched_earlier");
+  if (b.has("run/branch_kick_seed")) {
+    kick_seed = b.get_value<int64_t>("run/branch_kick_seed");
+    kick_size = b.get_value<double>("run/branch_kick");
+    kick_rms = b.get_value<double>("run/branch_kick_rms");
+    kick_time_s = b.get_value<double>("run/branch_kick_time_s");
+  }
 }
 
 void BranchRecord::branch(const Checkpoint& cp, const std::string& label, const BranchPlan& plan) {
@@ -114,6 +120,10 @@ void BranchRecord::branch(const Checkpoint& cp, const std::string& label, const 
   from = label;
   point = branch_point(cp);
   keys = plan.text();
+  kick_seed = before.kick_seed;
+  kick_size = before.kick_size;
+  kick_rms = before.kick_rms;
+  kick_time_s = before.kick_time_s;
 }
 
 void BranchRecord::save(StateBlobs& b, const std::string& scene_toml, double time) const {
@@ -127,6 +137,12 @@ void BranchRecord::save(StateBlobs& b, const std::string& scene_toml, double tim
     put_text(b, "run/branched_keys", keys);
   }
   if (!earlier.empty()) put_text(b, "run/branched_earlier", earlier);
+  if (kick_seed != 0) {
+    b.put_value("run/branch_kick_seed", kick_seed);
+    b.put_value("run/branch_kick", kick_size);
+    b.put_value("run/branch_kick_rms", kick_rms);
+    b.put_value("run/branch_kick_time_s", kick_time_s);
+  }
 }
 
 void BranchRecord::record(Summary& s, const std::string& scene_toml) const {
@@ -146,6 +162,15 @@ void BranchRecord::record(Summary& s, const std::string& scene_toml) const {
   if (!earlier.empty())
     s.set("branched_earlier", earlier, "",
           "earlier branches of the run that checkpoint belongs to, oldest first: checkpoint (scene_hash, time: keys)");
+  if (kick_seed != 0) {
+    s.set("branch_seed", kick_seed, "1",
+          "seed of the velocity kick the particles had at a branch point, which makes replicates branched from one "
+          "checkpoint differ (docs/model.md, \"Replicates of a branch\")");
+    s.set("branch_kick", kick_size, "1", "rms per component of that kick asked for, over v_t");
+    s.set("branch_kick_rms", kick_rms, "m/s",
+          "rms per component of the kick given (its mean removed: the particles' momentum unchanged)");
+    s.set("branch_kick_time_s", kick_time_s, "s", "simulated time of the kick (the branch point)");
+  }
 }
 
 
@@ -153,9 +178,20 @@ RunSkeleton::RunSkeleton(const RunOptions& opt, const Scene& scene)
     : opt_(opt),
       scene_toml_(scene.to_toml()),
       checkpoints_(has_checkpoints(scene.preset) && !opt.checkpoint_path.empty()),
-      start_(Clock::now()) {
+      start_(Clock::now()),
+      branch_seed_(scene.has("branch_seed") ? scene.integer("branch_seed") : 0),
+      branch_kick_(scene.has("branch_kick") ? scene.real("branch_kick") : 0.0) {
   if (!opt.restart_path.empty() && !has_checkpoints(scene.preset))
     throw SceneError(opt.restart_path + ": " + preset_name(scene.preset) + " scenes have no checkpoints to restart from");
+  if (branch_seed_ != 0 && opt.restart_path.empty()) throw SceneError(branch_seed_without_checkpoint(branch_seed_));
+}
+
+void RunSkeleton::kicked(double rms_m_s) {
+  branch_.kick_seed = branch_seed_;
+  branch_.kick_size = branch_kick_;
+  branch_.kick_rms = rms_m_s;
+  branch_.kick_time_s = branch_.point.time_s;
+  kick_due_ = false;
 }
 
 RestartFrom RunSkeleton::read_restart() const {

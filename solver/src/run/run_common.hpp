@@ -38,6 +38,13 @@ struct BranchRecord {
   BranchPoint point;      // where that checkpoint stood
   std::string keys;       // what the branch changed (BranchPlan::text)
   std::string earlier;    // the branches before it, "; "-separated
+  // The replicate kick this run's state had at a branch point (docs/model.md,
+  // "Replicates of a branch"): kept through resumes and later branches, so
+  // that no resume kicks again. kick_seed 0: none.
+  int64_t kick_seed = 0;
+  double kick_size = 0.0;    // branch_kick: the rms over v_t asked for
+  double kick_rms = 0.0;     // m/s: the rms per component given
+  double kick_time_s = 0.0;  // where
   bool branched() const { return !from.empty(); }
   // The hash the result declares: scene_hash(scene_toml), or the branched hash.
   std::string run_hash(const std::string& scene_toml) const;
@@ -116,6 +123,13 @@ class RunSkeleton {
   // For load, in a branch: the step count with the step dt at the
   // checkpoint's time; what is left over becomes the time origin (steps_at).
   int64_t branch_steps(double dt);
+  // For load, in a branch: whether the particles take the scene's
+  // branch_seed kick now (branch_seed != 0 and the checkpoint's state has
+  // not had this kick; a resume never does), and the record that they did.
+  bool kick_due() const { return kick_due_; }
+  int64_t branch_seed() const { return branch_seed_; }
+  double branch_kick() const { return branch_kick_; }
+  void kicked(double rms_m_s);
 
   template <class Work>
   RunEnd run(Work& work, int64_t stop_after_steps);
@@ -138,6 +152,9 @@ class RunSkeleton {
   const Clock::time_point start_;
   BuildProvenance provenance_;
   BranchRecord branch_;
+  const int64_t branch_seed_;  // the scene's (0 where the preset has no such key)
+  const double branch_kick_;
+  bool kick_due_ = false;
 };
 
 template <class Load>
@@ -147,6 +164,7 @@ bool RunSkeleton::restart(Load&& load) {
   try {
     if (from.plan.branches()) {
       branch_.branch(from.cp, opt_.restart_label.empty() ? opt_.restart_path : opt_.restart_label, from.plan);
+      kick_due_ = branch_seed_ != 0 && !(branch_.kick_seed == branch_seed_ && branch_.kick_size == branch_kick_);
     } else {
       branch_.load(from.cp.state);
     }

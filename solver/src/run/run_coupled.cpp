@@ -298,6 +298,18 @@ class CoupledRun {
     // Adams-Bashforth's previous explicit terms belong to the old dt_g: the
     // first step after the branch is a forward Euler step, as a run's first.
     if (from.plan.changed("dt_g")) st.set_value<int>("gas/have_prev", 0);
+    // A replicate's kick (docs/model.md, "Replicates of a branch"), before
+    // the coupling is evaluated: the start offsets x - v dt_p see it.
+    if (skeleton_.kick_due()) {
+      std::vector<Vec3> v;
+      std::vector<int32_t> id;
+      st.get("dem/v", v);
+      st.get("dem/id", id);
+      const double rms = apply_branch_kick(v, id, static_cast<uint64_t>(skeleton_.branch_seed()),
+                                           skeleton_.branch_kick() * v_t_);
+      st.set("dem/v", v);
+      skeleton_.kicked(rms);
+    }
     if (from.plan.grid_changed()) {
       sim_.load_particle_state(st, checkpoint_gas_velocity(from.cp, from.path));
     } else {

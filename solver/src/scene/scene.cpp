@@ -129,6 +129,15 @@ std::vector<SceneKeySpec> build_schema() {
   k.push_back(real_key("t_end", "s", "simulated time to run (hard limit)", 0, 1e6, true));
   k.push_back(int_key("seed", "1", "random seed", 0, 9.2e18));
   k.push_back(int_key("output_every", "steps", "particle steps between time-series samples", 1, 1e9));
+  // Replicates of a branch (docs/model.md, "Replicates of a branch").
+  k.push_back(int_key("branch_seed", "1",
+                      "seed of the velocity kick at the branch point, so that replicates branched from one checkpoint "
+                      "differ (0: no kick; needs a restart from a checkpoint)",
+                      0, 9.2e18, kFluidized));
+  k.push_back(real_key("branch_kick", "1",
+                       "rms per component of the branch_seed kick, over v_t (the kick's mean is removed: the "
+                       "particles' momentum stays)",
+                       0, 1e-2, true, kFluidized));
   // Gas and coupling (docs/model.md section 3; gas presets).
   k.push_back(int_key("Nx", "cells", "fluid cells along x", 1, 4096, kGas));
   k.push_back(int_key("Ny", "cells", "fluid cells along y (vertical)", 1, 4096, kGas));
@@ -198,7 +207,7 @@ SceneValue default_value(const std::string& key, Preset p) {
       {"neighbor_skin_over_dp", 0.25},
       {"Bo", 0.0},            {"Lambda", 0.0},            {"theta", 0.0},         {"liquid_model", std::string("clbv")},
       {"bridge_law", std::string("mikami")},              {"mikami_coefficients", std::string("study")},
-      {"seed", int64_t{1}},   {"normal_speed", 0.1},      {"tangential_speed", 0.0},
+      {"seed", int64_t{1}},   {"branch_seed", int64_t{0}}, {"branch_kick", 1e-6}, {"normal_speed", 0.1},      {"tangential_speed", 0.0},
       {"spin_a", Vec3{}},     {"spin_b", Vec3{}},         {"initial_gap_over_dp", 0.01},
       {"phi", 0.05},          {"rms_velocity", 0.1},
   };

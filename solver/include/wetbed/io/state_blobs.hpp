@@ -42,6 +42,19 @@ struct StateBlobs {
     items.emplace_back(name, std::move(bytes));
   }
 
+  // Replaces item `name` by the items v (appends it when missing).
+  template <class T>
+  void set(const std::string& name, const std::vector<T>& v) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    for (auto& item : items)
+      if (item.first == name) {
+        item.second.resize(v.size() * sizeof(T));
+        if (!v.empty()) std::memcpy(item.second.data(), v.data(), item.second.size());
+        return;
+      }
+    put(name, v);
+  }
+
   bool has(const std::string& name) const {
     for (const auto& item : items)
       if (item.first == name) return true;

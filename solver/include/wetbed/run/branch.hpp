@@ -23,6 +23,7 @@ enum class BranchRole {
   Numerical,  // may change: dt_p, dt_g (and with them the sub-steps), drag_correction, c_wet,
               // pressure_tol, allow_large_dt and the grid (Nx, Ny, Nz, cell_size; same box)
   Run,        // may change: t_end, sem_tol, sem_min_time and the sampling keys
+  Replicate,  // may change: branch_seed, branch_kick (the kick at the branch point)
 };
 BranchRole branch_role(const std::string& key);
 // The keys of a role, in schema order, comma separated (for messages and docs).
@@ -62,6 +63,19 @@ std::pair<int64_t, double> steps_at(double t, double dt);
 // Steps of dt from the time origin to t_end: round(t_end / dt) as for any
 // run when the origin is 0, else the first step at or after t_end.
 int64_t steps_to(double t_end, double origin, double dt);
+
+// The kick of a replicate's branch (docs/model.md, "Replicates of a
+// branch"): adds to every particle's velocity v[i] a Gaussian of rms `rms`
+// (m/s) per component, drawn from Random(seed) in particle id order (id[i]
+// is particle i's id, 0 .. N-1, so neither the particles' storage order nor
+// the thread count matters), less the kicks' mean, so that the particles'
+// total momentum stays (to round-off). Returns the rms per component of the
+// kicks after the mean is removed.
+double apply_branch_kick(std::vector<Vec3>& v, const std::vector<int32_t>& id, uint64_t seed, double rms);
+// The refusal of a run with branch_seed != 0 that does not start from a
+// checkpoint (the kick happens at a branch point; without one it would mean
+// nothing): the message names the key, its value and what to do.
+std::string branch_seed_without_checkpoint(int64_t branch_seed);
 
 // Where a checkpoint stands: the scene_hash of the run that wrote it (its
 // result's scene_hash; for a branched run the branched hash below) and its
