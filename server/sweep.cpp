@@ -15,6 +15,7 @@
 
 #include "wetbed/core/errors.hpp"
 #include "wetbed/core/message_text.hpp"
+#include "wetbed/run/branch.hpp"
 #include "wetbed/scene/scene.hpp"
 #include "wetbed/scene/toml_limits.hpp"
 
@@ -428,8 +429,9 @@ void check_axes(const SweepSpec& spec) {
                        std::to_string(a.values.size()));
 }
 
-// start_from names a stored job ("sweeps/3/jobs/0"), and a branch has one
-// replicate: nothing after its start depends on the seed.
+// start_from names a stored job ("sweeps/3/jobs/0"). Its replicates differ
+// by branch_seed, the kick at the branch point (nothing after the checkpoint
+// depends on the seed): presets without that key have one replicate.
 void check_start_from(const SweepSpec& spec) {
   if (spec.start_from.empty()) return;
   const std::string loc = at(spec, "start_from");
@@ -437,10 +439,12 @@ void check_start_from(const SweepSpec& spec) {
   if (!parse_start_from(spec.start_from, &sweep, &job))
     throw SweepError(loc + "'start_from' = \"" + cut_for_message(spec.start_from) +
                      "\" is not a stored job: expected \"sweeps/{sweep}/jobs/{job}\", e.g. \"sweeps/3/jobs/0\"");
-  if (spec.replicates > 1)
+  const SceneKeySpec* kick = find_scene_key("branch_seed");
+  if (spec.replicates > 1 && !(kick && applies(*kick, spec.preset)))
     throw SweepError(at(spec, "sweep.replicates") + "'replicates' = " + std::to_string(spec.replicates) +
-                     " with start_from: the replicates of a branch would be identical (nothing after the checkpoint "
-                     "depends on the seed); give replicates = 1");
+                     " with start_from: the replicates of a branch differ only by branch_seed, which preset " +
+                     preset_name(spec.preset) + " has not (nothing after the checkpoint depends on the seed); give "
+                     "replicates = 1");
 }
 
 void check_spec(const SweepSpec& spec) {
@@ -509,16 +513,28 @@ std::string blame(const SweepSpec& spec, int64_t p, const std::string& msg) {
 }
 
 // The solver's own validation (what wetbed-worker refuses with exit 3).
+// The key that tells a point's replicates apart: seed, or for a branch
+// (start_from) branch_seed, since the checkpoint fixes where the seed placed
+// the particles.
+const char* replicate_key(const SweepSpec& spec) { return spec.start_from.empty() ? "seed" : "branch_seed"; }
+
 Scene validated_scene(const SweepSpec& spec, int64_t p, const std::vector<std::pair<std::string, SceneValue>>& values,
-                      const std::optional<int64_t>& seed) {
+                      const std::optional<int64_t>& replicate_value) {
   std::map<std::string, SceneValue> given = spec.base;
   for (const auto& [key, value] : values) given[key] = value;
-  if (seed) given["seed"] = *seed;
+  if (replicate_value) given[replicate_key(spec)] = *replicate_value;
+  Scene scene;
   try {
-    return make_scene(spec.preset, given);
+    scene = make_scene(spec.preset, given);
   } catch (const SceneError& e) {
     throw SweepError(blame(spec, p, e.what()) + describe_point(p, values) + ": " + e.what());
   }
+  // The kick happens at a branch point (wetbed-worker refuses it too).
+  if (spec.start_from.empty() && scene.has("branch_seed") && scene.integer("branch_seed") != 0) {
+    const std::string msg = branch_seed_without_checkpoint(scene.integer("branch_seed"));
+    throw SweepError(blame(spec, p, msg) + describe_point(p, values) + ": " + msg);
+  }
+  return scene;
 }
 
 SweepJob make_job(const SweepSpec& spec, int64_t index, int64_t replicate, Scene scene) {
@@ -526,7 +542,7 @@ SweepJob make_job(const SweepSpec& spec, int64_t index, int64_t replicate, Scene
   job.index = index;
   job.replicate = replicate;
   for (const auto& a : spec.axes) job.point[a.key] = scene.values.at(a.key);
-  if (spec.replicates > 1) job.point["seed"] = scene.values.at("seed");
+  if (spec.replicates > 1) job.point[replicate_key(spec)] = scene.values.at(replicate_key(spec));
   job.scene_toml = scene.to_toml();
   job.scene_hash = scene_hash(job.scene_toml);
   job.estimate = estimate_resources(scene);
@@ -601,7 +617,8 @@ std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs, int6
   for (int64_t p = 0; p < points; ++p) {
     const auto values = point_values(spec, p);
     Scene first = validated_scene(spec, p, values, std::nullopt);
-    const int64_t seed = first.integer("seed");
+    // Replicate 0 is the point as given; r > 0 derive theirs from it.
+    const int64_t seed = first.integer(replicate_key(spec));
     out.push_back(make_job(spec, p * spec.replicates, 0, std::move(first)));
     check_job_memory(spec, out.back(), p, values, max_job_bytes);
     for (int64_t r = 1; r < spec.replicates; ++r) {

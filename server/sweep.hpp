@@ -15,7 +15,8 @@
 //                                # from t = 0 (issue 25)
 //   start_from = "sweeps/3/jobs/0"  # optional: every job branches from that stored
 //                                # job's latest checkpoint (issue 24; its physical
-//                                # keys must match, docs/model.md "Branching a run")
+//                                # keys must match, docs/model.md "Branching a run";
+//                                # its replicates differ by branch_seed)
 //   [scene]                      # any scene key; preset required
 //   preset = "fluidized"
 //   [sweep]
@@ -98,7 +99,9 @@ class JobTooLarge : public SweepTooLarge {
 
 struct SweepJob {
   int64_t index = 0;                        // 0-based position in the expansion
-  std::map<std::string, SceneValue> point;  // swept values (axis key -> value), plus "seed" when replicates > 1
+  // Swept values (axis key -> value), plus when replicates > 1 "seed", or
+  // "branch_seed" with start_from (the replicates of a branch share the seed).
+  std::map<std::string, SceneValue> point;
   int64_t replicate = 0;                    // 0..replicates-1
   Scene scene;                              // validated, defaults filled
   std::string scene_toml;                   // scene.to_toml()
@@ -135,6 +138,7 @@ bool parse_start_from(const std::string& name, int64_t* sweep, int64_t* job);
 
 // Replicate r's seed from the point's seed: r = 0 keeps it; otherwise
 // 1 + splitmix64(seed + r) mod (9.2e18 - 1), so within the scene key's range.
+// With start_from the same derivation gives branch_seed (never 0 for r > 0).
 int64_t replicate_seed(int64_t point_seed, int64_t replicate);
 
 

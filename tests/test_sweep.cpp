@@ -535,9 +535,59 @@ TEST(SweepErrors, StartFromFormTypeAndReplicates) {
                   {"s.toml:2", "'start_from' = \"sweep 3, job 0\" is not a stored job", "sweeps/{sweep}/jobs/{job}"});
   expect_contains(error_of("name = \"t\"\nstart_from = 3\n[scene]\npreset = \"fluidized\"\n"),
                   {"s.toml:2", "'start_from' = 3 has the wrong type"});
-  expect_contains(error_of("name = \"t\"\nstart_from = \"sweeps/1/jobs/0\"\n[scene]\npreset = \"fluidized\"\n"
+  // Replicates of a branch differ by branch_seed, a key of fluidized scenes only.
+  expect_contains(error_of("name = \"t\"\nstart_from = \"sweeps/1/jobs/0\"\n[scene]\npreset = \"homogeneous-cooling\"\n"
                            "[sweep]\nreplicates = 4\n"),
-                  {"s.toml:6", "'replicates' = 4 with start_from", "identical"});
+                  {"s.toml:6", "'replicates' = 4 with start_from", "branch_seed", "homogeneous-cooling"});
   expect_contains(error_of("name = \"t\"\nstart = \"sweeps/1/jobs/0\"\n[scene]\npreset = \"fluidized\"\n"),
                   {"unknown top-level key 'start'", "start_from"});
+}
+
+// Replicates of a branch (start_from): one checkpoint, one seed, and a
+// distinct branch_seed each, derived as replicate seeds are (replicate 0
+// keeps the point's own, 0 by default: the plain branch); the point shows
+// branch_seed, not seed.
+TEST(SweepFile, ReplicatesOfABranchGetDistinctBranchSeedsAndOneSeed) {
+  const std::string head =
+      "name = \"t\"\nstart_from = \"sweeps/1/jobs/0\"\n[scene]\npreset = \"fluidized\"\nLambda = 0.0015\nseed = 7\n";
+  const auto jobs = expand(head + "[sweep]\nBo = [0, 5]\nreplicates = 4\n");
+  ASSERT_EQ(jobs.size(), 8u);
+  std::set<int64_t> branch_seeds;
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    const SweepJob& j = jobs[i];
+    EXPECT_EQ(j.replicate, static_cast<int64_t>(i % 4));
+    EXPECT_EQ(j.scene.integer("seed"), 7) << i;
+    EXPECT_EQ(j.scene.integer("branch_seed"), replicate_seed(0, j.replicate)) << i;
+    EXPECT_EQ(j.point.count("seed"), 0u);
+    ASSERT_EQ(j.point.count("branch_seed"), 1u);
+    EXPECT_EQ(std::get<int64_t>(j.point.at("branch_seed")), j.scene.integer("branch_seed"));
+    if (i < 4) branch_seeds.insert(j.scene.integer("branch_seed"));
+  }
+  EXPECT_EQ(branch_seeds.size(), 4u);
+  EXPECT_EQ(jobs[0].scene.integer("branch_seed"), 0);
+  for (size_t i = 1; i < 4; ++i) EXPECT_NE(jobs[i].scene.integer("branch_seed"), 0);
+  // Distinct jobs: no two replicates share a scene (and so a scene_hash).
+  std::set<std::string> hashes;
+  for (const auto& j : jobs) hashes.insert(j.scene_hash);
+  EXPECT_EQ(hashes.size(), jobs.size());
+  // A branch_seed given is replicate 0's, the others derive from it.
+  const auto given = expand(head + "branch_seed = 11\n[sweep]\nreplicates = 3\n");
+  ASSERT_EQ(given.size(), 3u);
+  EXPECT_EQ(given[0].scene.integer("branch_seed"), 11);
+  EXPECT_EQ(given[2].scene.integer("branch_seed"), replicate_seed(11, 2));
+  // Without start_from, replicates still differ by seed alone.
+  for (const auto& j : expand(fluidized("replicates = 2\n"))) {
+    EXPECT_EQ(j.scene.integer("branch_seed"), 0);
+    EXPECT_EQ(j.point.count("branch_seed"), 0u);
+  }
+}
+
+// branch_seed without start_from would mean nothing: refused, naming the
+// line, the key and its value; its range is the seed's.
+TEST(SweepErrors, BranchSeedNeedsStartFrom) {
+  expect_contains(error_of(fluidized("", "branch_seed = 3\n")),
+                  {"s.toml:5", "'branch_seed' = 3 needs a checkpoint to branch from", "start_from"});
+  expect_contains(error_of(fluidized("branch_seed = [0, 4]\n")), {"s.toml:6", "'branch_seed' = 4 needs a checkpoint"});
+  expect_contains(error_of(fluidized("", "branch_seed = -1\n")), {"'branch_seed' = -1 is out of range", "0 <= branch_seed"});
+  expect_contains(error_of(fluidized("", "branch_kick = 0.5\n")), {"'branch_kick' = 0.5 is out of range", "0 < branch_kick <= 0.01"});
 }

@@ -77,9 +77,10 @@ ResultColumns result_columns(const std::vector<pb::Job>& jobs, const std::vector
   return c;
 }
 
-// Replicates of one point: the jobs whose points are equal but for "seed".
+// Replicates of one point: the jobs whose points are equal but for "seed"
+// (or "branch_seed": the replicates of a branch).
 struct ReplicateGroup {
-  std::map<std::string, pb::SweepValue> point;  // without "seed"
+  std::map<std::string, pb::SweepValue> point;  // without "seed" and "branch_seed"
   std::vector<const pb::Job*> jobs;
 };
 
@@ -90,7 +91,7 @@ std::vector<ReplicateGroup> group_replicates(const std::vector<pb::Job>& jobs) {
     std::map<std::string, pb::SweepValue> point;
     std::string key;
     for (const auto& [k, v] : j.point()) {
-      if (k == "seed") continue;
+      if (k == "seed" || k == "branch_seed") continue;
       point[k] = v;
     }
     for (const auto& [k, v] : point) key += k + "=" + value_exact(v) + "\n";
@@ -154,7 +155,7 @@ std::string axis_cell(const pb::Job& j, const std::string& k, bool exact) {
 std::vector<std::string> axes_without_seed(const ResultColumns& c) {
   std::vector<std::string> out;
   for (const auto& k : c.axes)
-    if (k != "seed") out.push_back(k);
+    if (k != "seed" && k != "branch_seed") out.push_back(k);
   return out;
 }
 
