@@ -9,7 +9,9 @@
 #      branches from it and completes; the result's /summary records
 #      branched_from = that job, the changed key and the branched scene_hash;
 #   4. a worker finishes the base job, which keeps its latest checkpoint; a
-#      sweep branching from the succeeded job runs from that checkpoint.
+#      sweep branching from the succeeded job runs from that checkpoint;
+#   5. a sweep of 2 replicates from that checkpoint: the same seed, distinct
+#      branch_seeds (status shows it), replicate 1 kicked, different /final.
 # Waits are bounded polls for events, not timing thresholds.
 set -euo pipefail
 # shellcheck source=tests/e2e/lib.sh
@@ -124,4 +126,39 @@ assert float(s["branched_from_time_s"]) == base["checkpoint_simulated_time_s"], 
 assert abs(float(s["t_end_s"]) - 0.05) < 2e-5, s["t_end_s"]
 PY
   fail "the branch of the succeeded job: $(cat "$WORK/base-done.json")"
+
+# --- 5. replicates of a branch: one checkpoint, one seed, distinct branch_seeds --
+printf 'name = "replicas"\nreuse = false\nstart_from = "%s"\n[scene]\n%s\ndt_g = 2e-5\n[sweep]\nreplicates = 2\n' \
+  "$BASE" "$SCENE" > "$WORK/replicas.toml"
+"$CLIENT" submit "$WORK/replicas.toml" > "$WORK/replicas.log" 2>&1 ||
+  fail "replicates of a branch were refused: $(cat "$WORK/replicas.log")"
+REPLICAS=$(awk '{print $1}' "$WORK/replicas.log")
+for k in 0 1; do
+  "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --once --work-dir "$WORK/wd-r$k" \
+    > "$WORK/worker-r$k.log" 2>&1 || fail "the worker failed: $(cat "$WORK/worker-r$k.log")"
+done
+"$CLIENT" status "$REPLICAS/jobs/1" > "$WORK/replica1-status.txt"
+grep -q "branch_seed = " "$WORK/replica1-status.txt" || fail "status does not show branch_seed: $(cat "$WORK/replica1-status.txt")"
+"$CLIENT" --json status "$REPLICAS/jobs/0" > "$WORK/replica0.json"
+"$CLIENT" --json status "$REPLICAS/jobs/1" > "$WORK/replica1.json"
+"$CLIENT" download "$REPLICAS" -o "$WORK/dl-replicas" > /dev/null || fail "download of the replicates"
+/usr/bin/python3 - "$WORK/dl-replicas" "$REPLICAS" "$WORK/replica0.json" "$WORK/replica1.json" "$BASE" <<'PY' ||
+import json, sys, h5py, numpy
+d, name = sys.argv[1], sys.argv[2].replace("/", "-")
+f = [h5py.File(f"{d}/{name}-jobs-{k}.h5", "r") for k in (0, 1)]
+js = [json.load(open(p)) for p in sys.argv[3:5]]
+job = lambda j: j["job"] if "job" in j else j
+s = [x["summary"].attrs for x in f]
+text = lambda a, k: a[k].decode() if isinstance(a[k], bytes) else str(a[k])
+for k in (0, 1):
+    assert job(js[k])["state"] == "SUCCEEDED", js[k]
+    assert text(s[k], "branched_from") == sys.argv[5], text(s[k], "branched_from")
+    assert "seed = 1\n" in text(s[k], "scene_toml"), "the replicates share the seed"
+seed1 = int(job(js[1])["point"]["branch_seed"])
+assert "branch_seed" not in s[0], "replicate 0 is the plain branch (branch_seed 0)"
+assert seed1 != 0 and int(s[1]["branch_seed"]) == seed1, (seed1, dict(s[1]))
+assert float(s[1]["branch_kick_time_s"]) == float(s[0]["branched_from_time_s"]) > 0
+assert not numpy.array_equal(f[0]["final/position"][:], f[1]["final/position"][:]), "the replicates are identical"
+PY
+  fail "the replicates of a branch: $(cat "$WORK/replica1.json")"
 echo "e2e branch: ok"
