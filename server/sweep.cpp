@@ -618,7 +618,8 @@ std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs, int6
     const auto values = point_values(spec, p);
     Scene first = validated_scene(spec, p, values, std::nullopt);
     // Replicate 0 is the point as given; r > 0 derive theirs from it.
-    const int64_t seed = first.integer(replicate_key(spec));
+    // (With start_from and replicates > 1 the preset has branch_seed: check_start_from.)
+    const int64_t seed = spec.replicates > 1 ? first.integer(replicate_key(spec)) : 0;
     out.push_back(make_job(spec, p * spec.replicates, 0, std::move(first)));
     check_job_memory(spec, out.back(), p, values, max_job_bytes);
     for (int64_t r = 1; r < spec.replicates; ++r) {
