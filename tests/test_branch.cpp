@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <numeric>
 #include <map>
 #include <numbers>
@@ -154,6 +155,32 @@ TEST(Branch, ABranchThatChangesNoNumericsFollowsTheUninterruptedRunBitwise) {
   EXPECT_EQ(text(plain, "scene_hash"), scene_hash(scene.to_toml()));
   EXPECT_EQ(plain.final_state.position, reference.final_state.position);
   std::remove(ckpt.c_str());
+}
+
+// checkpoint_at_end leaves the end state: a run to 3 ms continued to 5 ms
+// is bitwise the run to 5 ms (without it only a stop writes a checkpoint).
+TEST(Branch, AFinishedRunLeavesItsEndStateToContinueFrom) {
+  const RunResult reference = run_scene(bed(0.005));
+  const std::string ckpt = temp_path("end");
+  RunOptions o;
+  o.checkpoint_path = ckpt;
+  o.checkpoint_at_end = true;
+  std::vector<double> written;
+  o.checkpoint_written = [&](const std::string&, double t) { written.push_back(t); };
+  const RunResult first = run_scene(bed(0.003), o);
+  EXPECT_FALSE(first.interrupted);
+  ASSERT_EQ(written.size(), 1u);
+  EXPECT_NEAR(written[0], 0.003, 1e-9);
+  const RunResult continued = restart(bed(0.005), ckpt);
+  EXPECT_EQ(continued.final_state.position, reference.final_state.position);
+  EXPECT_EQ(continued.final_state.velocity, reference.final_state.velocity);
+  EXPECT_EQ(continued.timeseries.slip, reference.timeseries.slip);
+  std::remove(ckpt.c_str());
+  // Off (the default), a run that is not stopped writes none.
+  RunOptions off;
+  off.checkpoint_path = temp_path("none");
+  run_scene(bed(0.001), off);
+  EXPECT_FALSE(std::filesystem::exists(off.checkpoint_path));
 }
 
 // dt_p halved at 3.3 ms: the run goes on with twice the sub-steps, its time

@@ -90,8 +90,9 @@ Usage:
                       memory); a bigger job is left to other workers and costs no attempt
   --idle-exit S       exit after S seconds without a job (default: never)
 
-Checkpoints: a job is checkpointed every checkpoint_every minutes (a sweep setting) and each
-checkpoint is uploaded to the server; a job leased with a checkpoint resumes from it.
+Checkpoints: a job is checkpointed every checkpoint_every minutes (a sweep setting) and at
+the end of its run, and each checkpoint is uploaded to the server; a job leased with a
+checkpoint resumes from it, and a finished job's last one is a branch point (start_from).
 Logs: what the worker writes to stderr while it runs a job goes with the job's failure or
 give-back to the server (its last 64 KiB), where `wetbed bundle JOB` finds it.
 Signals: SIGTERM, SIGINT and SIGUSR1 (Slurm's walltime warning, sbatch --signal=B:USR1@120)
@@ -535,6 +536,9 @@ bool run_job(pb::WorkerService::Stub& stub, const Options& o, const pb::LeaseJob
   // preempted job resumes where it stopped.
   opt.checkpoint_path = o.work_dir + "/checkpoint-" + pid + ".h5";
   opt.checkpoint_interval_s = std::max(0.0, lease.checkpoint_every_seconds());
+  // The end state too: the store keeps a succeeded job's latest checkpoint,
+  // and a branch of the finished job (start_from) starts from it.
+  opt.checkpoint_at_end = true;
   opt.checkpoint_written = [&](const std::string& path, double sim_time) {
     if (hb.cancelled() || hb.lost()) return;  // nobody will resume it
     upload_checkpoint(stub, o, lease, path, sim_time);

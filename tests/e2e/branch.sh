@@ -42,6 +42,9 @@ phi = 0.05
 t_end = 0.05
 output_every = 100'
 printf 'name = "base"\ncheckpoint_every = 0.01\n[scene]\n%s\n' "$SCENE" > "$WORK/base.toml"
+# Branches of the finished base job go on past its end, which its last
+# checkpoint holds (workers write one at the end of every run).
+LATER=${SCENE/t_end = 0.05/t_end = 0.06}
 BASE=$("$CLIENT" submit "$WORK/base.toml" | awk '{print $1}')/jobs/0
 [ "$BASE" = "sweeps/1/jobs/0" ] || fail "unexpected job $BASE"
 
@@ -103,9 +106,8 @@ PY
   > "$WORK/worker3.log" 2>&1 || fail "the worker failed: $(cat "$WORK/worker3.log")"
 grep -q "running $BASE" "$WORK/worker3.log" || fail "the worker ran another job: $(cat "$WORK/worker3.log")"
 "$CLIENT" --json status "$BASE" > "$WORK/base-done.json"
-# reuse = false: should the finished job have uploaded no checkpoint after
-# its resume, the branch point is that of sweep 2, whose result it would take.
-printf 'name = "from-done"\nreuse = false\nstart_from = "%s"\n[scene]\n%s\ndt_g = 2e-5\n' "$BASE" "$SCENE" \
+# reuse = false: the branch runs here, whatever results other sweeps hold.
+printf 'name = "from-done"\nreuse = false\nstart_from = "%s"\n[scene]\n%s\ndt_g = 2e-5\n' "$BASE" "$LATER" \
   > "$WORK/from-done.toml"
 "$CLIENT" submit "$WORK/from-done.toml" > "$WORK/from-done.log" 2>&1 ||
   fail "a branch of the succeeded job was refused: $(cat "$WORK/from-done.log")"
@@ -120,16 +122,16 @@ import json, sys, h5py
 s = h5py.File(sys.argv[1], "r")["summary"].attrs
 text = lambda k: s[k].decode() if isinstance(s[k], bytes) else str(s[k])
 base = json.load(open(sys.argv[2]))
-assert base["state"] == "SUCCEEDED" and base["checkpoint_simulated_time_s"] > 0, base
+assert base["state"] == "SUCCEEDED" and abs(base["checkpoint_simulated_time_s"] - 0.05) < 2e-5, base  # its end state
 assert text("branched_from") == sys.argv[3], text("branched_from")
 assert float(s["branched_from_time_s"]) == base["checkpoint_simulated_time_s"], (s["branched_from_time_s"], base)
-assert abs(float(s["t_end_s"]) - 0.05) < 2e-5, s["t_end_s"]
+assert abs(float(s["t_end_s"]) - 0.06) < 2e-5, s["t_end_s"]
 PY
   fail "the branch of the succeeded job: $(cat "$WORK/base-done.json")"
 
 # --- 5. replicates of a branch: one checkpoint, one seed, distinct branch_seeds --
 printf 'name = "replicas"\nreuse = false\nstart_from = "%s"\n[scene]\n%s\ndt_g = 2e-5\n[sweep]\nreplicates = 2\n' \
-  "$BASE" "$SCENE" > "$WORK/replicas.toml"
+  "$BASE" "$LATER" > "$WORK/replicas.toml"
 "$CLIENT" submit "$WORK/replicas.toml" > "$WORK/replicas.log" 2>&1 ||
   fail "replicates of a branch were refused: $(cat "$WORK/replicas.log")"
 REPLICAS=$(awk '{print $1}' "$WORK/replicas.log")

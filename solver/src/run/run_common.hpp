@@ -206,6 +206,7 @@ RunEnd RunSkeleton::run(Work& work, int64_t stop_after_steps) {
       break;
     }
   }
+  if (!end.interrupted && opt_.checkpoint_at_end && checkpoints_) write_checkpoint(work.checkpoint_state(), work.time());
   end.wall_seconds = wall_seconds();
   if (opt_.progress) opt_.progress(work.progress(end.wall_seconds));
   return end;

@@ -94,6 +94,12 @@ struct RunOptions {
   // Called after each checkpoint is in place (path, simulated time in s),
   // e.g. to upload it; the file stays until the next checkpoint replaces it.
   std::function<void(const std::string&, double)> checkpoint_written;
+  // Also write one when the run reaches its end (t_end or its own stop, such
+  // as sem_tol), not interrupted: the end state, pair history and gas
+  // included, which a branch of the finished run starts from (a job's
+  // result holds only positions and velocities). Workers set it, so that a
+  // succeeded job can be named in start_from however short it ran.
+  bool checkpoint_at_end = false;
   // Continue from this checkpoint instead of the initial state. Its scene
   // may differ in t_end (a resume) and in the numerical and run keys
   // (branch.hpp; a branch, recorded in the summary as branched_from ...);
