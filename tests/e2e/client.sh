@@ -331,7 +331,8 @@ b, job, data, name = sys.argv[1], json.load(open(sys.argv[2])), sys.argv[3], sys
 assert job["state"] == "QUEUED" and job["checkpoint_simulated_time_s"] > 0, job
 assert sorted(os.listdir(b)) == ["README.md", "attempt-1.log", "checkpoint.h5", "job.json", "replay.sh", "scene.toml", "sweep.toml"], os.listdir(b)
 digest = lambda p: hashlib.sha256(open(p, "rb").read()).hexdigest()
-[held] = glob.glob(data + "/checkpoints/*/*.h5")  # the one the server holds
+_, sweep, _, index = name.split("/")
+[held] = glob.glob(data + "/checkpoints/" + sweep + "/" + index + "-*.h5")  # the one the server holds for it
 assert digest(b + "/checkpoint.h5") == digest(held) and os.path.getsize(held) == job["checkpoint_size_bytes"]
 log = open(b + "/attempt-1.log").read()
 assert log.startswith("wetbed-worker: running " + name + " (attempt 1)"), log
