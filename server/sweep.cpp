@@ -23,8 +23,6 @@ namespace wetbed {
 namespace {
 
 constexpr int64_t kInt64Max = std::numeric_limits<int64_t>::max();
-// The seed key's range is 0 <= seed <= 9.2e18 (scene schema).
-constexpr uint64_t kSeedLimit = 9'200'000'000'000'000'000ULL;
 const char* const kModes[] = {"cartesian", "zip", "list"};
 
 // ---- messages ----------------------------------------------------------
@@ -647,17 +645,5 @@ bool parse_start_from(const std::string& name, int64_t* sweep, int64_t* job) {
   if (at >= name.size() || name[at] == '+' || name[at] == '-' || !number(at, job, 0)) return false;
   return at == name.size();
 }
-
-int64_t replicate_seed(int64_t point_seed, int64_t replicate) {
-  if (replicate == 0) return point_seed;
-  // splitmix64 (Steele, Lea & Flood 2014): a bijection of its input, so
-  // replicates of one point get distinct seeds before the reduction.
-  uint64_t z = static_cast<uint64_t>(point_seed) + static_cast<uint64_t>(replicate) + 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  z ^= z >> 31;
-  return 1 + static_cast<int64_t>(z % (kSeedLimit - 1));
-}
-
 
 }  // namespace wetbed

@@ -136,10 +136,8 @@ std::vector<SweepJob> expand_sweep(const SweepSpec& spec, int64_t max_jobs = 100
 // other text.
 bool parse_start_from(const std::string& name, int64_t* sweep, int64_t* job);
 
-// Replicate r's seed from the point's seed: r = 0 keeps it; otherwise
-// 1 + splitmix64(seed + r) mod (9.2e18 - 1), so within the scene key's range.
-// With start_from the same derivation gives branch_seed (never 0 for r > 0).
-int64_t replicate_seed(int64_t point_seed, int64_t replicate);
+// replicate_seed (replicate r's seed or branch_seed): wetbed/scene/scene.hpp,
+// which the speed-against-error ladder shares.
 
 
 }  // namespace wetbed

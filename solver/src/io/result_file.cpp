@@ -277,4 +277,165 @@ void write_result_file(const std::string& path, const RunResult& r) {
   fsync_path(dir.empty() ? "." : dir);
 }
 
+// ---------------------------------------------------------------- reading
+
+namespace {
+
+bool has_link(hid_t g, const char* name) { return H5Lexists(g, name, H5P_DEFAULT) > 0; }
+
+// A dataset of doubles or int64s as its flat row-major values ({} when absent).
+template <class T>
+std::vector<T> read_flat(hid_t g, const char* name) {
+  if (!has_link(g, name)) return {};
+  h5::Handle ds(H5Dopen2(g, name, H5P_DEFAULT), H5Dclose);
+  h5::Handle space(H5Dget_space(ds), H5Sclose);
+  const hssize_t n = H5Sget_simple_extent_npoints(space);
+  if (n < 0) throw SolverError(std::string("HDF5: the size of dataset ") + name + " cannot be read");
+  std::vector<T> v(static_cast<size_t>(n));
+  if (n > 0 && H5Dread(ds, h5::native_type<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()) < 0)
+    throw SolverError(std::string("HDF5: reading dataset ") + name + " failed");
+  return v;
+}
+
+std::vector<Vec3> read_vec3(hid_t g, const char* name) {
+  const std::vector<double> flat = read_flat<double>(g, name);
+  if (flat.size() % 3 != 0) throw SolverError(std::string("dataset ") + name + " is not N x 3");
+  std::vector<Vec3> v(flat.size() / 3);
+  for (size_t i = 0; i < v.size(); ++i) v[i] = Vec3{flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]};
+  return v;
+}
+
+herr_t collect_name(hid_t, const char* name, const H5A_info_t*, void* out) {
+  static_cast<std::vector<std::string>*>(out)->push_back(name);
+  return 0;
+}
+
+bool ends_with(const std::string& s, const std::string& tail) {
+  return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
+}
+
+Summary read_summary(hid_t file) {
+  h5::Handle g(H5Gopen2(file, "summary", H5P_DEFAULT), H5Gclose);
+  std::vector<std::string> names;
+  hsize_t at = 0;
+  if (H5Aiterate2(g, H5_INDEX_CRT_ORDER, H5_ITER_INC, &at, collect_name, &names) < 0) {
+    names.clear();
+    at = 0;
+    H5Aiterate2(g, H5_INDEX_NAME, H5_ITER_INC, &at, collect_name, &names);
+  }
+  Summary s;
+  for (const std::string& name : names) {
+    if (name == "units" || name == "description" || ends_with(name, "_units") || ends_with(name, "_description"))
+      continue;
+    h5::Handle a(H5Aopen(g, name.c_str(), H5P_DEFAULT), H5Aclose);
+    h5::Handle type(H5Aget_type(a), H5Tclose);
+    SummaryItem item;
+    item.name = name;
+    switch (H5Tget_class(type)) {
+      case H5T_FLOAT: {
+        double v = 0.0;
+        if (H5Aread(a, H5T_NATIVE_DOUBLE, &v) < 0) throw SolverError("HDF5: reading summary " + name + " failed");
+        item.value = v;
+        break;
+      }
+      case H5T_INTEGER: {
+        int64_t v = 0;
+        if (H5Aread(a, H5T_NATIVE_INT64, &v) < 0) throw SolverError("HDF5: reading summary " + name + " failed");
+        item.value = v;
+        break;
+      }
+      default:
+        item.value = h5::read_attr_string(g, name);
+    }
+    if (H5Aexists(g, (name + "_units").c_str()) > 0) item.units = h5::read_attr_string(g, name + "_units");
+    if (H5Aexists(g, (name + "_description").c_str()) > 0)
+      item.description = h5::read_attr_string(g, name + "_description");
+    s.items.push_back(std::move(item));
+  }
+  return s;
+}
+
+TimeSeries read_timeseries(hid_t file) {
+  h5::Handle g(H5Gopen2(file, "timeseries", H5P_DEFAULT), H5Gclose);
+  TimeSeries ts;
+  ts.time = read_flat<double>(g, "time");
+  ts.kinetic_energy = read_flat<double>(g, "kinetic_energy");
+  ts.rotational_energy = read_flat<double>(g, "rotational_energy");
+  ts.elastic_energy = read_flat<double>(g, "elastic_energy");
+  ts.momentum = read_vec3(g, "momentum");
+  ts.contacts = read_flat<int64_t>(g, "contacts");
+  ts.bridges = read_flat<int64_t>(g, "bridges");
+  ts.liquid_total = read_flat<double>(g, "liquid_total");
+  ts.max_overlap_over_dp = read_flat<double>(g, "max_overlap_over_dp");
+  ts.slip = read_vec3(g, "slip");
+  ts.slip_over_vt = read_flat<double>(g, "slip_over_vt");
+  ts.gas_velocity_favre = read_vec3(g, "gas_velocity_favre");
+  ts.particle_velocity_mean = read_vec3(g, "particle_velocity_mean");
+  ts.granular_temperature = read_flat<double>(g, "granular_temperature");
+  ts.pressure_iterations = read_flat<int64_t>(g, "pressure_iterations");
+  ts.pressure_residual = read_flat<double>(g, "pressure_residual");
+  ts.continuity_residual = read_flat<double>(g, "continuity_residual");
+  ts.phi_clamped_cells = read_flat<int64_t>(g, "phi_clamped_cells");
+  return ts;
+}
+
+ParticleSnapshot read_final(hid_t file) {
+  h5::Handle g(H5Gopen2(file, "final", H5P_DEFAULT), H5Gclose);
+  ParticleSnapshot f;
+  f.position = read_vec3(g, "position");
+  f.velocity = read_vec3(g, "velocity");
+  f.angular_velocity = read_vec3(g, "angular_velocity");
+  f.free_liquid = read_flat<double>(g, "free_liquid");
+  return f;
+}
+
+FilteredDragTable read_filtered_drag(hid_t file) {
+  h5::Handle g(H5Gopen2(file, "filtered_drag", H5P_DEFAULT), H5Gclose);
+  FilteredDragTable t;
+  for (int64_t k : read_flat<int64_t>(g, "filter_cells")) t.filter_cells.push_back(static_cast<int>(k));
+  t.filter_size_over_dp = read_flat<double>(g, "filter_size_over_dp");
+  t.phi_bins = read_flat<double>(g, "phi_bins");
+  t.beta = read_flat<double>(g, "beta");
+  t.beta_over_micro = read_flat<double>(g, "beta_over_micro");
+  t.count = read_flat<int64_t>(g, "count");
+  t.near_zero_slip = read_flat<int64_t>(g, "near_zero_slip");
+  t.beta_over_micro_particle_mean = read_flat<double>(g, "beta_over_micro_particle_mean");
+  t.particle_mean_count = read_flat<int64_t>(g, "particle_mean_count");
+  t.beta_over_micro_inf = read_flat<double>(g, "beta_over_micro_inf");
+  if (H5Aexists(g, "snapshots") > 0) {
+    h5::Handle a(H5Aopen(g, "snapshots", H5P_DEFAULT), H5Aclose);
+    if (H5Aread(a, H5T_NATIVE_INT64, &t.snapshots) < 0) throw SolverError("HDF5: reading snapshots failed");
+  }
+  return t;
+}
+
+}  // namespace
+
+RunResult read_result_file(const std::string& path) {
+  if (!std::filesystem::exists(path)) throw SolverError(path + ": result file not found");
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  const hid_t opened = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (opened < 0) throw SolverError(path + ": not an HDF5 file");
+  h5::Handle file(opened, H5Fclose);
+  RunResult r;
+  try {
+    if (H5Aexists(file, "format") <= 0 || h5::read_attr_string(file, "format") != "wetbed-result")
+      throw SolverError("not a wetbed result file (format attribute)");
+    r.summary = read_summary(file);
+    const SummaryItem* toml = r.summary.find("scene_toml");
+    if (!toml || !std::holds_alternative<std::string>(toml->value))
+      throw SolverError("its summary has no scene_toml");
+    r.scene = parse_scene(std::get<std::string>(toml->value), path + " (its scene_toml)");
+    r.timeseries = read_timeseries(file);
+    if (has_link(file, "final")) r.final_state = read_final(file);
+    r.has_filtered_drag = has_link(file, "filtered_drag");
+    if (r.has_filtered_drag) r.filtered_drag = read_filtered_drag(file);
+  } catch (const SceneError&) {
+    throw;
+  } catch (const SolverError& e) {
+    throw SolverError(path + ": " + e.what());
+  }
+  return r;
+}
+
 }  // namespace wetbed

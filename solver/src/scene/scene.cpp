@@ -723,6 +723,18 @@ std::string Scene::to_toml() const {
   return out;
 }
 
+int64_t replicate_seed(int64_t point_seed, int64_t replicate) {
+  if (replicate == 0) return point_seed;
+  // splitmix64 (Steele, Lea & Flood 2014): a bijection of its input, so
+  // replicates of one point get distinct seeds before the reduction.
+  constexpr uint64_t kSeedLimit = 9'200'000'000'000'000'000ULL;  // the seed keys' range (above)
+  uint64_t z = static_cast<uint64_t>(point_seed) + static_cast<uint64_t>(replicate) + 0x9e3779b97f4a7c15ULL;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  z ^= z >> 31;
+  return 1 + static_cast<int64_t>(z % (kSeedLimit - 1));
+}
+
 std::string scene_hash(const std::string& scene_toml) {
   return sha256_hex(scene_toml + "solver_version = \"" + solver_version() + "\"\n");
 }

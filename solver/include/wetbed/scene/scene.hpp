@@ -132,4 +132,11 @@ int64_t available_memory_bytes();
 // the same physics run by the same code.
 std::string scene_hash(const std::string& scene_toml);
 
+// Replicate r's seed from the point's seed: r = 0 keeps it; otherwise
+// 1 + splitmix64(seed + r) mod (9.2e18 - 1), so within the scene key's range.
+// A sweep's replicates (server/sweep.cpp) derive `seed` with it, and with
+// start_from `branch_seed` (never 0 for r > 0); the speed-against-error
+// ladder's local runs take the same branch_seeds as its sweeps.
+int64_t replicate_seed(int64_t point_seed, int64_t replicate);
+
 }  // namespace wetbed
