@@ -96,6 +96,9 @@ set_tests_properties(e2e.resilience PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMEN
 # A sweep's start_from: a stored job's checkpoint branched by a worker (tests/e2e/branch.sh).
 add_test(NAME e2e.branch COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/branch.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.branch PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
+# scripts/validation-report.py on a small validation sweep (tests/e2e/validation_report.sh).
+add_test(NAME e2e.validation_report COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/validation_report.sh $<TARGET_FILE_DIR:wetbed-server>)
+set_tests_properties(e2e.validation_report PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
 # Workers under Slurm on a private one-node cluster (tests/e2e/slurm.sh; needs
 # root and Debian's Slurm and munge, else it reports itself skipped). It runs
 # alone: it gives the cluster every core, and its walltime case must not be
