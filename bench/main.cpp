@@ -115,7 +115,9 @@ fft-wisdom  Plans the pressure preconditioner's FFTs with FFTW_PATIENT on this
 )";
 
 const char* kAccuracySynopsis = R"(  wetbed-bench accuracy [--scene FILE] [--quick] [--out DIR] [--threads T]
-                   [--box small|medium|study] [--t-end S] [--c-wet C] [--jobs J]
+                   [--box small|medium|study] [--replicates R] [--branch-at S]
+                   [--t-end S] [--settle S] [--c-wet C] [--jobs J]
+                   [--server ADDR [--client PATH] [--token-file FILE]]
                    [--phi PHI] [--Bo BO --Lambda L] [--seed S] [--steps N]
 )";
 
@@ -125,18 +127,29 @@ accuracy  Speed against error: the fluidized reference scene (phi 0.05, dry and
       ladder of settings: fluid cells of about 2, 3.07, 4.6, 6.1, 9.2 dp;
       dt_p = t_c/100, t_c/50, t_c/25; 5, 10, 20 particle steps per gas step;
       the 9.2 dp grid with the dry- and wet-filtered drag corrections; sem_tol
-      halvings. Error: steady slip / v_t minus the finest setting's, with both
-      standard errors. Then the cost of the physics variants (dry, wet CLBV,
-      wet LT per particle-step), the memory of DEM-only presets, and the cost
-      of the filtered-drag analysis. Writes DIR/speed-vs-error.md, .csv and
-      .png (gnuplot; default DIR docs). Boxes: small 18.4 dp wide (default),
-      medium 36.8 dp, study 0.008 m (Table 1), all 4 x as tall. --t-end sets
-      the simulated time of every ladder run (default: dry 1.0 s, wet 0.7 s;
-      --quick: a few ms, for tests); the reference runs twice as long. --c-wet fixes H_wet = C H_dry (default:
-      measured from the two reference runs' filtered drag). --jobs J runs J
-      ladder runs at once, each on one thread (needs --threads 1; the results
-      are the same, each run's cost is its own thread's CPU time). --steps: DEM steps
-      timed per physics variant (default 2000). Progress on stderr.
+      cuts. The reference (the finest setting) first runs from rest to
+      --branch-at S (default: dry 0.3 s, wet 0.4 s), its spin-up; then every
+      setting, the reference too, runs --replicates R times (default 4) from
+      that developed bed, each replicate with its own branch_seed, for --t-end
+      S (default: dry 0.35 s, wet 0.3 s). A replicate's value is its mean
+      slip / v_t after --settle S (default 0.1 s) past the branch point; a
+      row's error is its replicates' mean minus the reference's, with the
+      standard error of their spread. Then the cost of the physics variants
+      (dry, wet CLBV, wet LT per particle-step), the memory of DEM-only
+      presets, and the cost of the filtered-drag analysis. Writes
+      DIR/speed-vs-error.md, .csv and .png (gnuplot; default DIR docs). Boxes:
+      small 18.4 dp wide (default), medium 36.8 dp, study 0.008 m (Table 1),
+      all 4 x as tall. --quick: runs of a few ms, for tests (2 replicates).
+      --c-wet fixes H_wet = C H_dry (default: measured from the two spin-ups'
+      filtered drag). --jobs J runs J ladder runs at once, each on one thread
+      (needs --threads 1; the results are the same, each run's cost is its own
+      thread's CPU time). --server ADDR submits the same runs as sweeps of a
+      wetbed-server instead (the spin-ups, then one sweep per scene with
+      start_from and replicates; the sweep files are written beside the
+      report), waits for its workers, downloads the results and writes the
+      same report; it calls the wetbed client (--client, default the one
+      beside this program) with --token-file FILE or $WETBED_TOKEN. --steps:
+      DEM steps timed per physics variant (default 2000). Progress on stderr.
 )";
 
 const char* kExitCodes = R"(

@@ -41,6 +41,9 @@ target_link_libraries(test_worker_cli PRIVATE nlohmann_json::nlohmann_json)
 # wetbed-bench accuracy --quick into a temporary directory (the report's files and CSV contract).
 wetbed_test(test_bench_accuracy)
 add_dependencies(test_bench_accuracy wetbed-bench)
+# The replicated ladder's statistics (bench/ladder_stats.cpp) on synthetic inputs.
+wetbed_test(test_ladder_stats)
+target_sources(test_ladder_stats PRIVATE ${PROJECT_SOURCE_DIR}/bench/ladder_stats.cpp)
 wetbed_test(test_gas)
 wetbed_test(test_coupling)
 # Branching a run: a restart with new numerical settings (docs/model.md, "Branching a run").
@@ -99,6 +102,9 @@ set_tests_properties(e2e.branch PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "O
 # scripts/validation-report.py on a small validation sweep (tests/e2e/validation_report.sh).
 add_test(NAME e2e.validation_report COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/validation_report.sh $<TARGET_FILE_DIR:wetbed-server>)
 set_tests_properties(e2e.validation_report PROPERTIES LABELS e2e TIMEOUT 300 ENVIRONMENT "OMP_NUM_THREADS=1")
+# wetbed-bench accuracy --server: the --quick ladder through a server equals the local one (tests/e2e/accuracy_server.sh).
+add_test(NAME e2e.accuracy_server COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e/accuracy_server.sh $<TARGET_FILE_DIR:wetbed-server>)
+set_tests_properties(e2e.accuracy_server PROPERTIES LABELS e2e TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1")
 # Workers under Slurm on a private one-node cluster (tests/e2e/slurm.sh; needs
 # root and Debian's Slurm and munge, else it reports itself skipped). It runs
 # alone: it gives the cluster every core, and its walltime case must not be

@@ -121,10 +121,14 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
     ++per_axis[r.at("scene")][r.at("axis")];
     EXPECT_TRUE(keys.insert(r.at("scene") + "/" + r.at("setting")).second) << "duplicate " << r.at("setting");
     for (const auto& h : header) {
-      // error_sigma is empty exactly when the row has no SEM (not steady).
-      if (h == "error_sigma" && r.at("steady") == "0" && r.at("axis") != "reference") {
-        EXPECT_EQ(r.at(h), "") << r.at("setting");
-        continue;
+      // Empty exactly when the row has no standard error (fewer than two
+      // replicates and no steady run): its SE, spread, sigma, t and dof.
+      if (h == "slip_over_vt_sem" || h == "slip_over_vt_std" || h == "error_sigma" || h == "t_factor" || h == "dof") {
+        if (r.at(h).empty()) {
+          const bool spread = h == "slip_over_vt_std" || h == "t_factor" || h == "dof";
+          EXPECT_TRUE(r.at("steady") == "0" || (spread && r.at("one_run") == "1")) << r.at("setting") << ": " << h;
+          continue;
+        }
       }
       if (!kText.count(h)) {
         EXPECT_TRUE(std::isfinite(num(r, h))) << r.at("setting") << ": " << h;
@@ -155,11 +159,20 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
       EXPECT_NEAR(num(r, "dt_p_over_tc"), 0.01, 1e-9);
       EXPECT_EQ(num(r, "substeps"), 5.0);
       EXPECT_EQ(r.at("drag_correction"), "none");
-    } else if (axis != "sem_tol") {
-      // The reference runs twice as long as the rows (its SEM is the yardstick).
-      EXPECT_NEAR(num(R, "t_simulated_s") / num(r, "t_simulated_s"), 2.0, 0.02) << r.at("setting");
-      // Costs compare at the rows' t_end: the reference's whole run costs more.
-      EXPECT_GT(num(R, "cpu_s"), num(R, "cost_s"));
+    }
+    if (axis != "sem_tol") {
+      // Every row, the reference too, runs the same span from the common
+      // branch point, 2 replicates (--quick's default), each a window mean.
+      EXPECT_EQ(num(r, "t_simulated_s"), num(R, "t_simulated_s")) << r.at("setting");
+      EXPECT_EQ(num(r, "replicates"), 2.0) << r.at("setting");
+      EXPECT_EQ(num(r, "one_run"), 0.0) << r.at("setting");
+      EXPECT_EQ(num(r, "steady"), 1.0) << r.at("setting");
+      // The window starts at the branch point plus the settle (0.002 + 0.0005 s).
+      EXPECT_NEAR(num(r, "steady_start_s"), 0.0025, 1e-12) << r.at("setting");
+      // The SE is the spread of the replicates over sqrt(2).
+      EXPECT_NEAR(num(r, "slip_over_vt_sem"), num(r, "slip_over_vt_std") / std::sqrt(2.0),
+                  1e-5 * num(r, "slip_over_vt_std") + 1e-12)
+          << r.at("setting");
     }
     // Error and its sigma are relative to the reference of the same scene
     // (the reference's own sigma is 0; a row without a SEM has none).
@@ -167,8 +180,13 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
     if (axis == "reference") {
       EXPECT_EQ(num(r, "error_sigma"), 0.0);
     } else if (r.at("steady") == "1" && R.at("steady") == "1") {
-      EXPECT_NEAR(num(r, "error_sigma"), std::hypot(num(r, "slip_over_vt_sem"), num(R, "slip_over_vt_sem")), 2e-5)
+      EXPECT_NEAR(num(r, "error_sigma"), std::hypot(num(r, "slip_over_vt_sem"), num(R, "slip_over_vt_sem")),
+                  1e-5 * num(r, "error_sigma") + 1e-12)
           << r.at("setting");
+    }
+    // One run (a sem_tol cut inside the shared spin-up) has no verdict.
+    if (r.at("one_run") == "1") {
+      EXPECT_EQ(num(r, "within_ref_sem"), -1.0) << r.at("setting");
     }
     // The verdict: 1 within, 0 outside beyond noise, -1 undecided.
     const double within = num(r, "within_ref_sem");
@@ -207,16 +225,17 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
           << r.at("drag_correction");
     } else if (axis == "sem_tol") {
       EXPECT_TRUE(same_grid && same_dt && same_sub && same_drag) << r.at("setting");
-      // A tolerance not met runs to its end: it is the whole reference run.
-      if (num(r, "reached") == 0.0) {
-        EXPECT_EQ(num(r, "wall_s"), num(R, "wall_s"));
-        EXPECT_EQ(num(r, "t_simulated_s"), num(R, "t_simulated_s"));
-      } else {
-        EXPECT_LT(num(r, "slip_over_vt_sem"), num(r, "sem_tol"));
-        EXPECT_LE(num(r, "t_simulated_s"), num(R, "t_simulated_s"));
+      // Cut times are from t = 0 (spin-up 0.002 s, then the 0.002 s branch);
+      // a tolerance not met in a replicate runs to its end, the first gas
+      // step (dt_g = 5 t_c/100 = 3.9e-6 s) at or after it.
+      EXPECT_LE(num(r, "t_simulated_s"), 0.004 + 4e-6) << r.at("setting");
+      if (num(r, "reached") == 1.0) {
         EXPECT_GE(num(r, "t_simulated_s"), num(r, "sem_min_time_s") - 1e-12);
+        if (num(r, "one_run") == 1.0) {
+          EXPECT_LT(num(r, "slip_over_vt_sem"), num(r, "sem_tol"));
+        }
       }
-      // Wet cuts wait for sem_min_time (here min(0.5 s, t_end)); dry ones do not.
+      // Wet cuts wait for sem_min_time (here min(0.5 s, the runs' end)); dry ones do not.
       EXPECT_EQ(num(r, "sem_min_time_s") > 0.0, r.at("scene") == "wet") << r.at("setting");
     }
   }
@@ -225,8 +244,10 @@ TEST(BenchAccuracy, QuickLadderWritesTheReport) {
 
   const std::string md = slurp(out / "speed-vs-error.md");
   for (const char* s : {"# Speed against error", "## Dry scene", "## Wet scene", "## Model only what a scene needs",
-                        "accuracy --quick", "Machine:", "OpenMP thread", "t_end (dry)", "t_end (wet)", "box 18.4 x 73.6",
-                        "speed-vs-error.png", "## How to regenerate", "wet LT", "wet CLBV"})
+                        "accuracy --quick", "Machine:", "OpenMP thread", "dry: the reference's spin-up from rest to 0.002 s",
+                        "wet: the reference's spin-up from rest to 0.002 s", "2 replicate(s) of every setting",
+                        "box 18.4 x 73.6", "speed-vs-error.png", "## How to regenerate", "wet LT", "wet CLBV",
+                        "rows decided (within or outside)", "| # | axis |"})
     EXPECT_NE(md.find(s), std::string::npos) << "missing: " << s;
   // DEM-only presets build no grid; the gas preset does.
   EXPECT_NE(md.find("| binary-collision | 2 | 0 |"), std::string::npos) << md;
