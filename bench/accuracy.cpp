@@ -759,25 +759,55 @@ void write_plot(const std::string& path, const std::vector<Row>& rows, const std
       << "set ylabel 'error in slip / v_t against the reference'\n"
       << "set termoption noenhanced\nset logscale x\nset grid\nset key top left box opaque\nset xzeroaxis lt -1\n"
       << "set autoscale fix\nset offsets graph 0.08, graph 0.08, graph 0.1, graph 0.1\n";
+    // Log-axis tics at 1, 2, 5 x 10^k over the costs (gnuplot labels only
+    // powers of ten, and a ladder's costs often lie between two).
+    double lo = 1e300, hi = 0.0;
+    for (const Row& r : rows)
+      if (r.cost > 0.0) {
+        lo = std::min(lo, r.cost);
+        hi = std::max(hi, r.cost);
+      }
+    if (hi > 0.0) {
+      std::string tics;
+      for (int e = static_cast<int>(std::floor(std::log10(lo))) - 1; e <= static_cast<int>(std::ceil(std::log10(hi))); ++e)
+        for (double m : {1.0, 2.0, 5.0}) {
+          const double v = m * std::pow(10.0, e);
+          tics += (tics.empty() ? "" : ", ") + std::string("'") + fmt("%g", v) + "' " + fmt("%g", v);
+        }
+      g << "set xtics (" << tics << ")\n";
+    }
     // Inline data blocks; an empty one is left out of the plot (gnuplot 5.4
-    // crashes on a labels plot of no points).
+    // crashes on a labels plot of no points). Rows at the same point (sem_tol
+    // cuts at the same sample) share one label, "11-14".
     std::map<std::string, int> points;
     for (const std::string& scene : scenes)
       for (const bool cuts : {false, true}) {
         const std::string name = scene + (cuts ? "_sem" : "");
         int& n = points[name];
         g << "$" << name << " << EOD\n";
+        std::vector<const Row*> group;
+        const auto flush = [&]() {
+          if (group.empty()) return;
+          const Row& r = *group.front();
+          const double bar =
+              std::isfinite(r.sigma) ? (std::isfinite(r.t_factor) && r.t_factor > 0 ? r.t_factor : 2.0) * r.sigma : 0.0;
+          const std::string label = group.size() == 1 ? std::to_string(r.number)
+                                                      : std::to_string(r.number) + "-" + std::to_string(group.back()->number);
+          g << r.cost << " " << r.error << " " << bar << " \"" << label << "\"\n";
+          ++n;
+          group.clear();
+        };
         for (const Row& r : rows)
           if (r.scene == scene && (cuts ? r.axis == "sem_tol" : r.axis != "sem_tol")) {
-            const double bar = std::isfinite(r.sigma) ? (std::isfinite(r.t_factor) && r.t_factor > 0 ? r.t_factor : 2.0) * r.sigma : 0.0;
-            g << r.cost << " " << r.error << " " << bar << " \"" << r.number << "\"\n";
-            ++n;
+            if (!group.empty() && (group.front()->cost != r.cost || group.front()->error != r.error)) flush();
+            group.push_back(&r);
           }
+        flush();
         g << "EOD\n";
       }
     g << "set multiplot layout 1," << scenes.size()
-      << " title 'Speed against error: mean slip / v_t minus the reference (the finest setting); bars: 95 % interval "
-         "of the difference; numbers: rows of docs/speed-vs-error.md'\n";
+      << " title \"Speed against error: mean slip / v_t minus the reference\\nbars: 95 % interval of the difference; "
+         "numbers: the rows of speed-vs-error.md\"\n";
     for (const std::string& scene : scenes) {
       const std::string colour = scene == "dry" ? "#1f77b4" : "#d62728";
       std::vector<std::string> parts;

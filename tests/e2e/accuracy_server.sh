@@ -7,12 +7,7 @@
 set -euo pipefail
 # shellcheck source=tests/e2e/lib.sh
 source "$(dirname "$0")/lib.sh" "$1" wetbed-e2e-accuracy
-export WETBED_SERVER=$ADDR
-mkdir -p "$DATA"
-"$BIN/wetbed-server" --data-dir "$DATA" --listen "$ADDR" > "$WORK/server.log" 2>&1 &
-PIDS+=("$!")
-for _ in $(seq 1 100); do grep -q listening "$WORK/server.log" 2>/dev/null && break; sleep 0.1; done
-grep -q listening "$WORK/server.log" || fail "server did not start: $(cat "$WORK/server.log")"
+start_server
 "$BIN/wetbed-worker" serve --token-file "$DATA/worker.token" --threads 1 --work-dir "$WORK/wd" \
   > "$WORK/worker.log" 2>&1 &
 PIDS+=("$!")

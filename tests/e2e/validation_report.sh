@@ -10,13 +10,7 @@ set -euo pipefail
 source "$(dirname "$0")/lib.sh" "$1" wetbed-e2e-validation
 CLIENT="$BIN/wetbed"
 SCRIPT="$(dirname "$0")/../../scripts/validation-report.py"
-export WETBED_SERVER=$ADDR
-mkdir -p "$DATA"
-"$BIN/wetbed-server" --data-dir "$DATA" --listen "$ADDR" > "$WORK/server.log" 2>&1 &
-PIDS+=("$!")
-for _ in $(seq 1 100); do grep -q listening "$WORK/server.log" 2>/dev/null && break; sleep 0.1; done
-grep -q listening "$WORK/server.log" || fail "server did not start: $(cat "$WORK/server.log")"
-export WETBED_TOKEN=$(cat "$DATA/client.token")
+start_server
 
 # The validation sweep's three points in a box of 6 x 24 x 6 cells, a few ms each.
 cat > "$WORK/sweep.toml" <<'TOML'

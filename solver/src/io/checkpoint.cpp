@@ -72,11 +72,7 @@ void write_checkpoint(const std::string& path, const std::string& scene_toml, co
 namespace {
 
 Checkpoint read(const std::string& path, bool with_state) {
-  if (!std::filesystem::exists(path)) throw SolverError(path + ": checkpoint file not found");
-  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  const hid_t opened = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-  if (opened < 0) throw SolverError(path + ": not an HDF5 file");
-  h5::Handle file(opened, H5Fclose);
+  h5::Handle file = h5::open_readonly(path, "checkpoint");
   Checkpoint cp;
   try {
     if (h5::read_attr_string(file, "format") != "wetbed-checkpoint")

@@ -125,6 +125,10 @@ inline std::string read_attr_string(hid_t obj, const std::string& name) {
   return v;
 }
 
+// Opens an existing file read-only; SolverError "PATH: KIND file not found"
+// or "PATH: not an HDF5 file". HDF5's own error stack printing is off.
+Handle open_readonly(const std::string& path, const std::string& kind);
+
 // Writes a file through `fill(file)` under a temporary name, fsyncs it,
 // renames it over `path` and fsyncs the folder: a reader sees the old file or
 // the complete new one, never a partial one, even after a crash.

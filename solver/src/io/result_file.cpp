@@ -195,6 +195,14 @@ void write_summary(hid_t file, const Summary& summary) {
 
 }  // namespace
 
+h5::Handle h5::open_readonly(const std::string& path, const std::string& kind) {
+  if (!std::filesystem::exists(path)) throw SolverError(path + ": " + kind + " file not found");
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors are reported as exceptions, not HDF5 stack dumps
+  const hid_t opened = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (opened < 0) throw SolverError(path + ": not an HDF5 file");
+  return Handle(opened, H5Fclose);
+}
+
 void h5::write_atomically(const std::string& path, const std::string& format, void (*fill)(hid_t, const void*),
                           const void* context) {
   const std::string tmp = path + ".tmp." + std::to_string(::getpid());
@@ -412,11 +420,7 @@ FilteredDragTable read_filtered_drag(hid_t file) {
 }  // namespace
 
 RunResult read_result_file(const std::string& path) {
-  if (!std::filesystem::exists(path)) throw SolverError(path + ": result file not found");
-  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  const hid_t opened = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
-  if (opened < 0) throw SolverError(path + ": not an HDF5 file");
-  h5::Handle file(opened, H5Fclose);
+  h5::Handle file = h5::open_readonly(path, "result");
   RunResult r;
   try {
     if (H5Aexists(file, "format") <= 0 || h5::read_attr_string(file, "format") != "wetbed-result")
