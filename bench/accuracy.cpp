@@ -1325,7 +1325,14 @@ int bench_accuracy(const std::vector<std::string>& args) {
        << "] s.\n";
   md << "- Time series sampled every " << fmt("%g", sample_interval * 1e3) << " ms.\n"
      << "- Total wall time of the ladder: " << fmt("%.0f", ladder_wall) << " s (" << fmt("%.0f", ladder_cpu)
-     << " s CPU in this process" << (on_service ? "; the runs' own costs are the workers'" : "") << ").\n";
+     << " s CPU in this process" << (on_service ? "; the runs' own costs are the workers'" : "") << "); the "
+     << runs.size() << " runs' own " << cost_name() << "s add up to " << fmt("%.0f", [&] {
+          double sum = 0.0;
+          for (const LadderRun& run : runs) sum += cost_of(run.wall, run.cpu);
+          return sum;
+        }())
+     << " s" << (on_service ? " (a sweep submitted before is not run again: its results are downloaded)" : "")
+     << ".\n";
   if (on_service) md << "- Sweeps submitted (the files beside this report):\n" << sweeps_text;
   md << "\n"
      << "The **reference** is the finest setting of every ladder at once: cells of "
