@@ -83,7 +83,6 @@
 #include <sstream>
 #include <string>
 #include <thread>
-#include <tuple>
 #include <vector>
 
 #include "bench_common.hpp"
@@ -140,14 +139,12 @@ std::string fmt(const char* f, double x) {
   return b;
 }
 
-
 struct Setting {
   std::string axis;  // reference, grid, dt_p, substeps, correction, sem_tol
   int grid = 0;      // index into kCellDivisors
   double tc_over_dt = 100.0;
   int substeps = 5;
   std::string correction = "none";
-  double sem_tol = 0.0;  // sem_tol rows only
 };
 
 std::vector<Setting> ladder(bool wet) {
@@ -451,9 +448,12 @@ std::vector<Cut> sem_tol_cuts(const TimeSeries& ts, const std::vector<double>& t
 std::vector<Row> sem_tol_rows(const SceneCase& sc, const Row& ref, const LadderRun& spin,
                               const std::vector<const LadderRun*>& reps, double min_time) {
   const size_t levels = std::size(kSemTolFactors);
-  const TimeSeries& ts0 = reps.front()->result.timeseries;
-  const SteadyStats whole = analyse_steady_state(ts0.time, ts0.slip_over_vt);
-  const double sem_run = whole.steady ? whole.sem : ref.sem;
+  // Each replicate's whole run, analysed once: replicate 0's sets the
+  // tolerances, and a tolerance a replicate never meets takes its whole run.
+  std::vector<SteadyStats> whole;
+  for (const LadderRun* rep : reps) whole.push_back(analyse_steady_state(rep->result.timeseries.time,
+                                                                         rep->result.timeseries.slip_over_vt));
+  const double sem_run = whole.front().steady ? whole.front().sem : ref.sem;
   std::vector<double> tol(levels);
   for (size_t k = 0; k < levels; ++k) tol[k] = kSemTolFactors[k] * sem_run;
   const double spin_cost = cost_of(spin.wall, spin.cpu);
@@ -479,7 +479,7 @@ std::vector<Row> sem_tol_rows(const SceneCase& sc, const Row& ref, const LadderR
       const Cut& c = cuts[q][k];
       const TimeSeries& ts = reps[q]->result.timeseries;
       // Never met: such a run goes on to its end (the replicate's whole run).
-      const SteadyStats st = c.reached ? c.stats : analyse_steady_state(ts.time, ts.slip_over_vt);
+      const SteadyStats& st = c.reached ? c.stats : whole[q];
       const size_t last = c.reached ? c.index : ts.size() - 1;
       const double t = ts.time[last];
       r.reached &= c.reached ? 1 : 0;
